@@ -1,0 +1,304 @@
+//! The controller of both arms: one [`Controller::step`] per device sample, no clock, no I/O,
+//! no allocation. Modes (see [`ControlMode`]):
+//!
+//! - teleoperation: the 4-channel law between master and slave;
+//! - autonomous, model 1: the policy's torque reference drives the slave;
+//! - autonomous, model 2: the policy's master angle/velocity/torque replace the master in the
+//!   slave's law;
+//! - safe hold: both arms hold the pose they had when it began.
+//!
+//! In autonomous modes the master follows the slave (position control only), so it shows what
+//! the robot does and teleoperation can resume without a jump. An autonomous mode whose policy
+//! command is missing, expired, of the wrong kind or not finite holds the slave for that tick
+//! (flag `POLICY_STALE`). A non-finite measurement resets the observers, outputs zero torque and
+//! latches safe hold until a mode is requested again. Every motor torque leaving `step` is
+//! finite and within the configured limits.
+
+use crate::arm_observer::{ArmEstimate, ArmObserver};
+use crate::bilateral_law::{self, ArmCommand, Gains};
+use crate::nominal_model::NominalModel;
+use shared::config::ControlConfig;
+use shared::frames::{
+    control_flags, model_kind, ArmState, ControlMode, ControlState, DeviceSample, FrameHeader,
+    PolicyCommand, TorqueCommand,
+};
+use shared::units::all_finite;
+use shared::{Joint3, SCHEMA_VERSION};
+
+/// What one tick produces: the state to publish and the torques to send.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    /// The controller's full state after the tick.
+    pub state: ControlState,
+    /// Motor torques for the device.
+    pub command: TorqueCommand,
+}
+
+/// Both arms' observers and the law, in one of four modes.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    gains: Gains,
+    torque_limit: Joint3,
+    use_disturbance_observer: bool,
+    master: ArmObserver,
+    slave: ArmObserver,
+    requested: ControlMode,
+    hold: Option<(Joint3, Joint3)>,
+    seq: u64,
+}
+
+impl Controller {
+    /// A controller in safe hold; request a mode with [`Controller::set_mode`].
+    pub fn new(config: &ControlConfig) -> Self {
+        let model = NominalModel::from_config(config);
+        Self {
+            gains: Gains::from_config(config),
+            torque_limit: config.torque_limit_nm,
+            use_disturbance_observer: config.disturbance_observer,
+            master: ArmObserver::new(model, config.cutoff_rad_s, config.period_s),
+            slave: ArmObserver::new(model, config.cutoff_rad_s, config.period_s),
+            requested: ControlMode::SafeHold,
+            hold: None,
+            seq: 0,
+        }
+    }
+
+    /// Requests a mode; it takes effect at the next step.
+    pub fn set_mode(&mut self, mode: ControlMode) {
+        self.requested = mode;
+    }
+
+    /// The requested mode (the mode of a step may be safe hold instead, see the module doc).
+    pub fn requested_mode(&self) -> ControlMode {
+        self.requested
+    }
+
+    /// Runs one tick on a device sample. `policy` is the newest policy command, if any;
+    /// `now_ns` is the time of the tick, against which the command's expiry is checked.
+    pub fn step(&mut self, sample: &DeviceSample, policy: Option<&PolicyCommand>, now_ns: u64) -> Output {
+        let seq = self.seq;
+        self.seq += 1;
+        let mut state = ControlState {
+            header: FrameHeader::new(seq, sample.header.stamp_ns),
+            sample_seq: sample.header.seq,
+            policy_seq: u64::MAX,
+            ..ControlState::default()
+        };
+
+        if !(all_finite(&sample.master_angle) && all_finite(&sample.slave_angle)) {
+            self.master.reset();
+            self.slave.reset();
+            self.requested = ControlMode::SafeHold;
+            self.hold = None;
+            state.mode = ControlMode::SafeHold as u32;
+            state.flags = control_flags::NON_FINITE_INPUT;
+            return Output {
+                state,
+                command: self.command(seq, sample, [0.0; 3], [0.0; 3]),
+            };
+        }
+
+        let m = self.master.step(&sample.master_angle);
+        let s = self.slave.step(&sample.slave_angle);
+
+        let usable = match self.requested {
+            ControlMode::AutonomousModel1 => fresh(policy, model_kind::TORQUE_REFERENCE, now_ns),
+            ControlMode::AutonomousModel2 => fresh(policy, model_kind::MASTER_COMMAND, now_ns),
+            _ => None,
+        };
+        let mode = match self.requested {
+            ControlMode::AutonomousModel1 | ControlMode::AutonomousModel2 if usable.is_none() => {
+                state.flags |= control_flags::POLICY_STALE;
+                ControlMode::SafeHold
+            }
+            requested => requested,
+        };
+        if let Some(p) = usable {
+            state.policy_seq = p.header.seq;
+        }
+
+        let g = &self.gains;
+        let (master_ref, slave_ref) = match (mode, usable) {
+            (ControlMode::Teleoperation, _) => {
+                self.hold = None;
+                bilateral_law::four_channel(g, &m, &s)
+            }
+            (ControlMode::AutonomousModel1, Some(p)) => {
+                self.hold = None;
+                let v = &p.values;
+                (follow(g, &s, &m), [v[0], v[1], v[2]])
+            }
+            (ControlMode::AutonomousModel2, Some(p)) => {
+                self.hold = None;
+                let v = &p.values;
+                let cmd = ArmCommand {
+                    angle: [v[0], v[1], v[2]],
+                    velocity: [v[3], v[4], v[5]],
+                    reaction: [v[6], v[7], v[8]],
+                };
+                (follow(g, &s, &m), bilateral_law::slave_reference(g, &cmd, &s))
+            }
+            _ => {
+                let (hm, hs) = *self.hold.get_or_insert((m.angle, s.angle));
+                (hold(g, hm, &m), hold(g, hs, &s))
+            }
+        };
+
+        let (master_motor, master_clipped) = self.motor(&self.master, &m, master_ref);
+        let (slave_motor, slave_clipped) = self.motor(&self.slave, &s, slave_ref);
+        if master_clipped || slave_clipped {
+            state.flags |= control_flags::SATURATED;
+        }
+        self.master.set_motor_torque(master_motor);
+        self.slave.set_motor_torque(slave_motor);
+
+        state.mode = mode as u32;
+        state.master = arm_state(&m, master_ref, master_motor);
+        state.slave = arm_state(&s, slave_ref, slave_motor);
+        Output {
+            state,
+            command: self.command(seq, sample, master_motor, slave_motor),
+        }
+    }
+
+    /// Reference plus compensation, saturated; `true` if a joint was clipped or not finite.
+    fn motor(&self, observer: &ArmObserver, est: &ArmEstimate, reference: Joint3) -> (Joint3, bool) {
+        let model = observer.model();
+        let mut out = [0.0; 3];
+        let mut clipped = false;
+        for i in 0..3 {
+            let compensation = if self.use_disturbance_observer {
+                est.disturbance[i]
+            } else {
+                model.gravity_torque(&est.angle, i) + model.friction_torque(est.velocity[i], i)
+            };
+            let raw = reference[i] + compensation;
+            let limit = self.torque_limit[i];
+            out[i] = if raw.is_finite() { raw.clamp(-limit, limit) } else { 0.0 };
+            clipped |= out[i] != raw;
+        }
+        (out, clipped)
+    }
+
+    fn command(&self, seq: u64, sample: &DeviceSample, master: Joint3, slave: Joint3) -> TorqueCommand {
+        TorqueCommand {
+            header: FrameHeader::new(seq, sample.header.stamp_ns),
+            sample_seq: sample.header.seq,
+            master_torque: master,
+            slave_torque: slave,
+        }
+    }
+}
+
+/// The policy command if it can be used now: right kind and schema, not expired, finite.
+fn fresh(policy: Option<&PolicyCommand>, kind: u32, now_ns: u64) -> Option<&PolicyCommand> {
+    policy.filter(|p| {
+        p.model_kind == kind
+            && p.header.schema_version == SCHEMA_VERSION
+            && now_ns < p.expiry_ns
+            && all_finite(&p.values)
+    })
+}
+
+/// The master's half of the law without the force channel: it follows the slave.
+fn follow(g: &Gains, slave: &ArmEstimate, master: &ArmEstimate) -> Joint3 {
+    let r = bilateral_law::position_control(g, &ArmCommand::from(slave), master);
+    [0.5 * r[0], 0.5 * r[1], 0.5 * r[2]]
+}
+
+/// Position hold at `pose` with the full inertia: `J (Kp (pose - θ) - Kv ω)`.
+fn hold(g: &Gains, pose: Joint3, arm: &ArmEstimate) -> Joint3 {
+    let cmd = ArmCommand {
+        angle: pose,
+        velocity: [0.0; 3],
+        reaction: [0.0; 3],
+    };
+    bilateral_law::position_control(g, &cmd, arm)
+}
+
+fn arm_state(e: &ArmEstimate, reference: Joint3, motor: Joint3) -> ArmState {
+    ArmState {
+        angle: e.angle,
+        velocity: e.velocity,
+        reaction_torque: e.reaction,
+        torque_reference: reference,
+        motor_torque: motor,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(seq: u64, master: Joint3, slave: Joint3) -> DeviceSample {
+        DeviceSample {
+            header: FrameHeader::new(seq, seq * 1_000_000),
+            master_angle: master,
+            slave_angle: slave,
+            ..DeviceSample::default()
+        }
+    }
+
+    #[test]
+    fn nan_input_gives_zero_torque_and_latches_safe_hold() {
+        let mut c = Controller::new(&ControlConfig::default());
+        c.set_mode(ControlMode::Teleoperation);
+        c.step(&sample(0, [0.0, 0.3, 0.3], [0.0, 0.3, 0.3]), None, 0);
+        let out = c.step(&sample(1, [f64::NAN, 0.3, 0.3], [0.0, 0.3, 0.3]), None, 1);
+        assert_eq!(out.command.master_torque, [0.0; 3]);
+        assert_eq!(out.command.slave_torque, [0.0; 3]);
+        assert_ne!(out.state.flags & control_flags::NON_FINITE_INPUT, 0);
+        let out = c.step(&sample(2, [0.0, 0.3, 0.3], [0.0, 0.3, 0.3]), None, 2);
+        assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+        assert!(all_finite(&out.command.slave_torque));
+    }
+
+    #[test]
+    fn torques_are_saturated() {
+        let mut c = Controller::new(&ControlConfig::default());
+        c.set_mode(ControlMode::Teleoperation);
+        // A huge position error asks for far more than the motors give.
+        let out = c.step(&sample(0, [0.9, 1.5, 1.5], [-0.9, 0.0, 0.0]), None, 0);
+        let lim = ControlConfig::default().torque_limit_nm;
+        for i in 0..3 {
+            assert!(out.command.slave_torque[i].abs() <= lim[i]);
+            assert!(out.command.master_torque[i].abs() <= lim[i]);
+        }
+        assert_ne!(out.state.flags & control_flags::SATURATED, 0);
+    }
+
+    #[test]
+    fn autonomous_mode_uses_only_fresh_commands_of_its_kind() {
+        let mut c = Controller::new(&ControlConfig::default());
+        c.set_mode(ControlMode::AutonomousModel1);
+        let q = [0.0, 0.3, 0.3];
+        let mut p = PolicyCommand {
+            header: FrameHeader::new(5, 0),
+            expiry_ns: 10,
+            model_kind: model_kind::TORQUE_REFERENCE,
+            values: [0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..PolicyCommand::default()
+        };
+        let out = c.step(&sample(0, q, q), Some(&p), 5);
+        assert_eq!(out.state.mode, ControlMode::AutonomousModel1 as u32);
+        assert_eq!(out.state.policy_seq, 5);
+        assert_eq!(out.state.slave.torque_reference[0], 0.01);
+        // Expired.
+        let out = c.step(&sample(1, q, q), Some(&p), 10);
+        assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+        assert_ne!(out.state.flags & control_flags::POLICY_STALE, 0);
+        // Wrong kind.
+        p.model_kind = model_kind::MASTER_COMMAND;
+        let out = c.step(&sample(2, q, q), Some(&p), 5);
+        assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+        // NaN from the net.
+        p.model_kind = model_kind::TORQUE_REFERENCE;
+        p.values[1] = f64::NAN;
+        let out = c.step(&sample(3, q, q), Some(&p), 5);
+        assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+        assert!(all_finite(&out.command.slave_torque));
+        // None at all.
+        let out = c.step(&sample(4, q, q), None, 5);
+        assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+    }
+}

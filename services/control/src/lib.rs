@@ -1,0 +1,17 @@
+//! The control process's library: the paper's controller as a pure step function per 1 ms tick.
+//!
+//! Per arm ([`arm_observer`]): a pseudo-derivative gives the angular velocity from the measured
+//! angle, a disturbance observer estimates everything that is not the nominal inertia's
+//! acceleration, and a reaction force observer estimates the torque the arm exerts on its
+//! surroundings (gravity and friction removed). [`bilateral_law`] is the 4-channel law of the
+//! paper's eqs. 5 and 6, built from position control J(Kp + Kv s) and force control Kf.
+//! [`controller::Controller`] runs both arms in one of four modes and guarantees a finite,
+//! saturated torque whatever its inputs.
+
+pub mod arm_observer;
+pub mod bilateral_law;
+pub mod controller;
+pub mod filters;
+pub mod nominal_model;
+
+pub use controller::{Controller, Output};

@@ -1,0 +1,240 @@
+//! The edge the pencil is drawn along, a straight ruler or a protractor's arc, described by an
+//! arc-length coordinate `along` and, at each point, the tangent (drawing direction) and the
+//! normal pointing into the edge's body. The operator plans with it, contact uses it, and the
+//! success measure counts trace along it.
+
+use shared::config::{EdgeKind, WorldConfig};
+
+/// A point of the plane (x, y) (m).
+pub type Point2 = [f64; 2];
+
+/// A ruler (a straight vertical edge) or a protractor (a circular one).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Edge {
+    /// The edge line passes through `pivot` with drawing direction `tangent`; the ruler's
+    /// body lies on the side of `normal`.
+    Ruler {
+        /// A point of the edge (m).
+        pivot: Point2,
+        /// Unit drawing direction.
+        tangent: Point2,
+        /// Unit normal into the ruler.
+        normal: Point2,
+    },
+    /// A disc of `radius` around `center`; `along` = 0 at the point closest to the base.
+    Protractor {
+        /// Centre (m).
+        center: Point2,
+        /// Radius (m).
+        radius: f64,
+    },
+}
+
+/// Where a point is relative to the edge.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgeFrame {
+    /// Arc-length coordinate of the closest edge point (m).
+    pub along: f64,
+    /// Signed distance: positive inside the edge's body (penetration), negative outside (m).
+    pub depth: f64,
+    /// Unit drawing direction at the closest point.
+    pub tangent: Point2,
+    /// Unit normal into the body at the closest point.
+    pub normal: Point2,
+}
+
+impl Edge {
+    /// The edge a world configuration describes.
+    pub fn from_config(w: &WorldConfig) -> Self {
+        match w.edge {
+            EdgeKind::Ruler => {
+                let a = w.ruler_angle_deg.to_radians();
+                Edge::Ruler {
+                    pivot: w.ruler_pivot_m,
+                    tangent: [a.sin(), -a.cos()],
+                    normal: [a.cos(), a.sin()],
+                }
+            }
+            EdgeKind::Protractor => Edge::Protractor {
+                center: w.protractor_center_m,
+                radius: w.protractor_radius_m,
+            },
+        }
+    }
+
+    /// The edge point at arc length `along` and the frame there.
+    pub fn point_at(&self, along: f64) -> (Point2, EdgeFrame) {
+        match *self {
+            Edge::Ruler {
+                pivot,
+                tangent,
+                normal,
+            } => {
+                let p = [pivot[0] + along * tangent[0], pivot[1] + along * tangent[1]];
+                (
+                    p,
+                    EdgeFrame {
+                        along,
+                        depth: 0.0,
+                        tangent,
+                        normal,
+                    },
+                )
+            }
+            Edge::Protractor { center, radius } => {
+                let phi = std::f64::consts::PI + along / radius;
+                let (s, c) = phi.sin_cos();
+                let p = [center[0] + radius * c, center[1] + radius * s];
+                (
+                    p,
+                    EdgeFrame {
+                        along,
+                        depth: 0.0,
+                        tangent: [-s, c],
+                        normal: [-c, -s],
+                    },
+                )
+            }
+        }
+    }
+
+    /// The frame of the edge point closest to `p`.
+    pub fn locate(&self, p: Point2) -> EdgeFrame {
+        match *self {
+            Edge::Ruler {
+                pivot,
+                tangent,
+                normal,
+            } => {
+                let d = [p[0] - pivot[0], p[1] - pivot[1]];
+                EdgeFrame {
+                    along: d[0] * tangent[0] + d[1] * tangent[1],
+                    depth: d[0] * normal[0] + d[1] * normal[1],
+                    tangent,
+                    normal,
+                }
+            }
+            Edge::Protractor { center, radius } => {
+                let d = [p[0] - center[0], p[1] - center[1]];
+                let r = d[0].hypot(d[1]);
+                let phi = d[1].atan2(d[0]);
+                // Angle from the point closest to the base (phi = pi), wrapped to (-pi, pi].
+                let mut rel = phi - std::f64::consts::PI;
+                if rel <= -std::f64::consts::PI {
+                    rel += 2.0 * std::f64::consts::PI;
+                }
+                let (s, c) = phi.sin_cos();
+                EdgeFrame {
+                    along: radius * rel,
+                    depth: radius - r,
+                    tangent: [-s, c],
+                    normal: [-c, -s],
+                }
+            }
+        }
+    }
+}
+
+/// Length of edge covered by trace, in bins of a fixed size over a fixed span of `along`, so
+/// recording allocates nothing after construction.
+#[derive(Debug, Clone)]
+pub struct EdgeCoverage {
+    bins: Vec<bool>,
+    bin_m: f64,
+    start_m: f64,
+    tolerance_m: f64,
+    last: Option<f64>,
+}
+
+impl EdgeCoverage {
+    /// Coverage of `along` in [-0.15, 0.25] m, 0.25 mm bins; trace within `tolerance_m` of the
+    /// edge counts.
+    pub fn new(tolerance_m: f64) -> Self {
+        let bin_m = 0.000_25;
+        Self {
+            bins: vec![false; (0.4 / bin_m) as usize],
+            bin_m,
+            start_m: -0.15,
+            tolerance_m,
+            last: None,
+        }
+    }
+
+    /// Records one sample of the pencil: where it is relative to the edge and whether it
+    /// leaves a trace. Consecutive marking samples near the edge cover the edge between them.
+    pub fn record(&mut self, frame: &EdgeFrame, marking: bool) {
+        if !(marking && frame.depth.abs() <= self.tolerance_m && frame.along.is_finite()) {
+            self.last = None;
+            return;
+        }
+        let here = frame.along;
+        let from = self.last.unwrap_or(here);
+        let (lo, hi) = if from <= here { (from, here) } else { (here, from) };
+        let n = self.bins.len() as i64;
+        let first = (((lo - self.start_m) / self.bin_m).floor() as i64).clamp(0, n);
+        let last = (((hi - self.start_m) / self.bin_m).floor() as i64).clamp(-1, n - 1);
+        for i in first..=last {
+            self.bins[i as usize] = true;
+        }
+        self.last = Some(here);
+    }
+
+    /// Length of the edge covered so far (m).
+    pub fn length_m(&self) -> f64 {
+        self.bins.iter().filter(|b| **b).count() as f64 * self.bin_m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ruler_frame_at_zero_degrees() {
+        let w = WorldConfig::default();
+        let e = Edge::from_config(&w);
+        let f = e.locate([w.ruler_pivot_m[0] + 0.001, w.ruler_pivot_m[1] - 0.03]);
+        assert!((f.along - 0.03).abs() < 1e-12);
+        assert!((f.depth - 0.001).abs() < 1e-12);
+    }
+
+    #[test]
+    fn protractor_point_and_locate_agree() {
+        let e = Edge::Protractor {
+            center: [0.2, 0.0],
+            radius: 0.04,
+        };
+        for along in [-0.02, 0.0, 0.01, 0.05] {
+            let (p, f) = e.point_at(along);
+            let g = e.locate(p);
+            assert!((g.along - along).abs() < 1e-12 && g.depth.abs() < 1e-12);
+            assert!((f.tangent[0] - g.tangent[0]).abs() < 1e-12);
+        }
+        // The point closest to the base is at along = 0 and the tangent points to -y there.
+        let (p, f) = e.point_at(0.0);
+        assert!((p[0] - 0.16).abs() < 1e-12 && (f.tangent[1] + 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn coverage_counts_each_part_of_the_edge_once() {
+        let mut c = EdgeCoverage::new(0.002);
+        let at = |along: f64, depth: f64| EdgeFrame {
+            along,
+            depth,
+            tangent: [0.0, -1.0],
+            normal: [1.0, 0.0],
+        };
+        for i in 0..=100 {
+            c.record(&at(i as f64 * 0.0003, 0.0), true); // 30 mm forward
+        }
+        for i in (0..=100).rev() {
+            c.record(&at(i as f64 * 0.0003, 0.0), true); // and back over it
+        }
+        assert!((c.length_m() - 0.030).abs() < 0.0006, "{}", c.length_m());
+        // Far from the edge or not marking: nothing more.
+        c.record(&at(0.05, 0.01), true);
+        c.record(&at(0.06, 0.0), false);
+        c.record(&at(0.07, 0.0), false);
+        assert!((c.length_m() - 0.030).abs() < 0.0006);
+    }
+}

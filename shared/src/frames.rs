@@ -1,0 +1,307 @@
+//! The fixed-size frames the processes exchange (DESIGN.md, "Processes"). Every frame is
+//! `#[repr(C)]` plain data with no pointers and no implicit padding, starts with a
+//! [`FrameHeader`] (sequence number, monotonic timestamp, schema version), and carries SI units.
+//! They become iceoryx2 payloads as they are; the same bytes go into episode files.
+
+use crate::units::{Joint3, Nanos};
+
+/// Version of the frame layouts below. Bump it whenever any frame changes shape or meaning.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Common start of every frame.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameHeader {
+    /// Sequence number of this frame on its topic, starting at 0 when the publisher starts (count).
+    pub seq: u64,
+    /// Monotonic time at which the frame's content was valid (ns).
+    pub stamp_ns: Nanos,
+    /// [`SCHEMA_VERSION`] of the publisher (version number).
+    pub schema_version: u32,
+    /// Reserved, always 0 (keeps the layout free of implicit padding).
+    pub reserved: u32,
+}
+
+impl FrameHeader {
+    /// A header for frame number `seq` stamped at `stamp_ns`, with the current schema version.
+    pub fn new(seq: u64, stamp_ns: Nanos) -> Self {
+        Self {
+            seq,
+            stamp_ns,
+            schema_version: SCHEMA_VERSION,
+            reserved: 0,
+        }
+    }
+}
+
+/// Bits of [`DeviceSample::status`].
+pub mod device_status {
+    /// Motors are enabled and the newest torque command is being applied.
+    pub const TORQUE_APPLIED: u32 = 1 << 0;
+    /// No fresh torque command: the device applies zero torque (command watchdog).
+    pub const COMMAND_STALE: u32 = 1 << 1;
+    /// The backend reported an error (see the device's health frame).
+    pub const DEVICE_ERROR: u32 = 1 << 2;
+}
+
+/// What the device measured at one tick. The Touch measures angles only.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DeviceSample {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// Master joint angles, joint 3 absolute (rad).
+    pub master_angle: Joint3,
+    /// Slave joint angles, joint 3 absolute (rad).
+    pub slave_angle: Joint3,
+    /// Bits of [`device_status`] (bit set).
+    pub status: u32,
+    /// Reserved, always 0.
+    pub reserved: u32,
+}
+
+/// Motor torques for both arms, computed from one device sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct TorqueCommand {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// `header.seq` of the device sample this command answers (count).
+    pub sample_seq: u64,
+    /// Master motor torques, saturated (N·m).
+    pub master_torque: Joint3,
+    /// Slave motor torques, saturated (N·m).
+    pub slave_torque: Joint3,
+}
+
+/// Operating mode of the controller, as carried in [`ControlState::mode`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ControlMode {
+    /// Hold both arms at the pose they had when safe hold began (the fallback of every fault).
+    #[default]
+    SafeHold = 0,
+    /// 4-channel bilateral teleoperation: a person moves the master.
+    Teleoperation = 1,
+    /// Autonomous, model 1: a policy gives the slave's torque reference.
+    AutonomousModel1 = 2,
+    /// Autonomous, model 2: a policy gives master angle, velocity and torque commands that
+    /// replace the master in the slave's bilateral law.
+    AutonomousModel2 = 3,
+}
+
+impl ControlMode {
+    /// The mode for a wire value, if it names one.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::SafeHold),
+            1 => Some(Self::Teleoperation),
+            2 => Some(Self::AutonomousModel1),
+            3 => Some(Self::AutonomousModel2),
+            _ => None,
+        }
+    }
+
+    /// A short lower-case name for logs and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SafeHold => "safe-hold",
+            Self::Teleoperation => "teleoperation",
+            Self::AutonomousModel1 => "autonomous-model1",
+            Self::AutonomousModel2 => "autonomous-model2",
+        }
+    }
+}
+
+/// Everything the controller knows about one arm after a tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ArmState {
+    /// Measured joint angles (rad).
+    pub angle: Joint3,
+    /// Pseudo-derivative angular velocity (rad/s).
+    pub velocity: Joint3,
+    /// Reaction torque from the reaction force observer, gravity and friction removed; the
+    /// torque the arm exerts on its surroundings (N·m).
+    pub reaction_torque: Joint3,
+    /// Torque reference of the bilateral law (eqs. 5/6), before disturbance compensation (N·m).
+    pub torque_reference: Joint3,
+    /// Motor torque sent: reference plus disturbance compensation, saturated (N·m).
+    pub motor_torque: Joint3,
+}
+
+/// Bits of [`ControlState::flags`].
+pub mod control_flags {
+    /// An input of this tick was not finite; outputs were replaced by safe values.
+    pub const NON_FINITE_INPUT: u32 = 1 << 0;
+    /// A motor torque was clipped at its limit this tick.
+    pub const SATURATED: u32 = 1 << 1;
+    /// Autonomous mode without a fresh policy command of the right kind: holding.
+    pub const POLICY_STALE: u32 = 1 << 2;
+}
+
+/// The controller's full state after one tick: what the logger records and the policy reads.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ControlState {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// `header.seq` of the device sample this state was computed from (count).
+    pub sample_seq: u64,
+    /// `header.seq` of the policy command used this tick, or `u64::MAX` if none (count).
+    pub policy_seq: u64,
+    /// [`ControlMode`] as its `u32` value.
+    pub mode: u32,
+    /// Bits of [`control_flags`] (bit set).
+    pub flags: u32,
+    /// Master arm.
+    pub master: ArmState,
+    /// Slave arm.
+    pub slave: ArmState,
+}
+
+/// Which model produced a [`PolicyCommand`], as carried in `PolicyCommand::model_kind`.
+pub mod model_kind {
+    /// Model 1: `values[0..3]` are the slave torque reference (N·m); the rest are 0.
+    pub const TORQUE_REFERENCE: u32 = 1;
+    /// Model 2: `values` are master angle (rad), velocity (rad/s) and reaction torque (N·m).
+    pub const MASTER_COMMAND: u32 = 2;
+}
+
+/// One output of the policy, denormalised to SI units.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PolicyCommand {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// `header.seq` of the control state the policy read (count).
+    pub state_seq: u64,
+    /// Monotonic time after which the command must not be used (ns).
+    pub expiry_ns: Nanos,
+    /// First 8 bytes of the model file's hash, as a little-endian integer (identity).
+    pub model_hash: u64,
+    /// One of [`model_kind`] (enumeration).
+    pub model_kind: u32,
+    /// Reserved, always 0.
+    pub reserved: u32,
+    /// Model 1: slave torque reference (N·m) then zeros. Model 2: master angle (rad),
+    /// angular velocity (rad/s), reaction torque (N·m), three joints each.
+    pub values: [f64; 9],
+}
+
+/// Ground truth of the simulator at one tick, which a real device cannot know: where the
+/// pencil is, what touches it, and the true torques. Published by the simulated device only.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SimTruth {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// Slave pencil tip in the base frame: x forward, y left, z up (m).
+    pub pencil_tip: [f64; 3],
+    /// Master handle (gimbal point) in the base frame (m).
+    pub master_tip: [f64; 3],
+    /// Force of the world (paper, ruler, protractor) on the pencil tip (N).
+    pub contact_force: [f64; 3],
+    /// Force of the virtual operator's hand on the master (N).
+    pub operator_force: [f64; 3],
+    /// True master joint angles, unquantised (rad).
+    pub master_angle: Joint3,
+    /// True slave joint angles, unquantised (rad).
+    pub slave_angle: Joint3,
+    /// True external joint torque on the slave, from contact (N·m).
+    pub slave_external_torque: Joint3,
+    /// True external joint torque on the master, from the operator's hand (N·m).
+    pub master_external_torque: Joint3,
+    /// 1 while the pencil presses on the paper, else 0 (flag).
+    pub pencil_on_paper: u32,
+    /// 1 while the pencil touches the ruler or protractor edge, else 0 (flag).
+    pub touching_edge: u32,
+}
+
+/// Which process a [`Health`] frame describes.
+pub mod service_id {
+    /// The device process.
+    pub const DEVICE: u32 = 1;
+    /// The control process.
+    pub const CONTROL: u32 = 2;
+    /// The inference process.
+    pub const INFERENCE: u32 = 3;
+    /// The logger process.
+    pub const LOGGER: u32 = 4;
+}
+
+/// Order statistics of a timing quantity over a reporting window (ns).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TimingStats {
+    /// Median (ns).
+    pub median_ns: u64,
+    /// 99th percentile (ns).
+    pub p99_ns: u64,
+    /// 99.9th percentile (ns).
+    pub p999_ns: u64,
+    /// Maximum (ns).
+    pub max_ns: u64,
+}
+
+/// Periodic health report of one service (about 10 per second).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Health {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// One of [`service_id`] (enumeration).
+    pub service: u32,
+    /// Service-specific state: for control, the [`ControlMode`]; for the device, its status bits.
+    pub state: u32,
+    /// Ticks or steps since start (count).
+    pub ticks: u64,
+    /// Ticks missed since start (count).
+    pub missed_ticks: u64,
+    /// Service-specific fault counter: stale commands, sequence gaps, rejected models (count).
+    pub faults: u64,
+    /// Loop period over the window.
+    pub period: TimingStats,
+    /// Compute time per tick over the window.
+    pub compute: TimingStats,
+    /// Lateness of each wake-up against its deadline over the window.
+    pub lateness: TimingStats,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::size_of;
+
+    #[test]
+    fn frames_have_fixed_sizes_without_padding() {
+        // Sizes are the sum of the fields: any implicit padding would change them.
+        assert_eq!(size_of::<FrameHeader>(), 24);
+        assert_eq!(size_of::<DeviceSample>(), 24 + 48 + 8);
+        assert_eq!(size_of::<TorqueCommand>(), 24 + 8 + 48);
+        assert_eq!(size_of::<ArmState>(), 5 * 24);
+        assert_eq!(size_of::<ControlState>(), 24 + 16 + 8 + 2 * 120);
+        assert_eq!(size_of::<PolicyCommand>(), 24 + 24 + 8 + 72);
+        assert_eq!(size_of::<SimTruth>(), 24 + 8 * 24 + 8);
+        assert_eq!(size_of::<Health>(), 24 + 8 + 24 + 3 * 32);
+    }
+
+    #[test]
+    fn header_carries_the_schema_version() {
+        let h = FrameHeader::new(7, 1_000);
+        assert_eq!((h.seq, h.stamp_ns, h.schema_version), (7, 1_000, SCHEMA_VERSION));
+    }
+
+    #[test]
+    fn control_mode_round_trips_through_u32() {
+        for mode in [
+            ControlMode::SafeHold,
+            ControlMode::Teleoperation,
+            ControlMode::AutonomousModel1,
+            ControlMode::AutonomousModel2,
+        ] {
+            assert_eq!(ControlMode::from_u32(mode as u32), Some(mode));
+        }
+        assert_eq!(ControlMode::from_u32(9), None);
+    }
+}
