@@ -216,9 +216,9 @@ impl Default for PlantConfig {
             inertia_kg_m2: [3.7e-3, 8.7e-3, 3.2e-3],
             reach_mass_kg: 0.02,
             elbow_coupling_kg_m2: 3.0e-4,
-            gravity_nm: [0.0, 0.1, 0.09],
+            gravity_nm: [0.0, 0.097, 0.093],
             viscous_nms_per_rad: [0.014, 0.011, 0.013],
-            coulomb_nm: [0.0035, 0.004, 0.003],
+            coulomb_nm: [0.0032, 0.0034, 0.003],
             coulomb_smoothing_rad_s: 0.01,
             torque_limit_nm: [0.2, 0.35, 0.2],
             joint_min_rad: [-0.98, 0.0, -0.81],
@@ -262,6 +262,9 @@ pub enum EdgeKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WorldConfig {
+    /// Whether the pedestal with paper and edge is there; without it the slave moves in free
+    /// air (a lab's check of free-motion tracking).
+    pub pedestal: bool,
     /// Height of the paper's surface in the base frame, z up (m).
     pub paper_height_m: f64,
     /// Which edge is on the paper.
@@ -289,6 +292,8 @@ pub struct WorldConfig {
     pub edge_friction: f64,
     /// Sliding speed over which Coulomb friction ramps up (m/s).
     pub friction_smoothing_m_s: f64,
+    /// Height of the ruler or protractor above the paper (m).
+    pub edge_height_m: f64,
     /// Normal force above which the pencil leaves a trace (N).
     pub trace_force_n: f64,
     /// A trace within this distance of the edge counts as drawn along it (m).
@@ -300,6 +305,7 @@ pub struct WorldConfig {
 impl Default for WorldConfig {
     fn default() -> Self {
         Self {
+            pedestal: true,
             paper_height_m: -0.095,
             edge: EdgeKind::Ruler,
             ruler_angle_deg: 0.0,
@@ -313,6 +319,7 @@ impl Default for WorldConfig {
             edge_damping_n_s_per_m: 15.0,
             edge_friction: 0.15,
             friction_smoothing_m_s: 0.002,
+            edge_height_m: 0.004,
             trace_force_n: 0.05,
             edge_tolerance_m: 0.002,
             success_length_m: 0.02,
@@ -343,8 +350,8 @@ impl Default for SimulatorConfig {
     fn default() -> Self {
         let slave = PlantConfig {
             inertia_kg_m2: [3.8e-3, 8.9e-3, 3.3e-3],
-            gravity_nm: [0.0, 0.102, 0.088],
-            coulomb_nm: [0.004, 0.0035, 0.0032],
+            gravity_nm: [0.0, 0.098, 0.092],
+            coulomb_nm: [0.0034, 0.0031, 0.0033],
             ..PlantConfig::default()
         };
         Self {
@@ -395,7 +402,7 @@ impl Default for OperatorConfig {
     fn default() -> Self {
         Self {
             hold_s: [5.0, 5.4],
-            start_offset_m: [-0.02, 0.012],
+            start_offset_m: [-0.02, -0.004],
             start_jitter_m: 0.004,
             start_height_m: [0.001, 0.004],
             approach_s: [1.0, 1.5],
@@ -452,23 +459,38 @@ impl Config {
         if c.cutoff_rad_s * c.period_s >= 1.0 {
             return invalid(
                 "control.cutoff_rad_s",
-                format!("cut-off {} rad/s is too high for a period of {} s", c.cutoff_rad_s, c.period_s),
+                format!(
+                    "cut-off {} rad/s is too high for a period of {} s",
+                    c.cutoff_rad_s, c.period_s
+                ),
             );
         }
 
         let n1 = &self.normalization.model1;
         range("normalization.model1.angle_rad", &n1.angle_rad)?;
         range("normalization.model1.velocity_rad_s", &n1.velocity_rad_s)?;
-        range("normalization.model1.reaction_torque_nm", &n1.reaction_torque_nm)?;
-        range("normalization.model1.torque_reference_nm", &n1.torque_reference_nm)?;
+        range(
+            "normalization.model1.reaction_torque_nm",
+            &n1.reaction_torque_nm,
+        )?;
+        range(
+            "normalization.model1.torque_reference_nm",
+            &n1.torque_reference_nm,
+        )?;
         let n2 = &self.normalization.model2;
         range("normalization.model2.angle_rad", &n2.angle_rad)?;
         range("normalization.model2.velocity_rad_s", &n2.velocity_rad_s)?;
-        range("normalization.model2.reaction_torque_nm", &n2.reaction_torque_nm)?;
+        range(
+            "normalization.model2.reaction_torque_nm",
+            &n2.reaction_torque_nm,
+        )?;
 
         let s = &self.simulator;
         if s.substeps == 0 || s.substeps > 1000 {
-            return invalid("simulator.substeps", format!("must be 1..=1000, got {}", s.substeps));
+            return invalid(
+                "simulator.substeps",
+                format!("must be 1..=1000, got {}", s.substeps),
+            );
         }
         non_negative("simulator.angle_quantum_rad", s.angle_quantum_rad)?;
         positive("simulator.kinematics.upper_arm_m", s.kinematics.upper_arm_m)?;
@@ -483,23 +505,48 @@ impl Config {
                 format!("must be within -90..=90 degrees, got {}", w.ruler_angle_deg),
             );
         }
-        finite("simulator.world.ruler_pivot_m", w.ruler_pivot_m[0] + w.ruler_pivot_m[1])?;
-        finite("simulator.world.protractor_center_m", w.protractor_center_m[0] + w.protractor_center_m[1])?;
+        finite(
+            "simulator.world.ruler_pivot_m",
+            w.ruler_pivot_m[0] + w.ruler_pivot_m[1],
+        )?;
+        finite(
+            "simulator.world.protractor_center_m",
+            w.protractor_center_m[0] + w.protractor_center_m[1],
+        )?;
         positive("simulator.world.protractor_radius_m", w.protractor_radius_m)?;
-        positive("simulator.world.paper_stiffness_n_per_m", w.paper_stiffness_n_per_m)?;
-        non_negative("simulator.world.paper_damping_n_s_per_m", w.paper_damping_n_s_per_m)?;
+        positive(
+            "simulator.world.paper_stiffness_n_per_m",
+            w.paper_stiffness_n_per_m,
+        )?;
+        non_negative(
+            "simulator.world.paper_damping_n_s_per_m",
+            w.paper_damping_n_s_per_m,
+        )?;
         non_negative("simulator.world.paper_friction", w.paper_friction)?;
-        positive("simulator.world.edge_stiffness_n_per_m", w.edge_stiffness_n_per_m)?;
-        non_negative("simulator.world.edge_damping_n_s_per_m", w.edge_damping_n_s_per_m)?;
+        positive(
+            "simulator.world.edge_stiffness_n_per_m",
+            w.edge_stiffness_n_per_m,
+        )?;
+        non_negative(
+            "simulator.world.edge_damping_n_s_per_m",
+            w.edge_damping_n_s_per_m,
+        )?;
         non_negative("simulator.world.edge_friction", w.edge_friction)?;
-        positive("simulator.world.friction_smoothing_m_s", w.friction_smoothing_m_s)?;
+        positive(
+            "simulator.world.friction_smoothing_m_s",
+            w.friction_smoothing_m_s,
+        )?;
+        positive("simulator.world.edge_height_m", w.edge_height_m)?;
         non_negative("simulator.world.trace_force_n", w.trace_force_n)?;
         positive("simulator.world.edge_tolerance_m", w.edge_tolerance_m)?;
         positive("simulator.world.success_length_m", w.success_length_m)?;
 
         let o = &self.operator;
         pair("operator.hold_s", o.hold_s, false)?;
-        finite("operator.start_offset_m", o.start_offset_m[0] + o.start_offset_m[1])?;
+        finite(
+            "operator.start_offset_m",
+            o.start_offset_m[0] + o.start_offset_m[1],
+        )?;
         non_negative("operator.start_jitter_m", o.start_jitter_m)?;
         pair("operator.start_height_m", o.start_height_m, false)?;
         pair("operator.approach_s", o.approach_s, true)?;
@@ -567,7 +614,10 @@ fn range(key: &str, r: &JointRange) -> Result<(), ConfigError> {
             return invalid(key, format!("joint {}: min and max must be finite", i + 1));
         }
         if lo >= hi {
-            return invalid(key, format!("joint {}: min ({lo}) must be less than max ({hi})", i + 1));
+            return invalid(
+                key,
+                format!("joint {}: min ({lo}) must be less than max ({hi})", i + 1),
+            );
         }
     }
     Ok(())
@@ -581,7 +631,10 @@ fn pair(key: &str, p: [f64; 2], strictly_positive: bool) -> Result<(), ConfigErr
     }
     finite(&format!("{key}[1]"), p[1])?;
     if p[0] > p[1] {
-        return invalid(key, format!("low ({}) must not exceed high ({})", p[0], p[1]));
+        return invalid(
+            key,
+            format!("low ({}) must not exceed high ({})", p[0], p[1]),
+        );
     }
     Ok(())
 }
@@ -589,17 +642,26 @@ fn pair(key: &str, p: [f64; 2], strictly_positive: bool) -> Result<(), ConfigErr
 fn plant(key: &str, p: &PlantConfig) -> Result<(), ConfigError> {
     positive3(&format!("{key}.inertia_kg_m2"), p.inertia_kg_m2)?;
     non_negative(&format!("{key}.reach_mass_kg"), p.reach_mass_kg)?;
-    finite(&format!("{key}.elbow_coupling_kg_m2"), p.elbow_coupling_kg_m2)?;
+    finite(
+        &format!("{key}.elbow_coupling_kg_m2"),
+        p.elbow_coupling_kg_m2,
+    )?;
     non_negative3(&format!("{key}.gravity_nm"), p.gravity_nm)?;
     non_negative3(&format!("{key}.viscous_nms_per_rad"), p.viscous_nms_per_rad)?;
     non_negative3(&format!("{key}.coulomb_nm"), p.coulomb_nm)?;
-    positive(&format!("{key}.coulomb_smoothing_rad_s"), p.coulomb_smoothing_rad_s)?;
+    positive(
+        &format!("{key}.coulomb_smoothing_rad_s"),
+        p.coulomb_smoothing_rad_s,
+    )?;
     positive3(&format!("{key}.torque_limit_nm"), p.torque_limit_nm)?;
     range(
         &format!("{key}.joint_min_rad/joint_max_rad"),
         &JointRange::new(p.joint_min_rad, p.joint_max_rad),
     )?;
-    non_negative(&format!("{key}.limit_stiffness_nm_per_rad"), p.limit_stiffness_nm_per_rad)?;
+    non_negative(
+        &format!("{key}.limit_stiffness_nm_per_rad"),
+        p.limit_stiffness_nm_per_rad,
+    )?;
     Ok(())
 }
 
@@ -611,11 +673,20 @@ mod tests {
     fn defaults_are_the_papers_tables() {
         let c = Config::default();
         assert_eq!(c.control.cutoff_rad_s, 40.0);
-        assert_eq!((c.control.kp, c.control.kv, c.control.kf), (100.0, 20.0, 1.0));
+        assert_eq!(
+            (c.control.kp, c.control.kv, c.control.kf),
+            (100.0, 20.0, 1.0)
+        );
         assert_eq!(c.control.inertia_kg_m2, [4.0e-3, 8.21e-3, 3.43e-3]);
         assert_eq!(c.control.gravity_nm, [0.0, 0.095, 0.095]);
-        assert_eq!(c.normalization.model1.reaction_torque_nm.min, [-0.25, -0.6, -0.1]);
-        assert_eq!(c.normalization.model2.reaction_torque_nm.max, [0.25, 0.6, 0.1]);
+        assert_eq!(
+            c.normalization.model1.reaction_torque_nm.min,
+            [-0.25, -0.6, -0.1]
+        );
+        assert_eq!(
+            c.normalization.model2.reaction_torque_nm.max,
+            [0.25, 0.6, 0.1]
+        );
         c.validate().expect("defaults are valid");
     }
 

@@ -289,7 +289,10 @@ mod tests {
     #[test]
     fn header_carries_the_schema_version() {
         let h = FrameHeader::new(7, 1_000);
-        assert_eq!((h.seq, h.stamp_ns, h.schema_version), (7, 1_000, SCHEMA_VERSION));
+        assert_eq!(
+            (h.seq, h.stamp_ns, h.schema_version),
+            (7, 1_000, SCHEMA_VERSION)
+        );
     }
 
     #[test]

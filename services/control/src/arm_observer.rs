@@ -135,7 +135,11 @@ mod tests {
             }
         }
         for i in 0..3 {
-            assert!((est.reaction[i] + external[i]).abs() < 5e-4, "joint {i}: {:?}", est.reaction);
+            assert!(
+                (est.reaction[i] + external[i]).abs() < 5e-4,
+                "joint {i}: {:?}",
+                est.reaction
+            );
         }
     }
 }

@@ -80,7 +80,10 @@ pub fn force_control(g: &Gains, cmd: &ArmCommand, arm: &ArmEstimate) -> Joint3 {
 /// The slave's torque reference, eq. 5, with `master` as the other side: the measured master in
 /// teleoperation, the policy's master command under model 2 (N·m).
 pub fn slave_reference(g: &Gains, master: &ArmCommand, slave: &ArmEstimate) -> Joint3 {
-    half_sum(position_control(g, master, slave), force_control(g, master, slave))
+    half_sum(
+        position_control(g, master, slave),
+        force_control(g, master, slave),
+    )
 }
 
 /// Both torque references of the 4-channel law, eqs. 5 and 6: (master, slave) (N·m).
@@ -94,7 +97,11 @@ pub fn four_channel(g: &Gains, master: &ArmEstimate, slave: &ArmEstimate) -> (Jo
 }
 
 fn half_sum(a: Joint3, b: Joint3) -> Joint3 {
-    [0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2])]
+    [
+        0.5 * (a[0] + b[0]),
+        0.5 * (a[1] + b[1]),
+        0.5 * (a[2] + b[2]),
+    ]
 }
 
 #[cfg(test)]

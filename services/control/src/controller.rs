@@ -75,7 +75,12 @@ impl Controller {
 
     /// Runs one tick on a device sample. `policy` is the newest policy command, if any;
     /// `now_ns` is the time of the tick, against which the command's expiry is checked.
-    pub fn step(&mut self, sample: &DeviceSample, policy: Option<&PolicyCommand>, now_ns: u64) -> Output {
+    pub fn step(
+        &mut self,
+        sample: &DeviceSample,
+        policy: Option<&PolicyCommand>,
+        now_ns: u64,
+    ) -> Output {
         let seq = self.seq;
         self.seq += 1;
         let mut state = ControlState {
@@ -136,7 +141,10 @@ impl Controller {
                     velocity: [v[3], v[4], v[5]],
                     reaction: [v[6], v[7], v[8]],
                 };
-                (follow(g, &s, &m), bilateral_law::slave_reference(g, &cmd, &s))
+                (
+                    follow(g, &s, &m),
+                    bilateral_law::slave_reference(g, &cmd, &s),
+                )
             }
             _ => {
                 let (hm, hs) = *self.hold.get_or_insert((m.angle, s.angle));
@@ -162,7 +170,12 @@ impl Controller {
     }
 
     /// Reference plus compensation, saturated; `true` if a joint was clipped or not finite.
-    fn motor(&self, observer: &ArmObserver, est: &ArmEstimate, reference: Joint3) -> (Joint3, bool) {
+    fn motor(
+        &self,
+        observer: &ArmObserver,
+        est: &ArmEstimate,
+        reference: Joint3,
+    ) -> (Joint3, bool) {
         let model = observer.model();
         let mut out = [0.0; 3];
         let mut clipped = false;
@@ -174,13 +187,23 @@ impl Controller {
             };
             let raw = reference[i] + compensation;
             let limit = self.torque_limit[i];
-            out[i] = if raw.is_finite() { raw.clamp(-limit, limit) } else { 0.0 };
+            out[i] = if raw.is_finite() {
+                raw.clamp(-limit, limit)
+            } else {
+                0.0
+            };
             clipped |= out[i] != raw;
         }
         (out, clipped)
     }
 
-    fn command(&self, seq: u64, sample: &DeviceSample, master: Joint3, slave: Joint3) -> TorqueCommand {
+    fn command(
+        &self,
+        seq: u64,
+        sample: &DeviceSample,
+        master: Joint3,
+        slave: Joint3,
+    ) -> TorqueCommand {
         TorqueCommand {
             header: FrameHeader::new(seq, sample.header.stamp_ns),
             sample_seq: sample.header.seq,

@@ -24,7 +24,8 @@ impl PseudoDerivative {
     /// Feeds one angle sample and returns the velocity estimate. The first sample gives 0.
     pub fn step(&mut self, angle: f64) -> f64 {
         if let Some(previous) = self.previous {
-            self.velocity = (self.velocity + self.cutoff * (angle - previous)) / (1.0 + self.cutoff * self.period);
+            self.velocity = (self.velocity + self.cutoff * (angle - previous))
+                / (1.0 + self.cutoff * self.period);
         }
         self.previous = Some(angle);
         self.velocity

@@ -55,9 +55,15 @@ impl Arm {
         let m11 = p.inertia_kg_m2[0] + p.reach_mass_kg * rho * rho;
         let m23 = p.elbow_coupling_kg_m2 * (q[2] - q[1]).sin();
         Matrix3::new(
-            m11, 0.0, 0.0, //
-            0.0, p.inertia_kg_m2[1], m23, //
-            0.0, m23, p.inertia_kg_m2[2],
+            m11,
+            0.0,
+            0.0, //
+            0.0,
+            p.inertia_kg_m2[1],
+            m23, //
+            0.0,
+            m23,
+            p.inertia_kg_m2[2],
         )
     }
 
@@ -79,21 +85,34 @@ impl Arm {
         d
     }
 
-    /// Coriolis and centrifugal torques c(q, q̇) = Ṁ q̇ - ½ ∂(q̇ᵀ M q̇)/∂q (N·m).
+    /// Coriolis and centrifugal torques c(q, q̇) = Ṁ q̇ - ½ ∂(q̇ᵀ M q̇)/∂q (N·m), in closed
+    /// form for this mass matrix (checked against the general sum in the tests).
     pub fn coriolis(&self, state: &ArmState) -> Vector3<f64> {
         let dm = self.mass_matrix_derivatives(&state.q);
+        let (a2, a3) = (dm[1][(0, 0)], dm[2][(0, 0)]);
+        let b = dm[2][(1, 2)];
+        let [w1, w2, w3] = state.qd;
+        Vector3::new(
+            a2 * w1 * w2 + a3 * w1 * w3,
+            b * w3 * w3 - 0.5 * a2 * w1 * w1,
+            -b * w2 * w2 - 0.5 * a3 * w1 * w1,
+        )
+    }
+
+    /// The general Christoffel sum, for checking the closed form.
+    #[cfg(test)]
+    fn coriolis_general(&self, state: &ArmState) -> Vector3<f64> {
+        let dm = self.mass_matrix_derivatives(&state.q);
         let qd = Vector3::from(state.qd);
-        let mut c = Vector3::zeros();
-        for i in 0..3 {
+        Vector3::from_fn(|i, _| {
             let mut sum = 0.0;
             for j in 0..3 {
                 for k in 0..3 {
                     sum += (dm[k][(i, j)] - 0.5 * dm[i][(j, k)]) * qd[j] * qd[k];
                 }
             }
-            c[i] = sum;
-        }
-        c
+            sum
+        })
     }
 
     /// Gravity torques G(q) (N·m).
@@ -142,10 +161,14 @@ impl Arm {
             - self.gravity(&s.q)
             - self.friction(&s.qd)
             - self.end_stops(s);
+        // M is block diagonal: joint 1 alone, joints 2 and 3 coupled.
         let m = self.mass_matrix(&s.q);
-        m.cholesky()
-            .map(|c| c.solve(&rhs))
-            .unwrap_or_else(|| Vector3::zeros())
+        let det = m[(1, 1)] * m[(2, 2)] - m[(1, 2)] * m[(2, 1)];
+        Vector3::new(
+            rhs[0] / m[(0, 0)],
+            (m[(2, 2)] * rhs[1] - m[(1, 2)] * rhs[2]) / det,
+            (m[(1, 1)] * rhs[2] - m[(2, 1)] * rhs[1]) / det,
+        )
     }
 
     /// Advances the state by `dt` seconds (semi-implicit Euler).
@@ -188,17 +211,38 @@ mod tests {
             a.integrate(&[0.0; 3], &Vector3::zeros(), 1e-5);
         }
         let e1 = a.kinetic_energy();
-        assert!(((e1 - e0) / e0).abs() < 1e-3, "energy drifted: {e0} -> {e1}");
+        assert!(
+            ((e1 - e0) / e0).abs() < 1e-3,
+            "energy drifted: {e0} -> {e1}"
+        );
     }
 
     #[test]
     fn gravity_pulls_the_arm_down_and_torque_saturates() {
         let mut params = PlantConfig::default();
         params.coulomb_nm = [0.0; 3];
-        let a = Arm::new(&params, Kinematics::from(&KinematicsConfig::default()), [0.0, 0.2, 0.3]);
+        let a = Arm::new(
+            &params,
+            Kinematics::from(&KinematicsConfig::default()),
+            [0.0, 0.2, 0.3],
+        );
         let acc = a.acceleration(&[0.0; 3], &Vector3::zeros());
         assert!(acc[1] < 0.0 && acc[2] < 0.0, "{acc:?}");
         assert_eq!(a.motor_torque([1.0, -1.0, f64::NAN]), [0.2, -0.35, 0.0]);
+    }
+
+    #[test]
+    fn closed_form_coriolis_equals_the_general_sum() {
+        let mut a = arm([0.1, 0.3, 0.5]);
+        a.state.qd = [0.7, -1.3, 0.9];
+        let d = a.coriolis(&a.state) - a.coriolis_general(&a.state);
+        assert!(d.norm() < 1e-15, "{d:?}");
+        let m = a.mass_matrix(&a.state.q);
+        let acc = a.acceleration(&[0.01, 0.02, -0.01], &Vector3::zeros());
+        let check = m.cholesky().unwrap().solve(
+            &(Vector3::new(0.01, 0.02, -0.01) - a.coriolis(&a.state) - a.end_stops(&a.state)),
+        );
+        assert!((acc - check).norm() < 1e-9);
     }
 
     #[test]

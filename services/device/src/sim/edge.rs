@@ -169,7 +169,11 @@ impl EdgeCoverage {
         }
         let here = frame.along;
         let from = self.last.unwrap_or(here);
-        let (lo, hi) = if from <= here { (from, here) } else { (here, from) };
+        let (lo, hi) = if from <= here {
+            (from, here)
+        } else {
+            (here, from)
+        };
         let n = self.bins.len() as i64;
         let first = (((lo - self.start_m) / self.bin_m).floor() as i64).clamp(0, n);
         let last = (((hi - self.start_m) / self.bin_m).floor() as i64).clamp(-1, n - 1);

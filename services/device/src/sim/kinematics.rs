@@ -49,9 +49,15 @@ impl Kinematics {
         let rho = self.reach(q);
         let (l1, l2) = (self.upper_arm, self.forearm);
         Matrix3::new(
-            -rho * s1, -l1 * s2 * c1, l2 * c3 * c1, //
-            rho * c1, -l1 * s2 * s1, l2 * c3 * s1, //
-            0.0, l1 * c2, l2 * s3,
+            -rho * s1,
+            -l1 * s2 * c1,
+            l2 * c3 * c1, //
+            rho * c1,
+            -l1 * s2 * s1,
+            l2 * c3 * s1, //
+            0.0,
+            l1 * c2,
+            l2 * s3,
         )
     }
 

@@ -69,9 +69,7 @@ impl Simulator {
         let (operator, master_q, slave_q) = match driver {
             Driver::Operator { config: op, seed } => {
                 let demo = Demonstration::draw(&op, &config.world, seed);
-                let q = kinematics
-                    .inverse(&demo.start)
-                    .unwrap_or([0.0, 0.25, 0.3]);
+                let q = kinematics.inverse(&demo.start).unwrap_or([0.0, 0.25, 0.3]);
                 let mut slave = q;
                 for i in 0..3 {
                     slave[i] += SLAVE_START_OFFSET_RAD[i];
@@ -175,9 +173,12 @@ impl Simulator {
             self.master_external = kin.jacobian(&self.master.state.q).transpose() * self.hand_force;
             let (xs, vs) = tip_state(&kin, &self.slave);
             self.contact = self.world.contact(&xs, &vs);
-            self.slave_external = kin.jacobian(&self.slave.state.q).transpose() * self.contact.force;
-            self.master.integrate(&master_torque, &self.master_external, dt);
-            self.slave.integrate(&slave_torque, &self.slave_external, dt);
+            self.slave_external =
+                kin.jacobian(&self.slave.state.q).transpose() * self.contact.force;
+            self.master
+                .integrate(&master_torque, &self.master_external, dt);
+            self.slave
+                .integrate(&slave_torque, &self.slave_external, dt);
         }
         self.tick += 1;
         let tip = kin.tip(&self.slave.state.q);
@@ -229,7 +230,13 @@ mod tests {
     #[test]
     fn angles_are_quantised() {
         let cfg = SimulatorConfig::default();
-        let sim = Simulator::new(&cfg, 0.001, Driver::Nobody { start: [0.01234, 0.25, 0.3] });
+        let sim = Simulator::new(
+            &cfg,
+            0.001,
+            Driver::Nobody {
+                start: [0.01234, 0.25, 0.3],
+            },
+        );
         let r = sim.read();
         let steps = r.master_angle[0] / cfg.angle_quantum_rad;
         assert!((steps - steps.round()).abs() < 1e-9);
@@ -239,7 +246,13 @@ mod tests {
     #[test]
     fn an_unpowered_arm_falls_under_gravity() {
         let cfg = SimulatorConfig::default();
-        let mut sim = Simulator::new(&cfg, 0.001, Driver::Nobody { start: [0.0, 0.8, 0.8] });
+        let mut sim = Simulator::new(
+            &cfg,
+            0.001,
+            Driver::Nobody {
+                start: [0.0, 0.8, 0.8],
+            },
+        );
         for _ in 0..200 {
             sim.write([0.0; 3], [0.0; 3]);
         }
@@ -249,7 +262,13 @@ mod tests {
     #[test]
     fn nan_commands_apply_no_torque() {
         let cfg = SimulatorConfig::default();
-        let mut a = Simulator::new(&cfg, 0.001, Driver::Nobody { start: [0.0, 0.3, 0.3] });
+        let mut a = Simulator::new(
+            &cfg,
+            0.001,
+            Driver::Nobody {
+                start: [0.0, 0.3, 0.3],
+            },
+        );
         let mut b = a.clone();
         a.write([f64::NAN; 3], [f64::NAN; 3]);
         b.write([0.0; 3], [0.0; 3]);

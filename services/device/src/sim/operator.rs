@@ -65,7 +65,13 @@ impl Demonstration {
     /// Draws a demonstration from the operator's ranges with `seed`.
     pub fn draw(config: &OperatorConfig, world: &WorldConfig, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut pick = |r: [f64; 2]| if r[1] > r[0] { rng.gen_range(r[0]..=r[1]) } else { r[0] };
+        let mut pick = |r: [f64; 2]| {
+            if r[1] > r[0] {
+                rng.gen_range(r[0]..=r[1])
+            } else {
+                r[0]
+            }
+        };
         let hold_s = pick(config.hold_s);
         let jitter = config.start_jitter_m;
         let jx = pick([-jitter, jitter]);
@@ -219,7 +225,8 @@ impl Operator {
             }
             Phase::Slide | Phase::Done => {
                 if self.phase == Phase::Slide {
-                    self.slide_speed += (demo.speed_m_s - self.slide_speed) * (dt / SPEED_RAMP_S).min(1.0);
+                    self.slide_speed +=
+                        (demo.speed_m_s - self.slide_speed) * (dt / SPEED_RAMP_S).min(1.0);
                     self.slide_distance += self.slide_speed * dt;
                     if self.slide_distance >= demo.line_length_m {
                         self.slide_distance = demo.line_length_m;
@@ -244,7 +251,11 @@ impl Operator {
         }
         target += self.tremor(t);
         self.target = target;
-        self.target_velocity = if dt > 0.0 { (target - old_target) / dt } else { Vector3::zeros() };
+        self.target_velocity = if dt > 0.0 {
+            (target - old_target) / dt
+        } else {
+            Vector3::zeros()
+        };
     }
 
     fn enter(&mut self, phase: Phase, t: f64) {

@@ -6,10 +6,6 @@ use crate::sim::edge::{Edge, EdgeFrame};
 use nalgebra::Vector3;
 use shared::config::WorldConfig;
 
-/// Height of the ruler or protractor above the paper: the pencil touches the edge while its
-/// tip is lower than this above the paper (m).
-pub const EDGE_HEIGHT_M: f64 = 0.004;
-
 /// The contact forces at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Contact {
@@ -56,29 +52,50 @@ impl World {
     pub fn contact(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> Contact {
         let w = &self.config;
         let mut out = Contact::default();
+        if !w.pedestal {
+            return out;
+        }
         let smooth = w.friction_smoothing_m_s;
 
         // Paper: pushes up, friction against sliding in the plane.
         let depth = w.paper_height_m - p.z;
         if depth > 0.0 {
-            let normal = (w.paper_stiffness_n_per_m * depth - w.paper_damping_n_s_per_m * v.z).max(0.0);
+            let normal =
+                (w.paper_stiffness_n_per_m * depth - w.paper_damping_n_s_per_m * v.z).max(0.0);
             let slide = Vector3::new(v.x, v.y, 0.0);
             let speed = (slide.norm_squared() + smooth * smooth).sqrt();
-            out.force += Vector3::new(0.0, 0.0, normal) - slide * (w.paper_friction * normal / speed);
+            out.force +=
+                Vector3::new(0.0, 0.0, normal) - slide * (w.paper_friction * normal / speed);
             out.paper_normal = normal;
         }
 
-        // Edge: pushes out of its body, friction along it.
-        if p.z < w.paper_height_m + EDGE_HEIGHT_M {
+        // Edge: a block of height `edge_height_m`. Inside its footprint the pencil is pushed out
+        // through the nearer face: sideways out of the edge, or up onto its top.
+        let top = w.paper_height_m + w.edge_height_m;
+        if p.z < top {
             let frame = self.locate(p);
             if frame.depth > 0.0 {
                 let n = Vector3::new(frame.normal[0], frame.normal[1], 0.0);
-                let into = v.dot(&n);
-                let normal = (w.edge_stiffness_n_per_m * frame.depth + w.edge_damping_n_s_per_m * into).max(0.0);
-                let slide = v - n * into;
+                let (stiffness, damping, friction) = (
+                    w.edge_stiffness_n_per_m,
+                    w.edge_damping_n_s_per_m,
+                    w.edge_friction,
+                );
+                let (face, depth) = if frame.depth <= top - p.z {
+                    (-n, frame.depth)
+                } else {
+                    (Vector3::z(), top - p.z)
+                };
+                let into = -v.dot(&face);
+                let normal = (stiffness * depth + damping * into).max(0.0);
+                let slide = v + face * into;
                 let speed = (slide.norm_squared() + smooth * smooth).sqrt();
-                out.force += -n * normal - slide * (w.edge_friction * normal / speed);
-                out.edge_normal = normal;
+                out.force += face * normal - slide * (friction * normal / speed);
+                if face.z == 0.0 {
+                    out.edge_normal = normal;
+                } else {
+                    out.paper_normal += normal;
+                }
             }
         }
         out
@@ -93,7 +110,10 @@ mod tests {
     fn paper_pushes_up_and_resists_sliding() {
         let w = World::new(&WorldConfig::default());
         let z = w.config().paper_height_m;
-        let c = w.contact(&Vector3::new(0.12, 0.0, z - 0.0005), &Vector3::new(0.01, 0.0, 0.0));
+        let c = w.contact(
+            &Vector3::new(0.12, 0.0, z - 0.0005),
+            &Vector3::new(0.01, 0.0, 0.0),
+        );
         assert!(c.force.z > 1.0 && c.force.x < 0.0 && c.edge_normal == 0.0);
         let free = w.contact(&Vector3::new(0.12, 0.0, z + 0.01), &Vector3::zeros());
         assert_eq!(free, Contact::default());
@@ -108,12 +128,30 @@ mod tests {
         let w = World::new(&cfg);
         let a = 30f64.to_radians();
         let n = Vector3::new(a.cos(), a.sin(), 0.0);
-        let pivot = Vector3::new(cfg.ruler_pivot_m[0], cfg.ruler_pivot_m[1], cfg.paper_height_m + 0.001);
+        let pivot = Vector3::new(
+            cfg.ruler_pivot_m[0],
+            cfg.ruler_pivot_m[1],
+            cfg.paper_height_m + 0.001,
+        );
         let c = w.contact(&(pivot + n * 0.0002), &Vector3::zeros());
         assert!(c.edge_normal > 0.5);
         assert!(c.force.dot(&n) < -0.5);
         // Above the ruler the pencil passes over it.
         let high = pivot + Vector3::new(0.0, 0.0, 0.01) + n * 0.0002;
-        assert_eq!(w.contact(&high, &Vector3::zeros()).edge_normal, 0.0);
+        assert_eq!(w.contact(&high, &Vector3::zeros()), Contact::default());
+        // Deep inside the footprint, just under the top: pushed up onto the top, not sideways.
+        let on_top = pivot + Vector3::new(0.0, 0.0, cfg.edge_height_m - 0.0012) + n * 0.01;
+        let c = w.contact(&on_top, &Vector3::zeros());
+        assert!(c.edge_normal == 0.0 && c.force.z > 0.5, "{c:?}");
+    }
+
+    #[test]
+    fn without_the_pedestal_nothing_touches() {
+        let w = World::new(&WorldConfig {
+            pedestal: false,
+            ..WorldConfig::default()
+        });
+        let deep = Vector3::new(0.16, 0.0, -0.2);
+        assert_eq!(w.contact(&deep, &Vector3::zeros()), Contact::default());
     }
 }

@@ -1,0 +1,8 @@
+//! `bilateral`: the operator's command. Parses arguments and hands over to the library.
+
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    cli::init_logging();
+    cli::main(cli::Cli::parse())
+}
