@@ -28,8 +28,10 @@ pub enum ConfigError {
         message: String,
     },
     /// A value is out of its allowed range.
-    #[error("invalid config value `{key}`: {reason}")]
+    #[error("invalid config value `{key}`{}: {reason}", origin.as_deref().map(|o| format!(" in {o}")).unwrap_or_default())]
     Invalid {
+        /// The file, if the text came from one.
+        origin: Option<String>,
         /// Dotted path of the key, e.g. `control.kp` or `normalization.model1.angle_rad`.
         key: String,
         /// What is wrong with it.
@@ -434,13 +436,20 @@ impl Config {
             origin: origin.map(str::to_owned),
             message: e.to_string(),
         })?;
-        config.validate()?;
+        config.validate().map_err(|e| match e {
+            ConfigError::Invalid { key, reason, .. } => ConfigError::Invalid {
+                origin: origin.map(str::to_owned),
+                key,
+                reason,
+            },
+            other => other,
+        })?;
         Ok(config)
     }
 
     /// The configuration as TOML text (every key, with its value).
     pub fn to_toml(&self) -> String {
-        toml::to_string_pretty(self).expect("the config always serialises")
+        toml::to_string(self).expect("the config always serialises")
     }
 
     /// Checks every value against its allowed range; the error names the first bad key.
@@ -564,6 +573,7 @@ impl Config {
 
 fn invalid<T>(key: &str, reason: String) -> Result<T, ConfigError> {
     Err(ConfigError::Invalid {
+        origin: None,
         key: key.to_owned(),
         reason,
     })

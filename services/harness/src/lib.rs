@@ -1,10 +1,99 @@
 //! The in-process harness: the same simulator and controller cores the services run, composed
 //! in one loop in virtual time. Deterministic for a seed (no thread, no wall clock inside the
-//! loop) and as fast as the CPU allows. [`teleop::run`] performs one teleoperation
-//! demonstration and [`metrics::Metrics`] measures it.
+//! loop) and as fast as the CPU allows. [`Harness`] steps the loop one tick at a time;
+//! [`teleop::run`] performs one teleoperation demonstration and [`metrics::Metrics`] measures it.
 
 pub mod metrics;
 pub mod teleop;
 
 pub use metrics::Report;
-pub use teleop::{run, Tick};
+pub use teleop::run;
+
+use control::Controller;
+use device::sim::operator::Phase;
+use device::sim::{Driver, Simulator};
+use shared::clock::{Clock, VirtualClock};
+use shared::frames::{
+    ControlMode, ControlState, DeviceSample, FrameHeader, PolicyCommand, SimTruth,
+};
+use shared::units::nanos_from_seconds;
+use shared::Config;
+
+/// Everything known about one tick, for CSV output and tests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tick {
+    /// Virtual time at the end of the tick (s).
+    pub time_s: f64,
+    /// The controller's state after the tick.
+    pub state: ControlState,
+    /// The simulator's ground truth after the torques of the tick were applied.
+    pub truth: SimTruth,
+    /// The operator's step (`Hold` when nobody holds the master).
+    pub phase: Phase,
+}
+
+/// Simulator and controller in virtual time.
+#[derive(Debug, Clone)]
+pub struct Harness {
+    sim: Simulator,
+    controller: Controller,
+    clock: VirtualClock,
+    period_ns: u64,
+    seq: u64,
+}
+
+impl Harness {
+    /// A harness on `config` with the master moved by `driver`, the controller in `mode`.
+    pub fn new(config: &Config, driver: Driver, mode: ControlMode) -> Self {
+        let period = config.control.period_s;
+        let mut controller = Controller::new(&config.control);
+        controller.set_mode(mode);
+        Self {
+            sim: Simulator::new(&config.simulator, period, driver),
+            controller,
+            clock: VirtualClock::new(),
+            period_ns: nanos_from_seconds(period),
+            seq: 0,
+        }
+    }
+
+    /// The simulator.
+    pub fn simulator(&self) -> &Simulator {
+        &self.sim
+    }
+
+    /// The controller (to change its mode between ticks).
+    pub fn controller_mut(&mut self) -> &mut Controller {
+        &mut self.controller
+    }
+
+    /// Virtual time now (ns).
+    pub fn now_ns(&self) -> u64 {
+        self.clock.now()
+    }
+
+    /// One tick: read the device, run the controller with the newest policy command, apply the
+    /// torques for one period, advance the virtual clock.
+    pub fn step(&mut self, policy: Option<&PolicyCommand>) -> Tick {
+        let seq = self.seq;
+        self.seq += 1;
+        let now = self.clock.now();
+        let reading = self.sim.read();
+        let sample = DeviceSample {
+            header: FrameHeader::new(seq, now),
+            master_angle: reading.master_angle,
+            slave_angle: reading.slave_angle,
+            ..DeviceSample::default()
+        };
+        let out = self.controller.step(&sample, policy, now);
+        self.sim
+            .write(out.command.master_torque, out.command.slave_torque);
+        self.clock.advance(self.period_ns);
+        Tick {
+            time_s: self.sim.time_s(),
+            state: out.state,
+            truth: self.sim.truth(seq, self.clock.now()),
+            phase: self.sim.phase().unwrap_or(Phase::Hold),
+        }
+    }
+}

@@ -5,7 +5,7 @@
 //! [`OBSERVER_SETTLE_S`] after the pencil's contacts last changed (paper, edge), because the observer is a
 //! low-pass at g = 40 rad/s and cannot follow the impact itself (its time constant is 25 ms).
 
-use crate::teleop::Tick;
+use crate::Tick;
 use device::sim::operator::{Demonstration, Phase};
 use serde::Serialize;
 use shared::Config;

@@ -219,8 +219,10 @@ mod tests {
 
     #[test]
     fn gravity_pulls_the_arm_down_and_torque_saturates() {
-        let mut params = PlantConfig::default();
-        params.coulomb_nm = [0.0; 3];
+        let params = PlantConfig {
+            coulomb_nm: [0.0; 3],
+            ..PlantConfig::default()
+        };
         let a = Arm::new(
             &params,
             Kinematics::from(&KinematicsConfig::default()),
