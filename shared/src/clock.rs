@@ -3,9 +3,10 @@
 //! the machine allows.
 
 use crate::units::Nanos;
+use nix::sys::time::TimeSpec;
+use nix::time::{clock_gettime, clock_nanosleep, ClockId, ClockNanosleepFlags};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Instant;
 
 /// A monotonic source of time in nanoseconds, with a way to wait for an absolute deadline.
 pub trait Clock: Send + Sync {
@@ -15,37 +16,40 @@ pub trait Clock: Send + Sync {
     fn sleep_until(&self, deadline: Nanos);
 }
 
-/// The real monotonic clock (`CLOCK_MONOTONIC` through [`Instant`]).
-#[derive(Debug, Clone)]
-pub struct MonotonicClock {
-    epoch: Instant,
-}
+/// The real monotonic clock: `CLOCK_MONOTONIC` in nanoseconds, the same time base in every
+/// process of the machine (so stamps of different processes compare). `sleep_until` sleeps
+/// to an absolute deadline with `clock_nanosleep(TIMER_ABSTIME)`, so a loop's period does not
+/// drift with its own compute time.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MonotonicClock;
 
 impl MonotonicClock {
-    /// A clock whose epoch is now.
+    /// The clock.
     pub fn new() -> Self {
-        Self {
-            epoch: Instant::now(),
-        }
-    }
-}
-
-impl Default for MonotonicClock {
-    fn default() -> Self {
-        Self::new()
+        Self
     }
 }
 
 impl Clock for MonotonicClock {
     fn now(&self) -> Nanos {
-        self.epoch.elapsed().as_nanos() as Nanos
+        match clock_gettime(ClockId::CLOCK_MONOTONIC) {
+            Ok(t) => t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64,
+            Err(_) => 0,
+        }
     }
 
     fn sleep_until(&self, deadline: Nanos) {
-        let now = self.now();
-        if deadline > now {
-            std::thread::sleep(std::time::Duration::from_nanos(deadline - now));
-        }
+        let request = TimeSpec::new(
+            (deadline / 1_000_000_000) as _,
+            (deadline % 1_000_000_000) as _,
+        );
+        // EINTR (a signal) returns early; the caller's loop checks its shutdown flag and the
+        // time, so an early return is harmless.
+        let _ = clock_nanosleep(
+            ClockId::CLOCK_MONOTONIC,
+            ClockNanosleepFlags::TIMER_ABSTIME,
+            &request,
+        );
     }
 }
 
@@ -94,6 +98,15 @@ mod tests {
         // A deadline in the past does not move time backwards.
         clock.sleep_until(10);
         assert_eq!(clock.now(), 5_000_000);
+    }
+
+    #[test]
+    fn monotonic_clock_is_shared_with_other_processes() {
+        // CLOCK_MONOTONIC counts from boot, not from this process's start.
+        let clock = MonotonicClock::new();
+        assert!(clock.now() > 0);
+        let a = clock.now();
+        assert!(clock.now() >= a);
     }
 
     #[test]

@@ -51,6 +51,80 @@ pub struct Config {
     pub simulator: SimulatorConfig,
     /// The virtual operator holding the master in the simulator.
     pub operator: OperatorConfig,
+    /// Settings every process shares.
+    pub runtime: RuntimeConfig,
+    /// The device process.
+    pub device: DeviceConfig,
+    /// The logger process.
+    pub logger: LoggerConfig,
+}
+
+/// Settings every process shares.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeConfig {
+    /// iceoryx2 `global.prefix` of every shared-memory file: deployments with different
+    /// prefixes never see each other.
+    pub prefix: String,
+    /// Period of each service's health frame (s).
+    pub health_period_s: f64,
+}
+
+impl Default for RuntimeConfig {
+    fn default() -> Self {
+        Self {
+            prefix: "bilateral_".into(),
+            health_period_s: 0.1,
+        }
+    }
+}
+
+/// The device process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeviceConfig {
+    /// Ticks without a fresh torque command after which the device applies zero torque.
+    pub command_timeout_ticks: u32,
+    /// How far into each tick the device waits for control's command for this tick's sample
+    /// before applying the newest it has (fraction of the period).
+    pub command_wait_fraction: f64,
+    /// Seed of the simulated operator's demonstration.
+    pub seed: u64,
+}
+
+impl Default for DeviceConfig {
+    fn default() -> Self {
+        Self {
+            command_timeout_ticks: 3,
+            command_wait_fraction: 0.7,
+            seed: 1,
+        }
+    }
+}
+
+/// The logger process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoggerConfig {
+    /// Directory of the episode files.
+    pub episode_dir: String,
+    /// Uncompressed size at which an MCAP chunk is closed and written (bytes).
+    pub chunk_size_bytes: u64,
+    /// Longest time a received frame waits in memory before its chunk is written (s).
+    pub flush_period_s: f64,
+    /// zstd compression level of the chunks.
+    pub zstd_level: u32,
+}
+
+impl Default for LoggerConfig {
+    fn default() -> Self {
+        Self {
+            episode_dir: "episodes".into(),
+            chunk_size_bytes: 256 * 1024,
+            flush_period_s: 0.25,
+            zstd_level: 3,
+        }
+    }
 }
 
 /// Controller gains and the nominal model of a Touch arm (paper, Table I).
@@ -567,6 +641,53 @@ impl Config {
         non_negative("operator.damping_n_s_per_m", o.damping_n_s_per_m)?;
         pair("operator.tremor_m", o.tremor_m, false)?;
         positive("operator.contact_threshold_n", o.contact_threshold_n)?;
+
+        let r = &self.runtime;
+        let prefix_ok = !r.prefix.is_empty()
+            && r.prefix.len() <= 64
+            && r.prefix
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !prefix_ok {
+            return invalid(
+                "runtime.prefix",
+                format!(
+                    "must be 1-64 letters, digits, '_' or '-', got {:?}",
+                    r.prefix
+                ),
+            );
+        }
+        positive("runtime.health_period_s", r.health_period_s)?;
+        let d = &self.device;
+        if d.command_timeout_ticks == 0 {
+            return invalid(
+                "device.command_timeout_ticks",
+                "must be at least 1, got 0".into(),
+            );
+        }
+        if !(d.command_wait_fraction > 0.0 && d.command_wait_fraction < 1.0) {
+            return invalid(
+                "device.command_wait_fraction",
+                format!("must be between 0 and 1, got {}", d.command_wait_fraction),
+            );
+        }
+        let l = &self.logger;
+        if l.episode_dir.is_empty() {
+            return invalid("logger.episode_dir", "must not be empty".into());
+        }
+        if l.chunk_size_bytes < 1024 {
+            return invalid(
+                "logger.chunk_size_bytes",
+                format!("must be at least 1024, got {}", l.chunk_size_bytes),
+            );
+        }
+        positive("logger.flush_period_s", l.flush_period_s)?;
+        if !(1..=19).contains(&l.zstd_level) {
+            return invalid(
+                "logger.zstd_level",
+                format!("must be 1..=19, got {}", l.zstd_level),
+            );
+        }
         Ok(())
     }
 }

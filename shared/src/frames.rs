@@ -1,16 +1,25 @@
 //! The fixed-size frames the processes exchange (DESIGN.md, "Processes"). Every frame is
 //! `#[repr(C)]` plain data with no pointers and no implicit padding, starts with a
 //! [`FrameHeader`] (sequence number, monotonic timestamp, schema version), and carries SI units.
-//! They become iceoryx2 payloads as they are; the same bytes go into episode files.
+//! They are iceoryx2 payloads as they are (`ZeroCopySend`, with an explicit type name that
+//! carries the schema version, so two builds with different layouts refuse to connect); the
+//! logger writes them to episode files as JSON with the JSON schema derived here, whose field
+//! descriptions carry the units.
 
 use crate::units::{Joint3, Nanos};
+use iceoryx2::prelude::ZeroCopySend;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
 
 /// Version of the frame layouts below. Bump it whenever any frame changes shape or meaning.
 pub const SCHEMA_VERSION: u32 = 1;
 
 /// Common start of every frame.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.FrameHeader.v1")]
 pub struct FrameHeader {
     /// Sequence number of this frame on its topic, starting at 0 when the publisher starts (count).
     pub seq: u64,
@@ -46,7 +55,10 @@ pub mod device_status {
 
 /// What the device measured at one tick. The Touch measures angles only.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.DeviceSample.v1")]
 pub struct DeviceSample {
     /// Sequence number, timestamp, schema version.
     pub header: FrameHeader,
@@ -54,7 +66,11 @@ pub struct DeviceSample {
     pub master_angle: Joint3,
     /// Slave joint angles, joint 3 absolute (rad).
     pub slave_angle: Joint3,
-    /// Bits of [`device_status`] (bit set).
+    /// Master motor torque applied during the period before this sample (N·m).
+    pub applied_master_torque: Joint3,
+    /// Slave motor torque applied during the period before this sample (N·m).
+    pub applied_slave_torque: Joint3,
+    /// Bits of [`device_status`] describing the period before this sample (bit set).
     pub status: u32,
     /// Reserved, always 0.
     pub reserved: u32,
@@ -62,7 +78,10 @@ pub struct DeviceSample {
 
 /// Motor torques for both arms, computed from one device sample.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.TorqueCommand.v1")]
 pub struct TorqueCommand {
     /// Sequence number, timestamp, schema version.
     pub header: FrameHeader,
@@ -115,7 +134,10 @@ impl ControlMode {
 
 /// Everything the controller knows about one arm after a tick.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.ArmState.v1")]
 pub struct ArmState {
     /// Measured joint angles (rad).
     pub angle: Joint3,
@@ -142,7 +164,10 @@ pub mod control_flags {
 
 /// The controller's full state after one tick: what the logger records and the policy reads.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.ControlState.v1")]
 pub struct ControlState {
     /// Sequence number, timestamp, schema version.
     pub header: FrameHeader,
@@ -170,7 +195,10 @@ pub mod model_kind {
 
 /// One output of the policy, denormalised to SI units.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.PolicyCommand.v1")]
 pub struct PolicyCommand {
     /// Sequence number, timestamp, schema version.
     pub header: FrameHeader,
@@ -192,7 +220,10 @@ pub struct PolicyCommand {
 /// Ground truth of the simulator at one tick, which a real device cannot know: where the
 /// pencil is, what touches it, and the true torques. Published by the simulated device only.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.SimTruth.v1")]
 pub struct SimTruth {
     /// Sequence number, timestamp, schema version.
     pub header: FrameHeader,
@@ -232,7 +263,10 @@ pub mod service_id {
 
 /// Order statistics of a timing quantity over a reporting window (ns).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.TimingStats.v1")]
 pub struct TimingStats {
     /// Median (ns).
     pub median_ns: u64,
@@ -246,7 +280,10 @@ pub struct TimingStats {
 
 /// Periodic health report of one service (about 10 per second).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.Health.v1")]
 pub struct Health {
     /// Sequence number, timestamp, schema version.
     pub header: FrameHeader,
@@ -264,8 +301,90 @@ pub struct Health {
     pub period: TimingStats,
     /// Compute time per tick over the window.
     pub compute: TimingStats,
-    /// Lateness of each wake-up against its deadline over the window.
+    /// Lateness over the window: of each wake-up against its deadline (device), of each torque
+    /// command against the sample it answers (control).
     pub lateness: TimingStats,
+    /// Device only: from publishing a sample to receiving control's command for it.
+    pub round_trip: TimingStats,
+}
+
+/// Values of [`EpisodeRequest::action`].
+pub mod episode_action {
+    /// Open a new episode file named by the request.
+    pub const START: u32 = 1;
+    /// Close the open episode.
+    pub const STOP: u32 = 2;
+}
+
+/// Asks the logger to start or stop an episode.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("bilateral.EpisodeRequest.v1")]
+pub struct EpisodeRequest {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// One of [`episode_action`] (enumeration).
+    pub action: u32,
+    /// Reserved, always 0.
+    pub reserved: u32,
+    /// Device samples to record before the episode closes by itself; 0 records until STOP (count).
+    pub ticks: u64,
+    /// Episode name, UTF-8, zero-padded: the file is `NAME.mcap` (text).
+    pub name: [u8; 64],
+}
+
+impl Default for EpisodeRequest {
+    fn default() -> Self {
+        Self {
+            header: FrameHeader::default(),
+            action: 0,
+            reserved: 0,
+            ticks: 0,
+            name: [0; 64],
+        }
+    }
+}
+
+impl EpisodeRequest {
+    /// A request to start episode `name` (at most 64 bytes of letters, digits, `-`, `_`, `.`)
+    /// recording `ticks` device samples (0: until stopped).
+    pub fn start(seq: u64, stamp_ns: Nanos, name: &str, ticks: u64) -> Result<Self, String> {
+        let ok = !name.is_empty()
+            && name.len() <= 64
+            && !name.starts_with('.')
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+        if !ok {
+            return Err(format!(
+                "episode name {name:?} must be 1-64 characters of letters, digits, '-', '_' or '.', not starting with '.'"
+            ));
+        }
+        let mut bytes = [0u8; 64];
+        bytes[..name.len()].copy_from_slice(name.as_bytes());
+        Ok(Self {
+            header: FrameHeader::new(seq, stamp_ns),
+            action: episode_action::START,
+            ticks,
+            name: bytes,
+            ..Self::default()
+        })
+    }
+
+    /// A request to stop the open episode.
+    pub fn stop(seq: u64, stamp_ns: Nanos) -> Self {
+        Self {
+            header: FrameHeader::new(seq, stamp_ns),
+            action: episode_action::STOP,
+            ..Self::default()
+        }
+    }
+
+    /// The episode name, if it is valid UTF-8.
+    pub fn name(&self) -> Option<&str> {
+        let end = self.name.iter().position(|b| *b == 0).unwrap_or(64);
+        std::str::from_utf8(&self.name[..end]).ok()
+    }
 }
 
 #[cfg(test)]
@@ -277,13 +396,33 @@ mod tests {
     fn frames_have_fixed_sizes_without_padding() {
         // Sizes are the sum of the fields: any implicit padding would change them.
         assert_eq!(size_of::<FrameHeader>(), 24);
-        assert_eq!(size_of::<DeviceSample>(), 24 + 48 + 8);
+        assert_eq!(size_of::<DeviceSample>(), 24 + 96 + 8);
+        assert_eq!(size_of::<EpisodeRequest>(), 24 + 16 + 64);
         assert_eq!(size_of::<TorqueCommand>(), 24 + 8 + 48);
         assert_eq!(size_of::<ArmState>(), 5 * 24);
         assert_eq!(size_of::<ControlState>(), 24 + 16 + 8 + 2 * 120);
         assert_eq!(size_of::<PolicyCommand>(), 24 + 24 + 8 + 72);
         assert_eq!(size_of::<SimTruth>(), 24 + 8 * 24 + 8);
-        assert_eq!(size_of::<Health>(), 24 + 8 + 24 + 3 * 32);
+        assert_eq!(size_of::<Health>(), 24 + 8 + 24 + 4 * 32);
+    }
+
+    #[test]
+    fn episode_requests_carry_their_name() {
+        let r = EpisodeRequest::start(1, 2, "demo_30deg-seed1", 10_000).unwrap();
+        assert_eq!(r.name(), Some("demo_30deg-seed1"));
+        assert_eq!((r.action, r.ticks), (episode_action::START, 10_000));
+        assert!(EpisodeRequest::start(1, 2, "../etc/passwd", 0).is_err());
+        assert!(EpisodeRequest::start(1, 2, "", 0).is_err());
+        assert!(EpisodeRequest::start(1, 2, &"x".repeat(65), 0).is_err());
+        assert_eq!(EpisodeRequest::stop(3, 4).action, episode_action::STOP);
+    }
+
+    #[test]
+    #[allow(unsafe_code)] // `type_name` is an unsafe trait function; reading it is harmless.
+    fn type_names_carry_the_schema_version() {
+        // SAFETY: type_name only returns a string constant.
+        let name = unsafe { <ControlState as ZeroCopySend>::type_name() };
+        assert!(name.ends_with(&format!(".v{SCHEMA_VERSION}")), "{name}");
     }
 
     #[test]

@@ -1,13 +1,19 @@
 //! The crate every process of the bilateral runtime links: SI units, the fixed-size frames the
 //! processes exchange, the one TOML configuration, and the clock abstraction.
 //!
-//! Nothing in here does I/O except [`config::Config::load`], and nothing reads a clock except
-//! [`clock::MonotonicClock`]: the cores (plant, controller, policy) take what they need as
-//! arguments so they can run in real time in the services and in virtual time in the harness.
+//! It also holds what every *service* shares: the one place that opens iceoryx2 nodes and
+//! topics ([`ipc`]), signal-owned shutdown ([`shutdown`]) and loop timing statistics
+//! ([`timing`]). The cores (plant, controller, policy) use none of these: they take what they
+//! need as arguments so they run in real time in the services and in virtual time in the harness.
 
 pub mod clock;
 pub mod config;
 pub mod frames;
+pub mod health_log;
+pub mod ipc;
+pub mod process;
+pub mod shutdown;
+pub mod timing;
 pub mod units;
 
 pub use config::{Config, ConfigError};

@@ -8,10 +8,12 @@
 //! [`controller::Controller`] runs both arms in one of four modes and guarantees a finite,
 //! saturated torque whatever its inputs.
 
+pub mod app;
 pub mod arm_observer;
 pub mod bilateral_law;
 pub mod controller;
 pub mod filters;
 pub mod nominal_model;
+pub mod service;
 
 pub use controller::{Controller, Output};

@@ -3,8 +3,11 @@
 //! default backend is [`sim::Simulator`], the physics of both arms, the slave's paper, ruler and
 //! protractor, and a virtual operator holding the master.
 
+pub mod app;
+pub mod service;
 pub mod sim;
 
+use shared::frames::SimTruth;
 use shared::Joint3;
 
 /// Angles read from both arms at the start of a tick (joint 3 absolute, rad).
@@ -33,4 +36,10 @@ pub trait Backend {
     fn read(&mut self) -> Result<Reading, DeviceError>;
     /// Applies motor torques (N·m) until the next tick; the simulator integrates one period.
     fn write(&mut self, master_torque: Joint3, slave_torque: Joint3) -> Result<(), DeviceError>;
+
+    /// Ground truth of a simulated device, stamped `stamp_ns` as frame `seq`; `None` for
+    /// hardware.
+    fn truth(&self, _seq: u64, _stamp_ns: u64) -> Option<SimTruth> {
+        None
+    }
 }

@@ -103,7 +103,10 @@ fn disturbance_observer_holds_a_pose_against_gravity_without_the_gravity_model()
     let mut config = Config::default();
     config.control.gravity_compensation = false;
     let with_observer = hold_deviation(&config);
-    eprintln!("hold deviation with the observer: {:.3} mrad", with_observer * 1e3);
+    eprintln!(
+        "hold deviation with the observer: {:.3} mrad",
+        with_observer * 1e3
+    );
     assert!(
         with_observer < 2e-3,
         "drifted {:.2} mrad",
@@ -112,7 +115,10 @@ fn disturbance_observer_holds_a_pose_against_gravity_without_the_gravity_model()
     // The same hold without the observer sags: the observer is what holds it.
     config.control.disturbance_observer = false;
     let without = hold_deviation(&config);
-    eprintln!("hold deviation without the observer: {:.3} mrad", without * 1e3);
+    eprintln!(
+        "hold deviation without the observer: {:.3} mrad",
+        without * 1e3
+    );
     assert!(
         without > 20e-3,
         "without the observer it sagged only {:.2} mrad",

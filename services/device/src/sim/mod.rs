@@ -221,6 +221,10 @@ impl Backend for Simulator {
         Simulator::write(self, master_torque, slave_torque);
         Ok(())
     }
+
+    fn truth(&self, seq: u64, stamp_ns: u64) -> Option<SimTruth> {
+        Some(Simulator::truth(self, seq, stamp_ns))
+    }
 }
 
 #[cfg(test)]

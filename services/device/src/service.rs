@@ -1,0 +1,213 @@
+//! The device process's loop. It owns the 1 kHz clock: it sleeps to absolute deadlines, reads
+//! the backend, publishes the sample (and the simulator's truth), wakes control, waits a
+//! bounded time for control's command answering this sample, and applies the newest fresh
+//! command. A command is fresh while it answers one of the last `command_timeout_ticks`
+//! samples; without one the device applies zero torque and says so (status bit and health).
+//! Every torque is saturated again here, so nothing non-finite or out of range reaches a motor
+//! whatever control sends.
+
+use crate::Backend;
+use shared::clock::Clock;
+use shared::config::Config;
+use shared::frames::{device_status, service_id, DeviceSample, FrameHeader, Health, TorqueCommand};
+use shared::ipc::{
+    self, Ipc, IpcError, COMMAND_READY, DEVICE_SAMPLE, HEALTH, SAMPLE_READY, SIM_TRUTH,
+    TORQUE_COMMAND,
+};
+use shared::shutdown::Shutdown;
+use shared::timing::Window;
+use shared::units::{nanos_from_seconds, saturate};
+use shared::Joint3;
+use std::time::Duration;
+
+/// Why the device loop stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// iceoryx2 could not be set up.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+/// What a run of the loop did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Summary {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Deadlines missed entirely (the loop woke more than a period late and skipped them).
+    pub missed_ticks: u64,
+    /// Ticks in which zero torque was applied for want of a fresh command.
+    pub stale_ticks: u64,
+    /// Ticks in which the backend reported an error.
+    pub error_ticks: u64,
+}
+
+/// Describes the device's health state bits for logs.
+pub fn describe_status(status: u32) -> String {
+    let mut words = Vec::new();
+    if status & device_status::TORQUE_APPLIED != 0 {
+        words.push("applying commands");
+    }
+    if status & device_status::COMMAND_STALE != 0 {
+        words.push("no fresh command: zero torque");
+    }
+    if status & device_status::DEVICE_ERROR != 0 {
+        words.push("device error");
+    }
+    if words.is_empty() {
+        words.push("idle");
+    }
+    words.join(", ")
+}
+
+/// Runs the device loop on `backend` under `prefix` until `shutdown` is raised.
+pub fn run(
+    config: &Config,
+    backend: &mut dyn Backend,
+    prefix: &str,
+    clock: &dyn Clock,
+    shutdown: &Shutdown,
+) -> Result<Summary, ServiceError> {
+    let ipc = Ipc::open(prefix, "device")?;
+    let samples = ipc.publisher(DEVICE_SAMPLE)?;
+    let truths = ipc.publisher(SIM_TRUTH)?;
+    let health = ipc.publisher(HEALTH)?;
+    let commands = ipc.newest(TORQUE_COMMAND)?;
+    let sample_ready = ipc.notifier(SAMPLE_READY)?;
+    let command_ready = ipc.listener(COMMAND_READY)?;
+
+    let period = nanos_from_seconds(config.control.period_s);
+    let wait = (period as f64 * config.device.command_wait_fraction) as u64;
+    let timeout_ticks = u64::from(config.device.command_timeout_ticks);
+    let limit = config.control.torque_limit_nm;
+    let health_every = nanos_from_seconds(config.runtime.health_period_s).max(period);
+
+    let mut summary = Summary::default();
+    let mut windows = [Window::new(), Window::new(), Window::new(), Window::new()];
+    let [period_w, compute_w, lateness_w, round_trip_w] = &mut windows;
+    let mut health_seq = 0u64;
+    let mut next_health = clock.now() + health_every;
+    let mut newest: Option<TorqueCommand> = None;
+    let mut applied: (Joint3, Joint3) = ([0.0; 3], [0.0; 3]);
+    let mut status = 0u32;
+    let mut last_wake: Option<u64> = None;
+    let mut seq = 0u64;
+    let mut deadline = clock.now() + period;
+
+    while !shutdown.requested() {
+        clock.sleep_until(deadline);
+        let wake = clock.now();
+        if wake < deadline {
+            continue; // woken early by a signal: check the flag, sleep again
+        }
+        let late = wake - deadline;
+        lateness_w.record(late);
+        if let Some(last) = last_wake {
+            period_w.record(wake - last);
+        }
+        last_wake = Some(wake);
+        if late >= period {
+            let skipped = late / period;
+            summary.missed_ticks += skipped;
+            deadline += skipped * period;
+        }
+
+        let reading = backend.read();
+        let read_ok = reading.is_ok();
+        if !read_ok {
+            status |= device_status::DEVICE_ERROR;
+            summary.error_ticks += 1;
+        }
+        let reading = reading.unwrap_or_default();
+        let sample = DeviceSample {
+            header: FrameHeader::new(seq, wake),
+            master_angle: reading.master_angle,
+            slave_angle: reading.slave_angle,
+            applied_master_torque: applied.0,
+            applied_slave_torque: applied.1,
+            status,
+            ..DeviceSample::default()
+        };
+        let _ = samples.send_copy(sample);
+        if let Some(truth) = backend.truth(seq, wake) {
+            let _ = truths.send_copy(truth);
+        }
+        let _ = sample_ready.notify();
+
+        // Wait, bounded, for control's answer to this sample.
+        let answer_by = deadline + wait;
+        loop {
+            if let Some(c) = ipc::take_newest(&commands) {
+                newest = Some(c);
+            }
+            let now = clock.now();
+            if newest.is_some_and(|c| c.sample_seq == seq) {
+                round_trip_w.record(now - wake);
+                break;
+            }
+            if now >= answer_by {
+                break;
+            }
+            ipc::wait_for_event(&command_ready, Duration::from_nanos(answer_by - now));
+        }
+
+        let work_start = clock.now();
+        let fresh = newest.filter(|c| {
+            c.sample_seq <= seq
+                && seq - c.sample_seq < timeout_ticks
+                && c.header.stamp_ns + timeout_ticks * period > wake
+        });
+        status = 0;
+        applied = match fresh {
+            Some(c) if read_ok => {
+                status |= device_status::TORQUE_APPLIED;
+                (
+                    saturate(c.master_torque, limit),
+                    saturate(c.slave_torque, limit),
+                )
+            }
+            _ => {
+                status |= device_status::COMMAND_STALE;
+                summary.stale_ticks += 1;
+                ([0.0; 3], [0.0; 3])
+            }
+        };
+        if backend.write(applied.0, applied.1).is_err() {
+            status |= device_status::DEVICE_ERROR;
+            summary.error_ticks += 1;
+        }
+        compute_w.record(clock.now() - work_start);
+
+        summary.ticks += 1;
+        seq += 1;
+        deadline += period;
+
+        if wake >= next_health {
+            let frame = Health {
+                header: FrameHeader::new(health_seq, wake),
+                service: service_id::DEVICE,
+                state: status,
+                ticks: summary.ticks,
+                missed_ticks: summary.missed_ticks,
+                faults: summary.stale_ticks,
+                period: period_w.stats(),
+                compute: compute_w.stats(),
+                lateness: lateness_w.stats(),
+                round_trip: round_trip_w.stats(),
+            };
+            let _ = health.send_copy(frame);
+            health_seq += 1;
+            next_health = wake + health_every;
+            for w in [
+                &mut *period_w,
+                &mut *compute_w,
+                &mut *lateness_w,
+                &mut *round_trip_w,
+            ] {
+                w.reset();
+            }
+        }
+    }
+    // Leave the motors unpowered.
+    let _ = backend.write([0.0; 3], [0.0; 3]);
+    Ok(summary)
+}

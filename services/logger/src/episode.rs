@@ -1,0 +1,335 @@
+//! Writing one episode: an MCAP file with one channel per topic. Messages are the frames as
+//! JSON; each channel's schema is the frame's JSON schema (derived from the frame types, with
+//! the units in the field descriptions). The file is written as `NAME.mcap.part` and renamed to
+//! `NAME.mcap` when it is finished, so a `.mcap` file is always complete.
+
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{Compression, WriteOptions, Writer};
+use schemars::JsonSchema;
+use serde::Serialize;
+use shared::frames::{ControlState, DeviceSample, Health, PolicyCommand, SimTruth, TorqueCommand};
+use shared::ipc::{self, Topic};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+/// Name of the metadata record that summarises an episode.
+pub const SUMMARY_METADATA: &str = "bilateral.episode";
+
+/// Why an episode could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    /// The file could not be created, written or renamed.
+    #[error("episode file {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The reason.
+        source: std::io::Error,
+    },
+    /// The MCAP writer failed.
+    #[error("episode file {path}: {source}")]
+    Mcap {
+        /// The file.
+        path: String,
+        /// The reason.
+        source: mcap::McapError,
+    },
+}
+
+/// The topics an episode records, in a fixed order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Channel {
+    /// [`DeviceSample`]
+    DeviceSample = 0,
+    /// [`SimTruth`]
+    SimTruth = 1,
+    /// [`TorqueCommand`]
+    TorqueCommand = 2,
+    /// [`ControlState`]
+    ControlState = 3,
+    /// [`PolicyCommand`]
+    PolicyCommand = 4,
+    /// [`Health`]
+    Health = 5,
+}
+
+impl Channel {
+    /// Every channel.
+    pub const ALL: [Channel; 6] = [
+        Channel::DeviceSample,
+        Channel::SimTruth,
+        Channel::TorqueCommand,
+        Channel::ControlState,
+        Channel::PolicyCommand,
+        Channel::Health,
+    ];
+
+    /// The topic (and MCAP channel) name.
+    pub fn topic(self) -> &'static str {
+        match self {
+            Channel::DeviceSample => ipc::DEVICE_SAMPLE.name,
+            Channel::SimTruth => ipc::SIM_TRUTH.name,
+            Channel::TorqueCommand => ipc::TORQUE_COMMAND.name,
+            Channel::ControlState => ipc::CONTROL_STATE.name,
+            Channel::PolicyCommand => ipc::POLICY_COMMAND.name,
+            Channel::Health => ipc::HEALTH.name,
+        }
+    }
+
+    /// The channel of a topic name.
+    pub fn from_topic(topic: &str) -> Option<Channel> {
+        Channel::ALL.into_iter().find(|c| c.topic() == topic)
+    }
+
+    fn schema(self) -> (&'static str, String) {
+        fn of<T: JsonSchema>(_: Topic<T>) -> String {
+            serde_json::to_string(&schemars::schema_for!(T)).expect("schemas serialise")
+        }
+        match self {
+            Channel::DeviceSample => ("bilateral.DeviceSample.v1", of(ipc::DEVICE_SAMPLE)),
+            Channel::SimTruth => ("bilateral.SimTruth.v1", of(ipc::SIM_TRUTH)),
+            Channel::TorqueCommand => ("bilateral.TorqueCommand.v1", of(ipc::TORQUE_COMMAND)),
+            Channel::ControlState => ("bilateral.ControlState.v1", of(ipc::CONTROL_STATE)),
+            Channel::PolicyCommand => ("bilateral.PolicyCommand.v1", of(ipc::POLICY_COMMAND)),
+            Channel::Health => ("bilateral.Health.v1", of(ipc::HEALTH)),
+        }
+    }
+}
+
+/// A frame the episode writer can record.
+pub trait Recordable: Serialize {
+    /// Its channel.
+    const CHANNEL: Channel;
+    /// Its sequence number on its topic.
+    fn seq(&self) -> u64;
+    /// Its timestamp (ns).
+    fn stamp_ns(&self) -> u64;
+    /// Which publisher's sequence it belongs to, for topics several services publish on
+    /// (health: the service id); 0 elsewhere.
+    fn stream(&self) -> u32 {
+        0
+    }
+}
+
+macro_rules! recordable {
+    ($t:ty, $c:expr) => {
+        impl Recordable for $t {
+            const CHANNEL: Channel = $c;
+            fn seq(&self) -> u64 {
+                self.header.seq
+            }
+            fn stamp_ns(&self) -> u64 {
+                self.header.stamp_ns
+            }
+        }
+    };
+}
+recordable!(DeviceSample, Channel::DeviceSample);
+recordable!(SimTruth, Channel::SimTruth);
+recordable!(TorqueCommand, Channel::TorqueCommand);
+recordable!(ControlState, Channel::ControlState);
+recordable!(PolicyCommand, Channel::PolicyCommand);
+
+impl Recordable for Health {
+    const CHANNEL: Channel = Channel::Health;
+    fn seq(&self) -> u64 {
+        self.header.seq
+    }
+    fn stamp_ns(&self) -> u64 {
+        self.header.stamp_ns
+    }
+    fn stream(&self) -> u32 {
+        self.service
+    }
+}
+
+/// Chunking and compression of an episode file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WriterSettings {
+    /// Uncompressed chunk size at which a chunk is written (bytes).
+    pub chunk_size_bytes: u64,
+    /// zstd level.
+    pub zstd_level: u32,
+}
+
+/// Writes frames into an MCAP stream.
+pub struct EpisodeWriter<W: Write + Seek> {
+    writer: Writer<W>,
+    channel_ids: [u16; 6],
+    counts: [u64; 6],
+    label: String,
+}
+
+impl<W: Write + Seek> std::fmt::Debug for EpisodeWriter<W> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EpisodeWriter")
+            .field("label", &self.label)
+            .field("counts", &self.counts)
+            .finish()
+    }
+}
+
+impl<W: Write + Seek> EpisodeWriter<W> {
+    /// Starts an MCAP stream on `out`, with every channel and its schema declared; `label`
+    /// names the stream in errors.
+    pub fn new(out: W, settings: WriterSettings, label: &str) -> Result<Self, EpisodeError> {
+        let mcap_err = |source| EpisodeError::Mcap {
+            path: label.to_owned(),
+            source,
+        };
+        let options = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            .compression_level(settings.zstd_level)
+            .chunk_size(Some(settings.chunk_size_bytes))
+            .profile("")
+            .library(concat!("bilateral-logger ", env!("CARGO_PKG_VERSION")));
+        let mut writer = Writer::with_options(out, options).map_err(mcap_err)?;
+        let mut channel_ids = [0u16; 6];
+        for channel in Channel::ALL {
+            let (schema_name, schema) = channel.schema();
+            let schema_id = writer
+                .add_schema(schema_name, "jsonschema", schema.as_bytes())
+                .map_err(mcap_err)?;
+            channel_ids[channel as usize] = writer
+                .add_channel(schema_id, channel.topic(), "json", &BTreeMap::new())
+                .map_err(mcap_err)?;
+        }
+        Ok(Self {
+            writer,
+            channel_ids,
+            counts: [0; 6],
+            label: label.to_owned(),
+        })
+    }
+
+    /// Writes one frame, logged at `log_time_ns`.
+    pub fn write<T: Recordable>(
+        &mut self,
+        frame: &T,
+        log_time_ns: u64,
+    ) -> Result<(), EpisodeError> {
+        let data = serde_json::to_vec(frame).expect("frames serialise");
+        let header = MessageHeader {
+            channel_id: self.channel_ids[T::CHANNEL as usize],
+            sequence: frame.seq() as u32,
+            log_time: log_time_ns,
+            publish_time: frame.stamp_ns(),
+        };
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|source| EpisodeError::Mcap {
+                path: self.label.clone(),
+                source,
+            })?;
+        self.counts[T::CHANNEL as usize] += 1;
+        Ok(())
+    }
+
+    /// Frames written per channel.
+    pub fn count(&self, channel: Channel) -> u64 {
+        self.counts[channel as usize]
+    }
+
+    /// Closes the current chunk and pushes it to the underlying writer, so a crash loses only
+    /// what comes after.
+    pub fn flush(&mut self) -> Result<(), EpisodeError> {
+        self.writer.flush().map_err(|source| EpisodeError::Mcap {
+            path: self.label.clone(),
+            source,
+        })
+    }
+
+    /// Writes the summary metadata and the MCAP summary section, and returns the stream.
+    pub fn finish(mut self, summary: BTreeMap<String, String>) -> Result<W, EpisodeError> {
+        let label = self.label.clone();
+        let mcap_err = |source| EpisodeError::Mcap {
+            path: label.clone(),
+            source,
+        };
+        self.writer
+            .write_metadata(&Metadata {
+                name: SUMMARY_METADATA.into(),
+                metadata: summary,
+            })
+            .map_err(mcap_err)?;
+        self.writer.finish().map_err(mcap_err)?;
+        Ok(self.writer.into_inner())
+    }
+}
+
+/// An episode being written to `DIR/NAME.mcap.part`.
+#[derive(Debug)]
+pub struct EpisodeFile {
+    writer: EpisodeWriter<BufWriter<File>>,
+    part: PathBuf,
+    path: PathBuf,
+}
+
+impl EpisodeFile {
+    /// Creates `dir/name.mcap.part` (and `dir`). If `name.mcap` exists, the episode is named
+    /// `name-2`, `name-3`, ... instead: an earlier recording is never overwritten.
+    pub fn create(dir: &Path, name: &str, settings: WriterSettings) -> Result<Self, EpisodeError> {
+        let io_err = |path: &Path, source| EpisodeError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+        let mut n = 1;
+        let (path, part, file) = loop {
+            let stem = if n == 1 {
+                name.to_owned()
+            } else {
+                format!("{name}-{n}")
+            };
+            let path = dir.join(format!("{stem}.mcap"));
+            let part = dir.join(format!("{stem}.mcap.part"));
+            if !path.exists() {
+                match std::fs::OpenOptions::new()
+                    .write(true)
+                    .create_new(true)
+                    .open(&part)
+                {
+                    Ok(file) => break (path, part, file),
+                    Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+                    Err(e) => return Err(io_err(&part, e)),
+                }
+            }
+            n += 1;
+        };
+        let writer =
+            EpisodeWriter::new(BufWriter::new(file), settings, &part.display().to_string())?;
+        Ok(Self { writer, part, path })
+    }
+
+    /// The writer.
+    pub fn writer(&mut self) -> &mut EpisodeWriter<BufWriter<File>> {
+        &mut self.writer
+    }
+
+    /// Frames written per channel.
+    pub fn count(&self, channel: Channel) -> u64 {
+        self.writer.count(channel)
+    }
+
+    /// Where the finished episode will be.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Finishes the file, syncs it to disk and renames it to `NAME.mcap`.
+    pub fn finish(self, summary: BTreeMap<String, String>) -> Result<PathBuf, EpisodeError> {
+        let io_err = |path: &Path, source| EpisodeError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let out = self.writer.finish(summary)?;
+        let file = out
+            .into_inner()
+            .map_err(|e| io_err(&self.part, e.into_error()))?;
+        file.sync_all().map_err(|e| io_err(&self.part, e))?;
+        std::fs::rename(&self.part, &self.path).map_err(|e| io_err(&self.path, e))?;
+        Ok(self.path)
+    }
+}

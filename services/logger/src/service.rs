@@ -1,0 +1,343 @@
+//! The logger process's loop: every few milliseconds it takes every frame waiting on every
+//! topic (its subscribers hold seconds of frames), counts sequence gaps per topic (frames lost
+//! before they reached the logger, never silently), and writes the frames of the open episode.
+//!
+//! An episode starts on a START request (or at start-up, from the command line) and ends on
+//! STOP, on SIGTERM/SIGINT, or by itself after `ticks` device samples: then it holds exactly the
+//! device samples (and simulator truth) numbered `first .. first + ticks`, and the torque
+//! commands and control states answering them.
+
+use crate::episode::{Channel, EpisodeError, EpisodeFile, Recordable, WriterSettings};
+use shared::clock::Clock;
+use shared::config::Config;
+use shared::frames::{episode_action, service_id, FrameHeader, Health};
+use shared::ipc::{self, Ipc, IpcError, Topic};
+use shared::shutdown::Shutdown;
+use shared::timing::Window;
+use shared::units::nanos_from_seconds;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Time between polls of the topics.
+const POLL: Duration = Duration::from_millis(2);
+/// How long an episode that has its last device sample waits for control's last answers (ns).
+const CLOSE_GRACE_NS: u64 = 200_000_000;
+
+/// Why the logger stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// iceoryx2 could not be set up.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// An episode file failed.
+    #[error(transparent)]
+    Episode(#[from] EpisodeError),
+}
+
+/// An episode to start when the logger starts.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EpisodePlan {
+    /// File name without `.mcap`.
+    pub name: String,
+    /// Device samples to record; 0 records until stopped.
+    pub ticks: u64,
+}
+
+/// What a run of the logger did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Summary {
+    /// Episodes finished, in order.
+    pub episodes: Vec<PathBuf>,
+    /// Frames lost per channel (sequence gaps), over the whole run.
+    pub lost: [u64; 6],
+}
+
+/// Sequence-gap accounting per channel (and per publishing service on the health topic).
+#[derive(Debug, Clone, Default)]
+struct Gaps {
+    last: BTreeMap<(Channel, u32), u64>,
+    lost: [u64; 6],
+    restarts: [u64; 6],
+}
+
+impl Gaps {
+    fn observe(&mut self, channel: Channel, stream: u32, seq: u64) {
+        let i = channel as usize;
+        match self.last.insert((channel, stream), seq) {
+            Some(last) if seq > last + 1 => self.lost[i] += seq - last - 1,
+            Some(last) if seq <= last => self.restarts[i] += 1,
+            _ => {}
+        }
+    }
+
+    fn total_lost(&self) -> u64 {
+        self.lost.iter().sum()
+    }
+}
+
+/// The open episode.
+#[derive(Debug)]
+struct Open {
+    file: EpisodeFile,
+    name: String,
+    ticks: u64,
+    first: Option<u64>,
+    done_at: Option<u64>,
+    answered_last: bool,
+    lost_at_start: [u64; 6],
+    restarts_at_start: [u64; 6],
+    started_ns: u64,
+}
+
+impl Open {
+    fn in_range(&self, device_seq: u64) -> bool {
+        match self.first {
+            Some(first) => {
+                device_seq >= first && (self.ticks == 0 || device_seq < first + self.ticks)
+            }
+            None => false,
+        }
+    }
+
+    fn should_close(&self, now: u64) -> bool {
+        match self.done_at {
+            Some(done) => self.answered_last || now.saturating_sub(done) >= CLOSE_GRACE_NS,
+            None => false,
+        }
+    }
+}
+
+struct Logger<'a> {
+    dir: &'a Path,
+    settings: WriterSettings,
+    gaps: Gaps,
+    open: Option<Open>,
+    summary: Summary,
+    written: u64,
+}
+
+impl Logger<'_> {
+    fn start(&mut self, name: &str, ticks: u64, now: u64) -> Result<(), ServiceError> {
+        self.stop(now)?;
+        let file = EpisodeFile::create(self.dir, name, self.settings)?;
+        tracing::info!(
+            "logger: episode {} started ({} device samples)",
+            file.path().display(),
+            if ticks == 0 {
+                "until stopped".to_owned()
+            } else {
+                ticks.to_string()
+            }
+        );
+        self.open = Some(Open {
+            file,
+            name: name.to_owned(),
+            ticks,
+            first: None,
+            done_at: None,
+            answered_last: false,
+            lost_at_start: self.gaps.lost,
+            restarts_at_start: self.gaps.restarts,
+            started_ns: now,
+        });
+        Ok(())
+    }
+
+    fn stop(&mut self, now: u64) -> Result<(), ServiceError> {
+        let Some(open) = self.open.take() else {
+            return Ok(());
+        };
+        let mut meta = BTreeMap::new();
+        meta.insert("name".into(), open.name.clone());
+        meta.insert("schema_version".into(), shared::SCHEMA_VERSION.to_string());
+        meta.insert("ticks_requested".into(), open.ticks.to_string());
+        meta.insert(
+            "first_device_seq".into(),
+            open.first.map_or("none".into(), |f| f.to_string()),
+        );
+        meta.insert("started_ns".into(), open.started_ns.to_string());
+        meta.insert("stopped_ns".into(), now.to_string());
+        let mut lost_total = 0;
+        for c in Channel::ALL {
+            let i = c as usize;
+            let lost = self.gaps.lost[i] - open.lost_at_start[i];
+            lost_total += lost;
+            meta.insert(
+                format!("frames.{}", c.topic()),
+                open.file.count(c).to_string(),
+            );
+            meta.insert(format!("lost.{}", c.topic()), lost.to_string());
+            meta.insert(
+                format!("publisher_restarts.{}", c.topic()),
+                (self.gaps.restarts[i] - open.restarts_at_start[i]).to_string(),
+            );
+        }
+        meta.insert("lost_total".into(), lost_total.to_string());
+        let device = open.file.count(Channel::DeviceSample);
+        let states = open.file.count(Channel::ControlState);
+        let path = open.file.finish(meta)?;
+        if lost_total > 0 {
+            tracing::warn!("logger: episode {} closed: {device} device samples, {states} control states, {lost_total} frames LOST", path.display());
+        } else {
+            tracing::info!("logger: episode {} closed: {device} device samples, {states} control states, no loss", path.display());
+        }
+        self.summary.episodes.push(path);
+        Ok(())
+    }
+
+    fn take<T: Recordable + Copy + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+        &mut self,
+        subscriber: &iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, T, ()>,
+        _topic: Topic<T>,
+        now: u64,
+        range_of: impl Fn(&T) -> Option<(u64, bool)>,
+    ) -> Result<(), ServiceError> {
+        while let Ok(Some(sample)) = subscriber.receive() {
+            let frame: T = *sample.payload();
+            drop(sample);
+            self.gaps.observe(T::CHANNEL, frame.stream(), frame.seq());
+            let Some(open) = self.open.as_mut() else {
+                continue;
+            };
+            // range_of gives (device seq this frame belongs to, whether it may start the episode).
+            let keep = match range_of(&frame) {
+                None => true,
+                Some((device_seq, starts)) => {
+                    if starts && open.first.is_none() {
+                        open.first = Some(device_seq);
+                    }
+                    let keep = open.in_range(device_seq);
+                    if T::CHANNEL == Channel::DeviceSample
+                        && !keep
+                        && open.first.is_some_and(|f| device_seq >= f)
+                        && open.done_at.is_none()
+                    {
+                        open.done_at = Some(now);
+                    }
+                    if T::CHANNEL == Channel::ControlState
+                        && open.ticks > 0
+                        && open.first.is_some_and(|f| device_seq + 1 == f + open.ticks)
+                    {
+                        open.answered_last = true;
+                    }
+                    keep
+                }
+            };
+            if keep {
+                open.file.writer().write(&frame, now)?;
+                self.written += 1;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Runs the logger under `prefix` until `shutdown` is raised, writing episodes into `dir`.
+pub fn run(
+    config: &Config,
+    prefix: &str,
+    dir: &Path,
+    initial: Option<EpisodePlan>,
+    clock: &dyn Clock,
+    shutdown: &Shutdown,
+) -> Result<Summary, ServiceError> {
+    let ipc = Ipc::open(prefix, "logger")?;
+    let device = ipc.recording(ipc::DEVICE_SAMPLE)?;
+    let truth = ipc.recording(ipc::SIM_TRUTH)?;
+    let commands = ipc.recording(ipc::TORQUE_COMMAND)?;
+    let states = ipc.recording(ipc::CONTROL_STATE)?;
+    let policies = ipc.recording(ipc::POLICY_COMMAND)?;
+    let healths = ipc.recording(ipc::HEALTH)?;
+    let requests = ipc.recording(ipc::EPISODE_REQUEST)?;
+    let health_pub = ipc.publisher(ipc::HEALTH)?;
+
+    let mut logger = Logger {
+        dir,
+        settings: WriterSettings {
+            chunk_size_bytes: config.logger.chunk_size_bytes,
+            zstd_level: config.logger.zstd_level,
+        },
+        gaps: Gaps::default(),
+        open: None,
+        summary: Summary::default(),
+        written: 0,
+    };
+    if let Some(plan) = initial {
+        logger.start(&plan.name, plan.ticks, clock.now())?;
+    }
+    let flush_every = nanos_from_seconds(config.logger.flush_period_s);
+    let health_every = nanos_from_seconds(config.runtime.health_period_s);
+    let mut next_flush = clock.now() + flush_every;
+    let mut next_health = clock.now() + health_every;
+    let mut health_seq = 0;
+    let mut period_w = Window::new();
+    let mut compute_w = Window::new();
+    let mut last_poll: Option<u64> = None;
+
+    loop {
+        let stopping = shutdown.requested();
+        let now = clock.now();
+        if let Some(last) = last_poll {
+            period_w.record(now - last);
+        }
+        last_poll = Some(now);
+        while let Ok(Some(sample)) = requests.receive() {
+            let request = *sample.payload();
+            match (request.action, request.name()) {
+                (episode_action::START, Some(name)) => {
+                    if let Err(e) = logger.start(name, request.ticks, now) {
+                        tracing::error!("logger: cannot start episode {name}: {e}");
+                    }
+                }
+                (episode_action::STOP, _) => logger.stop(now)?,
+                (action, name) => tracing::warn!("logger: ignored request {action} for {name:?}"),
+            }
+        }
+        logger.take(&device, ipc::DEVICE_SAMPLE, now, |f| {
+            Some((f.header.seq, true))
+        })?;
+        logger.take(&truth, ipc::SIM_TRUTH, now, |f| Some((f.header.seq, true)))?;
+        logger.take(&commands, ipc::TORQUE_COMMAND, now, |f| {
+            Some((f.sample_seq, false))
+        })?;
+        logger.take(&states, ipc::CONTROL_STATE, now, |f| {
+            Some((f.sample_seq, false))
+        })?;
+        logger.take(&policies, ipc::POLICY_COMMAND, now, |_| None)?;
+        logger.take(&healths, ipc::HEALTH, now, |_| None)?;
+        if logger.open.as_ref().is_some_and(|o| o.should_close(now)) || stopping {
+            logger.stop(now)?;
+        }
+        if now >= next_flush {
+            if let Some(open) = logger.open.as_mut() {
+                open.file.writer().flush()?;
+            }
+            next_flush = now + flush_every;
+        }
+        compute_w.record(clock.now() - now);
+        if now >= next_health {
+            let frame = Health {
+                header: FrameHeader::new(health_seq, now),
+                service: service_id::LOGGER,
+                state: u32::from(logger.open.is_some()),
+                ticks: logger.written,
+                faults: logger.gaps.total_lost(),
+                period: period_w.stats(),
+                compute: compute_w.stats(),
+                ..Health::default()
+            };
+            let _ = health_pub.send_copy(frame);
+            health_seq += 1;
+            next_health = now + health_every;
+            period_w.reset();
+            compute_w.reset();
+        }
+        if stopping {
+            break;
+        }
+        std::thread::sleep(POLL);
+    }
+    logger.summary.lost = logger.gaps.lost;
+    Ok(logger.summary)
+}

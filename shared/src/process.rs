@@ -1,0 +1,42 @@
+//! What every service binary does the same way: its exit codes, loading the configuration, and
+//! logging through tracing to stderr via a non-blocking writer (a slow terminal or journal
+//! never stalls a loop; lines are dropped instead and counted by tracing-appender).
+
+use crate::config::{Config, ConfigError};
+use std::path::Path;
+
+/// Exit code: clean shutdown.
+pub const EXIT_OK: u8 = 0;
+/// Exit code: the service failed while running.
+pub const EXIT_FAILURE: u8 = 1;
+/// Exit code: bad arguments or configuration (systemd should not restart on this).
+pub const EXIT_CONFIG: u8 = 2;
+/// Exit code: a resource could not be set up (shared memory, device, file).
+pub const EXIT_RESOURCE: u8 = 3;
+
+/// Loads the config file, or the defaults when none is given, and applies a prefix override.
+pub fn load_config(path: Option<&Path>, prefix: Option<&str>) -> Result<Config, ConfigError> {
+    let mut config = match path {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    if let Some(prefix) = prefix {
+        config.runtime.prefix = prefix.to_owned();
+        config.validate()?;
+    }
+    Ok(config)
+}
+
+/// Starts logging to stderr (level from `RUST_LOG`, default `info`). Keep the returned guard
+/// alive until the process ends: dropping it flushes the log.
+pub fn init_logging() -> tracing_appender::non_blocking::WorkerGuard {
+    let (writer, guard) = tracing_appender::non_blocking(std::io::stderr());
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(writer)
+        .with_target(false)
+        .try_init();
+    guard
+}
