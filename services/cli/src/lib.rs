@@ -1,10 +1,15 @@
-//! The operator's command-line tool. `bilateral sim teleop` runs one teleoperation
-//! demonstration in virtual time on the in-process harness and prints its metrics.
+//! The operator's command-line tool: `sim teleop` runs a demonstration in virtual time on the
+//! in-process harness; `up` starts the service processes for a lab bench; `record` records
+//! demonstrations through them in real time; `status` prints their live health.
 //!
 //! Exit codes: 0 success; 1 the run completed but the demonstration drew less than the success
 //! length; 2 bad arguments or configuration; 3 an I/O error (e.g. the CSV file).
 
+pub mod record;
 pub mod sim;
+pub mod status;
+pub mod supervise;
+pub mod up;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -24,6 +29,9 @@ pub struct Cli {
     /// Configuration file (TOML); defaults are the paper's tables and the simulated lab.
     #[arg(long, global = true)]
     pub config: Option<PathBuf>,
+    /// iceoryx2 prefix of the deployment; overrides `runtime.prefix`.
+    #[arg(long, global = true)]
+    pub prefix: Option<String>,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
@@ -35,21 +43,40 @@ pub enum Command {
     /// Runs on the in-process simulator in virtual time.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// Starts device, control and logger as child processes; stops them on SIGTERM/Ctrl-C.
+    Up(up::UpArgs),
+    /// Records teleoperation demonstrations in real time through the processes.
+    Record(record::RecordArgs),
+    /// Prints the live health of every service.
+    Status(StatusArgs),
     /// Prints the effective configuration (defaults plus the file) as TOML.
     Config,
 }
 
+/// Arguments of `bilateral status`.
+#[derive(Debug, clap::Args)]
+pub struct StatusArgs {
+    /// How long to listen for health frames (s).
+    #[arg(long, default_value_t = 0.5)]
+    pub wait: f64,
+}
+
 /// Runs a parsed command line and maps its outcome to an exit code.
 pub fn main(cli: Cli) -> ExitCode {
-    let config = match load_config(cli.config.as_deref()) {
+    let config = match shared::process::load_config(cli.config.as_deref(), cli.prefix.as_deref()) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
             return ExitCode::from(EXIT_CONFIG);
         }
     };
+    let prefix = config.runtime.prefix.clone();
+    let config_path = cli.config.as_deref();
     let result = match cli.command {
         Command::Sim(cmd) => sim::run(cmd, config),
+        Command::Up(args) => up::run(&args, &prefix, config_path),
+        Command::Record(args) => record::run(&args, &config, &prefix, config_path),
+        Command::Status(args) => status_command(&args, &prefix),
         Command::Config => {
             print!("{}", config.to_toml());
             Ok(ExitCode::SUCCESS)
@@ -61,20 +88,13 @@ pub fn main(cli: Cli) -> ExitCode {
     })
 }
 
-/// Loads the configuration file, or the defaults when none is given.
-pub fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<shared::Config> {
-    match path {
-        Some(p) => Ok(shared::Config::load(p)?),
-        None => Ok(shared::Config::default()),
+fn status_command(args: &StatusArgs, prefix: &str) -> anyhow::Result<ExitCode> {
+    let window = std::time::Duration::from_secs_f64(args.wait.clamp(0.05, 60.0));
+    let frames = status::collect(prefix, window, &[]).map_err(anyhow::Error::msg)?;
+    if frames.is_empty() {
+        println!("no service reports health under prefix {prefix}");
+        return Ok(ExitCode::from(EXIT_UNSUCCESSFUL));
     }
-}
-
-/// Logs to stderr through tracing; `RUST_LOG` sets the level (default `info`).
-pub fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
+    print!("{}", status::table(&frames));
+    Ok(ExitCode::SUCCESS)
 }

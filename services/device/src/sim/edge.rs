@@ -189,6 +189,18 @@ impl EdgeCoverage {
     }
 }
 
+/// Length drawn along the edge of `world` by a recorded trace of pencil tips (m), each with
+/// whether it marked the paper: the same measure the simulator keeps while it runs, computed
+/// again from an episode's ground truth.
+pub fn drawn_length(world: &WorldConfig, trace: impl IntoIterator<Item = ([f64; 3], bool)>) -> f64 {
+    let edge = Edge::from_config(world);
+    let mut coverage = EdgeCoverage::new(world.edge_tolerance_m);
+    for (tip, marking) in trace {
+        coverage.record(&edge.locate([tip[0], tip[1]]), marking);
+    }
+    coverage.length_m()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

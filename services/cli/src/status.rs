@@ -1,0 +1,123 @@
+//! `bilateral status`: the live health of every service under a prefix, read from the health
+//! topic for a moment. Also the readiness check `up` and `record` use before starting the
+//! device.
+
+use shared::frames::{service_id, ControlMode, Health, TimingStats};
+use shared::ipc::{Ipc, HEALTH};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// The service name of a health frame's service id.
+pub fn service_name(id: u32) -> &'static str {
+    match id {
+        service_id::DEVICE => "device",
+        service_id::CONTROL => "control",
+        service_id::INFERENCE => "inference",
+        service_id::LOGGER => "logger",
+        _ => "unknown",
+    }
+}
+
+/// Listens to the health topic under `prefix` for `window` (or until every id in `until` has
+/// reported) and returns the newest frame per service.
+pub fn collect(
+    prefix: &str,
+    window: Duration,
+    until: &[u32],
+) -> Result<BTreeMap<u32, Health>, String> {
+    let ipc = Ipc::open(prefix, "status").map_err(|e| e.to_string())?;
+    let sub = ipc.recording(HEALTH).map_err(|e| e.to_string())?;
+    let start = Instant::now();
+    let mut newest = BTreeMap::new();
+    while start.elapsed() < window {
+        while let Ok(Some(sample)) = sub.receive() {
+            let h: Health = *sample.payload();
+            newest.insert(h.service, h);
+        }
+        if !until.is_empty() && until.iter().all(|id| newest.contains_key(id)) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(newest)
+}
+
+/// Waits until every service in `ids` publishes health, or fails naming those that did not.
+pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), String> {
+    let seen = collect(prefix, timeout, ids)?;
+    let missing: Vec<&str> = ids
+        .iter()
+        .filter(|id| !seen.contains_key(id))
+        .map(|id| service_name(*id))
+        .collect();
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "no health from {} within {:.1} s",
+            missing.join(", "),
+            timeout.as_secs_f64()
+        ))
+    }
+}
+
+fn us(s: &TimingStats) -> String {
+    if s.max_ns == 0 {
+        "-".into()
+    } else {
+        format!(
+            "{:.0}/{:.0}",
+            s.median_ns as f64 / 1e3,
+            s.p99_ns as f64 / 1e3
+        )
+    }
+}
+
+fn state(h: &Health) -> String {
+    match h.service {
+        service_id::CONTROL => {
+            ControlMode::from_u32(h.state).map_or("?".into(), |m| m.name().into())
+        }
+        service_id::DEVICE => device::service::describe_status(h.state),
+        service_id::LOGGER => {
+            if h.state == 1 {
+                "recording".into()
+            } else {
+                "idle".into()
+            }
+        }
+        _ => h.state.to_string(),
+    }
+}
+
+/// Formats the table `bilateral status` prints.
+pub fn table(frames: &BTreeMap<u32, Health>) -> String {
+    let mut out = format!(
+        "{:<10} {:<32} {:>9} {:>7} {:>7} {:>13} {:>13} {:>13} {:>13}\n",
+        "service",
+        "state",
+        "ticks",
+        "missed",
+        "faults",
+        "period us",
+        "compute us",
+        "lateness us",
+        "round trip us"
+    );
+    out.push_str("           (timings: median/p99 over the last health window)\n");
+    for h in frames.values() {
+        out.push_str(&format!(
+            "{:<10} {:<32} {:>9} {:>7} {:>7} {:>13} {:>13} {:>13} {:>13}\n",
+            service_name(h.service),
+            state(h),
+            h.ticks,
+            h.missed_ticks,
+            h.faults,
+            us(&h.period),
+            us(&h.compute),
+            us(&h.lateness),
+            us(&h.round_trip)
+        ));
+    }
+    out
+}

@@ -1,0 +1,180 @@
+//! Starting the service processes as children under one iceoryx2 prefix and stopping them:
+//! what `bilateral up` and `bilateral record` do for a lab bench, and what the end-to-end tests
+//! do. Binaries are looked up beside the running executable (or one directory up, for test
+//! executables in `target/*/deps`).
+
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// The service binaries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Service {
+    /// `bilateral-device`
+    Device,
+    /// `bilateral-control`
+    Control,
+    /// `bilateral-logger`
+    Logger,
+}
+
+impl Service {
+    /// The binary's file name.
+    pub fn binary(self) -> &'static str {
+        match self {
+            Service::Device => "bilateral-device",
+            Service::Control => "bilateral-control",
+            Service::Logger => "bilateral-logger",
+        }
+    }
+}
+
+/// Where the binary of `service` is: beside the current executable, or one directory up.
+pub fn binary_path(service: Service) -> Result<PathBuf, String> {
+    let exe =
+        std::env::current_exe().map_err(|e| format!("cannot find the running executable: {e}"))?;
+    let mut dir = exe.parent().map(Path::to_path_buf);
+    for _ in 0..2 {
+        if let Some(d) = dir {
+            let candidate = d.join(service.binary());
+            if candidate.is_file() {
+                return Ok(candidate);
+            }
+            dir = d.parent().map(Path::to_path_buf);
+        }
+    }
+    Err(format!(
+        "cannot find {} beside {}: build the workspace first (cargo build --release --workspace)",
+        service.binary(),
+        exe.display()
+    ))
+}
+
+/// A running service process.
+#[derive(Debug)]
+pub struct Running {
+    /// Which service.
+    pub service: Service,
+    /// The child process.
+    pub child: Child,
+}
+
+impl Running {
+    /// Its process id.
+    pub fn pid(&self) -> Pid {
+        Pid::from_raw(self.child.id() as i32)
+    }
+
+    /// Sends `signal` to it.
+    pub fn signal(&self, signal: Signal) -> nix::Result<()> {
+        kill(self.pid(), signal)
+    }
+
+    /// Waits up to `timeout` for it to exit.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let start = Instant::now();
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) => return Some(status),
+                Ok(None) if start.elapsed() < timeout => {
+                    std::thread::sleep(Duration::from_millis(10))
+                }
+                _ => return None,
+            }
+        }
+    }
+
+    /// SIGTERM, then SIGKILL if it has not exited within `grace`. Returns its exit status.
+    pub fn stop(&mut self, grace: Duration) -> Option<ExitStatus> {
+        if let Ok(Some(status)) = self.child.try_wait() {
+            return Some(status);
+        }
+        let _ = self.signal(Signal::SIGTERM);
+        self.wait_timeout(grace).or_else(|| {
+            let _ = self.child.kill();
+            self.child.wait().ok()
+        })
+    }
+}
+
+/// How a service is started.
+#[derive(Debug, Clone)]
+pub struct Launch {
+    /// Which service.
+    pub service: Service,
+    /// Arguments after `--prefix P` (and `--config F` if given).
+    pub args: Vec<String>,
+}
+
+impl Launch {
+    /// A launch of `service` with extra `args`.
+    pub fn new(service: Service, args: &[&str]) -> Self {
+        Self {
+            service,
+            args: args.iter().map(|s| s.to_string()).collect(),
+        }
+    }
+}
+
+/// Starts `launch` under `prefix`, with `config` if given; its output goes to `log` if given,
+/// else to this process's stderr.
+pub fn start(
+    launch: &Launch,
+    prefix: &str,
+    config: Option<&Path>,
+    log: Option<&Path>,
+) -> Result<Running, String> {
+    let path = binary_path(launch.service)?;
+    let mut cmd = Command::new(&path);
+    cmd.arg("--prefix").arg(prefix);
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
+    cmd.args(&launch.args).stdin(Stdio::null());
+    die_with_parent(&mut cmd);
+    match log {
+        Some(file) => {
+            let f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(file)
+                .map_err(|e| format!("cannot open log {}: {e}", file.display()))?;
+            let g = f.try_clone().map_err(|e| e.to_string())?;
+            cmd.stdout(f).stderr(g);
+        }
+        None => {
+            cmd.stdout(Stdio::inherit()).stderr(Stdio::inherit());
+        }
+    }
+    let child = cmd
+        .spawn()
+        .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
+    Ok(Running {
+        service: launch.service,
+        child,
+    })
+}
+
+/// Makes the child receive SIGTERM if this process dies, so a killed supervisor leaves no
+/// services behind.
+#[allow(unsafe_code)]
+fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: the closure runs in the forked child before exec and only calls prctl, which is
+    // async-signal-safe; it touches no memory shared with the parent.
+    unsafe {
+        cmd.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)
+        });
+    }
+}
+
+/// Stops services in the given order (each SIGTERM, then SIGKILL after `grace`).
+pub fn stop_all(services: &mut [Running], grace: Duration) -> Vec<(Service, Option<ExitStatus>)> {
+    services
+        .iter_mut()
+        .map(|r| (r.service, r.stop(grace)))
+        .collect()
+}

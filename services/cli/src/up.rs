@@ -1,0 +1,150 @@
+//! `bilateral up`: starts the services as child processes under one prefix (logger, control,
+//! then the device once both report health), and stops them all (device first, logger last) on
+//! SIGTERM or Ctrl-C, or when one of them exits on its own.
+
+use crate::status::wait_ready;
+use crate::supervise::{self, Launch, Running, Service};
+use clap::Args;
+use shared::frames::service_id;
+use shared::shutdown::Shutdown;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// Arguments of `bilateral up`.
+#[derive(Debug, Args)]
+pub struct UpArgs {
+    /// Control mode: teleop, model1, model2 or hold.
+    #[arg(long, default_value = "teleop")]
+    pub mode: String,
+    /// Seed of the simulated operator's demonstration.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Ruler inclination (degrees).
+    #[arg(long)]
+    pub angle: Option<f64>,
+    /// Directory of the logger's episodes.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Start recording this episode at once.
+    #[arg(long)]
+    pub episode: Option<String>,
+    /// With --episode: device samples to record (0: until stopped).
+    #[arg(long, default_value_t = 0)]
+    pub ticks: u64,
+}
+
+/// How long to wait for a service to report health after it starts.
+pub const READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a service may take to exit after SIGTERM before it is killed.
+pub const STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// The launches of a bench: logger, control, device, in start order.
+pub fn launches(
+    mode: &str,
+    seed: Option<u64>,
+    angle: Option<f64>,
+    out: Option<&Path>,
+    episode: Option<(&str, u64)>,
+) -> [Launch; 3] {
+    let mut logger = Launch::new(Service::Logger, &[]);
+    if let Some(out) = out {
+        logger
+            .args
+            .extend(["--out".into(), out.display().to_string()]);
+    }
+    if let Some((name, ticks)) = episode {
+        logger.args.extend([
+            "--episode".into(),
+            name.into(),
+            "--ticks".into(),
+            ticks.to_string(),
+        ]);
+    }
+    let control = Launch::new(Service::Control, &["--mode", mode]);
+    let mut device = Launch::new(Service::Device, &[]);
+    if let Some(seed) = seed {
+        device.args.extend(["--seed".into(), seed.to_string()]);
+    }
+    if let Some(angle) = angle {
+        device.args.extend(["--angle".into(), angle.to_string()]);
+    }
+    [logger, control, device]
+}
+
+/// Starts the bench: logger and control, waits for their health, then the device. On failure
+/// everything started is stopped again.
+pub fn start_bench(
+    launches: &[Launch; 3],
+    prefix: &str,
+    config: Option<&Path>,
+    log: Option<&Path>,
+) -> Result<Vec<Running>, String> {
+    let mut running = Vec::new();
+    let result = (|| {
+        running.push(supervise::start(&launches[0], prefix, config, log)?);
+        running.push(supervise::start(&launches[1], prefix, config, log)?);
+        wait_ready(
+            prefix,
+            &[service_id::LOGGER, service_id::CONTROL],
+            READY_TIMEOUT,
+        )?;
+        running.push(supervise::start(&launches[2], prefix, config, log)?);
+        wait_ready(prefix, &[service_id::DEVICE], READY_TIMEOUT)
+    })();
+    match result {
+        Ok(()) => Ok(running),
+        Err(e) => {
+            stop_bench(&mut running);
+            Err(e)
+        }
+    }
+}
+
+/// Stops the bench: device first, logger last.
+pub fn stop_bench(running: &mut [Running]) {
+    running.reverse();
+    for (service, status) in supervise::stop_all(running, STOP_GRACE) {
+        match status {
+            Some(s) if s.success() => {}
+            Some(s) => tracing::warn!("{} exited with {s}", service.binary()),
+            None => tracing::warn!("{} did not report its exit", service.binary()),
+        }
+    }
+}
+
+/// Runs `bilateral up`.
+pub fn run(args: &UpArgs, prefix: &str, config: Option<&Path>) -> anyhow::Result<ExitCode> {
+    control::app::parse_mode(&args.mode).map_err(anyhow::Error::msg)?;
+    let shutdown = Shutdown::on_signals()?;
+    let episode = args.episode.as_deref().map(|e| (e, args.ticks));
+    let l = launches(
+        &args.mode,
+        args.seed,
+        args.angle,
+        args.out.as_deref(),
+        episode,
+    );
+    let mut running = start_bench(&l, prefix, config, None).map_err(anyhow::Error::msg)?;
+    tracing::info!("up: device, control and logger running under prefix {prefix}; SIGTERM or Ctrl-C stops them");
+    let mut failed = None;
+    while !shutdown.requested() && failed.is_none() {
+        for r in running.iter_mut() {
+            if let Ok(Some(status)) = r.child.try_wait() {
+                failed = Some(format!(
+                    "{} exited on its own ({status})",
+                    r.service.binary()
+                ));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    stop_bench(&mut running);
+    match failed {
+        Some(reason) => {
+            tracing::error!("up: {reason}; stopped the others");
+            Ok(ExitCode::from(crate::EXIT_IO))
+        }
+        None => Ok(ExitCode::SUCCESS),
+    }
+}
