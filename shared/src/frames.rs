@@ -7,6 +7,7 @@
 //! descriptions carry the units.
 
 use crate::units::{Joint3, Nanos};
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
@@ -17,7 +18,18 @@ pub const SCHEMA_VERSION: u32 = 1;
 /// Common start of every frame.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.FrameHeader.v1")]
 pub struct FrameHeader {
@@ -56,7 +68,17 @@ pub mod device_status {
 /// What the device measured at one tick. The Touch measures angles only.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.DeviceSample.v1")]
 pub struct DeviceSample {
@@ -70,6 +92,11 @@ pub struct DeviceSample {
     pub applied_master_torque: Joint3,
     /// Slave motor torque applied during the period before this sample (N·m).
     pub applied_slave_torque: Joint3,
+    /// How late the device woke for this tick after its deadline (ns).
+    pub wake_lateness_ns: u64,
+    /// Previous tick: from publishing its sample to receiving control's command for it; 0 if
+    /// no command for it arrived in time (ns).
+    pub round_trip_ns: u64,
     /// Bits of [`device_status`] describing the period before this sample (bit set).
     pub status: u32,
     /// Reserved, always 0.
@@ -79,7 +106,17 @@ pub struct DeviceSample {
 /// Motor torques for both arms, computed from one device sample.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.TorqueCommand.v1")]
 pub struct TorqueCommand {
@@ -396,7 +433,7 @@ mod tests {
     fn frames_have_fixed_sizes_without_padding() {
         // Sizes are the sum of the fields: any implicit padding would change them.
         assert_eq!(size_of::<FrameHeader>(), 24);
-        assert_eq!(size_of::<DeviceSample>(), 24 + 96 + 8);
+        assert_eq!(size_of::<DeviceSample>(), 24 + 96 + 16 + 8);
         assert_eq!(size_of::<EpisodeRequest>(), 24 + 16 + 64);
         assert_eq!(size_of::<TorqueCommand>(), 24 + 8 + 48);
         assert_eq!(size_of::<ArmState>(), 5 * 24);

@@ -5,6 +5,7 @@
 //! Exit codes: 0 success; 1 the run completed but the demonstration drew less than the success
 //! length; 2 bad arguments or configuration; 3 an I/O error (e.g. the CSV file).
 
+pub mod bench;
 pub mod record;
 pub mod sim;
 pub mod status;
@@ -49,6 +50,9 @@ pub enum Command {
     Record(record::RecordArgs),
     /// Prints the live health of every service.
     Status(StatusArgs),
+    /// Measures the runtime (see `bench ipc --help`).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
     /// Prints the effective configuration (defaults plus the file) as TOML.
     Config,
 }
@@ -77,6 +81,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Up(args) => up::run(&args, &prefix, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
+        Command::Bench(cmd) => bench::run(cmd, &config, &prefix),
         Command::Config => {
             print!("{}", config.to_toml());
             Ok(ExitCode::SUCCESS)

@@ -21,6 +21,15 @@ pub enum Service {
 }
 
 impl Service {
+    /// The id it publishes its health under.
+    pub fn health_id(self) -> u32 {
+        match self {
+            Service::Device => shared::frames::service_id::DEVICE,
+            Service::Control => shared::frames::service_id::CONTROL,
+            Service::Logger => shared::frames::service_id::LOGGER,
+        }
+    }
+
     /// The binary's file name.
     pub fn binary(self) -> &'static str {
         match self {

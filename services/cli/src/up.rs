@@ -5,7 +5,6 @@
 use crate::status::wait_ready;
 use crate::supervise::{self, Launch, Running, Service};
 use clap::Args;
-use shared::frames::service_id;
 use shared::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -72,25 +71,25 @@ pub fn launches(
     [logger, control, device]
 }
 
-/// Starts the bench: logger and control, waits for their health, then the device. On failure
-/// everything started is stopped again.
+/// Starts a bench: every launch but the last, waits for their health, then the last (the
+/// device, which starts the clock) and waits for its health. On failure everything started is
+/// stopped again.
 pub fn start_bench(
-    launches: &[Launch; 3],
+    launches: &[Launch],
     prefix: &str,
     config: Option<&Path>,
     log: Option<&Path>,
 ) -> Result<Vec<Running>, String> {
     let mut running = Vec::new();
     let result = (|| {
-        running.push(supervise::start(&launches[0], prefix, config, log)?);
-        running.push(supervise::start(&launches[1], prefix, config, log)?);
-        wait_ready(
-            prefix,
-            &[service_id::LOGGER, service_id::CONTROL],
-            READY_TIMEOUT,
-        )?;
-        running.push(supervise::start(&launches[2], prefix, config, log)?);
-        wait_ready(prefix, &[service_id::DEVICE], READY_TIMEOUT)
+        let (last, first) = launches.split_last().ok_or("nothing to start")?;
+        for l in first {
+            running.push(supervise::start(l, prefix, config, log)?);
+        }
+        let ids: Vec<u32> = first.iter().map(|l| l.service.health_id()).collect();
+        wait_ready(prefix, &ids, READY_TIMEOUT)?;
+        running.push(supervise::start(last, prefix, config, log)?);
+        wait_ready(prefix, &[last.service.health_id()], READY_TIMEOUT)
     })();
     match result {
         Ok(()) => Ok(running),

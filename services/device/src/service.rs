@@ -90,6 +90,7 @@ pub fn run(
     let mut applied: (Joint3, Joint3) = ([0.0; 3], [0.0; 3]);
     let mut status = 0u32;
     let mut last_wake: Option<u64> = None;
+    let mut last_round_trip = 0u64;
     let mut seq = 0u64;
     let mut deadline = clock.now() + period;
 
@@ -124,6 +125,8 @@ pub fn run(
             slave_angle: reading.slave_angle,
             applied_master_torque: applied.0,
             applied_slave_torque: applied.1,
+            wake_lateness_ns: late,
+            round_trip_ns: last_round_trip,
             status,
             ..DeviceSample::default()
         };
@@ -135,13 +138,15 @@ pub fn run(
 
         // Wait, bounded, for control's answer to this sample.
         let answer_by = deadline + wait;
+        last_round_trip = 0;
         loop {
             if let Some(c) = ipc::take_newest(&commands) {
                 newest = Some(c);
             }
             let now = clock.now();
             if newest.is_some_and(|c| c.sample_seq == seq) {
-                round_trip_w.record(now - wake);
+                last_round_trip = now - wake;
+                round_trip_w.record(last_round_trip);
                 break;
             }
             if now >= answer_by {

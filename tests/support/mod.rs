@@ -1,0 +1,149 @@
+//! Starting the real service processes for a test under an iceoryx2 prefix of its own (so
+//! tests never see each other or a lab's deployment), reading their topics, and cleaning up
+//! after them. Tests that run processes take [`exclusive`] so they do not compete for the two
+//! cores at once.
+#![allow(dead_code)]
+
+use cli::supervise::{self, Launch, Running, Service};
+use shared::ipc::{Ipc, Topic};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+static EXCLUSIVE: Mutex<()> = Mutex::new(());
+static NEXT: AtomicU32 = AtomicU32::new(0);
+
+/// Serialises process tests within one test binary.
+pub fn exclusive() -> MutexGuard<'static, ()> {
+    EXCLUSIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A set of service processes under a private prefix, with a scratch directory. Dropping it
+/// stops every process (SIGTERM, then SIGKILL) and removes the prefix's shared memory.
+pub struct Bench {
+    /// The iceoryx2 prefix.
+    pub prefix: String,
+    /// Scratch directory (episodes, logs).
+    pub dir: tempfile::TempDir,
+    /// Running processes, in start order.
+    pub running: Vec<Running>,
+    /// This test's own iceoryx2 node, to read topics.
+    pub ipc: Ipc,
+}
+
+impl Bench {
+    /// An empty bench named after `test`.
+    pub fn new(test: &str) -> Self {
+        let prefix = format!(
+            "t{}_{}_",
+            std::process::id(),
+            NEXT.fetch_add(1, Ordering::SeqCst)
+        );
+        let dir = tempfile::Builder::new()
+            .prefix(&format!("bilateral-{test}-"))
+            .tempdir()
+            .unwrap();
+        let ipc = Ipc::open(&prefix, "test").expect("test node");
+        Self {
+            prefix,
+            dir,
+            running: Vec::new(),
+            ipc,
+        }
+    }
+
+    /// The episodes directory.
+    pub fn episodes(&self) -> PathBuf {
+        self.dir.path().join("episodes")
+    }
+
+    /// Where the processes' output goes.
+    pub fn log(&self) -> PathBuf {
+        self.dir.path().join("services.log")
+    }
+
+    /// Starts `service` with `args`; returns its index in `running`.
+    pub fn start(&mut self, service: Service, args: &[&str]) -> usize {
+        let launch = Launch::new(service, args);
+        let log = self.log();
+        let r = supervise::start(&launch, &self.prefix, None, Some(&log))
+            .unwrap_or_else(|e| panic!("{e}"));
+        self.running.push(r);
+        self.running.len() - 1
+    }
+
+    /// Waits until the services with these health ids report, or panics with the log.
+    pub fn wait_ready(&self, ids: &[u32]) {
+        if let Err(e) = cli::status::wait_ready(&self.prefix, ids, Duration::from_secs(15)) {
+            panic!("{e}\n--- service log ---\n{}", self.log_text());
+        }
+    }
+
+    /// The services' output so far.
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(self.log()).unwrap_or_default()
+    }
+
+    /// Stops process `index` with SIGTERM (SIGKILL after 5 s) and returns whether it exited 0.
+    pub fn stop(&mut self, index: usize) -> bool {
+        self.running[index]
+            .stop(Duration::from_secs(5))
+            .is_some_and(|s| s.success())
+    }
+}
+
+impl Drop for Bench {
+    fn drop(&mut self) {
+        for r in self.running.iter_mut().rev() {
+            r.stop(Duration::from_secs(5));
+        }
+        if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+    }
+}
+
+/// Collects every frame of `topic` arriving within `duration`.
+pub fn collect<T>(ipc: &Ipc, topic: Topic<T>, duration: Duration) -> Vec<T>
+where
+    T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static,
+{
+    let sub = ipc.recording(topic).unwrap();
+    drain_for(&sub, duration)
+}
+
+/// Takes frames from `sub` for `duration` (polling every millisecond).
+pub fn drain_for<T>(
+    sub: &iceoryx2::port::subscriber::Subscriber<iceoryx2::service::ipc::Service, T, ()>,
+    duration: Duration,
+) -> Vec<T>
+where
+    T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static,
+{
+    let start = Instant::now();
+    let mut out = Vec::new();
+    while start.elapsed() < duration {
+        while let Ok(Some(s)) = sub.receive() {
+            out.push(*s.payload());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    out
+}
+
+/// Waits until `path` exists, at most `timeout`.
+pub fn wait_for_file(path: &Path, timeout: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if path.exists() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
