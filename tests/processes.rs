@@ -10,7 +10,7 @@ use shared::ipc::{CONTROL_STATE, DEVICE_SAMPLE, TORQUE_COMMAND};
 use shared::Config;
 use std::collections::{HashMap, HashSet};
 use std::time::Duration;
-use support::{collect, drain_for, wait_for_file, Bench};
+use support::{drain_for, wait_for_file, Bench};
 
 #[test]
 fn a_recorded_teleoperation_episode_is_complete_and_draws_along_the_ruler() {
@@ -223,4 +223,106 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     let e = logger::reader::read_episode(&part).unwrap();
     assert!(e.truncated.is_some() || e.summary.is_none());
     assert!(!e.control_states.is_empty());
+}
+
+#[test]
+fn episodes_start_and_stop_on_request_and_sigterm_closes_the_open_one_with_every_frame() {
+    let _one = support::exclusive();
+    let mut bench = Bench::new("episodes");
+    let out = bench.episodes().display().to_string();
+    let logger = bench.start(Service::Logger, &["--out", &out]);
+    bench.start(Service::Control, &["--mode", "teleop"]);
+    bench.wait_ready(&[service_id::LOGGER, service_id::CONTROL]);
+    let device = bench.start(Service::Device, &["--angle", "0"]);
+    bench.wait_ready(&[service_id::DEVICE]);
+    let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
+
+    let start = |name: &str| cli::episode::EpisodeCommand::Start {
+        name: name.into(),
+        ticks: 0,
+    };
+    assert_eq!(
+        cli::episode::run(start("first"), &bench.prefix).unwrap(),
+        std::process::ExitCode::SUCCESS
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    assert_eq!(
+        cli::episode::run(cli::episode::EpisodeCommand::Stop, &bench.prefix).unwrap(),
+        std::process::ExitCode::SUCCESS
+    );
+    assert_eq!(
+        cli::episode::run(start("second"), &bench.prefix).unwrap(),
+        std::process::ExitCode::SUCCESS
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    // Stop the device first: the last sample it published must be in the episode.
+    assert!(bench.stop(device));
+    let published = drain_for(&samples, Duration::from_millis(100));
+    let last_published = published.last().expect("samples were published").header.seq;
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(bench.stop(logger), "logger did not exit cleanly on SIGTERM");
+
+    let first = logger::reader::read_episode(&bench.episodes().join("first.mcap")).unwrap();
+    let n = first.device_samples.len();
+    assert!(
+        (600..=1100).contains(&n),
+        "{n} device samples in about 0.8 s"
+    );
+    assert_eq!(first.summary.as_ref().unwrap()["lost_total"], "0");
+    let second = logger::reader::read_episode(&bench.episodes().join("second.mcap")).unwrap();
+    assert!(
+        second.truncated.is_none() && second.summary.is_some(),
+        "SIGTERM must finish the file"
+    );
+    assert_eq!(
+        second.device_samples.last().unwrap().header.seq,
+        last_published
+    );
+    let seqs: Vec<u64> = second.device_samples.iter().map(|s| s.header.seq).collect();
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "gap in the second episode"
+    );
+    // The two episodes do not overlap and nothing between them was recorded twice.
+    assert!(first.device_samples.last().unwrap().header.seq < second.device_samples[0].header.seq);
+    // No .part file is left: both were finished.
+    let parts = std::fs::read_dir(bench.episodes())
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .path()
+                .extension()
+                .is_some_and(|x| x == "part")
+        })
+        .count();
+    assert_eq!(parts, 0);
+}
+
+#[test]
+fn record_writes_one_complete_episode_per_demonstration() {
+    let _one = support::exclusive();
+    let bench = Bench::new("record-cmd");
+    let args = cli::record::RecordArgs {
+        angle: 45.0,
+        seconds: 1.5,
+        out: bench.episodes(),
+        seed: 7,
+        count: 2,
+    };
+    let code = cli::record::run(&args, &Config::default(), &bench.prefix, None).unwrap();
+    // 1.5 s is still step 1 of the demonstration: nothing drawn, so record reports failure.
+    assert_eq!(code, std::process::ExitCode::from(cli::EXIT_UNSUCCESSFUL));
+    for seed in [7, 8] {
+        let path = bench.episodes().join(format!("demo_45deg_seed{seed}.mcap"));
+        let e = logger::reader::read_episode(&path).unwrap_or_else(|err| panic!("{err}"));
+        assert_eq!(e.device_samples.len(), 1500, "{}", path.display());
+        assert_eq!(
+            e.device_samples[0].header.seq, 0,
+            "the episode starts with the demonstration"
+        );
+        assert!(e.control_states.len() >= 1498);
+    }
+    // A second run into the same directory refuses to overwrite.
+    assert!(cli::record::run(&args, &Config::default(), &bench.prefix, None).is_err());
 }

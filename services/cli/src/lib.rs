@@ -6,6 +6,7 @@
 //! length; 2 bad arguments or configuration; 3 an I/O error (e.g. the CSV file).
 
 pub mod bench;
+pub mod episode;
 pub mod record;
 pub mod sim;
 pub mod status;
@@ -50,6 +51,9 @@ pub enum Command {
     Record(record::RecordArgs),
     /// Prints the live health of every service.
     Status(StatusArgs),
+    /// Asks the running logger to start or stop an episode.
+    #[command(subcommand)]
+    Episode(episode::EpisodeCommand),
     /// Measures the runtime (see `bench ipc --help`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -82,6 +86,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix),
+        Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Config => {
             print!("{}", config.to_toml());
             Ok(ExitCode::SUCCESS)

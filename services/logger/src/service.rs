@@ -21,6 +21,8 @@ use std::time::Duration;
 
 /// Time between polls of the topics.
 const POLL: Duration = Duration::from_millis(2);
+/// Requests older than this are ignored: a logger that starts late must not act on them (ns).
+const REQUEST_MAX_AGE_NS: u64 = 2_000_000_000;
 /// How long an episode that has its last device sample waits for control's last answers (ns).
 const CLOSE_GRACE_NS: u64 = 200_000_000;
 
@@ -284,6 +286,13 @@ pub fn run(
         last_poll = Some(now);
         while let Ok(Some(sample)) = requests.receive() {
             let request = *sample.payload();
+            if now.saturating_sub(request.header.stamp_ns) > REQUEST_MAX_AGE_NS {
+                tracing::warn!(
+                    "logger: ignored a request {:.1} s old",
+                    (now - request.header.stamp_ns) as f64 / 1e9
+                );
+                continue;
+            }
             match (request.action, request.name()) {
                 (episode_action::START, Some(name)) => {
                     if let Err(e) = logger.start(name, request.ticks, now) {
