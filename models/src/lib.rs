@@ -1,0 +1,5 @@
+//! The learning pipeline of the paper's Sections III and IV-B/C: the data set read from
+//! episode files, training of the two LSTM policies, their export to ONNX, and loading them
+//! through ONNX Runtime.
+
+pub mod policy;

@@ -1,0 +1,226 @@
+//! The policy network as plain data: two LSTM layers and a linear layer, with PyTorch's (and
+//! candle's) weight layout, and a reference forward pass that steps it one sample at a time
+//! with carried state. The trainer produces these weights, the ONNX exporter writes them, and
+//! tests compare ONNX Runtime's output with [`PolicyState::step`].
+//!
+//! Layout per LSTM layer k (gate order i, f, g, o; row-major):
+//! `w_ih` [4H, in_k], `w_hh` [4H, H], `b_ih` [4H], `b_hh` [4H]; linear `w` [out, H], `b` [out].
+//! The network works in normalised units (min-max over the ranges in [`PolicyMetadata`]).
+
+use serde::{Deserialize, Serialize};
+
+/// Weights of one LSTM layer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LstmLayer {
+    /// Input weights, [4H, input] row-major, gates i, f, g, o.
+    pub w_ih: Vec<f32>,
+    /// Recurrent weights, [4H, H] row-major.
+    pub w_hh: Vec<f32>,
+    /// Input bias, [4H].
+    pub b_ih: Vec<f32>,
+    /// Recurrent bias, [4H].
+    pub b_hh: Vec<f32>,
+}
+
+/// The whole network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyWeights {
+    /// Inputs per step (9: slave angle, velocity, reaction torque).
+    pub input_size: usize,
+    /// Units per LSTM layer (100).
+    pub hidden_size: usize,
+    /// The LSTM layers, first to last (2).
+    pub layers: Vec<LstmLayer>,
+    /// Linear weights, [output, H] row-major.
+    pub linear_w: Vec<f32>,
+    /// Linear bias, [output].
+    pub linear_b: Vec<f32>,
+    /// Outputs per step (3 for model 1, 9 for model 2).
+    pub output_size: usize,
+}
+
+/// A named quantity of the policy's input or output, with its unit and min-max range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Signal {
+    /// Name, e.g. `slave.angle[0]`.
+    pub name: String,
+    /// SI unit, e.g. `rad`.
+    pub unit: String,
+    /// Value that normalises to 0.
+    pub min: f64,
+    /// Value that normalises to 1.
+    pub max: f64,
+}
+
+impl Signal {
+    /// `(x - min) / (max - min)`.
+    pub fn normalise(&self, x: f64) -> f64 {
+        (x - self.min) / (self.max - self.min)
+    }
+
+    /// `min + y (max - min)`.
+    pub fn denormalise(&self, y: f64) -> f64 {
+        self.min + y * (self.max - self.min)
+    }
+}
+
+/// What the inference process must know to run a model; stored in the ONNX file's
+/// `metadata_props` (key [`METADATA_KEY`], JSON).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyMetadata {
+    /// 1: slave torque reference; 2: master angle/velocity/torque command.
+    pub model_kind: u32,
+    /// Frame schema version of the data it was trained on.
+    pub schema_version: u32,
+    /// Period at which it is stepped (s); 0.02 by default.
+    pub policy_period_s: f64,
+    /// How far ahead its outputs are (s); 0.02 by default.
+    pub horizon_s: f64,
+    /// Inputs, in order, with normalisation ranges.
+    pub inputs: Vec<Signal>,
+    /// Outputs, in order, with normalisation ranges.
+    pub outputs: Vec<Signal>,
+    /// SHA-256 of the training data (episode files, sorted by name), hex.
+    pub data_hash: String,
+    /// Hidden units per layer and layer count, repeated for checks.
+    pub hidden_size: usize,
+    /// LSTM layers.
+    pub num_layers: usize,
+}
+
+/// Key of the JSON metadata in the ONNX file's `metadata_props`.
+pub const METADATA_KEY: &str = "bilateral.policy";
+
+/// Names of the ONNX graph's inputs and outputs.
+pub mod names {
+    /// Input: one step, [1, 1, input_size], normalised.
+    pub const X: &str = "x";
+    /// Input: hidden state, [layers, 1, hidden].
+    pub const H0: &str = "initial_h";
+    /// Input: cell state, [layers, 1, hidden].
+    pub const C0: &str = "initial_c";
+    /// Output: [1, output_size], normalised.
+    pub const Y: &str = "y";
+    /// Output: hidden state after the step, [layers, 1, hidden].
+    pub const H1: &str = "h_out";
+    /// Output: cell state after the step, [layers, 1, hidden].
+    pub const C1: &str = "c_out";
+}
+
+/// Carried state of the network: h and c per layer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyState {
+    /// Hidden state per layer, [layers][H].
+    pub h: Vec<Vec<f32>>,
+    /// Cell state per layer, [layers][H].
+    pub c: Vec<Vec<f32>>,
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+impl PolicyState {
+    /// Zero state for `w`.
+    pub fn zeros(w: &PolicyWeights) -> Self {
+        Self {
+            h: vec![vec![0.0; w.hidden_size]; w.layers.len()],
+            c: vec![vec![0.0; w.hidden_size]; w.layers.len()],
+        }
+    }
+
+    /// One step of the network on normalised input `x`; returns the normalised output and
+    /// updates the state. The reference the trainer's and ONNX Runtime's outputs are checked
+    /// against (PyTorch's LSTM equations).
+    pub fn step(&mut self, w: &PolicyWeights, x: &[f32]) -> Vec<f32> {
+        let hsz = w.hidden_size;
+        let mut input: Vec<f32> = x.to_vec();
+        for (k, layer) in w.layers.iter().enumerate() {
+            let n_in = input.len();
+            let mut gates = vec![0.0f32; 4 * hsz];
+            for r in 0..4 * hsz {
+                let mut acc = layer.b_ih[r] + layer.b_hh[r];
+                let wi = &layer.w_ih[r * n_in..(r + 1) * n_in];
+                for (a, b) in wi.iter().zip(&input) {
+                    acc += a * b;
+                }
+                let wh = &layer.w_hh[r * hsz..(r + 1) * hsz];
+                for (a, b) in wh.iter().zip(&self.h[k]) {
+                    acc += a * b;
+                }
+                gates[r] = acc;
+            }
+            for j in 0..hsz {
+                let i = sigmoid(gates[j]);
+                let f = sigmoid(gates[hsz + j]);
+                let g = gates[2 * hsz + j].tanh();
+                let o = sigmoid(gates[3 * hsz + j]);
+                self.c[k][j] = f * self.c[k][j] + i * g;
+                self.h[k][j] = o * self.c[k][j].tanh();
+            }
+            input = self.h[k].clone();
+        }
+        (0..w.output_size)
+            .map(|o| {
+                let row = &w.linear_w[o * hsz..(o + 1) * hsz];
+                w.linear_b[o] + row.iter().zip(&input).map(|(a, b)| a * b).sum::<f32>()
+            })
+            .collect()
+    }
+}
+
+impl PolicyWeights {
+    /// Small deterministic pseudo-random weights (for tests of the exporter and runtime).
+    pub fn pseudo_random(input_size: usize, hidden_size: usize, layers: usize, output_size: usize, seed: u64) -> Self {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 33) as f32 / (1u64 << 31) as f32 - 0.5) * 0.4
+        };
+        let mut gen = |n: usize| (0..n).map(|_| next()).collect::<Vec<f32>>();
+        let layers = (0..layers)
+            .map(|k| {
+                let n_in = if k == 0 { input_size } else { hidden_size };
+                LstmLayer {
+                    w_ih: gen(4 * hidden_size * n_in),
+                    w_hh: gen(4 * hidden_size * hidden_size),
+                    b_ih: gen(4 * hidden_size),
+                    b_hh: gen(4 * hidden_size),
+                }
+            })
+            .collect();
+        Self {
+            input_size,
+            hidden_size,
+            layers,
+            linear_w: gen(output_size * hidden_size),
+            linear_b: gen(output_size),
+            output_size,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signals_normalise_and_back() {
+        let s = Signal { name: "a".into(), unit: "rad".into(), min: -0.5, max: 0.5 };
+        assert_eq!(s.normalise(0.0), 0.5);
+        assert!((s.denormalise(s.normalise(0.123)) - 0.123).abs() < 1e-15);
+    }
+
+    #[test]
+    fn state_carries_between_steps() {
+        let w = PolicyWeights::pseudo_random(9, 8, 2, 3, 1);
+        let mut s = PolicyState::zeros(&w);
+        let x = [0.5f32; 9];
+        let y1 = s.step(&w, &x);
+        let y2 = s.step(&w, &x);
+        assert_eq!(y1.len(), 3);
+        assert_ne!(y1, y2, "the second step sees the carried state");
+        let mut fresh = PolicyState::zeros(&w);
+        assert_eq!(fresh.step(&w, &x), y1);
+    }
+}
