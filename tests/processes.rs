@@ -304,11 +304,12 @@ fn record_writes_one_complete_episode_per_demonstration() {
     let _one = support::exclusive();
     let bench = Bench::new("record-cmd");
     let args = cli::record::RecordArgs {
-        angle: 45.0,
+        angles: vec![45.0],
         seconds: 1.5,
         out: bench.episodes(),
         seed: 7,
         count: 2,
+        fast: false,
     };
     let code = cli::record::run(&args, &Config::default(), &bench.prefix, None).unwrap();
     // 1.5 s is still step 1 of the demonstration: nothing drawn, so record reports failure.

@@ -3,3 +3,5 @@
 //! through ONNX Runtime.
 
 pub mod policy;
+pub mod onnx;
+pub mod runtime;

@@ -57,6 +57,54 @@ pub struct Config {
     pub device: DeviceConfig,
     /// The logger process.
     pub logger: LoggerConfig,
+    /// Data set and training of the policies (paper, Sec. III and IV-C).
+    pub training: TrainingConfig,
+}
+
+/// Data set and training of the policies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainingConfig {
+    /// Period at which the policy is stepped and the data sampled (s).
+    pub policy_period_s: f64,
+    /// How far ahead the targets are (s). The paper: 20 ms.
+    pub horizon_s: f64,
+    /// Start of each demonstration dropped as master/slave synchronisation (s). The paper: 5 s.
+    pub drop_first_s: f64,
+    /// Length of the random windows each step trains on (s). The paper: 2 s.
+    pub window_s: f64,
+    /// Windows per training step.
+    pub batch: usize,
+    /// Training steps.
+    pub iterations: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Units per LSTM layer. The paper: 100.
+    pub hidden_size: usize,
+    /// LSTM layers. The paper: 2.
+    pub layers: usize,
+    /// Seed of the initial weights and of the window draws.
+    pub seed: u64,
+    /// Episode held out for validation (file name without `.mcap`); empty: the last in name order.
+    pub validation_episode: String,
+}
+
+impl Default for TrainingConfig {
+    fn default() -> Self {
+        Self {
+            policy_period_s: 0.02,
+            horizon_s: 0.02,
+            drop_first_s: 5.0,
+            window_s: 2.0,
+            batch: 16,
+            iterations: 2000,
+            learning_rate: 1e-3,
+            hidden_size: 100,
+            layers: 2,
+            seed: 1,
+            validation_episode: String::new(),
+        }
+    }
 }
 
 /// Settings every process shares.
@@ -682,6 +730,28 @@ impl Config {
             );
         }
         positive("logger.flush_period_s", l.flush_period_s)?;
+        let t = &self.training;
+        positive("training.policy_period_s", t.policy_period_s)?;
+        positive("training.horizon_s", t.horizon_s)?;
+        non_negative("training.drop_first_s", t.drop_first_s)?;
+        positive("training.window_s", t.window_s)?;
+        positive("training.learning_rate", t.learning_rate)?;
+        for (key, v) in [
+            ("training.batch", t.batch),
+            ("training.iterations", t.iterations),
+            ("training.hidden_size", t.hidden_size),
+            ("training.layers", t.layers),
+        ] {
+            if v == 0 {
+                return invalid(key, "must be at least 1, got 0".into());
+            }
+        }
+        for (key, v) in [("training.policy_period_s", t.policy_period_s), ("training.horizon_s", t.horizon_s)] {
+            let ticks = v / self.control.period_s;
+            if (ticks - ticks.round()).abs() > 1e-9 {
+                return invalid(key, format!("must be a whole number of control periods ({} s), got {v}", self.control.period_s));
+            }
+        }
         if !(1..=19).contains(&l.zstd_level) {
             return invalid(
                 "logger.zstd_level",

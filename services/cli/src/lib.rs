@@ -11,6 +11,7 @@ pub mod record;
 pub mod sim;
 pub mod status;
 pub mod supervise;
+pub mod train;
 pub mod up;
 
 use clap::{Parser, Subcommand};
@@ -51,6 +52,8 @@ pub enum Command {
     Record(record::RecordArgs),
     /// Prints the live health of every service.
     Status(StatusArgs),
+    /// Trains a policy on recorded episodes and exports it to ONNX.
+    Train(train::TrainArgs),
     /// Asks the running logger to start or stop an episode.
     #[command(subcommand)]
     Episode(episode::EpisodeCommand),
@@ -86,6 +89,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix),
+        Command::Train(args) => train::run(&args, config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Config => {
             print!("{}", config.to_toml());

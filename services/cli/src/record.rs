@@ -2,7 +2,8 @@
 //! For each demonstration a fresh bench starts (the logger already recording an episode of
 //! exactly `seconds` of device ticks, control in teleoperation, then the device with the
 //! virtual operator and its seed); when the logger has closed the episode the bench stops.
-//! One `.mcap` file per demonstration.
+//! One `.mcap` file per demonstration. With `--fast` the same demonstrations run in virtual
+//! time on the in-process harness and are written in exactly the same episode format.
 
 use crate::up::{launches, start_bench, stop_bench};
 use anyhow::Context;
@@ -16,9 +17,9 @@ use std::time::{Duration, Instant};
 /// Arguments of `bilateral record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Ruler inclination (degrees).
-    #[arg(long, default_value_t = 30.0)]
-    pub angle: f64,
+    /// Ruler inclinations (degrees), comma-separated: `--count` demonstrations at each.
+    #[arg(long = "angle", alias = "angles", value_delimiter = ',', default_value = "30")]
+    pub angles: Vec<f64>,
     /// Length of each demonstration (s).
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
@@ -28,9 +29,12 @@ pub struct RecordArgs {
     /// Seed of the first demonstration; the next ones count up.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Number of demonstrations.
+    /// Demonstrations per inclination.
     #[arg(long, default_value_t = 1)]
     pub count: u32,
+    /// Record in virtual time on the in-process harness instead of through the processes.
+    #[arg(long)]
+    pub fast: bool,
 }
 
 /// The episode name of a demonstration.
@@ -53,58 +57,48 @@ pub fn run(
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
         anyhow::bail!("--seconds must be in (0, 600], got {}", args.seconds);
     }
-    let mut world = config.simulator.world.clone();
-    world.ruler_angle_deg = args.angle;
-    let mut check = config.clone();
-    check.simulator.world = world.clone();
-    check.validate()?;
     let ticks = (args.seconds / config.control.period_s).round() as u64;
     let mut all_ok = true;
-    for i in 0..u64::from(args.count) {
-        let seed = args.seed + i;
-        let name = episode_name(args.angle, seed);
-        let path = args.out.join(format!("{name}.mcap"));
-        if path.exists() {
-            anyhow::bail!(
-                "{} exists already: choose another --out or --seed",
-                path.display()
+    let mut seed = args.seed;
+    for &angle in &args.angles {
+        let mut config = config.clone();
+        config.simulator.world.ruler_angle_deg = angle;
+        config.validate()?;
+        let world = &config.simulator.world;
+        for _ in 0..args.count {
+            let name = episode_name(angle, seed);
+            let path = args.out.join(format!("{name}.mcap"));
+            if path.exists() {
+                anyhow::bail!("{} exists already: choose another --out or --seed", path.display());
+            }
+            if args.fast {
+                harness::record::record_episode(&config, seed, args.seconds, &args.out, &name)
+                    .with_context(|| format!("cannot write episode {name}"))?;
+            } else {
+                let l = launches("teleop", Some(seed), Some(angle), Some(&args.out), Some((&name, ticks)));
+                let mut running = start_bench(&l, prefix, config_path, None).map_err(anyhow::Error::msg)?;
+                let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);
+                while !path.exists() && Instant::now() < deadline {
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                stop_bench(&mut running);
+            }
+            seed += 1;
+            let episode = logger::reader::read_episode(&path).with_context(|| format!("episode {name} was not written"))?;
+            let trace = episode.sim_truth.iter().map(|t| (t.pencil_tip, t.pencil_on_paper != 0));
+            let drawn = drawn_length(world, trace);
+            let lost = episode.summary.as_ref().and_then(|s| s.get("lost_total").cloned()).unwrap_or_else(|| "?".into());
+            let ok = drawn >= world.success_length_m && lost == "0";
+            all_ok &= ok;
+            println!(
+                "{}: {} device samples, {} control states, {lost} frames lost, drew {:.1} mm along the ruler -> {}",
+                path.display(),
+                episode.device_samples.len(),
+                episode.control_states.len(),
+                drawn * 1e3,
+                if ok { "ok" } else { "FAILED" }
             );
         }
-        let l = launches(
-            "teleop",
-            Some(seed),
-            Some(args.angle),
-            Some(&args.out),
-            Some((&name, ticks)),
-        );
-        let mut running = start_bench(&l, prefix, config_path, None).map_err(anyhow::Error::msg)?;
-        let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);
-        while !path.exists() && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        stop_bench(&mut running);
-        let episode = logger::reader::read_episode(&path)
-            .with_context(|| format!("episode {name} was not written"))?;
-        let trace = episode
-            .sim_truth
-            .iter()
-            .map(|t| (t.pencil_tip, t.pencil_on_paper != 0));
-        let drawn = drawn_length(&world, trace);
-        let lost = episode
-            .summary
-            .as_ref()
-            .and_then(|s| s.get("lost_total").cloned())
-            .unwrap_or_else(|| "?".into());
-        let ok = drawn >= world.success_length_m && lost == "0";
-        all_ok &= ok;
-        println!(
-            "{}: {} device samples, {} control states, {lost} frames lost, drew {:.1} mm along the ruler -> {}",
-            path.display(),
-            episode.device_samples.len(),
-            episode.control_states.len(),
-            drawn * 1e3,
-            if ok { "ok" } else { "FAILED" }
-        );
     }
     Ok(if all_ok {
         ExitCode::SUCCESS

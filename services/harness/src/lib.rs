@@ -4,6 +4,7 @@
 //! [`teleop::run`] performs one teleoperation demonstration and [`metrics::Metrics`] measures it.
 
 pub mod metrics;
+pub mod record;
 pub mod teleop;
 
 pub use metrics::Report;
@@ -14,7 +15,8 @@ use device::sim::operator::Phase;
 use device::sim::{Driver, Simulator};
 use shared::clock::{Clock, VirtualClock};
 use shared::frames::{
-    ControlMode, ControlState, DeviceSample, FrameHeader, PolicyCommand, SimTruth,
+    device_status, ControlMode, ControlState, DeviceSample, FrameHeader, PolicyCommand, SimTruth,
+    TorqueCommand,
 };
 use shared::units::nanos_from_seconds;
 use shared::Config;
@@ -24,6 +26,10 @@ use shared::Config;
 pub struct Tick {
     /// Virtual time at the end of the tick (s).
     pub time_s: f64,
+    /// The device sample the tick started from.
+    pub sample: DeviceSample,
+    /// The torque command the controller produced.
+    pub command: TorqueCommand,
     /// The controller's state after the tick.
     pub state: ControlState,
     /// The simulator's ground truth after the torques of the tick were applied.
@@ -40,6 +46,7 @@ pub struct Harness {
     clock: VirtualClock,
     period_ns: u64,
     seq: u64,
+    applied: TorqueCommand,
 }
 
 impl Harness {
@@ -54,6 +61,7 @@ impl Harness {
             clock: VirtualClock::new(),
             period_ns: nanos_from_seconds(period),
             seq: 0,
+            applied: TorqueCommand::default(),
         }
     }
 
@@ -83,14 +91,19 @@ impl Harness {
             header: FrameHeader::new(seq, now),
             master_angle: reading.master_angle,
             slave_angle: reading.slave_angle,
+            applied_master_torque: self.applied.master_torque,
+            applied_slave_torque: self.applied.slave_torque,
+            status: if seq == 0 { 0 } else { device_status::TORQUE_APPLIED },
             ..DeviceSample::default()
         };
         let out = self.controller.step(&sample, policy, now);
-        self.sim
-            .write(out.command.master_torque, out.command.slave_torque);
+        self.sim.write(out.command.master_torque, out.command.slave_torque);
+        self.applied = out.command;
         self.clock.advance(self.period_ns);
         Tick {
             time_s: self.sim.time_s(),
+            sample,
+            command: out.command,
             state: out.state,
             truth: self.sim.truth(seq, self.clock.now()),
             phase: self.sim.phase().unwrap_or(Phase::Hold),

@@ -7,7 +7,7 @@
 //! device samples (and simulator truth) numbered `first .. first + ticks`, and the torque
 //! commands and control states answering them.
 
-use crate::episode::{Channel, EpisodeError, EpisodeFile, Recordable, WriterSettings};
+use crate::episode::{summary_metadata, Channel, EpisodeError, EpisodeFile, Recordable, SummaryFacts, WriterSettings};
 use shared::clock::Clock;
 use shared::config::Config;
 use shared::frames::{episode_action, service_id, FrameHeader, Health};
@@ -150,32 +150,21 @@ impl Logger<'_> {
         let Some(open) = self.open.take() else {
             return Ok(());
         };
-        let mut meta = BTreeMap::new();
-        meta.insert("name".into(), open.name.clone());
-        meta.insert("schema_version".into(), shared::SCHEMA_VERSION.to_string());
-        meta.insert("ticks_requested".into(), open.ticks.to_string());
-        meta.insert(
-            "first_device_seq".into(),
-            open.first.map_or("none".into(), |f| f.to_string()),
-        );
-        meta.insert("started_ns".into(), open.started_ns.to_string());
-        meta.insert("stopped_ns".into(), now.to_string());
-        let mut lost_total = 0;
-        for c in Channel::ALL {
-            let i = c as usize;
-            let lost = self.gaps.lost[i] - open.lost_at_start[i];
-            lost_total += lost;
-            meta.insert(
-                format!("frames.{}", c.topic()),
-                open.file.count(c).to_string(),
-            );
-            meta.insert(format!("lost.{}", c.topic()), lost.to_string());
-            meta.insert(
-                format!("publisher_restarts.{}", c.topic()),
-                (self.gaps.restarts[i] - open.restarts_at_start[i]).to_string(),
-            );
+        let mut facts = SummaryFacts {
+            name: open.name.clone(),
+            ticks_requested: open.ticks,
+            first_device_seq: open.first,
+            started_ns: open.started_ns,
+            stopped_ns: now,
+            clock: "real-time",
+            ..SummaryFacts::default()
+        };
+        for i in 0..6 {
+            facts.lost[i] = self.gaps.lost[i] - open.lost_at_start[i];
+            facts.restarts[i] = self.gaps.restarts[i] - open.restarts_at_start[i];
         }
-        meta.insert("lost_total".into(), lost_total.to_string());
+        let lost_total: u64 = facts.lost.iter().sum();
+        let meta = summary_metadata(&facts, |c| open.file.count(c));
         let device = open.file.count(Channel::DeviceSample);
         let states = open.file.count(Channel::ControlState);
         let path = open.file.finish(meta)?;

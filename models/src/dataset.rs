@@ -1,0 +1,313 @@
+//! The training data: episode files read into normalised sequences at the policy period.
+//!
+//! Input at each step: the slave's angle, angular velocity and reaction torque (9 values).
+//! Target, `horizon_s` ahead: model 1 the slave's torque reference (3), model 2 the master's
+//! angle, angular velocity and reaction torque (9). The first `drop_first_s` of each
+//! demonstration (master/slave synchronisation) are dropped, as in the paper. Min-max ranges
+//! come from the config: Table II for model 1, Table III for model 2. An episode with a gap, a
+//! different schema version, missing topics, losses or a cut-short file is refused.
+
+use crate::policy::Signal;
+use sha2::{Digest, Sha256};
+use shared::config::{Config, JointRange};
+use shared::frames::ControlState;
+use shared::SCHEMA_VERSION;
+use std::path::{Path, PathBuf};
+
+/// Which policy a data set is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelKind {
+    /// Slave torque reference.
+    TorqueReference = 1,
+    /// Master angle, velocity and reaction torque.
+    MasterCommand = 2,
+}
+
+impl ModelKind {
+    /// The kind for its number, 1 or 2.
+    pub fn from_number(n: u32) -> Option<Self> {
+        match n {
+            1 => Some(Self::TorqueReference),
+            2 => Some(Self::MasterCommand),
+            _ => None,
+        }
+    }
+
+    /// Outputs per step.
+    pub fn output_size(self) -> usize {
+        match self {
+            Self::TorqueReference => 3,
+            Self::MasterCommand => 9,
+        }
+    }
+}
+
+/// Why a data set could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// The directory could not be listed.
+    #[error("cannot list episodes in {dir}: {source}")]
+    Dir {
+        /// The directory.
+        dir: String,
+        /// The reason.
+        source: std::io::Error,
+    },
+    /// No episode files.
+    #[error("no episode files (*.mcap) in {0}")]
+    Empty(String),
+    /// An episode file is unreadable.
+    #[error(transparent)]
+    Read(#[from] logger::reader::ReadError),
+    /// An episode was cut short.
+    #[error("episode {path} is cut short ({reason}): record it again")]
+    Truncated {
+        /// The file.
+        path: String,
+        /// Where reading stopped.
+        reason: String,
+    },
+    /// A topic the data set needs is missing.
+    #[error("episode {path} has no {topic} frames")]
+    MissingTopic {
+        /// The file.
+        path: String,
+        /// The topic.
+        topic: String,
+    },
+    /// Frames of another schema version.
+    #[error("episode {path} has frames of schema version {found}, this build reads version {expected}")]
+    SchemaVersion {
+        /// The file.
+        path: String,
+        /// Version in the file.
+        found: u32,
+        /// Version of this build.
+        expected: u32,
+    },
+    /// A gap in the control states or in the device ticks they answer.
+    #[error("episode {path} has a gap: {what}")]
+    Gap {
+        /// The file.
+        path: String,
+        /// Where.
+        what: String,
+    },
+    /// Too short to give a single training sample.
+    #[error("episode {path} is too short: {ticks} ticks, need more than {needed}")]
+    TooShort {
+        /// The file.
+        path: String,
+        /// Its control states.
+        ticks: usize,
+        /// What is needed.
+        needed: usize,
+    },
+    /// The held-out episode is not in the directory.
+    #[error("validation episode {0:?} is not among the episodes")]
+    NoValidation(String),
+    /// Settings that cannot work.
+    #[error("{0}")]
+    Settings(String),
+}
+
+/// One demonstration at the policy period, normalised.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sequence {
+    /// Episode name.
+    pub name: String,
+    /// Inputs per step, 9 values.
+    pub inputs: Vec<Vec<f32>>,
+    /// Targets per step (`horizon_s` ahead).
+    pub targets: Vec<Vec<f32>>,
+    /// The target quantities now (not ahead): the hold-last-value baseline's prediction.
+    pub current: Vec<Vec<f32>>,
+}
+
+/// Demonstrations split into training and validation.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    /// Model kind.
+    pub kind: ModelKind,
+    /// Training demonstrations.
+    pub train: Vec<Sequence>,
+    /// The held-out demonstration.
+    pub validation: Sequence,
+    /// Input signals with their ranges.
+    pub inputs: Vec<Signal>,
+    /// Output signals with their ranges.
+    pub outputs: Vec<Signal>,
+    /// SHA-256 of the episode files (sorted by name), hex.
+    pub data_hash: String,
+    /// Policy period (s).
+    pub policy_period_s: f64,
+    /// Horizon (s).
+    pub horizon_s: f64,
+}
+
+fn signals(prefix: &str, quantity: &str, unit: &str, r: &JointRange) -> Vec<Signal> {
+    (0..3)
+        .map(|i| Signal {
+            name: format!("{prefix}.{quantity}[{i}]"),
+            unit: unit.into(),
+            min: r.min[i],
+            max: r.max[i],
+        })
+        .collect()
+}
+
+/// The input and output signals of a model kind under `config`'s ranges.
+pub fn signals_for(kind: ModelKind, config: &Config) -> (Vec<Signal>, Vec<Signal>) {
+    match kind {
+        ModelKind::TorqueReference => {
+            let r = &config.normalization.model1;
+            let mut inputs = signals("slave", "angle", "rad", &r.angle_rad);
+            inputs.extend(signals("slave", "velocity", "rad/s", &r.velocity_rad_s));
+            inputs.extend(signals("slave", "reaction_torque", "N.m", &r.reaction_torque_nm));
+            (inputs, signals("slave", "torque_reference", "N.m", &r.torque_reference_nm))
+        }
+        ModelKind::MasterCommand => {
+            let r = &config.normalization.model2;
+            let mut inputs = signals("slave", "angle", "rad", &r.angle_rad);
+            inputs.extend(signals("slave", "velocity", "rad/s", &r.velocity_rad_s));
+            inputs.extend(signals("slave", "reaction_torque", "N.m", &r.reaction_torque_nm));
+            let mut outputs = signals("master", "angle", "rad", &r.angle_rad);
+            outputs.extend(signals("master", "velocity", "rad/s", &r.velocity_rad_s));
+            outputs.extend(signals("master", "reaction_torque", "N.m", &r.reaction_torque_nm));
+            (inputs, outputs)
+        }
+    }
+}
+
+/// The raw (SI) input vector of a control state: slave angle, velocity, reaction torque.
+pub fn raw_input(s: &ControlState) -> [f64; 9] {
+    let a = &s.slave;
+    let mut x = [0.0; 9];
+    x[..3].copy_from_slice(&a.angle);
+    x[3..6].copy_from_slice(&a.velocity);
+    x[6..].copy_from_slice(&a.reaction_torque);
+    x
+}
+
+fn raw_target(kind: ModelKind, s: &ControlState) -> Vec<f64> {
+    match kind {
+        ModelKind::TorqueReference => s.slave.torque_reference.to_vec(),
+        ModelKind::MasterCommand => {
+            let m = &s.master;
+            m.angle.iter().chain(&m.velocity).chain(&m.reaction_torque).copied().collect()
+        }
+    }
+}
+
+/// Normalises `raw` with `signals`.
+pub fn normalise(raw: &[f64], signals: &[Signal]) -> Vec<f32> {
+    raw.iter().zip(signals).map(|(x, s)| s.normalise(*x) as f32).collect()
+}
+
+/// Checks an episode's control states and returns them.
+pub fn checked_states(path: &Path) -> Result<Vec<ControlState>, DatasetError> {
+    let label = path.display().to_string();
+    let e = logger::reader::read_episode(path)?;
+    if let Some(reason) = e.truncated {
+        return Err(DatasetError::Truncated { path: label, reason });
+    }
+    let topic = logger::channel::CONTROL_STATE.name;
+    if e.control_states.is_empty() {
+        return Err(DatasetError::MissingTopic { path: label, topic: topic.into() });
+    }
+    if let Some(bad) = e.control_states.iter().find(|s| s.header.schema_version != SCHEMA_VERSION) {
+        return Err(DatasetError::SchemaVersion { path: label, found: bad.header.schema_version, expected: SCHEMA_VERSION });
+    }
+    if let Some(version) = e.summary.as_ref().and_then(|s| s.get("schema_version")) {
+        if version != &SCHEMA_VERSION.to_string() {
+            return Err(DatasetError::SchemaVersion { path: label, found: version.parse().unwrap_or(0), expected: SCHEMA_VERSION });
+        }
+    }
+    for w in e.control_states.windows(2) {
+        if w[1].header.seq != w[0].header.seq + 1 {
+            return Err(DatasetError::Gap { path: label, what: format!("control state {} follows {}", w[1].header.seq, w[0].header.seq) });
+        }
+        if w[1].sample_seq != w[0].sample_seq + 1 {
+            return Err(DatasetError::Gap { path: label, what: format!("device tick {} follows {} (control missed ticks)", w[1].sample_seq, w[0].sample_seq) });
+        }
+    }
+    if let Some(lost) = e.summary.as_ref().and_then(|s| s.get("lost_total")) {
+        if lost != "0" {
+            return Err(DatasetError::Gap { path: label, what: format!("the logger lost {lost} frames") });
+        }
+    }
+    Ok(e.control_states)
+}
+
+/// Turns one episode's control states into a normalised sequence at the policy period.
+pub fn sequence(name: &str, states: &[ControlState], kind: ModelKind, config: &Config, path: &Path) -> Result<Sequence, DatasetError> {
+    let t = &config.training;
+    let period = config.control.period_s;
+    let skip = (t.drop_first_s / period).round() as usize;
+    let step = (t.policy_period_s / period).round() as usize;
+    let horizon = (t.horizon_s / period).round() as usize;
+    if states.len() <= skip + horizon {
+        return Err(DatasetError::TooShort { path: path.display().to_string(), ticks: states.len(), needed: skip + horizon });
+    }
+    let (inputs_s, outputs_s) = signals_for(kind, config);
+    let mut seq = Sequence { name: name.to_owned(), inputs: Vec::new(), targets: Vec::new(), current: Vec::new() };
+    let mut k = skip;
+    while k + horizon < states.len() {
+        seq.inputs.push(normalise(&raw_input(&states[k]), &inputs_s));
+        seq.targets.push(normalise(&raw_target(kind, &states[k + horizon]), &outputs_s));
+        seq.current.push(normalise(&raw_target(kind, &states[k]), &outputs_s));
+        k += step;
+    }
+    Ok(seq)
+}
+
+/// The episode files in `dir`, sorted by name.
+pub fn episode_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|source| DatasetError::Dir { dir: dir.display().to_string(), source })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(DatasetError::Empty(dir.display().to_string()));
+    }
+    Ok(files)
+}
+
+/// Loads every episode in `dir` for `kind`.
+pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, DatasetError> {
+    config.validate().map_err(|e| DatasetError::Settings(e.to_string()))?;
+    let files = episode_files(dir)?;
+    let mut hash = Sha256::new();
+    let mut sequences = Vec::new();
+    for path in &files {
+        let bytes = std::fs::read(path).map_err(|source| DatasetError::Dir { dir: path.display().to_string(), source })?;
+        hash.update(path.file_name().unwrap().to_string_lossy().as_bytes());
+        hash.update(&bytes);
+        let states = checked_states(path)?;
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        sequences.push(sequence(&name, &states, kind, config, path)?);
+    }
+    let wanted = &config.training.validation_episode;
+    let index = if wanted.is_empty() {
+        sequences.len() - 1
+    } else {
+        sequences.iter().position(|s| &s.name == wanted).ok_or_else(|| DatasetError::NoValidation(wanted.clone()))?
+    };
+    if sequences.len() < 2 {
+        return Err(DatasetError::Settings(format!("need at least 2 episodes (one held out), found {}", sequences.len())));
+    }
+    let validation = sequences.remove(index);
+    let (inputs, outputs) = signals_for(kind, config);
+    Ok(Dataset {
+        kind,
+        train: sequences,
+        validation,
+        inputs,
+        outputs,
+        data_hash: hash.finalize().iter().map(|b| format!("{b:02x}")).collect(),
+        policy_period_s: config.training.policy_period_s,
+        horizon_s: config.training.horizon_s,
+    })
+}

@@ -1,0 +1,220 @@
+//! Training a policy (paper, Sec. IV-C) with candle on the CPU: 2 LSTM layers and a linear
+//! layer; each step draws `batch` random demonstrations and a random window of `window_s` from
+//! each; Adam on the mean squared error in normalised units. Initial weights (PyTorch's uniform
+//! initialisation) and window draws come from one seeded generator, and candle runs on one
+//! thread, so the same seed gives the same weights.
+
+use crate::dataset::{Dataset, Sequence};
+use crate::policy::{LstmLayer, PolicyWeights};
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{rnn::LSTMState, LSTMConfig, Linear, Module, Optimizer, VarBuilder, VarMap, RNN};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shared::config::TrainingConfig;
+use std::time::Instant;
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// candle reported an error.
+    #[error("training failed in candle: {0}")]
+    Candle(#[from] candle_core::Error),
+    /// The settings cannot work with the data.
+    #[error("{0}")]
+    Settings(String),
+}
+
+/// Losses of a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrainReport {
+    /// Training loss per step (normalised MSE).
+    pub train_loss: Vec<f32>,
+    /// Validation loss (whole held-out demonstration) at some steps: (step, loss).
+    pub validation_loss: Vec<(usize, f32)>,
+    /// Hold-last-value baseline's loss on the held-out demonstration.
+    pub baseline_loss: f32,
+    /// Wall time of the training loop (s).
+    pub seconds: f64,
+}
+
+/// The network in candle.
+pub struct Net {
+    layers: Vec<candle_nn::LSTM>,
+    linear: Linear,
+    hidden: usize,
+    varmap: VarMap,
+}
+
+fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.gen_range(-bound..bound)).collect()
+}
+
+impl Net {
+    /// A network with PyTorch's initialisation drawn from `rng`.
+    pub fn new(input: usize, hidden: usize, layers: usize, output: usize, rng: &mut ChaCha8Rng) -> Result<Self, TrainError> {
+        let dev = Device::Cpu;
+        let varmap = VarMap::new();
+        let k = 1.0 / (hidden as f32).sqrt();
+        for l in 0..layers {
+            let n_in = if l == 0 { input } else { hidden };
+            let shapes = [
+                (format!("lstm{l}.weight_ih_l{l}"), vec![4 * hidden, n_in]),
+                (format!("lstm{l}.weight_hh_l{l}"), vec![4 * hidden, hidden]),
+                (format!("lstm{l}.bias_ih_l{l}"), vec![4 * hidden]),
+                (format!("lstm{l}.bias_hh_l{l}"), vec![4 * hidden]),
+            ];
+            for (name, shape) in shapes {
+                let n = shape.iter().product();
+                let t = Tensor::from_vec(uniform(rng, n, k), shape, &dev)?;
+                varmap.data().lock().expect("varmap").insert(name, Var::from_tensor(&t)?);
+            }
+        }
+        for (name, shape) in [("linear.weight", vec![output, hidden]), ("linear.bias", vec![output])] {
+            let n = shape.iter().product();
+            let t = Tensor::from_vec(uniform(rng, n, k), shape, &dev)?;
+            varmap.data().lock().expect("varmap").insert(name.into(), Var::from_tensor(&t)?);
+        }
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+        let mut lstms = Vec::new();
+        for l in 0..layers {
+            let n_in = if l == 0 { input } else { hidden };
+            let cfg = LSTMConfig { layer_idx: l, ..LSTMConfig::default() };
+            lstms.push(candle_nn::lstm(n_in, hidden, cfg, vb.pp(format!("lstm{l}")))?);
+        }
+        let linear = candle_nn::linear(hidden, output, vb.pp("linear"))?;
+        Ok(Self { layers: lstms, linear, hidden, varmap })
+    }
+
+    /// Runs the network over `steps` inputs of shape [batch, input]; returns outputs per step.
+    pub fn forward(&self, steps: &[Tensor]) -> Result<Vec<Tensor>, TrainError> {
+        let batch = steps.first().map(|t| t.dim(0)).transpose()?.unwrap_or(1);
+        let mut states: Vec<LSTMState> = self.layers.iter().map(|l| l.zero_state(batch)).collect::<Result<_, _>>()?;
+        let mut out = Vec::with_capacity(steps.len());
+        for x in steps {
+            let mut input = x.clone();
+            for (layer, state) in self.layers.iter().zip(states.iter_mut()) {
+                *state = layer.step(&input, state)?;
+                input = state.h.clone();
+            }
+            out.push(self.linear.forward(&input)?);
+        }
+        Ok(out)
+    }
+
+    /// Outputs over a whole sequence from zero state, batch 1.
+    pub fn predict(&self, seq: &Sequence) -> Result<Vec<Vec<f32>>, TrainError> {
+        let steps = seq
+            .inputs
+            .iter()
+            .map(|x| Tensor::from_vec(x.clone(), (1, x.len()), &Device::Cpu))
+            .collect::<Result<Vec<_>, _>>()?;
+        self.forward(&steps)?
+            .into_iter()
+            .map(|y| Ok(y.squeeze(0)?.to_vec1::<f32>()?))
+            .collect()
+    }
+
+    /// The weights as plain data.
+    pub fn weights(&self) -> Result<PolicyWeights, TrainError> {
+        let data = self.varmap.data().lock().expect("varmap");
+        let get = |name: &str| -> Result<Vec<f32>, TrainError> {
+            let v = data.get(name).ok_or_else(|| TrainError::Settings(format!("no variable {name}")))?;
+            Ok(v.as_tensor().flatten_all()?.to_vec1::<f32>()?)
+        };
+        let mut layers = Vec::new();
+        for l in 0..self.layers.len() {
+            layers.push(LstmLayer {
+                w_ih: get(&format!("lstm{l}.weight_ih_l{l}"))?,
+                w_hh: get(&format!("lstm{l}.weight_hh_l{l}"))?,
+                b_ih: get(&format!("lstm{l}.bias_ih_l{l}"))?,
+                b_hh: get(&format!("lstm{l}.bias_hh_l{l}"))?,
+            });
+        }
+        let linear_w = get("linear.weight")?;
+        let linear_b = get("linear.bias")?;
+        Ok(PolicyWeights {
+            input_size: layers[0].w_ih.len() / (4 * self.hidden),
+            hidden_size: self.hidden,
+            output_size: linear_b.len(),
+            layers,
+            linear_w,
+            linear_b,
+        })
+    }
+}
+
+/// Mean squared error between predictions and targets of a sequence.
+pub fn mse(pred: &[Vec<f32>], target: &[Vec<f32>]) -> f32 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for (p, t) in pred.iter().zip(target) {
+        for (a, b) in p.iter().zip(t) {
+            sum += f64::from(a - b).powi(2);
+            n += 1;
+        }
+    }
+    (sum / n.max(1) as f64) as f32
+}
+
+/// Trains on `data` with `settings`; `on_step(step, loss)` is called after every step.
+pub fn train(
+    data: &Dataset,
+    settings: &TrainingConfig,
+    mut on_step: impl FnMut(usize, f32),
+) -> Result<(Net, TrainReport), TrainError> {
+    let window = (settings.window_s / settings.policy_period_s).round() as usize;
+    if let Some(short) = data.train.iter().find(|s| s.inputs.len() < window + 1) {
+        return Err(TrainError::Settings(format!(
+            "episode {} has {} steps, shorter than a {window}-step window",
+            short.name,
+            short.inputs.len()
+        )));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+    let n_in = data.inputs.len();
+    let n_out = data.outputs.len();
+    let net = Net::new(n_in, settings.hidden_size, settings.layers, n_out, &mut rng)?;
+    let params = candle_nn::ParamsAdamW { lr: settings.learning_rate, weight_decay: 0.0, ..Default::default() };
+    let mut opt = candle_nn::AdamW::new(net.varmap.all_vars(), params)?;
+    let dev = Device::Cpu;
+    let mut report = TrainReport {
+        baseline_loss: mse(&data.validation.current, &data.validation.targets),
+        ..TrainReport::default()
+    };
+    let started = Instant::now();
+    let b = settings.batch;
+    for step in 0..settings.iterations {
+        // Draw the windows: a random demonstration and a random start for each.
+        let picks: Vec<(usize, usize)> = (0..b)
+            .map(|_| {
+                let s = rng.gen_range(0..data.train.len());
+                let start = rng.gen_range(0..=data.train[s].inputs.len() - window);
+                (s, start)
+            })
+            .collect();
+        let mut xs = Vec::with_capacity(window);
+        let mut ys = Vec::with_capacity(window * b * n_out);
+        for t in 0..window {
+            let mut x = Vec::with_capacity(b * n_in);
+            for &(s, start) in &picks {
+                x.extend_from_slice(&data.train[s].inputs[start + t]);
+            }
+            xs.push(Tensor::from_vec(x, (b, n_in), &dev)?);
+            for &(s, start) in &picks {
+                ys.extend_from_slice(&data.train[s].targets[start + t]);
+            }
+        }
+        let target = Tensor::from_vec(ys, (window, b, n_out), &dev)?;
+        let pred = Tensor::stack(&net.forward(&xs)?, 0)?;
+        let loss = candle_nn::loss::mse(&pred, &target)?;
+        opt.backward_step(&loss)?;
+        let loss = loss.to_scalar::<f32>()?;
+        report.train_loss.push(loss);
+        if step % 100 == 99 || step + 1 == settings.iterations {
+            let val = mse(&net.predict(&data.validation)?, &data.validation.targets);
+            report.validation_loss.push((step + 1, val));
+        }
+        on_step(step, loss);
+    }
+    report.seconds = started.elapsed().as_secs_f64();
+    Ok((net, report))
+}

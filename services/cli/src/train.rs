@@ -1,0 +1,53 @@
+//! `bilateral train --model 1|2 --data DIR --out FILE.onnx`: trains a policy on the episodes in
+//! DIR and writes the ONNX model with its loss curves and model card beside it.
+
+use clap::Args;
+use models::dataset::ModelKind;
+use shared::Config;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Arguments of `bilateral train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// 1: slave torque reference; 2: master angle/velocity/torque command.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
+    pub model: u32,
+    /// Directory of episode files (`bilateral record` writes them).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The ONNX file to write; FILE.loss.png and FILE.md are written beside it.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Training steps; overrides `training.iterations`.
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Seed; overrides `training.seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+/// Runs `bilateral train`.
+pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
+    if let Some(n) = args.iterations {
+        config.training.iterations = n;
+    }
+    if let Some(s) = args.seed {
+        config.training.seed = s;
+    }
+    config.validate()?;
+    let kind = ModelKind::from_number(args.model).expect("clap checked 1..=2");
+    let o = models::pipeline::train_model(&config, kind, &args.data, &args.out, std::io::stderr().is_terminal())?;
+    println!(
+        "model {}: {} steps in {:.0} s; validation MSE {:.4e} (hold-last-value baseline {:.4e}) on {}",
+        args.model,
+        config.training.iterations,
+        o.report.seconds,
+        o.validation_loss,
+        o.report.baseline_loss,
+        o.episodes.1
+    );
+    println!("wrote {}, {}, {}", o.onnx.display(), o.figure.display(), o.card.display());
+    Ok(ExitCode::SUCCESS)
+}
