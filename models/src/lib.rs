@@ -2,6 +2,10 @@
 //! episode files, training of the two LSTM policies, their export to ONNX, and loading them
 //! through ONNX Runtime.
 
+pub mod dataset;
+pub mod pipeline;
+pub mod plot;
 pub mod policy;
 pub mod onnx;
 pub mod runtime;
+pub mod train;
