@@ -76,7 +76,9 @@ pub enum DatasetError {
         topic: String,
     },
     /// Frames of another schema version.
-    #[error("episode {path} has frames of schema version {found}, this build reads version {expected}")]
+    #[error(
+        "episode {path} has frames of schema version {found}, this build reads version {expected}"
+    )]
     SchemaVersion {
         /// The file.
         path: String,
@@ -163,17 +165,35 @@ pub fn signals_for(kind: ModelKind, config: &Config) -> (Vec<Signal>, Vec<Signal
             let r = &config.normalization.model1;
             let mut inputs = signals("slave", "angle", "rad", &r.angle_rad);
             inputs.extend(signals("slave", "velocity", "rad/s", &r.velocity_rad_s));
-            inputs.extend(signals("slave", "reaction_torque", "N.m", &r.reaction_torque_nm));
-            (inputs, signals("slave", "torque_reference", "N.m", &r.torque_reference_nm))
+            inputs.extend(signals(
+                "slave",
+                "reaction_torque",
+                "N.m",
+                &r.reaction_torque_nm,
+            ));
+            (
+                inputs,
+                signals("slave", "torque_reference", "N.m", &r.torque_reference_nm),
+            )
         }
         ModelKind::MasterCommand => {
             let r = &config.normalization.model2;
             let mut inputs = signals("slave", "angle", "rad", &r.angle_rad);
             inputs.extend(signals("slave", "velocity", "rad/s", &r.velocity_rad_s));
-            inputs.extend(signals("slave", "reaction_torque", "N.m", &r.reaction_torque_nm));
+            inputs.extend(signals(
+                "slave",
+                "reaction_torque",
+                "N.m",
+                &r.reaction_torque_nm,
+            ));
             let mut outputs = signals("master", "angle", "rad", &r.angle_rad);
             outputs.extend(signals("master", "velocity", "rad/s", &r.velocity_rad_s));
-            outputs.extend(signals("master", "reaction_torque", "N.m", &r.reaction_torque_nm));
+            outputs.extend(signals(
+                "master",
+                "reaction_torque",
+                "N.m",
+                &r.reaction_torque_nm,
+            ));
             (inputs, outputs)
         }
     }
@@ -194,14 +214,22 @@ fn raw_target(kind: ModelKind, s: &ControlState) -> Vec<f64> {
         ModelKind::TorqueReference => s.slave.torque_reference.to_vec(),
         ModelKind::MasterCommand => {
             let m = &s.master;
-            m.angle.iter().chain(&m.velocity).chain(&m.reaction_torque).copied().collect()
+            m.angle
+                .iter()
+                .chain(&m.velocity)
+                .chain(&m.reaction_torque)
+                .copied()
+                .collect()
         }
     }
 }
 
 /// Normalises `raw` with `signals`.
 pub fn normalise(raw: &[f64], signals: &[Signal]) -> Vec<f32> {
-    raw.iter().zip(signals).map(|(x, s)| s.normalise(*x) as f32).collect()
+    raw.iter()
+        .zip(signals)
+        .map(|(x, s)| s.normalise(*x) as f32)
+        .collect()
 }
 
 /// Checks an episode's control states and returns them.
@@ -209,53 +237,106 @@ pub fn checked_states(path: &Path) -> Result<Vec<ControlState>, DatasetError> {
     let label = path.display().to_string();
     let e = logger::reader::read_episode(path)?;
     if let Some(reason) = e.truncated {
-        return Err(DatasetError::Truncated { path: label, reason });
+        return Err(DatasetError::Truncated {
+            path: label,
+            reason,
+        });
     }
     let topic = logger::channel::CONTROL_STATE.name;
     if e.control_states.is_empty() {
-        return Err(DatasetError::MissingTopic { path: label, topic: topic.into() });
+        return Err(DatasetError::MissingTopic {
+            path: label,
+            topic: topic.into(),
+        });
     }
-    if let Some(bad) = e.control_states.iter().find(|s| s.header.schema_version != SCHEMA_VERSION) {
-        return Err(DatasetError::SchemaVersion { path: label, found: bad.header.schema_version, expected: SCHEMA_VERSION });
+    if let Some(bad) = e
+        .control_states
+        .iter()
+        .find(|s| s.header.schema_version != SCHEMA_VERSION)
+    {
+        return Err(DatasetError::SchemaVersion {
+            path: label,
+            found: bad.header.schema_version,
+            expected: SCHEMA_VERSION,
+        });
     }
     if let Some(version) = e.summary.as_ref().and_then(|s| s.get("schema_version")) {
         if version != &SCHEMA_VERSION.to_string() {
-            return Err(DatasetError::SchemaVersion { path: label, found: version.parse().unwrap_or(0), expected: SCHEMA_VERSION });
+            return Err(DatasetError::SchemaVersion {
+                path: label,
+                found: version.parse().unwrap_or(0),
+                expected: SCHEMA_VERSION,
+            });
         }
     }
     for w in e.control_states.windows(2) {
         if w[1].header.seq != w[0].header.seq + 1 {
-            return Err(DatasetError::Gap { path: label, what: format!("control state {} follows {}", w[1].header.seq, w[0].header.seq) });
+            return Err(DatasetError::Gap {
+                path: label,
+                what: format!(
+                    "control state {} follows {}",
+                    w[1].header.seq, w[0].header.seq
+                ),
+            });
         }
         if w[1].sample_seq != w[0].sample_seq + 1 {
-            return Err(DatasetError::Gap { path: label, what: format!("device tick {} follows {} (control missed ticks)", w[1].sample_seq, w[0].sample_seq) });
+            return Err(DatasetError::Gap {
+                path: label,
+                what: format!(
+                    "device tick {} follows {} (control missed ticks)",
+                    w[1].sample_seq, w[0].sample_seq
+                ),
+            });
         }
     }
     if let Some(lost) = e.summary.as_ref().and_then(|s| s.get("lost_total")) {
         if lost != "0" {
-            return Err(DatasetError::Gap { path: label, what: format!("the logger lost {lost} frames") });
+            return Err(DatasetError::Gap {
+                path: label,
+                what: format!("the logger lost {lost} frames"),
+            });
         }
     }
     Ok(e.control_states)
 }
 
 /// Turns one episode's control states into a normalised sequence at the policy period.
-pub fn sequence(name: &str, states: &[ControlState], kind: ModelKind, config: &Config, path: &Path) -> Result<Sequence, DatasetError> {
+pub fn sequence(
+    name: &str,
+    states: &[ControlState],
+    kind: ModelKind,
+    config: &Config,
+    path: &Path,
+) -> Result<Sequence, DatasetError> {
     let t = &config.training;
     let period = config.control.period_s;
     let skip = (t.drop_first_s / period).round() as usize;
     let step = (t.policy_period_s / period).round() as usize;
     let horizon = (t.horizon_s / period).round() as usize;
     if states.len() <= skip + horizon {
-        return Err(DatasetError::TooShort { path: path.display().to_string(), ticks: states.len(), needed: skip + horizon });
+        return Err(DatasetError::TooShort {
+            path: path.display().to_string(),
+            ticks: states.len(),
+            needed: skip + horizon,
+        });
     }
     let (inputs_s, outputs_s) = signals_for(kind, config);
-    let mut seq = Sequence { name: name.to_owned(), inputs: Vec::new(), targets: Vec::new(), current: Vec::new() };
+    let mut seq = Sequence {
+        name: name.to_owned(),
+        inputs: Vec::new(),
+        targets: Vec::new(),
+        current: Vec::new(),
+    };
     let mut k = skip;
     while k + horizon < states.len() {
-        seq.inputs.push(normalise(&raw_input(&states[k]), &inputs_s));
-        seq.targets.push(normalise(&raw_target(kind, &states[k + horizon]), &outputs_s));
-        seq.current.push(normalise(&raw_target(kind, &states[k]), &outputs_s));
+        seq.inputs
+            .push(normalise(&raw_input(&states[k]), &inputs_s));
+        seq.targets.push(normalise(
+            &raw_target(kind, &states[k + horizon]),
+            &outputs_s,
+        ));
+        seq.current
+            .push(normalise(&raw_target(kind, &states[k]), &outputs_s));
         k += step;
     }
     Ok(seq)
@@ -264,7 +345,10 @@ pub fn sequence(name: &str, states: &[ControlState], kind: ModelKind, config: &C
 /// The episode files in `dir`, sorted by name.
 pub fn episode_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|source| DatasetError::Dir { dir: dir.display().to_string(), source })?
+        .map_err(|source| DatasetError::Dir {
+            dir: dir.display().to_string(),
+            source,
+        })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
         .collect();
@@ -277,12 +361,17 @@ pub fn episode_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
 
 /// Loads every episode in `dir` for `kind`.
 pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, DatasetError> {
-    config.validate().map_err(|e| DatasetError::Settings(e.to_string()))?;
+    config
+        .validate()
+        .map_err(|e| DatasetError::Settings(e.to_string()))?;
     let files = episode_files(dir)?;
     let mut hash = Sha256::new();
     let mut sequences = Vec::new();
     for path in &files {
-        let bytes = std::fs::read(path).map_err(|source| DatasetError::Dir { dir: path.display().to_string(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| DatasetError::Dir {
+            dir: path.display().to_string(),
+            source,
+        })?;
         hash.update(path.file_name().unwrap().to_string_lossy().as_bytes());
         hash.update(&bytes);
         let states = checked_states(path)?;
@@ -293,10 +382,16 @@ pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, Dat
     let index = if wanted.is_empty() {
         sequences.len() - 1
     } else {
-        sequences.iter().position(|s| &s.name == wanted).ok_or_else(|| DatasetError::NoValidation(wanted.clone()))?
+        sequences
+            .iter()
+            .position(|s| &s.name == wanted)
+            .ok_or_else(|| DatasetError::NoValidation(wanted.clone()))?
     };
     if sequences.len() < 2 {
-        return Err(DatasetError::Settings(format!("need at least 2 episodes (one held out), found {}", sequences.len())));
+        return Err(DatasetError::Settings(format!(
+            "need at least 2 episodes (one held out), found {}",
+            sequences.len()
+        )));
     }
     let validation = sequences.remove(index);
     let (inputs, outputs) = signals_for(kind, config);

@@ -3,9 +3,9 @@
 //! through ONNX Runtime.
 
 pub mod dataset;
+pub mod onnx;
 pub mod pipeline;
 pub mod plot;
 pub mod policy;
-pub mod onnx;
 pub mod runtime;
 pub mod train;

@@ -32,14 +32,18 @@ pub fn ensure_font() -> Result<(), PlotError> {
         let path = std::env::var("BILATERAL_FONT").unwrap_or_else(|_| DEFAULT_FONT.into());
         let bytes = std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?;
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| format!("{path} is not a usable font"))
+        register_font("sans-serif", FontStyle::Normal, bytes)
+            .map_err(|_| format!("{path} is not a usable font"))
     })
     .clone()
     .map_err(PlotError::Font)
 }
 
 fn draw_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
-    PlotError::Draw { path: path.display().to_string(), reason: e.to_string() }
+    PlotError::Draw {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
 }
 
 /// Training and validation loss against the step, log scale, with the baseline as a line.
@@ -53,7 +57,11 @@ pub fn loss_curves(
     ensure_font()?;
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let all = train.iter().copied().chain(validation.iter().map(|v| v.1)).chain([baseline]);
+    let all = train
+        .iter()
+        .copied()
+        .chain(validation.iter().map(|v| v.1))
+        .chain([baseline]);
     let (lo, hi) = all.fold((f32::MAX, f32::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
     let (lo, hi) = ((lo.max(1e-9) * 0.8) as f64, (hi * 1.25) as f64);
     let mut chart = ChartBuilder::on(&root)
@@ -71,17 +79,26 @@ pub fn loss_curves(
         .draw()
         .map_err(|e| draw_err(path, e))?;
     chart
-        .draw_series(LineSeries::new(train.iter().enumerate().map(|(i, v)| (i, f64::from(*v))), BLUE.mix(0.5)))
+        .draw_series(LineSeries::new(
+            train.iter().enumerate().map(|(i, v)| (i, f64::from(*v))),
+            BLUE.mix(0.5),
+        ))
         .map_err(|e| draw_err(path, e))?
         .label("training (batch)")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE));
     chart
-        .draw_series(LineSeries::new(validation.iter().map(|(i, v)| (*i, f64::from(*v))), RED.stroke_width(2)))
+        .draw_series(LineSeries::new(
+            validation.iter().map(|(i, v)| (*i, f64::from(*v))),
+            RED.stroke_width(2),
+        ))
         .map_err(|e| draw_err(path, e))?
         .label("validation (held-out demonstration)")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED));
     chart
-        .draw_series(LineSeries::new([(0, f64::from(baseline)), (train.len(), f64::from(baseline))], BLACK.stroke_width(1)))
+        .draw_series(LineSeries::new(
+            [(0, f64::from(baseline)), (train.len(), f64::from(baseline))],
+            BLACK.stroke_width(1),
+        ))
         .map_err(|e| draw_err(path, e))?
         .label("hold-last-value baseline (validation)")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));

@@ -171,10 +171,20 @@ impl PolicyState {
 
 impl PolicyWeights {
     /// Small deterministic pseudo-random weights (for tests of the exporter and runtime).
-    pub fn pseudo_random(input_size: usize, hidden_size: usize, layers: usize, output_size: usize, seed: u64) -> Self {
-        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    pub fn pseudo_random(
+        input_size: usize,
+        hidden_size: usize,
+        layers: usize,
+        output_size: usize,
+        seed: u64,
+    ) -> Self {
+        let mut state = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         let mut next = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 33) as f32 / (1u64 << 31) as f32 - 0.5) * 0.4
         };
         let mut gen = |n: usize| (0..n).map(|_| next()).collect::<Vec<f32>>();
@@ -206,7 +216,12 @@ mod tests {
 
     #[test]
     fn signals_normalise_and_back() {
-        let s = Signal { name: "a".into(), unit: "rad".into(), min: -0.5, max: 0.5 };
+        let s = Signal {
+            name: "a".into(),
+            unit: "rad".into(),
+            min: -0.5,
+            max: 0.5,
+        };
         assert_eq!(s.normalise(0.0), 0.5);
         assert!((s.denormalise(s.normalise(0.123)) - 0.123).abs() < 1e-15);
     }

@@ -33,6 +33,10 @@ pub struct TrainReport {
     pub validation_loss: Vec<(usize, f32)>,
     /// Hold-last-value baseline's loss on the held-out demonstration.
     pub baseline_loss: f32,
+    /// Validation MSE per output after the last step.
+    pub validation_per_output: Vec<f32>,
+    /// Baseline MSE per output on the held-out demonstration.
+    pub baseline_per_output: Vec<f32>,
     /// Wall time of the training loop (s).
     pub seconds: f64,
 }
@@ -51,7 +55,13 @@ fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
 
 impl Net {
     /// A network with PyTorch's initialisation drawn from `rng`.
-    pub fn new(input: usize, hidden: usize, layers: usize, output: usize, rng: &mut ChaCha8Rng) -> Result<Self, TrainError> {
+    pub fn new(
+        input: usize,
+        hidden: usize,
+        layers: usize,
+        output: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self, TrainError> {
         let dev = Device::Cpu;
         let varmap = VarMap::new();
         let k = 1.0 / (hidden as f32).sqrt();
@@ -66,29 +76,57 @@ impl Net {
             for (name, shape) in shapes {
                 let n = shape.iter().product();
                 let t = Tensor::from_vec(uniform(rng, n, k), shape, &dev)?;
-                varmap.data().lock().expect("varmap").insert(name, Var::from_tensor(&t)?);
+                varmap
+                    .data()
+                    .lock()
+                    .expect("varmap")
+                    .insert(name, Var::from_tensor(&t)?);
             }
         }
-        for (name, shape) in [("linear.weight", vec![output, hidden]), ("linear.bias", vec![output])] {
+        for (name, shape) in [
+            ("linear.weight", vec![output, hidden]),
+            ("linear.bias", vec![output]),
+        ] {
             let n = shape.iter().product();
             let t = Tensor::from_vec(uniform(rng, n, k), shape, &dev)?;
-            varmap.data().lock().expect("varmap").insert(name.into(), Var::from_tensor(&t)?);
+            varmap
+                .data()
+                .lock()
+                .expect("varmap")
+                .insert(name.into(), Var::from_tensor(&t)?);
         }
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
         let mut lstms = Vec::new();
         for l in 0..layers {
             let n_in = if l == 0 { input } else { hidden };
-            let cfg = LSTMConfig { layer_idx: l, ..LSTMConfig::default() };
-            lstms.push(candle_nn::lstm(n_in, hidden, cfg, vb.pp(format!("lstm{l}")))?);
+            let cfg = LSTMConfig {
+                layer_idx: l,
+                ..LSTMConfig::default()
+            };
+            lstms.push(candle_nn::lstm(
+                n_in,
+                hidden,
+                cfg,
+                vb.pp(format!("lstm{l}")),
+            )?);
         }
         let linear = candle_nn::linear(hidden, output, vb.pp("linear"))?;
-        Ok(Self { layers: lstms, linear, hidden, varmap })
+        Ok(Self {
+            layers: lstms,
+            linear,
+            hidden,
+            varmap,
+        })
     }
 
     /// Runs the network over `steps` inputs of shape [batch, input]; returns outputs per step.
     pub fn forward(&self, steps: &[Tensor]) -> Result<Vec<Tensor>, TrainError> {
         let batch = steps.first().map(|t| t.dim(0)).transpose()?.unwrap_or(1);
-        let mut states: Vec<LSTMState> = self.layers.iter().map(|l| l.zero_state(batch)).collect::<Result<_, _>>()?;
+        let mut states: Vec<LSTMState> = self
+            .layers
+            .iter()
+            .map(|l| l.zero_state(batch))
+            .collect::<Result<_, _>>()?;
         let mut out = Vec::with_capacity(steps.len());
         for x in steps {
             let mut input = x.clone();
@@ -118,7 +156,9 @@ impl Net {
     pub fn weights(&self) -> Result<PolicyWeights, TrainError> {
         let data = self.varmap.data().lock().expect("varmap");
         let get = |name: &str| -> Result<Vec<f32>, TrainError> {
-            let v = data.get(name).ok_or_else(|| TrainError::Settings(format!("no variable {name}")))?;
+            let v = data
+                .get(name)
+                .ok_or_else(|| TrainError::Settings(format!("no variable {name}")))?;
             Ok(v.as_tensor().flatten_all()?.to_vec1::<f32>()?)
         };
         let mut layers = Vec::new();
@@ -155,6 +195,21 @@ pub fn mse(pred: &[Vec<f32>], target: &[Vec<f32>]) -> f32 {
     (sum / n.max(1) as f64) as f32
 }
 
+/// Mean squared error per output.
+pub fn mse_per_output(pred: &[Vec<f32>], target: &[Vec<f32>]) -> Vec<f32> {
+    let n_out = target.first().map_or(0, Vec::len);
+    (0..n_out)
+        .map(|o| {
+            let sum: f64 = pred
+                .iter()
+                .zip(target)
+                .map(|(p, t)| f64::from(p[o] - t[o]).powi(2))
+                .sum();
+            (sum / target.len().max(1) as f64) as f32
+        })
+        .collect()
+}
+
 /// Trains on `data` with `settings`; `on_step(step, loss)` is called after every step.
 pub fn train(
     data: &Dataset,
@@ -173,16 +228,26 @@ pub fn train(
     let n_in = data.inputs.len();
     let n_out = data.outputs.len();
     let net = Net::new(n_in, settings.hidden_size, settings.layers, n_out, &mut rng)?;
-    let params = candle_nn::ParamsAdamW { lr: settings.learning_rate, weight_decay: 0.0, ..Default::default() };
+    let params = candle_nn::ParamsAdamW {
+        lr: settings.learning_rate,
+        weight_decay: 0.0,
+        ..Default::default()
+    };
     let mut opt = candle_nn::AdamW::new(net.varmap.all_vars(), params)?;
     let dev = Device::Cpu;
     let mut report = TrainReport {
         baseline_loss: mse(&data.validation.current, &data.validation.targets),
+        baseline_per_output: mse_per_output(&data.validation.current, &data.validation.targets),
         ..TrainReport::default()
     };
     let started = Instant::now();
     let b = settings.batch;
     for step in 0..settings.iterations {
+        let progress = step as f64 / settings.iterations.max(2).saturating_sub(1) as f64;
+        opt.set_learning_rate(
+            settings.learning_rate
+                + (settings.learning_rate_final - settings.learning_rate) * progress,
+        );
         // Draw the windows: a random demonstration and a random start for each.
         let picks: Vec<(usize, usize)> = (0..b)
             .map(|_| {
@@ -210,8 +275,13 @@ pub fn train(
         let loss = loss.to_scalar::<f32>()?;
         report.train_loss.push(loss);
         if step % 100 == 99 || step + 1 == settings.iterations {
-            let val = mse(&net.predict(&data.validation)?, &data.validation.targets);
-            report.validation_loss.push((step + 1, val));
+            let pred = net.predict(&data.validation)?;
+            report
+                .validation_loss
+                .push((step + 1, mse(&pred, &data.validation.targets)));
+            if step + 1 == settings.iterations {
+                report.validation_per_output = mse_per_output(&pred, &data.validation.targets);
+            }
         }
         on_step(step, loss);
     }

@@ -77,8 +77,10 @@ pub struct TrainingConfig {
     pub batch: usize,
     /// Training steps.
     pub iterations: usize,
-    /// Adam learning rate.
+    /// Adam learning rate at the first step.
     pub learning_rate: f64,
+    /// Learning rate at the last step; it decays linearly from `learning_rate`.
+    pub learning_rate_final: f64,
     /// Units per LSTM layer. The paper: 100.
     pub hidden_size: usize,
     /// LSTM layers. The paper: 2.
@@ -97,8 +99,9 @@ impl Default for TrainingConfig {
             drop_first_s: 5.0,
             window_s: 2.0,
             batch: 16,
-            iterations: 2000,
+            iterations: 2500,
             learning_rate: 1e-3,
+            learning_rate_final: 3e-4,
             hidden_size: 100,
             layers: 2,
             seed: 1,
@@ -536,7 +539,7 @@ impl Default for OperatorConfig {
             press_edge_n: [0.4, 0.7],
             stiffness_n_per_m: [300.0, 450.0],
             damping_n_s_per_m: 6.0,
-            tremor_m: [0.0001, 0.0003],
+            tremor_m: [0.00003, 0.0001],
             contact_threshold_n: 0.2,
         }
     }
@@ -736,6 +739,7 @@ impl Config {
         non_negative("training.drop_first_s", t.drop_first_s)?;
         positive("training.window_s", t.window_s)?;
         positive("training.learning_rate", t.learning_rate)?;
+        positive("training.learning_rate_final", t.learning_rate_final)?;
         for (key, v) in [
             ("training.batch", t.batch),
             ("training.iterations", t.iterations),
@@ -746,10 +750,19 @@ impl Config {
                 return invalid(key, "must be at least 1, got 0".into());
             }
         }
-        for (key, v) in [("training.policy_period_s", t.policy_period_s), ("training.horizon_s", t.horizon_s)] {
+        for (key, v) in [
+            ("training.policy_period_s", t.policy_period_s),
+            ("training.horizon_s", t.horizon_s),
+        ] {
             let ticks = v / self.control.period_s;
             if (ticks - ticks.round()).abs() > 1e-9 {
-                return invalid(key, format!("must be a whole number of control periods ({} s), got {v}", self.control.period_s));
+                return invalid(
+                    key,
+                    format!(
+                        "must be a whole number of control periods ({} s), got {v}",
+                        self.control.period_s
+                    ),
+                );
             }
         }
         if !(1..=19).contains(&l.zstd_level) {

@@ -26,6 +26,15 @@ use std::time::{Duration, Instant};
 pub enum BenchCommand {
     /// Round trip and loop timing over iceoryx2 and over a Unix datagram socket.
     Ipc(IpcArgs),
+    /// Per-step latency of a policy through ONNX Runtime (one step with carried state).
+    Policy {
+        /// The ONNX model.
+        #[arg(long)]
+        model: PathBuf,
+        /// Steps to time.
+        #[arg(long, default_value_t = 20_000)]
+        steps: usize,
+    },
     /// (internal) The control side of the socket baseline.
     #[command(hide = true)]
     UdsControl {
@@ -89,6 +98,30 @@ pub fn run(cmd: BenchCommand, config: &Config, prefix: &str) -> anyhow::Result<E
             let ratio = uds.round_trip.stats().median_ns as f64
                 / iox.round_trip.stats().median_ns.max(1) as f64;
             println!("round-trip median, socket / iceoryx2: {ratio:.2}");
+            Ok(ExitCode::SUCCESS)
+        }
+        BenchCommand::Policy { model, steps } => {
+            let mut policy = models::runtime::OrtPolicy::open(&model, None)?;
+            let n_in = policy.metadata().inputs.len();
+            let mut w = Window::new();
+            let opened = Instant::now();
+            policy.dry_run()?;
+            for k in 0..steps + 1000 {
+                let x: Vec<f32> = (0..n_in)
+                    .map(|i| 0.5 + 0.3 * ((k * 7 + i) as f32 * 0.01).sin())
+                    .collect();
+                let t = Instant::now();
+                policy.step(&x)?;
+                if k >= 1000 {
+                    w.record(t.elapsed().as_nanos() as u64);
+                }
+            }
+            let s = w.stats();
+            println!(
+                "policy step through ONNX Runtime ({}, {} steps after 1000 warm-up, {:.1} s in all): median {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+                model.display(), steps, opened.elapsed().as_secs_f64(),
+                s.median_ns as f64 / 1e3, s.p99_ns as f64 / 1e3, s.p999_ns as f64 / 1e3, s.max_ns as f64 / 1e3
+            );
             Ok(ExitCode::SUCCESS)
         }
         BenchCommand::UdsControl { socket, reply } => {

@@ -18,7 +18,12 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Args)]
 pub struct RecordArgs {
     /// Ruler inclinations (degrees), comma-separated: `--count` demonstrations at each.
-    #[arg(long = "angle", alias = "angles", value_delimiter = ',', default_value = "30")]
+    #[arg(
+        long = "angle",
+        alias = "angles",
+        value_delimiter = ',',
+        default_value = "30"
+    )]
     pub angles: Vec<f64>,
     /// Length of each demonstration (s).
     #[arg(long, default_value_t = 10.0)]
@@ -69,14 +74,24 @@ pub fn run(
             let name = episode_name(angle, seed);
             let path = args.out.join(format!("{name}.mcap"));
             if path.exists() {
-                anyhow::bail!("{} exists already: choose another --out or --seed", path.display());
+                anyhow::bail!(
+                    "{} exists already: choose another --out or --seed",
+                    path.display()
+                );
             }
             if args.fast {
                 harness::record::record_episode(&config, seed, args.seconds, &args.out, &name)
                     .with_context(|| format!("cannot write episode {name}"))?;
             } else {
-                let l = launches("teleop", Some(seed), Some(angle), Some(&args.out), Some((&name, ticks)));
-                let mut running = start_bench(&l, prefix, config_path, None).map_err(anyhow::Error::msg)?;
+                let l = launches(
+                    "teleop",
+                    Some(seed),
+                    Some(angle),
+                    Some(&args.out),
+                    Some((&name, ticks)),
+                );
+                let mut running =
+                    start_bench(&l, prefix, config_path, None).map_err(anyhow::Error::msg)?;
                 let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);
                 while !path.exists() && Instant::now() < deadline {
                     std::thread::sleep(Duration::from_millis(50));
@@ -84,10 +99,18 @@ pub fn run(
                 stop_bench(&mut running);
             }
             seed += 1;
-            let episode = logger::reader::read_episode(&path).with_context(|| format!("episode {name} was not written"))?;
-            let trace = episode.sim_truth.iter().map(|t| (t.pencil_tip, t.pencil_on_paper != 0));
+            let episode = logger::reader::read_episode(&path)
+                .with_context(|| format!("episode {name} was not written"))?;
+            let trace = episode
+                .sim_truth
+                .iter()
+                .map(|t| (t.pencil_tip, t.pencil_on_paper != 0));
             let drawn = drawn_length(world, trace);
-            let lost = episode.summary.as_ref().and_then(|s| s.get("lost_total").cloned()).unwrap_or_else(|| "?".into());
+            let lost = episode
+                .summary
+                .as_ref()
+                .and_then(|s| s.get("lost_total").cloned())
+                .unwrap_or_else(|| "?".into());
             let ok = drawn >= world.success_length_m && lost == "0";
             all_ok &= ok;
             println!(

@@ -38,7 +38,13 @@ pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
     }
     config.validate()?;
     let kind = ModelKind::from_number(args.model).expect("clap checked 1..=2");
-    let o = models::pipeline::train_model(&config, kind, &args.data, &args.out, std::io::stderr().is_terminal())?;
+    let o = models::pipeline::train_model(
+        &config,
+        kind,
+        &args.data,
+        &args.out,
+        std::io::stderr().is_terminal(),
+    )?;
     println!(
         "model {}: {} steps in {:.0} s; validation MSE {:.4e} (hold-last-value baseline {:.4e}) on {}",
         args.model,
@@ -48,6 +54,17 @@ pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
         o.report.baseline_loss,
         o.episodes.1
     );
-    println!("wrote {}, {}, {}", o.onnx.display(), o.figure.display(), o.card.display());
+    for (i, s) in o.outputs.iter().enumerate() {
+        println!(
+            "  {:<32} validation MSE {:.3e}  baseline {:.3e}",
+            s.name, o.report.validation_per_output[i], o.report.baseline_per_output[i]
+        );
+    }
+    println!(
+        "wrote {}, {}, {}",
+        o.onnx.display(),
+        o.figure.display(),
+        o.card.display()
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -93,11 +93,16 @@ impl Harness {
             slave_angle: reading.slave_angle,
             applied_master_torque: self.applied.master_torque,
             applied_slave_torque: self.applied.slave_torque,
-            status: if seq == 0 { 0 } else { device_status::TORQUE_APPLIED },
+            status: if seq == 0 {
+                0
+            } else {
+                device_status::TORQUE_APPLIED
+            },
             ..DeviceSample::default()
         };
         let out = self.controller.step(&sample, policy, now);
-        self.sim.write(out.command.master_torque, out.command.slave_torque);
+        self.sim
+            .write(out.command.master_torque, out.command.slave_torque);
         self.applied = out.command;
         self.clock.advance(self.period_ns);
         Tick {

@@ -167,22 +167,36 @@ pub struct SummaryFacts {
 }
 
 /// The summary metadata record of an episode, the same for every way of recording one.
-pub fn summary_metadata(facts: &SummaryFacts, counts: impl Fn(Channel) -> u64) -> BTreeMap<String, String> {
+pub fn summary_metadata(
+    facts: &SummaryFacts,
+    counts: impl Fn(Channel) -> u64,
+) -> BTreeMap<String, String> {
     let mut meta = BTreeMap::new();
     meta.insert("name".into(), facts.name.clone());
     meta.insert("schema_version".into(), shared::SCHEMA_VERSION.to_string());
     meta.insert("clock".into(), facts.clock.to_owned());
     meta.insert("ticks_requested".into(), facts.ticks_requested.to_string());
-    meta.insert("first_device_seq".into(), facts.first_device_seq.map_or("none".into(), |f| f.to_string()));
+    meta.insert(
+        "first_device_seq".into(),
+        facts
+            .first_device_seq
+            .map_or("none".into(), |f| f.to_string()),
+    );
     meta.insert("started_ns".into(), facts.started_ns.to_string());
     meta.insert("stopped_ns".into(), facts.stopped_ns.to_string());
     for c in Channel::ALL {
         let i = c as usize;
         meta.insert(format!("frames.{}", c.topic()), counts(c).to_string());
         meta.insert(format!("lost.{}", c.topic()), facts.lost[i].to_string());
-        meta.insert(format!("publisher_restarts.{}", c.topic()), facts.restarts[i].to_string());
+        meta.insert(
+            format!("publisher_restarts.{}", c.topic()),
+            facts.restarts[i].to_string(),
+        );
     }
-    meta.insert("lost_total".into(), facts.lost.iter().sum::<u64>().to_string());
+    meta.insert(
+        "lost_total".into(),
+        facts.lost.iter().sum::<u64>().to_string(),
+    );
     meta
 }
 

@@ -7,7 +7,9 @@
 //! device samples (and simulator truth) numbered `first .. first + ticks`, and the torque
 //! commands and control states answering them.
 
-use crate::episode::{summary_metadata, Channel, EpisodeError, EpisodeFile, Recordable, SummaryFacts, WriterSettings};
+use crate::episode::{
+    summary_metadata, Channel, EpisodeError, EpisodeFile, Recordable, SummaryFacts, WriterSettings,
+};
 use shared::clock::Clock;
 use shared::config::Config;
 use shared::frames::{episode_action, service_id, FrameHeader, Health};
