@@ -158,19 +158,30 @@ fn signals(prefix: &str, quantity: &str, unit: &str, r: &JointRange) -> Vec<Sign
         .collect()
 }
 
+/// Angle, velocity and reaction torque of one arm: 9 signals.
+fn arm_signals(
+    arm: &str,
+    angle: &JointRange,
+    velocity: &JointRange,
+    torque: &JointRange,
+) -> Vec<Signal> {
+    let mut s = signals(arm, "angle", "rad", angle);
+    s.extend(signals(arm, "velocity", "rad/s", velocity));
+    s.extend(signals(arm, "reaction_torque", "N.m", torque));
+    s
+}
+
 /// The input and output signals of a model kind under `config`'s ranges.
 pub fn signals_for(kind: ModelKind, config: &Config) -> (Vec<Signal>, Vec<Signal>) {
     match kind {
         ModelKind::TorqueReference => {
             let r = &config.normalization.model1;
-            let mut inputs = signals("slave", "angle", "rad", &r.angle_rad);
-            inputs.extend(signals("slave", "velocity", "rad/s", &r.velocity_rad_s));
-            inputs.extend(signals(
+            let inputs = arm_signals(
                 "slave",
-                "reaction_torque",
-                "N.m",
+                &r.angle_rad,
+                &r.velocity_rad_s,
                 &r.reaction_torque_nm,
-            ));
+            );
             (
                 inputs,
                 signals("slave", "torque_reference", "N.m", &r.torque_reference_nm),
@@ -178,22 +189,18 @@ pub fn signals_for(kind: ModelKind, config: &Config) -> (Vec<Signal>, Vec<Signal
         }
         ModelKind::MasterCommand => {
             let r = &config.normalization.model2;
-            let mut inputs = signals("slave", "angle", "rad", &r.angle_rad);
-            inputs.extend(signals("slave", "velocity", "rad/s", &r.velocity_rad_s));
-            inputs.extend(signals(
+            let inputs = arm_signals(
                 "slave",
-                "reaction_torque",
-                "N.m",
+                &r.angle_rad,
+                &r.velocity_rad_s,
                 &r.reaction_torque_nm,
-            ));
-            let mut outputs = signals("master", "angle", "rad", &r.angle_rad);
-            outputs.extend(signals("master", "velocity", "rad/s", &r.velocity_rad_s));
-            outputs.extend(signals(
+            );
+            let outputs = arm_signals(
                 "master",
-                "reaction_torque",
-                "N.m",
+                &r.angle_rad,
+                &r.velocity_rad_s,
                 &r.reaction_torque_nm,
-            ));
+            );
             (inputs, outputs)
         }
     }

@@ -27,6 +27,18 @@ pub fn load_config(path: Option<&Path>, prefix: Option<&str>) -> Result<Config, 
     Ok(config)
 }
 
+/// [`load_config`] for a service's `main`: on error, logs it and gives the exit code to return
+/// ([`EXIT_CONFIG`]).
+pub fn config_or_exit(
+    path: Option<&Path>,
+    prefix: Option<&str>,
+) -> Result<Config, std::process::ExitCode> {
+    load_config(path, prefix).map_err(|e| {
+        tracing::error!("{e}");
+        std::process::ExitCode::from(EXIT_CONFIG)
+    })
+}
+
 /// Starts logging to stderr (level from `RUST_LOG`, default `info`). Keep the returned guard
 /// alive until the process ends: dropping it flushes the log.
 pub fn init_logging() -> tracing_appender::non_blocking::WorkerGuard {

@@ -1,7 +1,7 @@
 //! `bilateral-control`: the control process.
 
 use clap::Parser;
-use shared::process::{self, EXIT_CONFIG, EXIT_RESOURCE};
+use shared::process::{self, EXIT_RESOURCE};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -23,12 +23,9 @@ struct Args {
 fn main() -> ExitCode {
     let _log = process::init_logging();
     let args = Args::parse();
-    let config = match process::load_config(args.config.as_deref(), args.prefix.as_deref()) {
+    let config = match process::config_or_exit(args.config.as_deref(), args.prefix.as_deref()) {
         Ok(c) => c,
-        Err(e) => {
-            tracing::error!("{e}");
-            return ExitCode::from(EXIT_CONFIG);
-        }
+        Err(code) => return code,
     };
     match control::app::run(&config, args.mode) {
         Ok(()) => ExitCode::SUCCESS,

@@ -29,12 +29,9 @@ struct Args {
 fn main() -> ExitCode {
     let _log = process::init_logging();
     let args = Args::parse();
-    let config = match process::load_config(args.config.as_deref(), args.prefix.as_deref()) {
+    let config = match process::config_or_exit(args.config.as_deref(), args.prefix.as_deref()) {
         Ok(c) => c,
-        Err(e) => {
-            tracing::error!("{e}");
-            return ExitCode::from(EXIT_CONFIG);
-        }
+        Err(code) => return code,
     };
     let plan = match args.episode {
         Some(name) => match shared::frames::EpisodeRequest::start(0, 0, &name, args.ticks) {
