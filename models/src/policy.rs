@@ -37,6 +37,45 @@ pub struct PolicyWeights {
     pub linear_b: Vec<f32>,
     /// Outputs per step (3 for model 1, 9 for model 2).
     pub output_size: usize,
+    /// A fixed (not trained) linear map from the input to the output, added to the linear
+    /// layer's output: model 2's prior from the bilateral law (master = slave in position,
+    /// master = -slave in reaction torque), so the network learns only the deviation from it.
+    #[serde(default)]
+    pub skip: Option<Skip>,
+}
+
+/// `y += weight x + bias`, in normalised units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Skip {
+    /// [output, input] row-major.
+    pub weight: Vec<f32>,
+    /// [output].
+    pub bias: Vec<f32>,
+}
+
+impl Skip {
+    /// Model 2's prior: each master output equals the slave input of the same quantity, the
+    /// reaction torque with the opposite sign (the paper's eqs. 3 and 4), expressed between the
+    /// input's and the output's normalisation ranges. `None` unless inputs and outputs are the
+    /// same 9 quantities (angle, velocity, reaction torque).
+    pub fn bilateral_prior(inputs: &[Signal], outputs: &[Signal]) -> Option<Skip> {
+        if inputs.len() != 9 || outputs.len() != 9 {
+            return None;
+        }
+        let quantity = |name: &str| name.split_once('.').map(|(_, q)| q.to_owned());
+        let mut weight = vec![0.0f32; 81];
+        let mut bias = vec![0.0f32; 9];
+        for (o, out) in outputs.iter().enumerate() {
+            let i = inputs.iter().position(|s| quantity(&s.name) == quantity(&out.name))?;
+            let inp = &inputs[i];
+            let sign = if out.name.contains("reaction_torque") { -1.0 } else { 1.0 };
+            let (ri, ro) = (inp.max - inp.min, out.max - out.min);
+            // out_n = (sign * (min_i + x_n ri) - min_o) / ro
+            weight[o * 9 + i] = (sign * ri / ro) as f32;
+            bias[o] = ((sign * inp.min - out.min) / ro) as f32;
+        }
+        Some(Skip { weight, bias })
+    }
 }
 
 /// A named quantity of the policy's input or output, with its unit and min-max range.
@@ -163,7 +202,14 @@ impl PolicyState {
         (0..w.output_size)
             .map(|o| {
                 let row = &w.linear_w[o * hsz..(o + 1) * hsz];
-                w.linear_b[o] + row.iter().zip(&input).map(|(a, b)| a * b).sum::<f32>()
+                let y = w.linear_b[o] + row.iter().zip(&input).map(|(a, b)| a * b).sum::<f32>();
+                match &w.skip {
+                    Some(s) => {
+                        let row = &s.weight[o * x.len()..(o + 1) * x.len()];
+                        y + s.bias[o] + row.iter().zip(x).map(|(a, b)| a * b).sum::<f32>()
+                    }
+                    None => y,
+                }
             })
             .collect()
     }
@@ -206,6 +252,7 @@ impl PolicyWeights {
             linear_w: gen(output_size * hidden_size),
             linear_b: gen(output_size),
             output_size,
+            skip: None,
         }
     }
 }
@@ -224,6 +271,22 @@ mod tests {
         };
         assert_eq!(s.normalise(0.0), 0.5);
         assert!((s.denormalise(s.normalise(0.123)) - 0.123).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_bilateral_prior_maps_slave_to_master() {
+        let config = shared::Config::default();
+        let (inputs, outputs) = crate::dataset::signals_for(crate::dataset::ModelKind::MasterCommand, &config);
+        let skip = Skip::bilateral_prior(&inputs, &outputs).unwrap();
+        let raw_slave = [0.1, 0.3, 0.4, -0.1, 0.02, 0.2, 0.05, -0.3, 0.02];
+        let x: Vec<f32> = raw_slave.iter().zip(&inputs).map(|(v, s)| s.normalise(*v) as f32).collect();
+        for o in 0..9 {
+            let y: f32 = skip.bias[o] + (0..9).map(|i| skip.weight[o * 9 + i] * x[i]).sum::<f32>();
+            let expected = if o >= 6 { -raw_slave[o] } else { raw_slave[o] };
+            assert!((outputs[o].denormalise(f64::from(y)) - expected).abs() < 1e-6, "output {o}");
+        }
+        let (i1, o1) = crate::dataset::signals_for(crate::dataset::ModelKind::TorqueReference, &config);
+        assert!(Skip::bilateral_prior(&i1, &o1).is_none());
     }
 
     #[test]

@@ -47,6 +47,7 @@ pub struct Net {
     linear: Linear,
     hidden: usize,
     varmap: VarMap,
+    skip: Option<(crate::policy::Skip, Tensor, Tensor)>,
 }
 
 fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
@@ -60,6 +61,7 @@ impl Net {
         hidden: usize,
         layers: usize,
         output: usize,
+        skip: Option<crate::policy::Skip>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self, TrainError> {
         let dev = Device::Cpu;
@@ -111,11 +113,22 @@ impl Net {
             )?);
         }
         let linear = candle_nn::linear(hidden, output, vb.pp("linear"))?;
+        let skip = match skip {
+            Some(s) => {
+                let w = Tensor::from_vec(s.weight.clone(), (output, input), &dev)?
+                    .t()?
+                    .contiguous()?;
+                let b = Tensor::from_vec(s.bias.clone(), output, &dev)?;
+                Some((s, w, b))
+            }
+            None => None,
+        };
         Ok(Self {
             layers: lstms,
             linear,
             hidden,
             varmap,
+            skip,
         })
     }
 
@@ -134,7 +147,11 @@ impl Net {
                 *state = layer.step(&input, state)?;
                 input = state.h.clone();
             }
-            out.push(self.linear.forward(&input)?);
+            let y = self.linear.forward(&input)?;
+            out.push(match &self.skip {
+                Some((_, w, b)) => (y + x.matmul(w)?.broadcast_add(b)?)?,
+                None => y,
+            });
         }
         Ok(out)
     }
@@ -179,6 +196,7 @@ impl Net {
             layers,
             linear_w,
             linear_b,
+            skip: self.skip.as_ref().map(|s| s.0.clone()),
         })
     }
 }
@@ -227,7 +245,8 @@ pub fn train(
     let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
     let n_in = data.inputs.len();
     let n_out = data.outputs.len();
-    let net = Net::new(n_in, settings.hidden_size, settings.layers, n_out, &mut rng)?;
+    let skip = crate::policy::Skip::bilateral_prior(&data.inputs, &data.outputs);
+    let net = Net::new(n_in, settings.hidden_size, settings.layers, n_out, skip, &mut rng)?;
     let params = candle_nn::ParamsAdamW {
         lr: settings.learning_rate,
         weight_decay: 0.0,

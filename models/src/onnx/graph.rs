@@ -197,13 +197,23 @@ pub(super) fn build(w: &PolicyWeights) -> GraphProto {
     ));
     init.push(float_tensor("linear_w", &[n_out, h], &w.linear_w));
     init.push(float_tensor("linear_b", &[n_out], &w.linear_b));
+    let linear_out = if w.skip.is_some() { "linear_y" } else { names::Y };
     nodes.push(node(
         "Gemm",
         "linear",
         &["last_h_flat", "linear_w", "linear_b"],
-        &[names::Y],
+        &[linear_out],
         vec![int_attr("transB", 1)],
     ));
+    if let Some(skip) = &w.skip {
+        // y = linear(h) + skip_w x + skip_b: the fixed prior, see `policy::Skip`.
+        init.push(int64_tensor("x_shape", &[1, n_in as i64]));
+        init.push(float_tensor("skip_w", &[n_out, n_in], &skip.weight));
+        init.push(float_tensor("skip_b", &[n_out], &skip.bias));
+        nodes.push(node("Reshape", "x_flat", &[names::X, "x_shape"], &["x_flat"], vec![]));
+        nodes.push(node("Gemm", "skip", &["x_flat", "skip_w", "skip_b"], &["skip_y"], vec![int_attr("transB", 1)]));
+        nodes.push(node("Add", "prior", &[linear_out, "skip_y"], &[names::Y], vec![]));
+    }
 
     GraphProto {
         name: Some("bilateral_policy".to_owned()),

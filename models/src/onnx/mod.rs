@@ -155,7 +155,12 @@ pub fn check(weights: &PolicyWeights, meta: &PolicyMetadata) -> Result<(), Expor
         len(format!("layers[{k}].b_hh"), &l.b_hh, 4 * h)?;
     }
     len("linear_w".into(), &w.linear_w, n_out * h)?;
-    len("linear_b".into(), &w.linear_b, n_out)
+    len("linear_b".into(), &w.linear_b, n_out)?;
+    if let Some(skip) = &w.skip {
+        len("skip.weight".into(), &skip.weight, n_out * n_in)?;
+        len("skip.bias".into(), &skip.bias, n_out)?;
+    }
+    Ok(())
 }
 
 /// The ONNX model of `weights` with `meta` in its metadata, as a protobuf message (tests and
