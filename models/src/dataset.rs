@@ -3,7 +3,9 @@
 //! Input at each step: the slave's angle, angular velocity and reaction torque (9 values).
 //! Target, `horizon_s` ahead: model 1 the slave's torque reference (3), model 2 the master's
 //! angle, angular velocity and reaction torque (9). The first `drop_first_s` of each
-//! demonstration (master/slave synchronisation) are dropped, as in the paper. Min-max ranges
+//! demonstration (master/slave synchronisation) are dropped, as in the paper. With
+//! `average_over_period` (the default) each sample is the mean over the policy period ending at
+//! its tick, an anti-alias filter from 1 kHz to the policy rate. Min-max ranges
 //! come from the config: Table II for model 1, Table III for model 2. An episode with a gap, a
 //! different schema version, missing topics, losses or a cut-short file is refused.
 
@@ -334,16 +336,29 @@ pub fn sequence(
         targets: Vec::new(),
         current: Vec::new(),
     };
-    let mut k = skip;
+    // A sample "at tick k" is the value at k, or the mean over the period ending at k.
+    let span = if t.average_over_period {
+        step.max(1)
+    } else {
+        1
+    };
+    let mean = |values: &dyn Fn(&ControlState) -> Vec<f64>, k: usize| -> Vec<f64> {
+        let mut acc = values(&states[k + 1 - span]);
+        for s in &states[k + 2 - span..=k] {
+            for (a, v) in acc.iter_mut().zip(values(s)) {
+                *a += v;
+            }
+        }
+        acc.iter().map(|a| a / span as f64).collect()
+    };
+    let input = |s: &ControlState| raw_input(s).to_vec();
+    let target = |s: &ControlState| raw_target(kind, s);
+    let mut k = skip.max(span - 1);
     while k + horizon < states.len() {
-        seq.inputs
-            .push(normalise(&raw_input(&states[k]), &inputs_s));
-        seq.targets.push(normalise(
-            &raw_target(kind, &states[k + horizon]),
-            &outputs_s,
-        ));
-        seq.current
-            .push(normalise(&raw_target(kind, &states[k]), &outputs_s));
+        seq.inputs.push(normalise(&mean(&input, k), &inputs_s));
+        seq.targets
+            .push(normalise(&mean(&target, k + horizon), &outputs_s));
+        seq.current.push(normalise(&mean(&target, k), &outputs_s));
         k += step;
     }
     Ok(seq)

@@ -95,6 +95,7 @@ pub fn train_model(
         schema_version: shared::SCHEMA_VERSION,
         policy_period_s: set.policy_period_s,
         horizon_s: set.horizon_s,
+        input_mean_over_period: t.average_over_period,
         inputs: set.inputs.clone(),
         outputs: set.outputs.clone(),
         data_hash: set.data_hash.clone(),

@@ -66,9 +66,15 @@ impl Skip {
         let mut weight = vec![0.0f32; 81];
         let mut bias = vec![0.0f32; 9];
         for (o, out) in outputs.iter().enumerate() {
-            let i = inputs.iter().position(|s| quantity(&s.name) == quantity(&out.name))?;
+            let i = inputs
+                .iter()
+                .position(|s| quantity(&s.name) == quantity(&out.name))?;
             let inp = &inputs[i];
-            let sign = if out.name.contains("reaction_torque") { -1.0 } else { 1.0 };
+            let sign = if out.name.contains("reaction_torque") {
+                -1.0
+            } else {
+                1.0
+            };
             let (ri, ro) = (inp.max - inp.min, out.max - out.min);
             // out_n = (sign * (min_i + x_n ri) - min_o) / ro
             weight[o * 9 + i] = (sign * ri / ro) as f32;
@@ -115,6 +121,10 @@ pub struct PolicyMetadata {
     pub policy_period_s: f64,
     /// How far ahead its outputs are (s); 0.02 by default.
     pub horizon_s: f64,
+    /// Whether each input is the mean of the control states over the policy period ending at
+    /// the step (as in training), rather than the newest state alone.
+    #[serde(default)]
+    pub input_mean_over_period: bool,
     /// Inputs, in order, with normalisation ranges.
     pub inputs: Vec<Signal>,
     /// Outputs, in order, with normalisation ranges.
@@ -276,16 +286,25 @@ mod tests {
     #[test]
     fn the_bilateral_prior_maps_slave_to_master() {
         let config = shared::Config::default();
-        let (inputs, outputs) = crate::dataset::signals_for(crate::dataset::ModelKind::MasterCommand, &config);
+        let (inputs, outputs) =
+            crate::dataset::signals_for(crate::dataset::ModelKind::MasterCommand, &config);
         let skip = Skip::bilateral_prior(&inputs, &outputs).unwrap();
         let raw_slave = [0.1, 0.3, 0.4, -0.1, 0.02, 0.2, 0.05, -0.3, 0.02];
-        let x: Vec<f32> = raw_slave.iter().zip(&inputs).map(|(v, s)| s.normalise(*v) as f32).collect();
+        let x: Vec<f32> = raw_slave
+            .iter()
+            .zip(&inputs)
+            .map(|(v, s)| s.normalise(*v) as f32)
+            .collect();
         for o in 0..9 {
             let y: f32 = skip.bias[o] + (0..9).map(|i| skip.weight[o * 9 + i] * x[i]).sum::<f32>();
             let expected = if o >= 6 { -raw_slave[o] } else { raw_slave[o] };
-            assert!((outputs[o].denormalise(f64::from(y)) - expected).abs() < 1e-6, "output {o}");
+            assert!(
+                (outputs[o].denormalise(f64::from(y)) - expected).abs() < 1e-6,
+                "output {o}"
+            );
         }
-        let (i1, o1) = crate::dataset::signals_for(crate::dataset::ModelKind::TorqueReference, &config);
+        let (i1, o1) =
+            crate::dataset::signals_for(crate::dataset::ModelKind::TorqueReference, &config);
         assert!(Skip::bilateral_prior(&i1, &o1).is_none());
     }
 

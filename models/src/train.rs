@@ -246,7 +246,14 @@ pub fn train(
     let n_in = data.inputs.len();
     let n_out = data.outputs.len();
     let skip = crate::policy::Skip::bilateral_prior(&data.inputs, &data.outputs);
-    let net = Net::new(n_in, settings.hidden_size, settings.layers, n_out, skip, &mut rng)?;
+    let net = Net::new(
+        n_in,
+        settings.hidden_size,
+        settings.layers,
+        n_out,
+        skip,
+        &mut rng,
+    )?;
     let params = candle_nn::ParamsAdamW {
         lr: settings.learning_rate,
         weight_decay: 0.0,

@@ -44,6 +44,7 @@ fn meta_for(w: &PolicyWeights) -> PolicyMetadata {
         schema_version: 1,
         policy_period_s: 0.02,
         horizon_s: 0.02,
+        input_mean_over_period: true,
         inputs: signals("slave.in", w.input_size),
         outputs: signals("out", w.output_size),
         data_hash: "0123abcd".into(),

@@ -49,6 +49,7 @@ fn same_seed_same_weights_and_onnx_runtime_matches_the_trainer() {
         schema_version: shared::SCHEMA_VERSION,
         policy_period_s: data.policy_period_s,
         horizon_s: data.horizon_s,
+        input_mean_over_period: config.training.average_over_period,
         inputs: data.inputs.clone(),
         outputs: data.outputs.clone(),
         data_hash: data.data_hash.clone(),

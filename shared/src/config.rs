@@ -71,6 +71,9 @@ pub struct TrainingConfig {
     pub horizon_s: f64,
     /// Start of each demonstration dropped as master/slave synchronisation (s). The paper: 5 s.
     pub drop_first_s: f64,
+    /// Sample each input and target as its mean over one policy period (an anti-alias filter
+    /// before going from 1 kHz to the policy rate) instead of its value at the period's tick.
+    pub average_over_period: bool,
     /// Length of the random windows each step trains on (s). The paper: 2 s.
     pub window_s: f64,
     /// Windows per training step.
@@ -97,6 +100,7 @@ impl Default for TrainingConfig {
             policy_period_s: 0.02,
             horizon_s: 0.02,
             drop_first_s: 5.0,
+            average_over_period: true,
             window_s: 2.0,
             batch: 16,
             iterations: 2500,

@@ -197,7 +197,11 @@ pub(super) fn build(w: &PolicyWeights) -> GraphProto {
     ));
     init.push(float_tensor("linear_w", &[n_out, h], &w.linear_w));
     init.push(float_tensor("linear_b", &[n_out], &w.linear_b));
-    let linear_out = if w.skip.is_some() { "linear_y" } else { names::Y };
+    let linear_out = if w.skip.is_some() {
+        "linear_y"
+    } else {
+        names::Y
+    };
     nodes.push(node(
         "Gemm",
         "linear",
@@ -210,9 +214,27 @@ pub(super) fn build(w: &PolicyWeights) -> GraphProto {
         init.push(int64_tensor("x_shape", &[1, n_in as i64]));
         init.push(float_tensor("skip_w", &[n_out, n_in], &skip.weight));
         init.push(float_tensor("skip_b", &[n_out], &skip.bias));
-        nodes.push(node("Reshape", "x_flat", &[names::X, "x_shape"], &["x_flat"], vec![]));
-        nodes.push(node("Gemm", "skip", &["x_flat", "skip_w", "skip_b"], &["skip_y"], vec![int_attr("transB", 1)]));
-        nodes.push(node("Add", "prior", &[linear_out, "skip_y"], &[names::Y], vec![]));
+        nodes.push(node(
+            "Reshape",
+            "x_flat",
+            &[names::X, "x_shape"],
+            &["x_flat"],
+            vec![],
+        ));
+        nodes.push(node(
+            "Gemm",
+            "skip",
+            &["x_flat", "skip_w", "skip_b"],
+            &["skip_y"],
+            vec![int_attr("transB", 1)],
+        ));
+        nodes.push(node(
+            "Add",
+            "prior",
+            &[linear_out, "skip_y"],
+            &[names::Y],
+            vec![],
+        ));
     }
 
     GraphProto {
