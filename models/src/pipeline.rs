@@ -179,7 +179,7 @@ fn model_card(
          random demonstrations, MSE, seed {seed}, one CPU thread: {secs:.0} s.\n\
          - **Losses** (MSE, normalised units): validation {val_loss:.4e} on the held-out demonstration\n  \
          (hold-last-value baseline {base:.4e}, ratio {ratio:.2}); training, mean of the last 100 steps,\n  \
-         {train_tail:.4e}. Curves: `{fig}`.\n\n\
+         {train_tail:.4e}.{prior} Curves: `{fig}`.\n\n\
          ## Reproduce\n\n\
          ```sh\n\
          bilateral record --fast --angle 0,30,60 --count 5 --seconds 10 --out data/\n\
@@ -205,6 +205,9 @@ fn model_card(
         val_loss = o.validation_loss,
         base = o.report.baseline_loss,
         ratio = o.validation_loss / o.report.baseline_loss,
+        prior = o.report.prior_loss.map_or(String::new(), |p| format!(
+            " The bilateral prior alone (master = slave now, what a policy could run without the\n  master): {p:.4e}."
+        )),
         fig = o.figure.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
     )
 }

@@ -33,6 +33,9 @@ pub struct TrainReport {
     pub validation_loss: Vec<(usize, f32)>,
     /// Hold-last-value baseline's loss on the held-out demonstration.
     pub baseline_loss: f32,
+    /// Model 2: MSE on the held-out demonstration of the bilateral prior alone (master = slave
+    /// now), the baseline a policy could run without knowing the master.
+    pub prior_loss: Option<f32>,
     /// Validation MSE per output after the last step.
     pub validation_per_output: Vec<f32>,
     /// Baseline MSE per output on the held-out demonstration.
@@ -246,6 +249,24 @@ pub fn train(
     let n_in = data.inputs.len();
     let n_out = data.outputs.len();
     let skip = crate::policy::Skip::bilateral_prior(&data.inputs, &data.outputs);
+    let prior_loss = skip.as_ref().map(|s| {
+        let pred: Vec<Vec<f32>> = data
+            .validation
+            .inputs
+            .iter()
+            .map(|x| {
+                (0..n_out)
+                    .map(|o| {
+                        s.bias[o]
+                            + (0..n_in)
+                                .map(|i| s.weight[o * n_in + i] * x[i])
+                                .sum::<f32>()
+                    })
+                    .collect()
+            })
+            .collect();
+        mse(&pred, &data.validation.targets)
+    });
     let net = Net::new(
         n_in,
         settings.hidden_size,
@@ -264,6 +285,7 @@ pub fn train(
     let mut report = TrainReport {
         baseline_loss: mse(&data.validation.current, &data.validation.targets),
         baseline_per_output: mse_per_output(&data.validation.current, &data.validation.targets),
+        prior_loss,
         ..TrainReport::default()
     };
     let started = Instant::now();

@@ -54,6 +54,9 @@ pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
         o.report.baseline_loss,
         o.episodes.1
     );
+    if let Some(prior) = o.report.prior_loss {
+        println!("  the bilateral prior alone (master = slave now): validation MSE {prior:.4e}");
+    }
     for (i, s) in o.outputs.iter().enumerate() {
         println!(
             "  {:<32} validation MSE {:.3e}  baseline {:.3e}",
