@@ -123,6 +123,9 @@ pub struct RuntimeConfig {
     pub prefix: String,
     /// Period of each service's health frame (s).
     pub health_period_s: f64,
+    /// SCHED_FIFO priority the device and control processes ask for (1-99), with their memory
+    /// locked; 0 asks for nothing. Refusal is reported, not fatal.
+    pub realtime_priority: u8,
 }
 
 impl Default for RuntimeConfig {
@@ -130,6 +133,7 @@ impl Default for RuntimeConfig {
         Self {
             prefix: "bilateral_".into(),
             health_period_s: 0.1,
+            realtime_priority: 0,
         }
     }
 }
@@ -713,6 +717,12 @@ impl Config {
             );
         }
         positive("runtime.health_period_s", r.health_period_s)?;
+        if r.realtime_priority > 99 {
+            return invalid(
+                "runtime.realtime_priority",
+                format!("must be 0-99, got {}", r.realtime_priority),
+            );
+        }
         let d = &self.device;
         if d.command_timeout_ticks == 0 {
             return invalid(

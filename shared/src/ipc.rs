@@ -196,6 +196,16 @@ impl Ipc {
         self.subscriber(topic, 1)
     }
 
+    /// A subscriber that holds up to `frames` frames, for a reader that must see every frame
+    /// in order but only a few at a time (control on device samples).
+    pub fn buffered<T: Debug + Copy + ZeroCopySend + 'static>(
+        &self,
+        topic: Topic<T>,
+        frames: usize,
+    ) -> Result<Subscriber<ipc::Service, T, ()>, IpcError> {
+        self.subscriber(topic, frames.clamp(1, RECORDING_BUFFER))
+    }
+
     /// A subscriber that holds [`RECORDING_BUFFER`] frames (logger, tests).
     pub fn recording<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,

@@ -12,6 +12,7 @@ pub mod frames;
 pub mod health_log;
 pub mod ipc;
 pub mod process;
+pub mod realtime;
 pub mod shutdown;
 pub mod timing;
 pub mod units;

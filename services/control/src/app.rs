@@ -31,6 +31,9 @@ pub fn run(config: &Config, mode: ControlMode) -> anyhow::Result<()> {
         service::describe_mode,
         shutdown.clone(),
     )?;
+    // After the health-log thread exists, so only the loop runs with real-time priority.
+    let granted = shared::realtime::request(config.runtime.realtime_priority);
+    shared::realtime::report("control", &granted);
     tracing::info!("control: {} mode, prefix {prefix}", mode.name());
     let summary = service::run(config, mode, prefix, &MonotonicClock::new(), &shutdown)
         .context("control loop failed")?;

@@ -1,7 +1,8 @@
-//! The control process's loop. It sleeps on the device's `SAMPLE_READY` event, takes the newest
-//! device sample and the newest policy command (never waiting for the latter), runs one
-//! [`Controller::step`], publishes the torque command (and wakes the device), then the full
-//! control state. It measures its period, compute time, lateness (sample stamp to command
+//! The control process's loop. It sleeps on the device's `SAMPLE_READY` event, then runs one
+//! [`Controller::step`] on every device sample waiting, in order (normally one; after a late
+//! wake-up a few, so the observers see every 1 ms sample as they assume), each with the newest
+//! policy command (never waiting for it), publishing the torque command (and waking the device)
+//! and then the full control state. It measures its period, compute time, lateness (sample stamp to command
 //! published) and the device ticks it missed, and publishes them in health frames.
 
 use crate::controller::Controller;
@@ -16,6 +17,9 @@ use shared::shutdown::Shutdown;
 use shared::timing::Window;
 use shared::units::nanos_from_seconds;
 use std::time::Duration;
+
+/// Device samples control can fall behind by and still answer each in order.
+const SAMPLE_BACKLOG: usize = 16;
 
 /// Longest sleep on the sample event before the loop looks at its shutdown flag again.
 const IDLE_WAIT: Duration = Duration::from_millis(20);
@@ -56,7 +60,7 @@ pub fn run(
     shutdown: &Shutdown,
 ) -> Result<Summary, ServiceError> {
     let ipc = Ipc::open(prefix, "control")?;
-    let samples = ipc.newest(DEVICE_SAMPLE)?;
+    let samples = ipc.buffered(DEVICE_SAMPLE, SAMPLE_BACKLOG)?;
     let policies = ipc.newest(POLICY_COMMAND)?;
     let commands = ipc.publisher(TORQUE_COMMAND)?;
     let states = ipc.publisher(CONTROL_STATE)?;
@@ -79,7 +83,9 @@ pub fn run(
 
     while !shutdown.requested() {
         ipc::wait_for_event(&sample_ready, IDLE_WAIT);
-        if let Some(sample) = ipc::take_newest(&samples) {
+        while let Ok(Some(received)) = samples.receive() {
+            let sample = *received.payload();
+            drop(received);
             let seq = sample.header.seq;
             match last_seq {
                 Some(last) if seq == last => continue,

@@ -40,6 +40,9 @@ pub fn run(config: &Config) -> anyhow::Result<()> {
         service::describe_status,
         shutdown.clone(),
     )?;
+    // After the health-log thread exists, so only the loop runs with real-time priority.
+    let granted = shared::realtime::request(config.runtime.realtime_priority);
+    shared::realtime::report("device", &granted);
     let driver = Driver::Operator {
         config: config.operator.clone(),
         seed: config.device.seed,
