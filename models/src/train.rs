@@ -70,36 +70,25 @@ impl Net {
         let dev = Device::Cpu;
         let varmap = VarMap::new();
         let k = 1.0 / (hidden as f32).sqrt();
-        for l in 0..layers {
-            let n_in = if l == 0 { input } else { hidden };
-            let shapes = [
-                (format!("lstm{l}.weight_ih_l{l}"), vec![4 * hidden, n_in]),
-                (format!("lstm{l}.weight_hh_l{l}"), vec![4 * hidden, hidden]),
-                (format!("lstm{l}.bias_ih_l{l}"), vec![4 * hidden]),
-                (format!("lstm{l}.bias_hh_l{l}"), vec![4 * hidden]),
-            ];
-            for (name, shape) in shapes {
-                let n = shape.iter().product();
-                let t = Tensor::from_vec(uniform(rng, n, k), shape, &dev)?;
-                varmap
-                    .data()
-                    .lock()
-                    .expect("varmap")
-                    .insert(name, Var::from_tensor(&t)?);
-            }
-        }
-        for (name, shape) in [
-            ("linear.weight", vec![output, hidden]),
-            ("linear.bias", vec![output]),
-        ] {
+        let mut insert = |name: String, shape: Vec<usize>| -> Result<(), TrainError> {
             let n = shape.iter().product();
             let t = Tensor::from_vec(uniform(rng, n, k), shape, &dev)?;
             varmap
                 .data()
                 .lock()
                 .expect("varmap")
-                .insert(name.into(), Var::from_tensor(&t)?);
+                .insert(name, Var::from_tensor(&t)?);
+            Ok(())
+        };
+        for l in 0..layers {
+            let n_in = if l == 0 { input } else { hidden };
+            insert(format!("lstm{l}.weight_ih_l{l}"), vec![4 * hidden, n_in])?;
+            insert(format!("lstm{l}.weight_hh_l{l}"), vec![4 * hidden, hidden])?;
+            insert(format!("lstm{l}.bias_ih_l{l}"), vec![4 * hidden])?;
+            insert(format!("lstm{l}.bias_hh_l{l}"), vec![4 * hidden])?;
         }
+        insert("linear.weight".into(), vec![output, hidden])?;
+        insert("linear.bias".into(), vec![output])?;
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
         let mut lstms = Vec::new();
         for l in 0..layers {

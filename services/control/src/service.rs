@@ -24,14 +24,6 @@ const SAMPLE_BACKLOG: usize = 16;
 /// Longest sleep on the sample event before the loop looks at its shutdown flag again.
 const IDLE_WAIT: Duration = Duration::from_millis(20);
 
-/// Why the control loop stopped with an error.
-#[derive(Debug, thiserror::Error)]
-pub enum ServiceError {
-    /// iceoryx2 could not be set up.
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-}
-
 /// What a run of the loop did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Summary {
@@ -58,7 +50,7 @@ pub fn run(
     prefix: &str,
     clock: &dyn Clock,
     shutdown: &Shutdown,
-) -> Result<Summary, ServiceError> {
+) -> Result<Summary, IpcError> {
     let ipc = Ipc::open(prefix, "control")?;
     let samples = ipc.buffered(DEVICE_SAMPLE, SAMPLE_BACKLOG)?;
     let policies = ipc.newest(POLICY_COMMAND)?;

@@ -20,14 +20,6 @@ use shared::units::{nanos_from_seconds, saturate};
 use shared::Joint3;
 use std::time::Duration;
 
-/// Why the device loop stopped with an error.
-#[derive(Debug, thiserror::Error)]
-pub enum ServiceError {
-    /// iceoryx2 could not be set up.
-    #[error(transparent)]
-    Ipc(#[from] IpcError),
-}
-
 /// What a run of the loop did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Summary {
@@ -66,7 +58,7 @@ pub fn run(
     prefix: &str,
     clock: &dyn Clock,
     shutdown: &Shutdown,
-) -> Result<Summary, ServiceError> {
+) -> Result<Summary, IpcError> {
     let ipc = Ipc::open(prefix, "device")?;
     let samples = ipc.publisher(DEVICE_SAMPLE)?;
     let truths = ipc.publisher(SIM_TRUTH)?;
