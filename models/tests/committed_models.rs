@@ -1,0 +1,102 @@
+//! The committed model (`models/model2.onnx`) against the data it was trained on, recorded
+//! again (recording in virtual time is byte-for-byte reproducible): the data hash in the model
+//! matches, and on the held-out demonstration it predicts better than a constant (the mean of
+//! its training targets) and beats the hold-last-value baseline a policy can run: the slave's
+//! last observed state held as the master command (master = slave, master torque = -slave
+//! torque). It does not beat holding the *target's* current value, which the policy never
+//! observes; the model card gives that figure too. Model 1 is not committed: it does not yet
+//! beat a constant on the held-out demonstration.
+
+use models::dataset::{self, Dataset, ModelKind};
+use models::policy::Skip;
+use models::runtime::OrtPolicy;
+use models::train::mse;
+use shared::Config;
+use std::path::Path;
+
+fn fifteen_demonstrations(dir: &Path) {
+    let mut seed = 1;
+    for angle in [0.0, 30.0, 60.0] {
+        let mut c = Config::default();
+        c.simulator.world.ruler_angle_deg = angle;
+        for _ in 0..5 {
+            let name = format!("demo_{angle:.0}deg_seed{seed}");
+            harness::record::record_episode(&c, seed, 10.0, dir, &name).unwrap();
+            seed += 1;
+        }
+    }
+}
+
+fn constant_mean(set: &Dataset) -> Vec<Vec<f32>> {
+    let n = set.outputs.len();
+    let mut mean = vec![0.0f64; n];
+    let mut count = 0usize;
+    for s in &set.train {
+        for t in &s.targets {
+            for (m, v) in mean.iter_mut().zip(t) {
+                *m += f64::from(*v);
+            }
+            count += 1;
+        }
+    }
+    let mean: Vec<f32> = mean.iter().map(|m| (m / count as f64) as f32).collect();
+    vec![mean; set.validation.targets.len()]
+}
+
+#[test]
+fn committed_models_match_their_data_and_beat_the_baselines_they_can_run() {
+    let dir = tempfile::tempdir().unwrap();
+    fifteen_demonstrations(dir.path());
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (file, kind) in [("model2.onnx", ModelKind::MasterCommand)] {
+        let set = dataset::load(dir.path(), kind, &Config::default()).unwrap();
+        let mut policy =
+            OrtPolicy::open(root.join(file), None).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(policy.metadata().model_kind, kind as u32);
+        assert_eq!(
+            policy.metadata().data_hash,
+            set.data_hash,
+            "{file} was trained on other data"
+        );
+        let v = &set.validation;
+        let pred: Vec<Vec<f32>> = v
+            .inputs
+            .iter()
+            .map(|x| policy.step(x).unwrap().to_vec())
+            .collect();
+        let model = mse(&pred, &v.targets);
+        let constant = mse(&constant_mean(&set), &v.targets);
+        let oracle = mse(&v.current, &v.targets);
+        eprintln!(
+            "{file} on {}: MSE {model:.4e}; constant {constant:.4e}; target held {oracle:.4e}",
+            v.name
+        );
+        assert!(
+            model < constant,
+            "{file}: {model:e} is no better than a constant ({constant:e})"
+        );
+        let prior =
+            Skip::bilateral_prior(&set.inputs, &set.outputs).expect("model 2 has the prior");
+        {
+            let n = set.inputs.len();
+            let held: Vec<Vec<f32>> = v
+                .inputs
+                .iter()
+                .map(|x| {
+                    (0..set.outputs.len())
+                        .map(|o| {
+                            prior.bias[o]
+                                + (0..n).map(|i| prior.weight[o * n + i] * x[i]).sum::<f32>()
+                        })
+                        .collect()
+                })
+                .collect();
+            let held = mse(&held, &v.targets);
+            eprintln!("{file}: slave state held as the command {held:.4e}");
+            assert!(
+                model < held,
+                "{file}: {model:e} does not beat holding the slave's state ({held:e})"
+            );
+        }
+    }
+}
