@@ -48,55 +48,50 @@ fn committed_models_match_their_data_and_beat_the_baselines_they_can_run() {
     let dir = tempfile::tempdir().unwrap();
     fifteen_demonstrations(dir.path());
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    for (file, kind) in [("model2.onnx", ModelKind::MasterCommand)] {
-        let set = dataset::load(dir.path(), kind, &Config::default()).unwrap();
-        let mut policy =
-            OrtPolicy::open(root.join(file), None).unwrap_or_else(|e| panic!("{file}: {e}"));
-        assert_eq!(policy.metadata().model_kind, kind as u32);
-        assert_eq!(
-            policy.metadata().data_hash,
-            set.data_hash,
-            "{file} was trained on other data"
-        );
-        let v = &set.validation;
-        let pred: Vec<Vec<f32>> = v
-            .inputs
-            .iter()
-            .map(|x| policy.step(x).unwrap().to_vec())
-            .collect();
-        let model = mse(&pred, &v.targets);
-        let constant = mse(&constant_mean(&set), &v.targets);
-        let oracle = mse(&v.current, &v.targets);
-        eprintln!(
-            "{file} on {}: MSE {model:.4e}; constant {constant:.4e}; target held {oracle:.4e}",
-            v.name
-        );
-        assert!(
-            model < constant,
-            "{file}: {model:e} is no better than a constant ({constant:e})"
-        );
-        let prior =
-            Skip::bilateral_prior(&set.inputs, &set.outputs).expect("model 2 has the prior");
-        {
-            let n = set.inputs.len();
-            let held: Vec<Vec<f32>> = v
-                .inputs
-                .iter()
-                .map(|x| {
-                    (0..set.outputs.len())
-                        .map(|o| {
-                            prior.bias[o]
-                                + (0..n).map(|i| prior.weight[o * n + i] * x[i]).sum::<f32>()
-                        })
-                        .collect()
+    let (file, kind) = ("model2.onnx", ModelKind::MasterCommand);
+    let set = dataset::load(dir.path(), kind, &Config::default()).unwrap();
+    let mut policy =
+        OrtPolicy::open(root.join(file), None).unwrap_or_else(|e| panic!("{file}: {e}"));
+    assert_eq!(policy.metadata().model_kind, kind as u32);
+    assert_eq!(
+        policy.metadata().data_hash,
+        set.data_hash,
+        "{file} was trained on other data"
+    );
+    let v = &set.validation;
+    let pred: Vec<Vec<f32>> = v
+        .inputs
+        .iter()
+        .map(|x| policy.step(x).unwrap().to_vec())
+        .collect();
+    let model = mse(&pred, &v.targets);
+    let constant = mse(&constant_mean(&set), &v.targets);
+    let oracle = mse(&v.current, &v.targets);
+    eprintln!(
+        "{file} on {}: MSE {model:.4e}; constant {constant:.4e}; target held {oracle:.4e}",
+        v.name
+    );
+    assert!(
+        model < constant,
+        "{file}: {model:e} is no better than a constant ({constant:e})"
+    );
+    let prior = Skip::bilateral_prior(&set.inputs, &set.outputs).expect("model 2 has the prior");
+    let n = set.inputs.len();
+    let held: Vec<Vec<f32>> = v
+        .inputs
+        .iter()
+        .map(|x| {
+            (0..set.outputs.len())
+                .map(|o| {
+                    prior.bias[o] + (0..n).map(|i| prior.weight[o * n + i] * x[i]).sum::<f32>()
                 })
-                .collect();
-            let held = mse(&held, &v.targets);
-            eprintln!("{file}: slave state held as the command {held:.4e}");
-            assert!(
-                model < held,
-                "{file}: {model:e} does not beat holding the slave's state ({held:e})"
-            );
-        }
-    }
+                .collect()
+        })
+        .collect();
+    let held = mse(&held, &v.targets);
+    eprintln!("{file}: slave state held as the command {held:.4e}");
+    assert!(
+        model < held,
+        "{file}: {model:e} does not beat holding the slave's state ({held:e})"
+    );
 }
