@@ -82,6 +82,22 @@ impl Skip {
         }
         Some(Skip { weight, bias })
     }
+
+    /// `weight x + bias`, the term added to the network's output.
+    pub fn apply(&self, x: &[f32]) -> Vec<f32> {
+        let n = x.len();
+        self.bias
+            .iter()
+            .enumerate()
+            .map(|(o, b)| {
+                b + self.weight[o * n..(o + 1) * n]
+                    .iter()
+                    .zip(x)
+                    .map(|(w, v)| w * v)
+                    .sum::<f32>()
+            })
+            .collect()
+    }
 }
 
 /// A named quantity of the policy's input or output, with its unit and min-max range.
@@ -209,17 +225,12 @@ impl PolicyState {
             }
             input = self.h[k].clone();
         }
+        let skip = w.skip.as_ref().map(|s| s.apply(x));
         (0..w.output_size)
             .map(|o| {
                 let row = &w.linear_w[o * hsz..(o + 1) * hsz];
                 let y = w.linear_b[o] + row.iter().zip(&input).map(|(a, b)| a * b).sum::<f32>();
-                match &w.skip {
-                    Some(s) => {
-                        let row = &s.weight[o * x.len()..(o + 1) * x.len()];
-                        y + s.bias[o] + row.iter().zip(x).map(|(a, b)| a * b).sum::<f32>()
-                    }
-                    None => y,
-                }
+                skip.as_ref().map_or(y, |s| y + s[o])
             })
             .collect()
     }
@@ -295,8 +306,9 @@ mod tests {
             .zip(&inputs)
             .map(|(v, s)| s.normalise(*v) as f32)
             .collect();
+        let held = skip.apply(&x);
         for o in 0..9 {
-            let y: f32 = skip.bias[o] + (0..9).map(|i| skip.weight[o * 9 + i] * x[i]).sum::<f32>();
+            let y = held[o];
             let expected = if o >= 6 { -raw_slave[o] } else { raw_slave[o] };
             assert!(
                 (outputs[o].denormalise(f64::from(y)) - expected).abs() < 1e-6,

@@ -239,21 +239,7 @@ pub fn train(
     let n_out = data.outputs.len();
     let skip = crate::policy::Skip::bilateral_prior(&data.inputs, &data.outputs);
     let prior_loss = skip.as_ref().map(|s| {
-        let pred: Vec<Vec<f32>> = data
-            .validation
-            .inputs
-            .iter()
-            .map(|x| {
-                (0..n_out)
-                    .map(|o| {
-                        s.bias[o]
-                            + (0..n_in)
-                                .map(|i| s.weight[o * n_in + i] * x[i])
-                                .sum::<f32>()
-                    })
-                    .collect()
-            })
-            .collect();
+        let pred: Vec<Vec<f32>> = data.validation.inputs.iter().map(|x| s.apply(x)).collect();
         mse(&pred, &data.validation.targets)
     });
     let net = Net::new(

@@ -76,18 +76,7 @@ fn committed_models_match_their_data_and_beat_the_baselines_they_can_run() {
         "{file}: {model:e} is no better than a constant ({constant:e})"
     );
     let prior = Skip::bilateral_prior(&set.inputs, &set.outputs).expect("model 2 has the prior");
-    let n = set.inputs.len();
-    let held: Vec<Vec<f32>> = v
-        .inputs
-        .iter()
-        .map(|x| {
-            (0..set.outputs.len())
-                .map(|o| {
-                    prior.bias[o] + (0..n).map(|i| prior.weight[o * n + i] * x[i]).sum::<f32>()
-                })
-                .collect()
-        })
-        .collect();
+    let held: Vec<Vec<f32>> = v.inputs.iter().map(|x| prior.apply(x)).collect();
     let held = mse(&held, &v.targets);
     eprintln!("{file}: slave state held as the command {held:.4e}");
     assert!(
