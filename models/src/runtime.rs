@@ -15,6 +15,8 @@ use ort::environment::Environment;
 use ort::session::Session;
 use ort::value::{TensorElementType, TensorRef, ValueType};
 
+use sha2::{Digest, Sha256};
+
 use crate::onnx::{self, MetadataError, ReadError};
 use crate::policy::{names, PolicyMetadata};
 
@@ -395,6 +397,7 @@ pub struct OrtPolicy {
     session: Session,
     meta: PolicyMetadata,
     path: PathBuf,
+    sha256: [u8; 32],
     h: Vec<f32>,
     c: Vec<f32>,
     y: Vec<f32>,
@@ -460,6 +463,7 @@ impl OrtPolicy {
             .commit_from_memory(&bytes)
             .map_err(|e| session_err(&e))?;
         check_graph(&session, &meta, &path)?;
+        let sha256 = Sha256::digest(&bytes).into();
         let state_len = meta.num_layers * meta.hidden_size;
         Ok(Self {
             session,
@@ -468,7 +472,21 @@ impl OrtPolicy {
             y: vec![0.0; meta.outputs.len()],
             meta,
             path,
+            sha256,
         })
+    }
+
+    /// SHA-256 of the model file.
+    pub fn sha256(&self) -> &[u8; 32] {
+        &self.sha256
+    }
+
+    /// The model's identity in policy commands: the first 8 bytes of its file's SHA-256, as a
+    /// little-endian integer (`PolicyCommand::model_hash`).
+    pub fn identity(&self) -> u64 {
+        let mut first = [0u8; 8];
+        first.copy_from_slice(&self.sha256[..8]);
+        u64::from_le_bytes(first)
     }
     /// The metadata stored in the file.
     pub fn metadata(&self) -> &PolicyMetadata {

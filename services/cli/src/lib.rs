@@ -7,6 +7,7 @@
 
 pub mod bench;
 pub mod episode;
+pub mod eval;
 pub mod record;
 pub mod sim;
 pub mod status;
@@ -54,6 +55,8 @@ pub enum Command {
     Status(StatusArgs),
     /// Trains a policy on recorded episodes and exports it to ONNX.
     Train(train::TrainArgs),
+    /// Runs a policy autonomously at edge inclinations in virtual time; the success table.
+    Eval(eval::EvalArgs),
     /// Asks the running logger to start or stop an episode.
     #[command(subcommand)]
     Episode(episode::EpisodeCommand),
@@ -90,6 +93,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Status(args) => status_command(&args, &prefix),
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix),
         Command::Train(args) => train::run(&args, config),
+        Command::Eval(args) => eval::run(&args, &config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Config => {
             print!("{}", config.to_toml());

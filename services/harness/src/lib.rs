@@ -20,6 +20,9 @@ use shared::frames::{
 };
 use shared::units::nanos_from_seconds;
 use shared::Config;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 
 /// Everything known about one tick, for CSV output and tests.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +50,7 @@ pub struct Harness {
     period_ns: u64,
     seq: u64,
     applied: TorqueCommand,
+    noise: Option<(Normal<f64>, ChaCha8Rng)>,
 }
 
 impl Harness {
@@ -62,7 +66,18 @@ impl Harness {
             period_ns: nanos_from_seconds(period),
             seq: 0,
             applied: TorqueCommand::default(),
+            noise: None,
         }
+    }
+
+    /// Adds Gaussian noise of standard deviation `std_rad` (drawn with `seed`) to every angle
+    /// the controller reads, on top of the encoders' quantisation (evaluation trials).
+    pub fn with_angle_noise(mut self, std_rad: f64, seed: u64) -> Self {
+        self.noise = Normal::new(0.0, std_rad)
+            .ok()
+            .filter(|_| std_rad > 0.0)
+            .map(|n| (n, ChaCha8Rng::seed_from_u64(seed)));
+        self
     }
 
     /// The simulator.
@@ -86,7 +101,16 @@ impl Harness {
         let seq = self.seq;
         self.seq += 1;
         let now = self.clock.now();
-        let reading = self.sim.read();
+        let mut reading = self.sim.read();
+        if let Some((normal, rng)) = &mut self.noise {
+            for q in reading
+                .master_angle
+                .iter_mut()
+                .chain(reading.slave_angle.iter_mut())
+            {
+                *q += normal.sample(rng);
+            }
+        }
         let sample = DeviceSample {
             header: FrameHeader::new(seq, now),
             master_angle: reading.master_angle,

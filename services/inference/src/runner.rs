@@ -1,0 +1,168 @@
+//! The policy's pure core: control states in, policy commands out, no clock and no I/O.
+//!
+//! [`PolicyRunner`] keeps the last policy period of control states (the model was trained on the
+//! mean over the period ending at each step when its metadata says `input_mean_over_period`, on
+//! the newest state otherwise), normalises that input with the ranges in the model's metadata,
+//! steps the LSTM with its carried state and denormalises the output into a [`PolicyCommand`]
+//! stamped with the newest state's sequence number, the model's identity and kind, and an expiry.
+//! The inference process and the virtual-time evaluation both drive it.
+
+use models::dataset::raw_input;
+use models::runtime::{OrtPolicy, RuntimeError};
+use shared::frames::{ControlState, FrameHeader, PolicyCommand};
+use shared::units::{all_finite, nanos_from_seconds, Nanos};
+use std::collections::VecDeque;
+
+/// Why a step gave no command.
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    /// No control state has been observed since the start or the last reset.
+    #[error("no control state observed yet")]
+    NoInput,
+    /// The input (mean of the observed states) is not finite.
+    #[error("the control states hold a non-finite value")]
+    NonFiniteInput,
+    /// ONNX Runtime failed.
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    /// The network produced NaN or infinity.
+    #[error("output {index} of the model is {value}")]
+    NonFiniteOutput {
+        /// Index of the output.
+        index: usize,
+        /// The value.
+        value: f32,
+    },
+}
+
+/// A loaded policy with its input window and command numbering.
+pub struct PolicyRunner {
+    policy: OrtPolicy,
+    identity: u64,
+    span: usize,
+    window: VecDeque<[f64; 9]>,
+    newest_state: Option<u64>,
+    x: Vec<f32>,
+    seq: u64,
+    expiry_ns: Nanos,
+}
+
+impl std::fmt::Debug for PolicyRunner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PolicyRunner")
+            .field("path", &self.policy.path())
+            .field("identity", &format_args!("{:016x}", self.identity))
+            .field("span", &self.span)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PolicyRunner {
+    /// A runner for `policy` on control states every `control_period_s`; its commands expire
+    /// `expiry_s` after the step that made them.
+    pub fn new(policy: OrtPolicy, control_period_s: f64, expiry_s: f64) -> Self {
+        let meta = policy.metadata();
+        let span = if meta.input_mean_over_period {
+            ((meta.policy_period_s / control_period_s).round() as usize).max(1)
+        } else {
+            1
+        };
+        let identity = policy.identity();
+        let inputs = meta.inputs.len();
+        Self {
+            policy,
+            identity,
+            span,
+            window: VecDeque::with_capacity(span),
+            newest_state: None,
+            x: vec![0.0; inputs],
+            seq: 0,
+            expiry_ns: nanos_from_seconds(expiry_s),
+        }
+    }
+
+    /// The model.
+    pub fn policy(&self) -> &OrtPolicy {
+        &self.policy
+    }
+
+    /// The model's identity as carried in its commands.
+    pub fn identity(&self) -> u64 {
+        self.identity
+    }
+
+    /// Control states averaged into one input.
+    pub fn span(&self) -> usize {
+        self.span
+    }
+
+    /// Forgets the input window and zeroes the LSTM state (a new episode, a new model, or the
+    /// control process restarted). Command numbering continues.
+    pub fn reset(&mut self) {
+        self.window.clear();
+        self.newest_state = None;
+        self.policy.reset();
+    }
+
+    /// Takes in one control state (call it for every state, in order).
+    pub fn observe(&mut self, state: &ControlState) {
+        if self.window.len() == self.span {
+            self.window.pop_front();
+        }
+        self.window.push_back(raw_input(state));
+        self.newest_state = Some(state.header.seq);
+    }
+
+    /// `header.seq` of the newest observed state.
+    pub fn newest_state(&self) -> Option<u64> {
+        self.newest_state
+    }
+
+    /// One policy step at `now_ns` on the states observed so far (the mean of the last period's,
+    /// or the newest): the command to publish. On error the LSTM state is left as it was before
+    /// the step only when the input was refused; a failing or non-finite network step is
+    /// reported and the caller decides (the service resets).
+    pub fn step(&mut self, now_ns: Nanos) -> Result<PolicyCommand, StepError> {
+        let state_seq = self.newest_state.ok_or(StepError::NoInput)?;
+        let n = self.window.len() as f64;
+        let meta = self.policy.metadata();
+        for (i, signal) in meta.inputs.iter().enumerate() {
+            let mean = self.window.iter().map(|v| v[i]).sum::<f64>() / n;
+            self.x[i] = signal.normalise(mean) as f32;
+        }
+        if !self.x.iter().all(|v| v.is_finite()) {
+            return Err(StepError::NonFiniteInput);
+        }
+        let kind = meta.model_kind;
+        let mut y = [0.0f32; 9];
+        let out = self.policy.step(&self.x)?;
+        let n = out.len().min(9);
+        y[..n].copy_from_slice(&out[..n]);
+        if let Some(index) = y[..n].iter().position(|v| !v.is_finite()) {
+            return Err(StepError::NonFiniteOutput {
+                index,
+                value: y[index],
+            });
+        }
+        let mut values = [0.0; 9];
+        for ((v, y), signal) in values
+            .iter_mut()
+            .zip(&y[..n])
+            .zip(&self.policy.metadata().outputs)
+        {
+            *v = signal.denormalise(f64::from(*y));
+        }
+        debug_assert!(all_finite(&values));
+        let command = PolicyCommand {
+            header: FrameHeader::new(self.seq, now_ns),
+            state_seq,
+            expiry_ns: now_ns.saturating_add(self.expiry_ns),
+            model_hash: self.identity,
+            model_kind: kind,
+            reserved: 0,
+            values,
+        };
+        self.seq += 1;
+        Ok(command)
+    }
+}
