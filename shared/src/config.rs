@@ -57,6 +57,8 @@ pub struct Config {
     pub device: DeviceConfig,
     /// The logger process.
     pub logger: LoggerConfig,
+    /// The inference process.
+    pub inference: InferenceConfig,
     /// Data set and training of the policies (paper, Sec. III and IV-C).
     pub training: TrainingConfig,
 }
@@ -186,6 +188,38 @@ impl Default for LoggerConfig {
     }
 }
 
+/// The inference process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InferenceConfig {
+    /// ONNX policy loaded at start; empty: none until `bilateral model load` (relative paths
+    /// are taken from the working directory).
+    pub model: String,
+    /// ONNX Runtime shared library; empty: `$BILATERAL_ONNXRUNTIME`, else the copy
+    /// `deploy/fetch-onnxruntime.sh` fetched into `target/onnxruntime/`.
+    pub onnxruntime_library: String,
+    /// Time after its step at which a policy command expires and control stops using it (s).
+    /// Three policy periods by default: one late step is bridged, a stalled process is not.
+    pub expiry_s: f64,
+}
+
+impl Default for InferenceConfig {
+    fn default() -> Self {
+        Self {
+            model: String::new(),
+            onnxruntime_library: String::new(),
+            expiry_s: 0.06,
+        }
+    }
+}
+
+impl InferenceConfig {
+    /// The configured ONNX Runtime library, if one is set.
+    pub fn library(&self) -> Option<&Path> {
+        (!self.onnxruntime_library.is_empty()).then(|| Path::new(&self.onnxruntime_library))
+    }
+}
+
 /// Controller gains and the nominal model of a Touch arm (paper, Table I).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -220,6 +254,10 @@ pub struct ControlConfig {
     pub gravity_compensation: bool,
     /// Use the friction model in the same two places.
     pub friction_compensation: bool,
+    /// When the mode in effect changes (teleoperation, autonomous, hold), the torque
+    /// references blend linearly from the old mode's to the new one's over this time, so the
+    /// motors see no jump (s); 0 switches at once.
+    pub mode_blend_s: f64,
 }
 
 impl Default for ControlConfig {
@@ -238,6 +276,7 @@ impl Default for ControlConfig {
             disturbance_observer: true,
             gravity_compensation: true,
             friction_compensation: true,
+            mode_blend_s: 0.1,
         }
     }
 }
@@ -598,6 +637,12 @@ impl Config {
         non_negative3("control.viscous_nms_per_rad", c.viscous_nms_per_rad)?;
         non_negative3("control.coulomb_nm", c.coulomb_nm)?;
         positive3("control.torque_limit_nm", c.torque_limit_nm)?;
+        if !(c.mode_blend_s.is_finite() && (0.0..=2.0).contains(&c.mode_blend_s)) {
+            return invalid(
+                "control.mode_blend_s",
+                format!("must be within 0..=2 s, got {}", c.mode_blend_s),
+            );
+        }
         if c.cutoff_rad_s * c.period_s >= 1.0 {
             return invalid(
                 "control.cutoff_rad_s",
@@ -747,6 +792,13 @@ impl Config {
             );
         }
         positive("logger.flush_period_s", l.flush_period_s)?;
+        let i = &self.inference;
+        if !(i.expiry_s.is_finite() && i.expiry_s > 0.0 && i.expiry_s <= 1.0) {
+            return invalid(
+                "inference.expiry_s",
+                format!("must be above 0 and at most 1 s, got {}", i.expiry_s),
+            );
+        }
         let t = &self.training;
         positive("training.policy_period_s", t.policy_period_s)?;
         positive("training.horizon_s", t.horizon_s)?;

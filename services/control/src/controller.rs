@@ -12,7 +12,9 @@
 //! command is missing, expired, of the wrong kind or not finite holds the slave for that tick
 //! (flag `POLICY_STALE`). A non-finite measurement resets the observers, outputs zero torque and
 //! latches safe hold until a mode is requested again. Every motor torque leaving `step` is
-//! finite and within the configured limits.
+//! finite and within the configured limits. Whenever the mode in effect changes, the torque
+//! references blend from the old mode's to the new one's over `mode_blend_s` (bumpless
+//! transfer); only a non-finite measurement cuts to zero at once.
 
 use crate::arm_observer::{ArmEstimate, ArmObserver};
 use crate::bilateral_law::{self, ArmCommand, Gains};
@@ -45,6 +47,17 @@ pub struct Controller {
     requested: ControlMode,
     hold: Option<(Joint3, Joint3)>,
     seq: u64,
+    blend_ticks: u32,
+    effective: Option<ControlMode>,
+    last_reference: (Joint3, Joint3),
+    blend: Option<Blend>,
+}
+
+/// A change of mode in progress: the references move from `from` to the new mode's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Blend {
+    from: (Joint3, Joint3),
+    done: u32,
 }
 
 impl Controller {
@@ -60,6 +73,10 @@ impl Controller {
             requested: ControlMode::SafeHold,
             hold: None,
             seq: 0,
+            blend_ticks: (config.mode_blend_s / config.period_s).round() as u32,
+            effective: None,
+            last_reference: ([0.0; 3], [0.0; 3]),
+            blend: None,
         }
     }
 
@@ -95,6 +112,9 @@ impl Controller {
             self.slave.reset();
             self.requested = ControlMode::SafeHold;
             self.hold = None;
+            self.effective = Some(ControlMode::SafeHold);
+            self.last_reference = ([0.0; 3], [0.0; 3]);
+            self.blend = None;
             state.mode = ControlMode::SafeHold as u32;
             state.flags = control_flags::NON_FINITE_INPUT;
             return Output {
@@ -152,6 +172,7 @@ impl Controller {
             }
         };
 
+        let (master_ref, slave_ref) = self.bumpless(mode, master_ref, slave_ref);
         let (master_motor, master_clipped) = self.motor(&self.master, &m, master_ref);
         let (slave_motor, slave_clipped) = self.motor(&self.slave, &s, slave_ref);
         if master_clipped || slave_clipped {
@@ -167,6 +188,35 @@ impl Controller {
             state,
             command: self.command(seq, sample, master_motor, slave_motor),
         }
+    }
+
+    /// Blends the references after a change of the mode in effect (see
+    /// `ControlConfig::mode_blend_s`) and remembers them for the next change.
+    fn bumpless(&mut self, mode: ControlMode, master: Joint3, slave: Joint3) -> (Joint3, Joint3) {
+        if self.effective.is_some_and(|m| m != mode) && self.blend_ticks > 0 {
+            self.blend = Some(Blend {
+                from: self.last_reference,
+                done: 0,
+            });
+        }
+        self.effective = Some(mode);
+        let out = match &mut self.blend {
+            Some(b) => {
+                b.done += 1;
+                let a = f64::from(b.done) / f64::from(self.blend_ticks);
+                let mix = |from: &Joint3, to: &Joint3| -> Joint3 {
+                    std::array::from_fn(|i| from[i] + (to[i] - from[i]) * a)
+                };
+                let out = (mix(&b.from.0, &master), mix(&b.from.1, &slave));
+                if b.done >= self.blend_ticks {
+                    self.blend = None;
+                }
+                out
+            }
+            None => (master, slave),
+        };
+        self.last_reference = out;
+        out
     }
 
     /// Reference plus compensation, saturated; `true` if a joint was clipped or not finite.
@@ -290,9 +340,56 @@ mod tests {
         assert_ne!(out.state.flags & control_flags::SATURATED, 0);
     }
 
+    /// Largest change of any motor torque from one tick to the next around the switch to safe
+    /// hold at `switch_at` (from 10 ticks before it to the end of `samples`).
+    fn largest_torque_step(c: &mut Controller, samples: &[DeviceSample], switch_at: usize) -> f64 {
+        let mut last: Option<TorqueCommand> = None;
+        let mut largest = 0.0f64;
+        for (k, s) in samples.iter().enumerate() {
+            if k == switch_at {
+                c.set_mode(ControlMode::SafeHold);
+            }
+            let out = c.step(s, None, k as u64);
+            if let Some(l) = last.filter(|_| k + 10 >= switch_at) {
+                for i in 0..3 {
+                    largest = largest
+                        .max((out.command.master_torque[i] - l.master_torque[i]).abs())
+                        .max((out.command.slave_torque[i] - l.slave_torque[i]).abs());
+                }
+            }
+            last = Some(out.command);
+        }
+        largest
+    }
+
+    #[test]
+    fn mode_changes_blend_the_torques() {
+        // Teleoperation with master and slave 50 mrad apart pushes both arms; the switch to
+        // safe hold then asks for no push at all.
+        let samples: Vec<_> = (0..400)
+            .map(|k| sample(k, [0.05, 0.3, 0.3], [0.0, 0.3, 0.3]))
+            .collect();
+        let mut blended = Controller::new(&ControlConfig::default());
+        blended.set_mode(ControlMode::Teleoperation);
+        let abrupt_config = ControlConfig {
+            mode_blend_s: 0.0,
+            ..ControlConfig::default()
+        };
+        let mut abrupt = Controller::new(&abrupt_config);
+        abrupt.set_mode(ControlMode::Teleoperation);
+        // Let the observers settle before the switch (the first ticks carry their start-up).
+        let smooth = largest_torque_step(&mut blended, &samples, 300);
+        let jump = largest_torque_step(&mut abrupt, &samples, 300);
+        assert!(jump > 5e-3, "the switch should ask for a step: {jump}");
+        assert!(smooth < jump / 20.0, "blended {smooth} vs abrupt {jump}");
+    }
+
     #[test]
     fn autonomous_mode_uses_only_fresh_commands_of_its_kind() {
-        let mut c = Controller::new(&ControlConfig::default());
+        let mut c = Controller::new(&ControlConfig {
+            mode_blend_s: 0.0,
+            ..ControlConfig::default()
+        });
         c.set_mode(ControlMode::AutonomousModel1);
         let q = [0.0, 0.3, 0.3];
         let mut p = PolicyCommand {
