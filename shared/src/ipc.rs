@@ -16,6 +16,7 @@
 use crate::frames::{
     ControlState, DeviceSample, EpisodeRequest, Health, PolicyCommand, SimTruth, TorqueCommand,
 };
+use crate::model_frames::{ModelRequest, ModelStatus};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -106,6 +107,10 @@ pub const CONTROL_STATE: Topic<ControlState> = Topic::new("bilateral/control/sta
 pub const POLICY_COMMAND: Topic<PolicyCommand> = Topic::new("bilateral/inference/policy_command");
 /// Health of every service, about 10 Hz each.
 pub const HEALTH: Topic<Health> = Topic::new("bilateral/health");
+/// Model load requests to the inference process (`bilateral model load`).
+pub const MODEL_REQUEST: Topic<ModelRequest> = Topic::new("bilateral/inference/model_request");
+/// The inference process's running model and its answer to the last request.
+pub const MODEL_STATUS: Topic<ModelStatus> = Topic::new("bilateral/inference/model_status");
 /// Episode start/stop requests to the logger.
 pub const EPISODE_REQUEST: Topic<EpisodeRequest> = Topic::new("bilateral/logger/episode_request");
 

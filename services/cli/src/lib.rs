@@ -8,6 +8,7 @@
 pub mod bench;
 pub mod episode;
 pub mod eval;
+pub mod model;
 pub mod record;
 pub mod sim;
 pub mod status;
@@ -57,6 +58,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Runs a policy autonomously at edge inclinations in virtual time; the success table.
     Eval(eval::EvalArgs),
+    /// Swaps the running inference process's model, or shows it.
+    #[command(subcommand)]
+    Model(model::ModelCommand),
     /// Asks the running logger to start or stop an episode.
     #[command(subcommand)]
     Episode(episode::EpisodeCommand),
@@ -94,6 +98,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix),
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
+        Command::Model(cmd) => model::run(cmd, &prefix),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Config => {
             print!("{}", config.to_toml());

@@ -5,7 +5,7 @@
 //! One `.mcap` file per demonstration. With `--fast` the same demonstrations run in virtual
 //! time on the in-process harness and are written in exactly the same episode format.
 
-use crate::up::{launches, start_bench, stop_bench};
+use crate::up::{launches, start_bench, stop_bench, Plan};
 use anyhow::Context;
 use clap::Args;
 use device::sim::edge::drawn_length;
@@ -83,13 +83,14 @@ pub fn run(
                 harness::record::record_episode(&config, seed, args.seconds, &args.out, &name)
                     .with_context(|| format!("cannot write episode {name}"))?;
             } else {
-                let l = launches(
-                    "teleop",
-                    Some(seed),
-                    Some(angle),
-                    Some(&args.out),
-                    Some((&name, ticks)),
-                );
+                let l = launches(&Plan {
+                    mode: "teleop",
+                    seed: Some(seed),
+                    angle: Some(angle),
+                    out: Some(&args.out),
+                    episode: Some((&name, ticks)),
+                    model: None,
+                });
                 let mut running =
                     start_bench(&l, prefix, config_path, None).map_err(anyhow::Error::msg)?;
                 let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);

@@ -86,6 +86,7 @@ fn state(h: &Health) -> String {
                 "idle".into()
             }
         }
+        service_id::INFERENCE => inference::service::describe_state(h.state),
         _ => h.state.to_string(),
     }
 }

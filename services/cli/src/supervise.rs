@@ -18,6 +18,8 @@ pub enum Service {
     Control,
     /// `bilateral-logger`
     Logger,
+    /// `bilateral-inference`
+    Inference,
 }
 
 impl Service {
@@ -27,6 +29,7 @@ impl Service {
             Service::Device => shared::frames::service_id::DEVICE,
             Service::Control => shared::frames::service_id::CONTROL,
             Service::Logger => shared::frames::service_id::LOGGER,
+            Service::Inference => shared::frames::service_id::INFERENCE,
         }
     }
 
@@ -36,6 +39,7 @@ impl Service {
             Service::Device => "bilateral-device",
             Service::Control => "bilateral-control",
             Service::Logger => "bilateral-logger",
+            Service::Inference => "bilateral-inference",
         }
     }
 }

@@ -38,21 +38,32 @@ pub const READY_TIMEOUT: Duration = Duration::from_secs(10);
 /// How long a service may take to exit after SIGTERM before it is killed.
 pub const STOP_GRACE: Duration = Duration::from_secs(5);
 
-/// The launches of a bench: logger, control, device, in start order.
-pub fn launches(
-    mode: &str,
-    seed: Option<u64>,
-    angle: Option<f64>,
-    out: Option<&Path>,
-    episode: Option<(&str, u64)>,
-) -> [Launch; 3] {
+/// What a bench runs.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Plan<'a> {
+    /// Control mode: teleop, model1, model2 or hold.
+    pub mode: &'a str,
+    /// Seed of the simulated operator's demonstration (or of the start point).
+    pub seed: Option<u64>,
+    /// Ruler inclination (degrees).
+    pub angle: Option<f64>,
+    /// Directory of the logger's episodes.
+    pub out: Option<&'a Path>,
+    /// Episode to record at once, with its length in device samples (0: until stopped).
+    pub episode: Option<(&'a str, u64)>,
+    /// Policy for an autonomous run: adds the inference process, and nobody holds the master.
+    pub model: Option<&'a Path>,
+}
+
+/// The launches of a bench in start order: logger, control, inference (with a model), device.
+pub fn launches(plan: &Plan) -> Vec<Launch> {
     let mut logger = Launch::new(Service::Logger, &[]);
-    if let Some(out) = out {
+    if let Some(out) = plan.out {
         logger
             .args
             .extend(["--out".into(), out.display().to_string()]);
     }
-    if let Some((name, ticks)) = episode {
+    if let Some((name, ticks)) = plan.episode {
         logger.args.extend([
             "--episode".into(),
             name.into(),
@@ -60,15 +71,22 @@ pub fn launches(
             ticks.to_string(),
         ]);
     }
-    let control = Launch::new(Service::Control, &["--mode", mode]);
+    let control = Launch::new(Service::Control, &["--mode", plan.mode]);
     let mut device = Launch::new(Service::Device, &[]);
-    if let Some(seed) = seed {
+    if let Some(seed) = plan.seed {
         device.args.extend(["--seed".into(), seed.to_string()]);
     }
-    if let Some(angle) = angle {
+    if let Some(angle) = plan.angle {
         device.args.extend(["--angle".into(), angle.to_string()]);
     }
-    [logger, control, device]
+    let mut out = vec![logger, control];
+    if let Some(model) = plan.model {
+        let model = model.display().to_string();
+        out.push(Launch::new(Service::Inference, &["--model", &model]));
+        device.args.push("--nobody".into());
+    }
+    out.push(device);
+    out
 }
 
 /// Starts a bench: every launch but the last, waits for their health, then the last (the
@@ -116,14 +134,15 @@ pub fn stop_bench(running: &mut [Running]) {
 pub fn run(args: &UpArgs, prefix: &str, config: Option<&Path>) -> anyhow::Result<ExitCode> {
     control::app::parse_mode(&args.mode).map_err(anyhow::Error::msg)?;
     let shutdown = Shutdown::on_signals()?;
-    let episode = args.episode.as_deref().map(|e| (e, args.ticks));
-    let l = launches(
-        &args.mode,
-        args.seed,
-        args.angle,
-        args.out.as_deref(),
-        episode,
-    );
+    let plan = Plan {
+        mode: &args.mode,
+        seed: args.seed,
+        angle: args.angle,
+        out: args.out.as_deref(),
+        episode: args.episode.as_deref().map(|e| (e, args.ticks)),
+        model: None,
+    };
+    let l = launches(&plan);
     let mut running = start_bench(&l, prefix, config, None).map_err(anyhow::Error::msg)?;
     tracing::info!("up: device, control and logger running under prefix {prefix}; SIGTERM or Ctrl-C stops them");
     let mut failed = None;

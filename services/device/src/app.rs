@@ -29,8 +29,17 @@ pub fn configure(
     Ok(config)
 }
 
+/// Who holds the simulated master.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hands {
+    /// The virtual operator performs the demonstration `device.seed` draws.
+    Operator,
+    /// Nobody: both arms start at point 1 of that demonstration (autonomous runs).
+    Nobody,
+}
+
 /// Runs the simulated device until SIGTERM or SIGINT.
-pub fn run(config: &Config) -> anyhow::Result<()> {
+pub fn run(config: &Config, hands: Hands) -> anyhow::Result<()> {
     let shutdown = Shutdown::on_signals().context("cannot install signal handlers")?;
     let prefix = &config.runtime.prefix;
     let log = health_log::spawn(
@@ -43,15 +52,24 @@ pub fn run(config: &Config) -> anyhow::Result<()> {
     // After the health-log thread exists, so only the loop runs with real-time priority.
     let granted = shared::realtime::request(config.runtime.realtime_priority);
     shared::realtime::report("device", &granted);
-    let driver = Driver::Operator {
-        config: config.operator.clone(),
-        seed: config.device.seed,
+    let seed = config.device.seed;
+    let driver = match hands {
+        Hands::Operator => Driver::Operator {
+            config: config.operator.clone(),
+            seed,
+        },
+        Hands::Nobody => Driver::Nobody {
+            start: crate::sim::start_pose(&config.simulator, &config.operator, seed),
+        },
     };
     let mut sim = Simulator::new(&config.simulator, config.control.period_s, driver);
     tracing::info!(
-        "device: simulator, ruler at {} deg, operator seed {}, prefix {prefix}",
+        "device: simulator, ruler at {} deg, {} seed {seed}, prefix {prefix}",
         config.simulator.world.ruler_angle_deg,
-        config.device.seed
+        match hands {
+            Hands::Operator => "operator holding the master, demonstration",
+            Hands::Nobody => "nobody holding the master, start point of",
+        }
     );
     let summary = service::run(config, &mut sim, prefix, &MonotonicClock::new(), &shutdown)
         .context("device loop failed")?;

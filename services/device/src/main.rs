@@ -21,6 +21,9 @@ struct Args {
     /// Ruler inclination (degrees); overrides `simulator.world.ruler_angle_deg`.
     #[arg(long)]
     angle: Option<f64>,
+    /// Nobody holds the master: both arms start at point 1 (autonomous runs).
+    #[arg(long)]
+    nobody: bool,
 }
 
 fn main() -> ExitCode {
@@ -38,7 +41,12 @@ fn main() -> ExitCode {
             return ExitCode::from(EXIT_CONFIG);
         }
     };
-    match device::app::run(&config) {
+    let hands = if args.nobody {
+        device::app::Hands::Nobody
+    } else {
+        device::app::Hands::Operator
+    };
+    match device::app::run(&config, hands) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             tracing::error!("{e:#}");

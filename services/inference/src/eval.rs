@@ -7,7 +7,6 @@
 //! `success_length_m` or more drawn along the edge.
 
 use crate::runner::{PolicyRunner, StepError};
-use device::sim::operator::Demonstration;
 use device::sim::kinematics::Kinematics;
 use device::sim::Driver;
 use harness::Harness;
@@ -109,14 +108,6 @@ pub fn trial_config(base: &Config, angle_deg: f64, seed: u64, settings: &EvalSet
     config
 }
 
-/// Joint angles of the trial's start point: point 1 of the demonstration the seed draws.
-pub fn start_pose(config: &Config, seed: u64) -> [f64; 3] {
-    let demo = Demonstration::draw(&config.operator, &config.simulator.world, seed);
-    Kinematics::from(&config.simulator.kinematics)
-        .inverse(&demo.start)
-        .unwrap_or([0.0, 0.25, 0.3])
-}
-
 /// Runs one trial with `runner` (reset first) in `mode` (model 1 or model 2).
 pub fn run_trial(
     base: &Config,
@@ -127,7 +118,7 @@ pub fn run_trial(
     settings: &EvalSettings,
 ) -> Result<TrialOutcome, StepError> {
     let config = trial_config(base, angle_deg, seed, settings);
-    let start = start_pose(&config, seed);
+    let start = device::sim::start_pose(&config.simulator, &config.operator, seed);
     let mut harness = Harness::new(&config, Driver::Nobody { start }, mode)
         .with_angle_noise(settings.angle_noise_rad, seed);
     runner.reset();

@@ -47,6 +47,15 @@ pub struct PolicyRunner {
     expiry_ns: Nanos,
 }
 
+/// Control states averaged into one input.
+fn span(mean_over_period: bool, policy_period_s: f64, control_period_s: f64) -> usize {
+    if mean_over_period {
+        ((policy_period_s / control_period_s).round() as usize).max(1)
+    } else {
+        1
+    }
+}
+
 impl std::fmt::Debug for PolicyRunner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PolicyRunner")
@@ -62,11 +71,11 @@ impl PolicyRunner {
     /// `expiry_s` after the step that made them.
     pub fn new(policy: OrtPolicy, control_period_s: f64, expiry_s: f64) -> Self {
         let meta = policy.metadata();
-        let span = if meta.input_mean_over_period {
-            ((meta.policy_period_s / control_period_s).round() as usize).max(1)
-        } else {
-            1
-        };
+        let span = span(
+            meta.input_mean_over_period,
+            meta.policy_period_s,
+            control_period_s,
+        );
         let identity = policy.identity();
         let inputs = meta.inputs.len();
         Self {
@@ -96,6 +105,20 @@ impl PolicyRunner {
         self.span
     }
 
+    /// Puts `policy` in charge from the next step, with a zero LSTM state, keeping the input
+    /// window and the command numbering; returns the model it replaces.
+    pub fn replace_policy(&mut self, mut policy: OrtPolicy, control_period_s: f64) -> OrtPolicy {
+        policy.reset();
+        let meta = policy.metadata();
+        self.span = span(meta.input_mean_over_period, meta.policy_period_s, control_period_s);
+        while self.window.len() > self.span {
+            self.window.pop_front();
+        }
+        self.x = vec![0.0; meta.inputs.len()];
+        self.identity = policy.identity();
+        std::mem::replace(&mut self.policy, policy)
+    }
+
     /// Forgets the input window and zeroes the LSTM state (a new episode, a new model, or the
     /// control process restarted). Command numbering continues.
     pub fn reset(&mut self) {
@@ -119,9 +142,8 @@ impl PolicyRunner {
     }
 
     /// One policy step at `now_ns` on the states observed so far (the mean of the last period's,
-    /// or the newest): the command to publish. On error the LSTM state is left as it was before
-    /// the step only when the input was refused; a failing or non-finite network step is
-    /// reported and the caller decides (the service resets).
+    /// or the newest): the command to publish. A refused input leaves the LSTM state as it was;
+    /// after a failed or non-finite network step the caller should [`PolicyRunner::reset`].
     pub fn step(&mut self, now_ns: Nanos) -> Result<PolicyCommand, StepError> {
         let state_seq = self.newest_state.ok_or(StepError::NoInput)?;
         let n = self.window.len() as f64;

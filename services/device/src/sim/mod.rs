@@ -25,6 +25,18 @@ use world::{Contact, World};
 /// start apart and synchronise during step 1, as in the paper (rad).
 pub const SLAVE_START_OFFSET_RAD: Joint3 = [0.04, 0.06, -0.05];
 
+/// Joint angles of point 1 of the demonstration `seed` draws (where an autonomous run starts,
+/// as the demonstrations did); a fixed pose if the point is out of reach.
+pub fn start_pose(config: &SimulatorConfig, operator: &OperatorConfig, seed: u64) -> Joint3 {
+    let demo = Demonstration::draw(operator, &config.world, seed);
+    Kinematics::from(&config.kinematics)
+        .inverse(&demo.start)
+        .unwrap_or(FALLBACK_POSE)
+}
+
+/// The pose an arm starts at when point 1 is out of reach (rad).
+const FALLBACK_POSE: Joint3 = [0.0, 0.25, 0.3];
+
 /// Who moves the master.
 #[derive(Debug, Clone)]
 pub enum Driver {
@@ -69,7 +81,7 @@ impl Simulator {
         let (operator, master_q, slave_q) = match driver {
             Driver::Operator { config: op, seed } => {
                 let demo = Demonstration::draw(&op, &config.world, seed);
-                let q = kinematics.inverse(&demo.start).unwrap_or([0.0, 0.25, 0.3]);
+                let q = kinematics.inverse(&demo.start).unwrap_or(FALLBACK_POSE);
                 let mut slave = q;
                 for i in 0..3 {
                     slave[i] += SLAVE_START_OFFSET_RAD[i];
