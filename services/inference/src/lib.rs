@@ -5,6 +5,7 @@
 
 pub mod app;
 pub mod eval;
+pub mod figures;
 pub mod loader;
 pub mod runner;
 pub mod service;

@@ -1,7 +1,22 @@
-//! Makes cargo build the `bilateral-inference` binary before the workspace's process tests run.
+//! The `bilateral-inference` binary refuses to start without a usable model, with exit code 2
+//! and a message naming what to fix.
+
+use std::process::Command;
 
 #[test]
-fn the_binary_is_built() {
-    let path = env!("CARGO_BIN_EXE_bilateral-inference");
-    assert!(std::path::Path::new(path).is_file(), "{path}");
+fn a_missing_model_is_refused_at_start() {
+    let exe = env!("CARGO_BIN_EXE_bilateral-inference");
+    let out = Command::new(exe)
+        .args(["--prefix", "inference_binary_test"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no model to start with"));
+
+    let out = Command::new(exe)
+        .args(["--prefix", "inference_binary_test", "--model", "/nonexistent/m.onnx"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/m.onnx does not exist"));
 }

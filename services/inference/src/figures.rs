@@ -1,0 +1,189 @@
+//! The evaluation's figures (PNG, plotters): the pencil traces of every trial over the edge,
+//! seen from above, and one trial's tip trajectory with the force the policy commands and the
+//! force the slave exerts, drawn as vectors along the path (as in the paper's last figures).
+
+use crate::eval::TrialOutcome;
+use device::sim::edge::Edge;
+use models::plot::{ensure_font, PlotError};
+use plotters::prelude::*;
+use shared::config::WorldConfig;
+use std::path::Path;
+
+fn draw_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError::Draw {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
+}
+
+/// Edge points (mm) from arc length `from` to `to` (m).
+fn edge_line(world: &WorldConfig, from: f64, to: f64) -> Vec<(f64, f64)> {
+    let edge = Edge::from_config(world);
+    (0..=100)
+        .map(|i| {
+            let (p, _) = edge.point_at(from + (to - from) * f64::from(i) / 100.0);
+            (p[1] * 1e3, p[0] * 1e3)
+        })
+        .collect()
+}
+
+/// Axis ranges (mm) that hold every point, with a margin, in equal scale.
+fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in points {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    let span = (x1 - x0).max(y1 - y0).max(10.0) * 1.1;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    (
+        (cx - span / 2.0, cx + span / 2.0),
+        (cy - span / 2.0, cy + span / 2.0),
+    )
+}
+
+/// Every trial's pencil path over the edge, seen from above (horizontal: y to the left, so
+/// the figure shows what the operator sees; vertical: x forward). Marking parts in green for
+/// a success and red for a failure, moves above the paper in grey.
+pub fn traces(
+    path: &Path,
+    world: &WorldConfig,
+    trials: &[&TrialOutcome],
+    title: &str,
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let edge = edge_line(world, -0.01, 0.07);
+    let all = trials
+        .iter()
+        .flat_map(|t| t.trace.iter().map(|p| (p.tip[1] * 1e3, p.tip[0] * 1e3)))
+        .chain(edge.iter().copied());
+    let ((x0, x1), (y0, y1)) = bounds(all);
+    let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x1..x0, y0..y1)
+        .map_err(|e| draw_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("y, to the left (mm)")
+        .y_desc("x, forward (mm)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    chart
+        .draw_series(LineSeries::new(edge, BLACK.stroke_width(4)))
+        .map_err(|e| draw_err(path, e))?
+        .label("edge")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(4)));
+    for t in trials {
+        let color = if t.success { GREEN } else { RED };
+        chart
+            .draw_series(LineSeries::new(
+                t.trace.iter().map(|p| (p.tip[1] * 1e3, p.tip[0] * 1e3)),
+                BLACK.mix(0.15),
+            ))
+            .map_err(|e| draw_err(path, e))?;
+        for w in t.trace.windows(2).filter(|w| w[0].marking && w[1].marking) {
+            chart
+                .draw_series(LineSeries::new(
+                    w.iter().map(|p| (p.tip[1] * 1e3, p.tip[0] * 1e3)),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| draw_err(path, e))?;
+        }
+    }
+    root.present().map_err(|e| draw_err(path, e))?;
+    Ok(())
+}
+
+/// One trial's tip path with force vectors every 0.2 s: the force the policy commands (blue)
+/// and the force the slave exerts on its surroundings (red), `mm_per_n` millimetres per newton.
+pub fn trajectory(
+    path: &Path,
+    world: &WorldConfig,
+    trial: &TrialOutcome,
+    title: &str,
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let mm_per_n = 10.0;
+    let edge = edge_line(world, -0.01, 0.07);
+    let at = |p: &[f64; 3]| (p[1] * 1e3, p[0] * 1e3);
+    let arrows: Vec<_> = trial.trace.iter().step_by(20).collect();
+    let tips = |f: fn(&crate::eval::TracePoint) -> [f64; 3]| {
+        arrows
+            .iter()
+            .map(move |p| {
+                let (x, y) = at(&p.tip);
+                let v = f(p);
+                [(x, y), (x + v[1] * mm_per_n, y + v[0] * mm_per_n)]
+            })
+            .collect::<Vec<_>>()
+    };
+    let commanded = tips(|p| p.force_command);
+    let response = tips(|p| p.force_response);
+    let all = trial
+        .trace
+        .iter()
+        .map(|p| at(&p.tip))
+        .chain(edge.iter().copied())
+        .chain(commanded.iter().chain(&response).map(|a| a[1]));
+    let ((x0, x1), (y0, y1)) = bounds(all);
+    let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x1..x0, y0..y1)
+        .map_err(|e| draw_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc(format!("y, to the left (mm); forces {mm_per_n} mm per N"))
+        .y_desc("x, forward (mm)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    chart
+        .draw_series(LineSeries::new(edge, BLACK.stroke_width(4)))
+        .map_err(|e| draw_err(path, e))?
+        .label("edge")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(4)));
+    chart
+        .draw_series(LineSeries::new(
+            trial.trace.iter().map(|p| at(&p.tip)),
+            BLACK.stroke_width(1),
+        ))
+        .map_err(|e| draw_err(path, e))?
+        .label("pencil tip")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));
+    for (arrows, color, label) in [
+        (&commanded, BLUE, "force commanded by the policy (horizontal part)"),
+        (&response, RED, "force the slave exerts (horizontal part)"),
+    ] {
+        chart
+            .draw_series(
+                arrows
+                    .iter()
+                    .map(|a| PathElement::new(a.to_vec(), color.stroke_width(2))),
+            )
+            .map_err(|e| draw_err(path, e))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    root.present().map_err(|e| draw_err(path, e))?;
+    Ok(())
+}
