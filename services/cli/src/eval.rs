@@ -103,13 +103,11 @@ pub struct Report {
 
 /// The paper's success rates (Sec. IV-D, 20 trials each).
 fn paper_rate(kind: u32, angle: f64) -> Option<f64> {
-    match (kind, angle) {
-        (1, a) if a == 15.0 => Some(0.90),
-        (1, a) if a == 45.0 => Some(0.65),
-        (2, a) if a == 15.0 => Some(0.75),
-        (2, a) if a == 45.0 => Some(0.70),
-        _ => None,
-    }
+    let table = [(1, 15.0, 0.90), (1, 45.0, 0.65), (2, 15.0, 0.75), (2, 45.0, 0.70)];
+    table
+        .iter()
+        .find(|(k, a, _)| *k == kind && *a == angle)
+        .map(|(_, _, rate)| *rate)
 }
 
 /// Runs `bilateral eval`.

@@ -5,6 +5,7 @@
 //! Exit codes: 0 success; 1 the run completed but the demonstration drew less than the success
 //! length; 2 bad arguments or configuration; 3 an I/O error (e.g. the CSV file).
 
+pub mod autonomous;
 pub mod bench;
 pub mod episode;
 pub mod eval;
@@ -92,7 +93,7 @@ pub fn main(cli: Cli) -> ExitCode {
     let config_path = cli.config.as_deref();
     let result = match cli.command {
         Command::Sim(cmd) => sim::run(cmd, config),
-        Command::Up(args) => up::run(&args, &prefix, config_path),
+        Command::Up(args) => up::run(&args, &config, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix),

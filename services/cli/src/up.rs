@@ -31,6 +31,17 @@ pub struct UpArgs {
     /// With --episode: device samples to record (0: until stopped).
     #[arg(long, default_value_t = 0)]
     pub ticks: u64,
+    /// Autonomous run: the inference process drives the slave with `--model` (or
+    /// `inference.model`), nobody holds the master, the run is recorded, and at the end the
+    /// length drawn is printed and drawn.
+    #[arg(long)]
+    pub autonomous: bool,
+    /// The policy of an autonomous run (ONNX; the control mode follows its kind).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Stop after this many seconds (default: on SIGTERM or Ctrl-C).
+    #[arg(long)]
+    pub seconds: Option<f64>,
 }
 
 /// How long to wait for a service to report health after it starts.
@@ -130,8 +141,38 @@ pub fn stop_bench(running: &mut [Running]) {
     }
 }
 
+/// Watches the running services until `shutdown` is raised, `done` says so, or one of them
+/// exits on its own (the reason is returned).
+pub fn supervise_until(
+    running: &mut [Running],
+    shutdown: &Shutdown,
+    mut done: impl FnMut() -> bool,
+) -> Option<String> {
+    while !shutdown.requested() && !done() {
+        for r in running.iter_mut() {
+            if let Ok(Some(status)) = r.child.try_wait() {
+                return Some(format!(
+                    "{} exited on its own ({status})",
+                    r.service.binary()
+                ));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    None
+}
+
 /// Runs `bilateral up`.
-pub fn run(args: &UpArgs, prefix: &str, config: Option<&Path>) -> anyhow::Result<ExitCode> {
+pub fn run(
+    args: &UpArgs,
+    config: &shared::Config,
+    config_path: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
+    if args.autonomous {
+        return crate::autonomous::run(args, config, config_path);
+    }
+    let prefix = config.runtime.prefix.as_str();
+    let config = config_path;
     control::app::parse_mode(&args.mode).map_err(anyhow::Error::msg)?;
     let shutdown = Shutdown::on_signals()?;
     let plan = Plan {
@@ -145,18 +186,12 @@ pub fn run(args: &UpArgs, prefix: &str, config: Option<&Path>) -> anyhow::Result
     let l = launches(&plan);
     let mut running = start_bench(&l, prefix, config, None).map_err(anyhow::Error::msg)?;
     tracing::info!("up: device, control and logger running under prefix {prefix}; SIGTERM or Ctrl-C stops them");
-    let mut failed = None;
-    while !shutdown.requested() && failed.is_none() {
-        for r in running.iter_mut() {
-            if let Ok(Some(status)) = r.child.try_wait() {
-                failed = Some(format!(
-                    "{} exited on its own ({status})",
-                    r.service.binary()
-                ));
-            }
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let deadline = args
+        .seconds
+        .map(|s| std::time::Instant::now() + Duration::from_secs_f64(s.max(0.0)));
+    let failed = supervise_until(&mut running, &shutdown, || {
+        deadline.is_some_and(|d| std::time::Instant::now() >= d)
+    });
     stop_bench(&mut running);
     match failed {
         Some(reason) => {

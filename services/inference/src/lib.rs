@@ -4,6 +4,7 @@
 //! swaps; [`eval`] runs the core against the simulator in virtual time.
 
 pub mod app;
+pub mod episode_trace;
 pub mod eval;
 pub mod figures;
 pub mod loader;

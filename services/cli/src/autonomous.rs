@@ -1,0 +1,119 @@
+//! `bilateral up --autonomous --model FILE`: the trained policy drives the slave through the
+//! real processes (logger, control in the model's mode, inference, the device with nobody at
+//! the master), the run is recorded as an episode, and at the end the length drawn along the
+//! edge is printed and the trajectory drawn beside the episode.
+
+use crate::up::{launches, start_bench, stop_bench, supervise_until, Plan, UpArgs};
+use anyhow::Context;
+use models::onnx::{policy_metadata, read_model};
+use shared::shutdown::Shutdown;
+use shared::Config;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// The model of an autonomous run and the control mode its kind needs.
+pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf, &'static str)> {
+    let model = match (&args.model, config.inference.model.as_str()) {
+        (Some(m), _) => m.clone(),
+        (None, m) if !m.is_empty() => PathBuf::from(m),
+        _ => anyhow::bail!("--autonomous needs --model FILE (or inference.model in the config)"),
+    };
+    let bytes = std::fs::read(&model).with_context(|| format!("cannot read {}", model.display()))?;
+    let meta = read_model(&bytes)
+        .map_err(anyhow::Error::msg)
+        .and_then(|m| policy_metadata(&m).map_err(anyhow::Error::msg))
+        .with_context(|| format!("{} is not a policy", model.display()))?;
+    let mode = match meta.model_kind {
+        1 => "model1",
+        2 => "model2",
+        k => anyhow::bail!("{}: unknown model kind {k}", model.display()),
+    };
+    Ok((std::path::absolute(&model)?, mode))
+}
+
+/// Runs the autonomous bench.
+pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow::Result<ExitCode> {
+    let (model, mode) = model_and_mode(args, config)?;
+    let mut run_config = config.clone();
+    if let Some(a) = args.angle {
+        run_config.simulator.world.ruler_angle_deg = a;
+    }
+    let seed = args.seed.unwrap_or(config.device.seed);
+    let angle = run_config.simulator.world.ruler_angle_deg;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(&config.logger.episode_dir));
+    let name = args
+        .episode
+        .clone()
+        .unwrap_or_else(|| format!("autonomous-{mode}-{angle}deg-seed{seed}"));
+    let path = out.join(format!("{name}.mcap"));
+    if path.exists() {
+        anyhow::bail!("{} exists already: choose another --episode or --out", path.display());
+    }
+    let ticks = args
+        .seconds
+        .map_or(0, |s| (s / config.control.period_s).round() as u64);
+    let plan = Plan {
+        mode,
+        seed: Some(seed),
+        angle: Some(angle),
+        out: Some(&out),
+        episode: Some((&name, ticks)),
+        model: Some(&model),
+    };
+    let shutdown = Shutdown::on_signals()?;
+    let prefix = config.runtime.prefix.as_str();
+    let mut running =
+        start_bench(&launches(&plan), prefix, config_path, None).map_err(anyhow::Error::msg)?;
+    tracing::info!(
+        "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
+        model.display()
+    );
+    let limit = args
+        .seconds
+        .map(|s| Instant::now() + Duration::from_secs_f64(s + 15.0));
+    let failed = supervise_until(&mut running, &shutdown, || {
+        path.exists() || limit.is_some_and(|l| Instant::now() >= l)
+    });
+    stop_bench(&mut running);
+    if let Some(reason) = failed {
+        tracing::error!("up: {reason}; stopped the others");
+        return Ok(ExitCode::from(crate::EXIT_IO));
+    }
+    let episode = logger::reader::read_episode(&path)
+        .with_context(|| format!("the run was not recorded in {}", path.display()))?;
+    let outcome = inference::episode_trace::outcome(&run_config, &episode, seed);
+    let figure = path.with_extension("png");
+    inference::figures::trajectory(
+        &figure,
+        &run_config.simulator.world,
+        &outcome,
+        &format!(
+            "{}, real-time processes, {angle} deg: drew {:.1} mm",
+            model.file_name().unwrap_or_default().to_string_lossy(),
+            outcome.drawn_m * 1e3
+        ),
+    )?;
+    let lost = episode
+        .summary
+        .as_ref()
+        .and_then(|s| s.get("lost_total").cloned())
+        .unwrap_or_else(|| "?".into());
+    println!(
+        "{mode} drew {:.1} mm along the {angle} degree ruler through the real processes \
+         ({} device samples, {} without a usable policy command, {lost} frames lost) -> {}",
+        outcome.drawn_m * 1e3,
+        episode.device_samples.len(),
+        outcome.stale_ticks,
+        if outcome.success { "success" } else { "FAILED" }
+    );
+    println!("episode {}, figure {}", path.display(), figure.display());
+    Ok(if outcome.success {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(crate::EXIT_UNSUCCESSFUL)
+    })
+}

@@ -1,0 +1,84 @@
+//! An autonomous run recorded by the logger, turned into the same [`TrialOutcome`] the
+//! virtual-time trials give, so real-time runs are measured and drawn the same way: the pencil
+//! path from the simulator's ground truth, the forces from the control states and the policy
+//! commands in effect.
+
+use crate::eval::{tip_force, TracePoint, TrialOutcome};
+use device::sim::edge::drawn_length;
+use device::sim::kinematics::Kinematics;
+use logger::reader::Episode;
+use shared::config::Config;
+use shared::frames::model_kind;
+use std::collections::HashMap;
+
+/// The outcome of the run in `episode` under `config` (its world is the run's).
+pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
+    let world = &config.simulator.world;
+    let kinematics = Kinematics::from(&config.simulator.kinematics);
+    let states: HashMap<u64, usize> = episode
+        .control_states
+        .iter()
+        .enumerate()
+        .map(|(i, s)| (s.sample_seq, i))
+        .collect();
+    let start = episode.sim_truth.first().map_or(0, |t| t.header.stamp_ns);
+    let mut policy = 0usize;
+    let mut trace = Vec::new();
+    for (k, t) in episode.sim_truth.iter().enumerate() {
+        if k % 10 != 9 {
+            continue;
+        }
+        let state = states.get(&t.header.seq).map(|i| &episode.control_states[*i]);
+        while policy + 1 < episode.policy_commands.len()
+            && episode.policy_commands[policy + 1].header.stamp_ns <= t.header.stamp_ns
+        {
+            policy += 1;
+        }
+        let command = episode
+            .policy_commands
+            .get(policy)
+            .filter(|p| p.header.stamp_ns <= t.header.stamp_ns);
+        let (force_command, force_response) = match state {
+            Some(s) => {
+                let q = s.slave.angle;
+                let tau = command.map_or([0.0; 3], |p| match p.model_kind {
+                    model_kind::TORQUE_REFERENCE => [p.values[0], p.values[1], p.values[2]],
+                    _ => [p.values[6], p.values[7], p.values[8]],
+                });
+                (
+                    tip_force(&kinematics, &q, &tau),
+                    tip_force(&kinematics, &q, &s.slave.reaction_torque),
+                )
+            }
+            None => ([0.0; 3], [0.0; 3]),
+        };
+        trace.push(TracePoint {
+            time_s: t.header.stamp_ns.saturating_sub(start) as f64 / 1e9,
+            tip: t.pencil_tip,
+            marking: t.pencil_on_paper != 0,
+            on_edge: t.touching_edge != 0,
+            force_command,
+            force_response,
+        });
+    }
+    let drawn_m = drawn_length(
+        world,
+        episode
+            .sim_truth
+            .iter()
+            .map(|t| (t.pencil_tip, t.pencil_on_paper != 0)),
+    );
+    let stale_ticks = episode
+        .control_states
+        .iter()
+        .filter(|s| s.flags & shared::frames::control_flags::POLICY_STALE != 0)
+        .count() as u64;
+    TrialOutcome {
+        angle_deg: world.ruler_angle_deg,
+        seed,
+        drawn_m,
+        success: drawn_m >= world.success_length_m,
+        stale_ticks,
+        trace,
+    }
+}
