@@ -3,6 +3,7 @@
 //! through ONNX Runtime.
 
 pub mod dataset;
+pub mod fixtures;
 pub mod onnx;
 pub mod pipeline;
 pub mod plot;

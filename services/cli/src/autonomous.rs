@@ -19,7 +19,8 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
         (None, m) if !m.is_empty() => PathBuf::from(m),
         _ => anyhow::bail!("--autonomous needs --model FILE (or inference.model in the config)"),
     };
-    let bytes = std::fs::read(&model).with_context(|| format!("cannot read {}", model.display()))?;
+    let bytes =
+        std::fs::read(&model).with_context(|| format!("cannot read {}", model.display()))?;
     let meta = read_model(&bytes)
         .map_err(anyhow::Error::msg)
         .and_then(|m| policy_metadata(&m).map_err(anyhow::Error::msg))
@@ -51,7 +52,10 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         .unwrap_or_else(|| format!("autonomous-{mode}-{angle}deg-seed{seed}"));
     let path = out.join(format!("{name}.mcap"));
     if path.exists() {
-        anyhow::bail!("{} exists already: choose another --episode or --out", path.display());
+        anyhow::bail!(
+            "{} exists already: choose another --episode or --out",
+            path.display()
+        );
     }
     let ticks = args
         .seconds

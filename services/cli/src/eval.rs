@@ -103,7 +103,12 @@ pub struct Report {
 
 /// The paper's success rates (Sec. IV-D, 20 trials each).
 fn paper_rate(kind: u32, angle: f64) -> Option<f64> {
-    let table = [(1, 15.0, 0.90), (1, 45.0, 0.65), (2, 15.0, 0.75), (2, 45.0, 0.70)];
+    let table = [
+        (1, 15.0, 0.90),
+        (1, 45.0, 0.65),
+        (2, 15.0, 0.75),
+        (2, 45.0, 0.70),
+    ];
     table
         .iter()
         .find(|(k, a, _)| *k == kind && *a == angle)
@@ -181,7 +186,12 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
         println!("{json}");
     } else {
         print!("{table}");
-        println!("\nwrote {}, {} and the figures in {}", md.display(), js.display(), args.out.display());
+        println!(
+            "\nwrote {}, {} and the figures in {}",
+            md.display(),
+            js.display(),
+            args.out.display()
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -191,11 +201,19 @@ fn row(kind: u32, setup: Option<f64>, outcomes: &[TrialOutcome]) -> Row {
     let successes = outcomes.iter().filter(|o| o.success).count();
     let drawn: Vec<f64> = outcomes.iter().map(|o| o.drawn_m * 1e3).collect();
     Row {
-        edge: if setup.is_some() { "ruler" } else { "protractor" },
+        edge: if setup.is_some() {
+            "ruler"
+        } else {
+            "protractor"
+        },
         angle_deg: setup,
         trials: n,
         successes,
-        success_rate: if n > 0 { successes as f64 / n as f64 } else { 0.0 },
+        success_rate: if n > 0 {
+            successes as f64 / n as f64
+        } else {
+            0.0
+        },
         mean_drawn_mm: drawn.iter().sum::<f64>() / n.max(1) as f64,
         min_drawn_mm: drawn.iter().copied().fold(f64::INFINITY, f64::min),
         paper_success_rate: setup.and_then(|a| paper_rate(kind, a)),
@@ -293,4 +311,3 @@ fn print_trace(o: &TrialOutcome, setup: Option<f64>) {
         );
     }
 }
-

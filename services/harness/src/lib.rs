@@ -13,6 +13,9 @@ pub use teleop::run;
 use control::Controller;
 use device::sim::operator::Phase;
 use device::sim::{Driver, Simulator};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 use shared::clock::{Clock, VirtualClock};
 use shared::frames::{
     device_status, ControlMode, ControlState, DeviceSample, FrameHeader, PolicyCommand, SimTruth,
@@ -20,9 +23,6 @@ use shared::frames::{
 };
 use shared::units::nanos_from_seconds;
 use shared::Config;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 
 /// Everything known about one tick, for CSV output and tests.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -28,7 +28,9 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         if k % 10 != 9 {
             continue;
         }
-        let state = states.get(&t.header.seq).map(|i| &episode.control_states[*i]);
+        let state = states
+            .get(&t.header.seq)
+            .map(|i| &episode.control_states[*i]);
         while policy + 1 < episode.policy_commands.len()
             && episode.policy_commands[policy + 1].header.stamp_ns <= t.header.stamp_ns
         {

@@ -152,7 +152,9 @@ pub fn run_trial(
         if k % 10 == 9 {
             let q = tick.state.slave.angle;
             let torque_command = match mode {
-                ControlMode::AutonomousModel1 => current.map(|c| [c.values[0], c.values[1], c.values[2]]),
+                ControlMode::AutonomousModel1 => {
+                    current.map(|c| [c.values[0], c.values[1], c.values[2]])
+                }
                 _ => current.map(|c| [c.values[6], c.values[7], c.values[8]]),
             }
             .unwrap_or([0.0; 3]);

@@ -164,7 +164,11 @@ pub fn trajectory(
         .label("pencil tip")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));
     for (arrows, color, label) in [
-        (&commanded, BLUE, "force commanded by the policy (horizontal part)"),
+        (
+            &commanded,
+            BLUE,
+            "force commanded by the policy (horizontal part)",
+        ),
         (&response, RED, "force the slave exerts (horizontal part)"),
     ] {
         chart

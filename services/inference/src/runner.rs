@@ -110,7 +110,11 @@ impl PolicyRunner {
     pub fn replace_policy(&mut self, mut policy: OrtPolicy, control_period_s: f64) -> OrtPolicy {
         policy.reset();
         let meta = policy.metadata();
-        self.span = span(meta.input_mean_over_period, meta.policy_period_s, control_period_s);
+        self.span = span(
+            meta.input_mean_over_period,
+            meta.policy_period_s,
+            control_period_s,
+        );
         while self.window.len() > self.span {
             self.window.pop_front();
         }

@@ -14,7 +14,12 @@ fn a_missing_model_is_refused_at_start() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no model to start with"));
 
     let out = Command::new(exe)
-        .args(["--prefix", "inference_binary_test", "--model", "/nonexistent/m.onnx"])
+        .args([
+            "--prefix",
+            "inference_binary_test",
+            "--model",
+            "/nonexistent/m.onnx",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));

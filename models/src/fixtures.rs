@@ -1,0 +1,157 @@
+//! Model files that must be refused, one per way a model can be wrong, built from a good model
+//! (its metadata and sizes): for the tests of run-time model swaps and for trying
+//! `bilateral model load` by hand. Also [`variant`], a copy of a good model whose file (and so
+//! identity) differs while it computes exactly the same.
+
+use crate::onnx::{self, proto::ModelProto};
+use crate::policy::{PolicyMetadata, PolicyWeights, METADATA_KEY};
+use prost::Message;
+use std::path::{Path, PathBuf};
+
+/// One bad model file and a phrase its refusal must contain.
+#[derive(Debug, Clone)]
+pub struct BadModel {
+    /// What is wrong, in a few words.
+    pub case: &'static str,
+    /// The file (or a path where none is, or a directory).
+    pub path: PathBuf,
+    /// A phrase the error message contains.
+    pub expect: &'static str,
+}
+
+/// Why the fixtures could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FixtureError {
+    /// The good model is unreadable.
+    #[error("cannot use {0} as the good model: {1}")]
+    Good(PathBuf, String),
+    /// Writing failed.
+    #[error("cannot write fixtures: {0}")]
+    Write(#[from] std::io::Error),
+    /// Export failed.
+    #[error(transparent)]
+    Export(#[from] onnx::ExportError),
+}
+
+fn good_parts(good: &Path) -> Result<(Vec<u8>, ModelProto, PolicyMetadata), FixtureError> {
+    let bad = |e: String| FixtureError::Good(good.to_path_buf(), e);
+    let bytes = std::fs::read(good).map_err(|e| bad(e.to_string()))?;
+    let model = onnx::read_model(&bytes).map_err(|e| bad(e.to_string()))?;
+    let meta = onnx::policy_metadata(&model).map_err(|e| bad(e.to_string()))?;
+    Ok((bytes, model, meta))
+}
+
+/// `weights` exported with `meta` written over the consistent metadata the exporter insists on.
+fn with_metadata(weights: &PolicyWeights, meta: &PolicyMetadata) -> Result<Vec<u8>, FixtureError> {
+    let mut consistent = meta.clone();
+    consistent.inputs.truncate(weights.input_size);
+    while consistent.inputs.len() < weights.input_size {
+        consistent.inputs.push(consistent.inputs[0].clone());
+    }
+    consistent.outputs.truncate(weights.output_size);
+    while consistent.outputs.len() < weights.output_size {
+        consistent.outputs.push(consistent.outputs[0].clone());
+    }
+    let mut model = onnx::build_model(weights, &consistent)?;
+    model.metadata_props[0].value = Some(serde_json::to_string(meta).expect("metadata serialises"));
+    Ok(model.encode_to_vec())
+}
+
+/// Writes a copy of `good` to `out` with its metadata's `data_hash` changed: another file and
+/// identity, the same network.
+pub fn variant(good: &Path, out: &Path) -> Result<(), FixtureError> {
+    let (_, mut model, mut meta) = good_parts(good)?;
+    meta.data_hash = format!("variant of {}", meta.data_hash);
+    for p in &mut model.metadata_props {
+        if p.key.as_deref() == Some(METADATA_KEY) {
+            p.value = Some(serde_json::to_string(&meta).expect("metadata serialises"));
+        }
+    }
+    std::fs::write(out, model.encode_to_vec())?;
+    Ok(())
+}
+
+/// Writes the bad models for a process serving `good`'s kind into `dir`.
+pub fn bad_models(good: &Path, dir: &Path) -> Result<Vec<BadModel>, FixtureError> {
+    let (bytes, model, meta) = good_parts(good)?;
+    let (n_in, n_out) = (meta.inputs.len(), meta.outputs.len());
+    let (hidden, layers) = (meta.hidden_size, meta.num_layers);
+    let mut out = Vec::new();
+    let mut put = |case, name: &str, content: &[u8], expect| -> Result<(), FixtureError> {
+        let path = dir.join(name);
+        std::fs::write(&path, content)?;
+        out.push(BadModel { case, path, expect });
+        Ok(())
+    };
+    put(
+        "not ONNX",
+        "not-onnx.onnx",
+        b"this is a text file\n",
+        "not an ONNX model",
+    )?;
+    put(
+        "truncated file",
+        "truncated.onnx",
+        &bytes[..bytes.len() / 2],
+        "truncated ONNX model",
+    )?;
+    let w = PolicyWeights::pseudo_random(n_in - 1, hidden, layers, n_out, 1);
+    put(
+        "wrong input shape",
+        "input-shape.onnx",
+        &with_metadata(&w, &meta)?,
+        "input 'x'",
+    )?;
+    let w = PolicyWeights::pseudo_random(n_in, hidden, layers, n_out + 1, 1);
+    put(
+        "wrong output shape",
+        "output-shape.onnx",
+        &with_metadata(&w, &meta)?,
+        "output 'y'",
+    )?;
+    let mut no_meta = model.clone();
+    no_meta.metadata_props.clear();
+    put(
+        "missing metadata",
+        "no-metadata.onnx",
+        &no_meta.encode_to_vec(),
+        "metadata",
+    )?;
+    let other_kind = if meta.model_kind == 1 { 2 } else { 1 };
+    let mut m = meta.clone();
+    m.model_kind = other_kind;
+    let other_out = if other_kind == 1 { 3 } else { 9 };
+    m.outputs.resize(other_out, meta.outputs[0].clone());
+    let w = PolicyWeights::pseudo_random(n_in, hidden, layers, other_out, 2);
+    put(
+        "wrong kind for the mode",
+        "wrong-kind.onnx",
+        &with_metadata(&w, &m)?,
+        "model_kind is",
+    )?;
+    let mut m = meta.clone();
+    m.schema_version += 98;
+    let w = PolicyWeights::pseudo_random(n_in, hidden, layers, n_out, 3);
+    put(
+        "wrong schema version",
+        "schema.onnx",
+        &with_metadata(&w, &m)?,
+        "schema_version",
+    )?;
+    let mut w = PolicyWeights::pseudo_random(n_in, hidden, layers, n_out, 4);
+    w.linear_b[0] = f32::NAN;
+    put("outputs NaN", "nan.onnx", &with_metadata(&w, &meta)?, "NaN")?;
+    out.push(BadModel {
+        case: "file does not exist",
+        path: dir.join("missing.onnx"),
+        expect: "does not exist",
+    });
+    let sub = dir.join("a-directory.onnx");
+    std::fs::create_dir_all(&sub)?;
+    out.push(BadModel {
+        case: "a directory",
+        path: sub,
+        expect: "directory",
+    });
+    Ok(out)
+}
