@@ -19,6 +19,11 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
         (None, m) if !m.is_empty() => PathBuf::from(m),
         _ => anyhow::bail!("--autonomous needs --model FILE (or inference.model in the config)"),
     };
+    model_and_mode_of(&model)
+}
+
+/// The absolute path of `model` and the control mode its kind needs.
+pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)> {
     let bytes =
         std::fs::read(&model).with_context(|| format!("cannot read {}", model.display()))?;
     let meta = read_model(&bytes)
@@ -30,7 +35,7 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
         2 => "model2",
         k => anyhow::bail!("{}: unknown model kind {k}", model.display()),
     };
-    Ok((std::path::absolute(&model)?, mode))
+    Ok((std::path::absolute(model)?, mode))
 }
 
 /// Runs the autonomous bench.

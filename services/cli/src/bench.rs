@@ -34,7 +34,14 @@ pub enum BenchCommand {
         /// Steps to time.
         #[arg(long, default_value_t = 20_000)]
         steps: usize,
+        /// Pause between steps (ms), e.g. 20 for the policy period: caches go cold meanwhile,
+        /// as in the inference process.
+        #[arg(long, default_value_t = 0.0)]
+        pause_ms: f64,
     },
+    /// Policy step time inside the inference process and model swap time, in a real-time
+    /// autonomous run.
+    Inference(crate::bench_inference::InferenceArgs),
     /// (internal) The control side of the socket baseline.
     #[command(hide = true)]
     UdsControl {
@@ -83,8 +90,14 @@ impl LoopTiming {
 }
 
 /// Runs a bench subcommand.
-pub fn run(cmd: BenchCommand, config: &Config, prefix: &str) -> anyhow::Result<ExitCode> {
+pub fn run(
+    cmd: BenchCommand,
+    config: &Config,
+    prefix: &str,
+    config_path: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
     match cmd {
+        BenchCommand::Inference(args) => crate::bench_inference::run(&args, config, config_path),
         BenchCommand::Ipc(args) => {
             if !(args.seconds.is_finite() && args.seconds >= 1.0) {
                 anyhow::bail!("--seconds must be at least 1, got {}", args.seconds);
@@ -100,7 +113,12 @@ pub fn run(cmd: BenchCommand, config: &Config, prefix: &str) -> anyhow::Result<E
             println!("round-trip median, socket / iceoryx2: {ratio:.2}");
             Ok(ExitCode::SUCCESS)
         }
-        BenchCommand::Policy { model, steps } => {
+        BenchCommand::Policy {
+            model,
+            steps,
+            pause_ms,
+        } => {
+            let pause = Duration::from_secs_f64(pause_ms.clamp(0.0, 1000.0) / 1e3);
             let mut policy = models::runtime::OrtPolicy::open(&model, None)?;
             let n_in = policy.metadata().inputs.len();
             let mut w = Window::new();
@@ -110,6 +128,9 @@ pub fn run(cmd: BenchCommand, config: &Config, prefix: &str) -> anyhow::Result<E
                 let x: Vec<f32> = (0..n_in)
                     .map(|i| 0.5 + 0.3 * ((k * 7 + i) as f32 * 0.01).sin())
                     .collect();
+                if !pause.is_zero() {
+                    std::thread::sleep(pause);
+                }
                 let t = Instant::now();
                 policy.step(&x)?;
                 if k >= 1000 {
@@ -118,7 +139,7 @@ pub fn run(cmd: BenchCommand, config: &Config, prefix: &str) -> anyhow::Result<E
             }
             let s = w.stats();
             println!(
-                "policy step through ONNX Runtime ({}, {} steps after 1000 warm-up, {:.1} s in all): median {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+                "policy step through ONNX Runtime ({}, {} steps after 1000 warm-up, {pause_ms} ms pause between steps, {:.1} s in all): median {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
                 model.display(), steps, opened.elapsed().as_secs_f64(),
                 s.median_ns as f64 / 1e3, s.p99_ns as f64 / 1e3, s.p999_ns as f64 / 1e3, s.max_ns as f64 / 1e3
             );

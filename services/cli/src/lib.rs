@@ -7,6 +7,7 @@
 
 pub mod autonomous;
 pub mod bench;
+pub mod bench_inference;
 pub mod episode;
 pub mod eval;
 pub mod model;
@@ -96,7 +97,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Up(args) => up::run(&args, &config, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
-        Command::Bench(cmd) => bench::run(cmd, &config, &prefix),
+        Command::Bench(cmd) => bench::run(cmd, &config, &prefix, config_path),
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
         Command::Model(cmd) => model::run(cmd, &prefix),

@@ -1,0 +1,165 @@
+//! `bilateral bench inference`: the policy in its own process, in a real-time autonomous run
+//! (control in the model's mode, the simulated device with nobody at the master): the step
+//! time inside the inference process over the whole run (median / p99 / p99.9 / max, written
+//! by the process itself on exit), and the time a model swap takes, from `model load`'s request
+//! to the answer that the new model runs, with the control ticks that went without a usable
+//! command meanwhile.
+
+use crate::status::collect;
+use crate::up::{launches, start_bench, stop_bench, Plan};
+use anyhow::Context;
+use clap::Args;
+use inference::app::RunStats;
+use shared::clock::{Clock, MonotonicClock};
+use shared::frames::service_id;
+use shared::ipc::{Ipc, MODEL_REQUEST, MODEL_STATUS};
+use shared::model_frames::{model_result, ModelRequest};
+use shared::timing::Window;
+use shared::Config;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Arguments of `bilateral bench inference`.
+#[derive(Debug, Args)]
+pub struct InferenceArgs {
+    /// The ONNX model (model 1 or 2).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Length of the run (s).
+    #[arg(long, default_value_t = 30.0)]
+    pub seconds: f64,
+    /// Time between swaps (s); the swaps alternate between the model and a copy of it with
+    /// another identity.
+    #[arg(long, default_value_t = 2.0)]
+    pub swap_every: f64,
+}
+
+fn ms(ns: u64) -> f64 {
+    ns as f64 / 1e6
+}
+
+/// Runs the bench.
+pub fn run(
+    args: &InferenceArgs,
+    config: &Config,
+    config_path: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
+    if !(args.seconds.is_finite() && args.seconds >= 2.0 && args.swap_every >= 0.5) {
+        anyhow::bail!("--seconds must be at least 2 and --swap-every at least 0.5");
+    }
+    let scratch = tempfile::tempdir()?;
+    let model = std::path::absolute(&args.model)?;
+    let variant = scratch.path().join("variant.onnx");
+    models::fixtures::variant(&model, &variant)?;
+    let stats_file = scratch.path().join("inference-stats.json");
+    let (_, mode) = crate::autonomous::model_and_mode_of(&model)?;
+    let plan = Plan {
+        mode,
+        seed: Some(config.device.seed),
+        angle: Some(15.0),
+        model: Some(&model),
+        ..Plan::default()
+    };
+    let mut l = launches(&plan);
+    for launch in l
+        .iter_mut()
+        .filter(|l| l.service == crate::supervise::Service::Inference)
+    {
+        launch
+            .args
+            .extend(["--stats".into(), stats_file.display().to_string()]);
+    }
+    let l: Vec<_> = l
+        .into_iter()
+        .filter(|l| l.service != crate::supervise::Service::Logger)
+        .collect();
+    let prefix = format!("{}bench_inference_", config.runtime.prefix);
+    let mut running = start_bench(&l, &prefix, config_path, None).map_err(anyhow::Error::msg)?;
+    let result = swaps(&prefix, args, &model, &variant);
+    let control = collect(&prefix, Duration::from_millis(300), &[service_id::CONTROL])
+        .ok()
+        .and_then(|h| h.get(&service_id::CONTROL).copied());
+    stop_bench(&mut running);
+    let (swap_times, refused) = result?;
+    let text = std::fs::read_to_string(&stats_file).with_context(|| {
+        format!(
+            "the inference process wrote no statistics to {}",
+            stats_file.display()
+        )
+    })?;
+    let stats: RunStats = serde_json::from_str(&text)?;
+    let t = stats.step_time;
+    println!(
+        "bench inference: {} in its own process, {:.0} s real-time autonomous run, 15 deg ruler",
+        model.display(),
+        args.seconds
+    );
+    println!(
+        "  policy step in the inference process ({} steps, {} failed, {} periods missed): median {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+        stats.steps,
+        stats.failed_steps,
+        stats.missed_periods,
+        t.median_ns as f64 / 1e3,
+        t.p99_ns as f64 / 1e3,
+        t.p999_ns as f64 / 1e3,
+        t.max_ns as f64 / 1e3
+    );
+    let s = swap_times.stats();
+    println!(
+        "  model swap, request to answer ({} swaps, {refused} refused): median {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+        swap_times.count(),
+        ms(s.median_ns),
+        ms(s.p99_ns),
+        ms(s.max_ns)
+    );
+    if let Some(h) = control {
+        println!(
+            "  control: {} ticks, {} device ticks missed, {} ticks without a usable policy command (the start included)",
+            h.ticks, h.missed_ticks, h.faults
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Swaps between `a` and `b` every `swap_every` for `seconds`; the request-to-answer times.
+fn swaps(prefix: &str, args: &InferenceArgs, a: &Path, b: &Path) -> anyhow::Result<(Window, u64)> {
+    let ipc = Ipc::open(prefix, "bench-inference")?;
+    let statuses = ipc.buffered(MODEL_STATUS, 8)?;
+    let publisher = ipc.publisher(MODEL_REQUEST)?;
+    let clock = MonotonicClock::new();
+    let mut times = Window::new();
+    let mut refused = 0;
+    let end = Instant::now() + Duration::from_secs_f64(args.seconds);
+    let mut next = Instant::now() + Duration::from_secs_f64(args.swap_every);
+    let mut which = [b, a].into_iter().cycle();
+    while Instant::now() + Duration::from_secs_f64(args.swap_every / 2.0) < end {
+        std::thread::sleep(next.saturating_duration_since(Instant::now()));
+        next += Duration::from_secs_f64(args.swap_every);
+        let path = which.next().expect("cycle");
+        let id = clock.now();
+        let sent = clock.now();
+        publisher
+            .send_copy(
+                ModelRequest::load(sent, id, &path.display().to_string())
+                    .map_err(anyhow::Error::msg)?,
+            )
+            .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
+        let give_up = Instant::now() + Duration::from_secs(10);
+        'answer: while Instant::now() < give_up {
+            while let Ok(Some(s)) = statuses.receive() {
+                if s.request_id == id {
+                    if s.result == model_result::LOADED {
+                        times.record(clock.now() - sent);
+                    } else {
+                        refused += 1;
+                    }
+                    break 'answer;
+                }
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    std::thread::sleep(end.saturating_duration_since(Instant::now()));
+    Ok((times, refused))
+}
