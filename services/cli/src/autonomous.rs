@@ -25,7 +25,7 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
 /// The absolute path of `model` and the control mode its kind needs.
 pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)> {
     let bytes =
-        std::fs::read(&model).with_context(|| format!("cannot read {}", model.display()))?;
+        std::fs::read(model).with_context(|| format!("cannot read {}", model.display()))?;
     let meta = read_model(&bytes)
         .map_err(anyhow::Error::msg)
         .and_then(|m| policy_metadata(&m).map_err(anyhow::Error::msg))
@@ -51,10 +51,14 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(&config.logger.episode_dir));
-    let name = args
-        .episode
-        .clone()
-        .unwrap_or_else(|| format!("autonomous-{mode}-{angle}deg-seed{seed}"));
+    // A named episode is never overwritten; the default name takes the first free number.
+    let name = args.episode.clone().unwrap_or_else(|| {
+        let base = format!("autonomous-{mode}-{angle}deg-seed{seed}");
+        (1..)
+            .map(|n| format!("{base}-run{n}"))
+            .find(|n| !out.join(format!("{n}.mcap")).exists())
+            .expect("a free name")
+    });
     let path = out.join(format!("{name}.mcap"));
     if path.exists() {
         anyhow::bail!(
