@@ -1,7 +1,8 @@
 //! Logging a service's health off its loop: the loop only publishes [`Health`] frames (no
 //! allocation, no lock, no I/O); a thread of the same process, with its own iceoryx2 node,
 //! reads them back and logs them through `tracing` about once a second, plus every change of
-//! the service's state at once.
+//! the service's state at once. It also tells systemd that the service is ready and feeds its
+//! watchdog while the loop is on time ([`crate::systemd`]).
 
 use crate::frames::{Health, TimingStats};
 use crate::ipc::{Ipc, HEALTH};
@@ -35,6 +36,7 @@ pub fn spawn(
             };
             let (_ipc, subscriber) = subscriber;
             let mut last_state: Option<u32> = None;
+            let mut systemd = crate::systemd::Notifier::default();
             let mut last_log = Instant::now() - Duration::from_secs(10);
             while !shutdown.requested() {
                 while let Ok(Some(sample)) = subscriber.receive() {
@@ -42,6 +44,7 @@ pub fn spawn(
                     if h.service != service {
                         continue;
                     }
+                    systemd.frame(&h);
                     if last_state != Some(h.state) {
                         tracing::info!("{name}: state {}", describe(h.state));
                         last_state = Some(h.state);
@@ -53,6 +56,7 @@ pub fn spawn(
                 }
                 std::thread::sleep(Duration::from_millis(50));
             }
+            systemd.stopping();
         })
 }
 

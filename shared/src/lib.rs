@@ -15,6 +15,7 @@ pub mod model_frames;
 pub mod process;
 pub mod realtime;
 pub mod shutdown;
+pub mod systemd;
 pub mod timing;
 pub mod units;
 

@@ -65,7 +65,21 @@ impl Bench {
 
     /// Starts `service` with `args`; returns its index in `running`.
     pub fn start(&mut self, service: Service, args: &[&str]) -> usize {
-        let launch = Launch::new(service, args);
+        self.start_with_env(service, args, &[])
+    }
+
+    /// Starts `service` with `args` and extra environment variables `env`.
+    pub fn start_with_env(
+        &mut self,
+        service: Service,
+        args: &[&str],
+        env: &[(&str, &str)],
+    ) -> usize {
+        let mut launch = Launch::new(service, args);
+        launch.env = env
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
         let log = self.log();
         let r = supervise::start(&launch, &self.prefix, None, Some(&log))
             .unwrap_or_else(|e| panic!("{e}"));

@@ -24,8 +24,7 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
 
 /// The absolute path of `model` and the control mode its kind needs.
 pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)> {
-    let bytes =
-        std::fs::read(model).with_context(|| format!("cannot read {}", model.display()))?;
+    let bytes = std::fs::read(model).with_context(|| format!("cannot read {}", model.display()))?;
     let meta = read_model(&bytes)
         .map_err(anyhow::Error::msg)
         .and_then(|m| policy_metadata(&m).map_err(anyhow::Error::msg))

@@ -119,6 +119,8 @@ pub struct Launch {
     pub service: Service,
     /// Arguments after `--prefix P` (and `--config F` if given).
     pub args: Vec<String>,
+    /// Extra environment variables.
+    pub env: Vec<(String, String)>,
 }
 
 impl Launch {
@@ -127,6 +129,7 @@ impl Launch {
         Self {
             service,
             args: args.iter().map(|s| s.to_string()).collect(),
+            env: Vec::new(),
         }
     }
 }
@@ -145,7 +148,9 @@ pub fn start(
     if let Some(c) = config {
         cmd.arg("--config").arg(c);
     }
-    cmd.args(&launch.args).stdin(Stdio::null());
+    cmd.args(&launch.args)
+        .envs(launch.env.iter().map(|(k, v)| (k, v)))
+        .stdin(Stdio::null());
     die_with_parent(&mut cmd);
     match log {
         Some(file) => {

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# Installs the runtime on a lab PC as systemd services (run as root from the repository root,
+# after `bash deploy/setup.sh && cargo build --release`):
+#   binaries  -> /opt/bilateral/bin        ONNX Runtime -> /opt/bilateral/lib
+#   units     -> /etc/systemd/system       config       -> /etc/bilateral/bilateral.{toml,env}
+#   models    -> /var/lib/bilateral/models episodes     -> /var/lib/bilateral/episodes
+# and a system user `bilateral` that runs every service (iceoryx2's shared memory is private
+# to its user, so the operator runs `bilateral` commands as that user too: `sudo -u bilateral`).
+# An existing config is kept. DESTDIR=/some/dir stages everything under that directory instead
+# (no user is created and systemctl is not called): the tests install that way.
+# Undo with deploy/uninstall.sh.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root="${DESTDIR:-}"
+bin=target/release
+services=(device control inference logger)
+for b in bilateral "${services[@]/#/bilateral-}"; do
+  [[ -x "$bin/$b" ]] || { echo "error: $bin/$b missing: run 'cargo build --release' first" >&2; exit 2; }
+done
+lib=$(ls target/onnxruntime/libonnxruntime.so.* 2>/dev/null | head -n1 || true)
+[[ -n "$lib" ]] || { echo "error: ONNX Runtime missing: run 'bash deploy/setup.sh' first" >&2; exit 2; }
+if [[ -z "$root" && $EUID -ne 0 ]]; then
+  echo "error: run as root (or set DESTDIR to stage the files)" >&2; exit 2
+fi
+
+install -d "$root/opt/bilateral/bin" "$root/opt/bilateral/lib" "$root/etc/bilateral" \
+  "$root/etc/systemd/system" "$root/var/lib/bilateral/models" "$root/var/lib/bilateral/episodes"
+install -m 0755 "$bin/bilateral" "${services[@]/#/$bin/bilateral-}" "$root/opt/bilateral/bin/"
+install -m 0644 "$lib" "$root/opt/bilateral/lib/"
+install -m 0644 README.md "$root/opt/bilateral/README.md"
+install -m 0644 deploy/systemd/*.service deploy/systemd/bilateral.target "$root/etc/systemd/system/"
+install -m 0644 models/*.onnx models/*.md "$root/var/lib/bilateral/models/"
+
+config="$root/etc/bilateral/bilateral.toml"
+if [[ ! -e "$config" ]]; then
+  {
+    echo "# Written by deploy/install.sh: the defaults (the paper's tables, the simulated lab)"
+    echo "# with the lab PC's paths. Every key: tests/config/valid/defaults.toml."
+    "$bin/bilateral" config | sed \
+      -e 's|^episode_dir = .*|episode_dir = "/var/lib/bilateral/episodes"|' \
+      -e 's|^model = ""|model = "/var/lib/bilateral/models/model2.onnx"|' \
+      -e "s|^onnxruntime_library = \"\"|onnxruntime_library = \"/opt/bilateral/lib/$(basename "$lib")\"|" \
+      -e 's|^realtime_priority = 0|realtime_priority = 70|'
+  } > "$config"
+  "$bin/bilateral" --config "$config" config > /dev/null
+fi
+env_file="$root/etc/bilateral/bilateral.env"
+if [[ ! -e "$env_file" ]]; then
+  cat > "$env_file" <<'ENV'
+# Read by the bilateral-*.service units.
+# Control mode: teleop, model1, model2 or hold (model1/model2 need a model of that kind).
+BILATERAL_CONTROL_MODE=model2
+# Device arguments: --nobody for autonomous runs on the simulator (nobody at the master),
+# --angle DEG for the simulated ruler, --seed N.
+BILATERAL_DEVICE_ARGS=--nobody --angle 15
+ENV
+fi
+
+if [[ -z "$root" ]]; then
+  id bilateral >/dev/null 2>&1 || useradd --system --home-dir /var/lib/bilateral --shell /usr/sbin/nologin bilateral
+  chown -R bilateral:bilateral /var/lib/bilateral
+  systemctl daemon-reload
+  echo "installed; start with: systemctl enable --now bilateral.target"
+else
+  echo "staged under $root"
+fi

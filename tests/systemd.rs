@@ -1,0 +1,122 @@
+//! The systemd deployment: every unit in `deploy/systemd/`, installed by `deploy/install.sh`
+//! into a staging directory, passes `systemd-analyze verify` without a warning; a service under
+//! `Type=notify` sends READY=1 and then feeds its watchdog (WATCHDOG=1) to the socket in
+//! `$NOTIFY_SOCKET`, and stops feeding it while its loop is stopped.
+
+mod support;
+
+use cli::supervise::Service;
+use nix::sys::signal::Signal;
+use std::os::unix::net::UnixDatagram;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+use support::Bench;
+
+fn repo() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+}
+
+#[test]
+fn installed_units_pass_systemd_analyze_verify() {
+    let stage = tempfile::tempdir().unwrap();
+    let out = Command::new("bash")
+        .arg(repo().join("deploy/install.sh"))
+        .env("DESTDIR", stage.path())
+        .output()
+        .expect("bash runs");
+    assert!(
+        out.status.success(),
+        "install.sh failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let units = stage.path().join("etc/systemd/system");
+    let bin = stage.path().join("opt/bilateral/bin");
+    assert!(bin.join("bilateral-control").is_file());
+    assert!(stage.path().join("etc/bilateral/bilateral.toml").is_file());
+    // The units name /opt/bilateral/bin; verify them against the staged binaries.
+    let mut files = Vec::new();
+    for e in std::fs::read_dir(&units).unwrap() {
+        let path = e.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(
+            &path,
+            text.replace("/opt/bilateral/bin", &bin.display().to_string()),
+        )
+        .unwrap();
+        files.push(path);
+    }
+    assert_eq!(files.len(), 5, "four services and the target");
+    let verify = Command::new("systemd-analyze")
+        .arg("verify")
+        .args(&files)
+        .output()
+        .expect("systemd-analyze is installed (.ci/run installs systemd)");
+    let stderr = String::from_utf8_lossy(&verify.stderr);
+    assert!(
+        verify.status.success() && stderr.trim().is_empty(),
+        "systemd-analyze verify:\n{stderr}"
+    );
+    // The staged config loads.
+    let config = stage.path().join("etc/bilateral/bilateral.toml");
+    let c = shared::Config::load(&config).unwrap();
+    assert_eq!(c.inference.model, "/var/lib/bilateral/models/model2.onnx");
+}
+
+/// Messages received on `socket` within `window`.
+fn messages(socket: &UnixDatagram, window: Duration) -> Vec<(Instant, String)> {
+    let end = Instant::now() + window;
+    let mut out = Vec::new();
+    let mut buf = [0u8; 512];
+    while Instant::now() < end {
+        match socket.recv(&mut buf) {
+            Ok(n) => out.push((
+                Instant::now(),
+                String::from_utf8_lossy(&buf[..n]).into_owned(),
+            )),
+            Err(_) => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    out
+}
+
+#[test]
+fn ready_and_watchdog_reach_the_notify_socket_while_the_loop_runs() {
+    let _one = support::exclusive();
+    let mut bench = Bench::new("notify");
+    let path = bench.dir.path().join("notify.sock");
+    let socket = UnixDatagram::bind(&path).unwrap();
+    socket.set_nonblocking(true).unwrap();
+    let p = path.display().to_string();
+    let control = bench.start_with_env(
+        Service::Control,
+        &["--mode", "teleop"],
+        &[("NOTIFY_SOCKET", &p)],
+    );
+    bench.start(Service::Device, &["--angle", "0"]);
+    let got = messages(&socket, Duration::from_secs(2));
+    let texts: Vec<&str> = got.iter().map(|(_, m)| m.trim()).collect();
+    assert_eq!(
+        texts.first().copied(),
+        Some("READY=1"),
+        "{texts:?}\n{}",
+        bench.log_text()
+    );
+    assert_eq!(texts.iter().filter(|m| **m == "READY=1").count(), 1);
+    let fed = texts.iter().filter(|m| **m == "WATCHDOG=1").count();
+    assert!(fed >= 5, "{fed} watchdog messages in 2 s: {texts:?}");
+
+    bench.running[control].signal(Signal::SIGSTOP).unwrap();
+    let _in_flight = messages(&socket, Duration::from_millis(100));
+    let stopped = messages(&socket, Duration::from_millis(600));
+    assert!(
+        stopped.is_empty(),
+        "messages from a stopped process: {stopped:?}"
+    );
+    bench.running[control].signal(Signal::SIGCONT).unwrap();
+    let resumed = messages(&socket, Duration::from_secs(2));
+    assert!(
+        resumed.iter().any(|(_, m)| m.trim() == "WATCHDOG=1"),
+        "no watchdog after SIGCONT: {resumed:?}"
+    );
+}
