@@ -155,3 +155,21 @@ pub fn bad_models(good: &Path, dir: &Path) -> Result<Vec<BadModel>, FixtureError
     });
     Ok(out)
 }
+
+/// Writes to `out` a model of `good`'s kind, inputs, outputs and period with `layers` LSTM
+/// layers of `hidden` units: valid, finite, and as slow as the caller wants (a policy far too
+/// heavy for its period; each step reads all its weights, about 16·hidden² bytes per layer).
+/// Its outputs are small but meaningless.
+pub fn heavy(good: &Path, out: &Path, hidden: usize, layers: usize) -> Result<(), FixtureError> {
+    let (_, _, mut meta) = good_parts(good)?;
+    let mut w =
+        PolicyWeights::pseudo_random(meta.inputs.len(), hidden, layers, meta.outputs.len(), 5);
+    for v in &mut w.linear_w {
+        *v *= 1e-3;
+    }
+    meta.hidden_size = hidden;
+    meta.num_layers = layers;
+    meta.data_hash = "heavy fixture".into();
+    onnx::write(out, &w, &meta)?;
+    Ok(())
+}

@@ -130,6 +130,21 @@ pub fn iceoryx_config(prefix: &str) -> Result<iceoryx2::config::Config, IpcError
     Ok(config)
 }
 
+/// Nodes under `prefix` whose process is gone and whose resources are still there (a clean
+/// deployment has none: every node cleans the dead ones it finds when it starts).
+pub fn dead_nodes(prefix: &str) -> Result<usize, IpcError> {
+    let config = iceoryx_config(prefix)?;
+    let mut dead = 0;
+    Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(_) = state {
+            dead += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| open_error("list nodes under", prefix, e))?;
+    Ok(dead)
+}
+
 /// A process's iceoryx2 node.
 pub struct Ipc {
     node: Node<ipc::Service>,

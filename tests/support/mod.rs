@@ -12,6 +12,11 @@ use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 static EXCLUSIVE: Mutex<()> = Mutex::new(());
+
+/// The configuration every test process gets: the defaults, with device and control asking for
+/// SCHED_FIFO at 40 and locked memory (CI runs as root; elsewhere the refusal is logged and they
+/// run on), so a loaded 2-core machine does not make control miss device ticks.
+pub const BENCH_CONFIG: &str = "[runtime]\nrealtime_priority = 40\n";
 static NEXT: AtomicU32 = AtomicU32::new(0);
 
 /// Serialises process tests within one test binary.
@@ -45,6 +50,7 @@ impl Bench {
             .tempdir()
             .unwrap();
         let ipc = Ipc::open(&prefix, "test").expect("test node");
+        std::fs::write(dir.path().join("bench.toml"), BENCH_CONFIG).unwrap();
         Self {
             prefix,
             dir,
@@ -81,7 +87,8 @@ impl Bench {
             .map(|(k, v)| (k.to_string(), v.to_string()))
             .collect();
         let log = self.log();
-        let r = supervise::start(&launch, &self.prefix, None, Some(&log))
+        let config = self.dir.path().join("bench.toml");
+        let r = supervise::start(&launch, &self.prefix, Some(&config), Some(&log))
             .unwrap_or_else(|e| panic!("{e}"));
         self.running.push(r);
         self.running.len() - 1

@@ -10,6 +10,8 @@ pub mod bench;
 pub mod bench_inference;
 pub mod episode;
 pub mod eval;
+pub mod faults;
+pub mod faults_cmd;
 pub mod model;
 pub mod record;
 pub mod sim;
@@ -69,6 +71,8 @@ pub enum Command {
     /// Measures the runtime (see `bench ipc --help`).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Runs the process-level fault matrix and prints it as a table.
+    Faults(faults_cmd::FaultsArgs),
     /// Prints the effective configuration (defaults plus the file) as TOML.
     Config,
 }
@@ -102,6 +106,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Command::Eval(args) => eval::run(&args, &config),
         Command::Model(cmd) => model::run(cmd, &prefix),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
+        Command::Faults(args) => faults_cmd::run(&args, &config, config_path),
         Command::Config => {
             print!("{}", config.to_toml());
             Ok(ExitCode::SUCCESS)

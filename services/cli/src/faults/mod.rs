@@ -1,0 +1,286 @@
+//! The process-level fault matrix (`bilateral faults`, and `tests/faults.rs`): the real
+//! processes in an autonomous run (model 2 on a 15-degree ruler, the simulated device with
+//! nobody at the master), and for each service one fault: SIGKILL, SIGSTOP for 2 s then
+//! SIGCONT, SIGTERM, or a crash loop (killed again right after each of three restarts); a dead
+//! service is started again after 0.5 s, as the units' `Restart=` and `RestartSec=` do. One more
+//! case runs a model far too heavy for the policy period. A [`observe::Witness`] records every
+//! frame meanwhile and [`verdict`] checks what the design promises.
+
+pub mod observe;
+pub mod verdict;
+
+use crate::supervise::{self, Launch, Running, Service};
+use crate::up::{launches, start_bench, stop_bench, Plan};
+use nix::sys::signal::Signal;
+use shared::clock::{Clock, MonotonicClock};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+pub use verdict::Outcome;
+
+/// What is done to the victim.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// SIGKILL, restarted.
+    Kill,
+    /// SIGSTOP for 2 s, then SIGCONT.
+    Stop,
+    /// SIGTERM (a clean exit), restarted.
+    Term,
+    /// SIGKILL, then killed again right after each of three restarts, then left running.
+    CrashLoop,
+}
+
+/// One case of the matrix.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Case {
+    /// `fault` done to `victim`.
+    Inject {
+        /// The service.
+        victim: Service,
+        /// The fault.
+        fault: Fault,
+    },
+    /// The inference process runs a model far too heavy for its period.
+    SlowInference,
+}
+
+impl Case {
+    /// A short name, e.g. `control SIGKILL`.
+    pub fn name(&self) -> String {
+        match self {
+            Case::Inject { victim, fault } => format!(
+                "{} {}",
+                victim.binary().trim_start_matches("bilateral-"),
+                match fault {
+                    Fault::Kill => "SIGKILL",
+                    Fault::Stop => "SIGSTOP 2 s",
+                    Fault::Term => "SIGTERM",
+                    Fault::CrashLoop => "crash loop",
+                }
+            ),
+            Case::SlowInference => "inference too slow".into(),
+        }
+    }
+
+    fn slug(&self) -> String {
+        self.name().replace(' ', "-")
+    }
+}
+
+/// Every case: each service with each fault, and the slow inference process.
+pub fn matrix() -> Vec<Case> {
+    let mut out = Vec::new();
+    for victim in [
+        Service::Device,
+        Service::Control,
+        Service::Inference,
+        Service::Logger,
+    ] {
+        for fault in [Fault::Kill, Fault::Stop, Fault::Term, Fault::CrashLoop] {
+            out.push(Case::Inject { victim, fault });
+        }
+    }
+    out.push(Case::SlowInference);
+    out
+}
+
+/// What every case shares.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The policy the run uses (model 2).
+    pub model: PathBuf,
+    /// The heavy model of [`Case::SlowInference`].
+    pub heavy_model: PathBuf,
+    /// Config file for every process (`None`: defaults).
+    pub config: Option<PathBuf>,
+    /// Scratch directory: one subdirectory per case with its episodes and the services' log.
+    pub work_dir: PathBuf,
+    /// Prefix the cases' iceoryx2 prefixes start with.
+    pub prefix: String,
+    /// The configuration (torque limits, period).
+    pub limits: shared::Config,
+}
+
+/// Time a dead service stays dead before it is started again (the units' `RestartSec`).
+pub const RESTART_AFTER: Duration = Duration::from_millis(500);
+/// Run time before the fault.
+const BEFORE: Duration = Duration::from_millis(1500);
+/// Run time after the last restart (or SIGCONT).
+const AFTER: Duration = Duration::from_millis(2000);
+
+/// The timeline of a case, for the verdict (monotonic ns).
+#[derive(Debug, Clone, Default)]
+pub struct Timeline {
+    /// When the fault was injected.
+    pub fault_ns: u64,
+    /// When the victim was last started again, if it was.
+    pub restarted_ns: Option<u64>,
+    /// The victim's exit code after SIGTERM.
+    pub term_exit: Option<i32>,
+    /// Dead iceoryx2 nodes under the prefix at the end of the run.
+    pub dead_nodes: usize,
+    /// The logger's episode file and the case's scratch directory.
+    pub episodes: PathBuf,
+}
+
+/// Runs one case.
+pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outcome> {
+    let prefix = format!("{}f{}_{index}_", setup.prefix, std::process::id());
+    let dir = setup.work_dir.join(case.slug());
+    let episodes = dir.join("episodes");
+    std::fs::create_dir_all(&episodes)?;
+    let log = dir.join("services.log");
+    let model = match case {
+        Case::SlowInference => &setup.heavy_model,
+        Case::Inject { .. } => &setup.model,
+    };
+    let plan = Plan {
+        mode: "model2",
+        seed: Some(1),
+        angle: Some(15.0),
+        out: Some(&episodes),
+        episode: Some(("case", 0)),
+        model: Some(model),
+    };
+    let l = launches(&plan);
+    let clock = MonotonicClock::new();
+    let witness = observe::Witness::start(&prefix);
+    let config = setup.config.as_deref();
+    let mut running = start_bench(&l, &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
+    std::thread::sleep(BEFORE);
+    let mut timeline = Timeline {
+        fault_ns: clock.now(),
+        episodes: episodes.clone(),
+        ..Timeline::default()
+    };
+    let injected = match case {
+        Case::Inject { victim, fault } => inject(
+            &mut running,
+            &l,
+            *victim,
+            *fault,
+            &prefix,
+            config,
+            &log,
+            &clock,
+            &mut timeline,
+        ),
+        Case::SlowInference => Ok(()),
+    };
+    std::thread::sleep(AFTER);
+    timeline.dead_nodes = shared::ipc::dead_nodes(&prefix).unwrap_or(usize::MAX);
+    let seen = witness.finish().map_err(anyhow::Error::msg);
+    stop_bench(&mut running);
+    remove_shared_memory(&prefix);
+    injected?;
+    Ok(verdict::judge(case, &seen?, &timeline, &setup.limits))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn inject(
+    running: &mut [Running],
+    launches: &[Launch],
+    victim: Service,
+    fault: Fault,
+    prefix: &str,
+    config: Option<&Path>,
+    log: &Path,
+    clock: &MonotonicClock,
+    timeline: &mut Timeline,
+) -> anyhow::Result<()> {
+    let i = running
+        .iter()
+        .position(|r| r.service == victim)
+        .ok_or_else(|| anyhow::anyhow!("{} is not running", victim.binary()))?;
+    let mut launch = launches
+        .iter()
+        .find(|l| l.service == victim)
+        .cloned()
+        .expect("every running service has its launch");
+    if victim == Service::Logger {
+        // A restarted logger starts idle: the episode of the first one is what is judged.
+        launch
+            .args
+            .retain(|a| a != "--episode" && a != "case" && a != "--ticks" && a != "0");
+    }
+    let mut restart = |running: &mut [Running]| -> anyhow::Result<()> {
+        std::thread::sleep(RESTART_AFTER);
+        timeline.restarted_ns = Some(clock.now());
+        running[i] =
+            supervise::start(&launch, prefix, config, Some(log)).map_err(anyhow::Error::msg)?;
+        Ok(())
+    };
+    let kill = |r: &mut Running| -> anyhow::Result<()> {
+        r.signal(Signal::SIGKILL)?;
+        r.wait_timeout(Duration::from_secs(5))
+            .ok_or_else(|| anyhow::anyhow!("{} survived SIGKILL", r.service.binary()))?;
+        Ok(())
+    };
+    match fault {
+        Fault::Kill => {
+            kill(&mut running[i])?;
+            restart(running)?;
+        }
+        Fault::Stop => {
+            running[i].signal(Signal::SIGSTOP)?;
+            std::thread::sleep(Duration::from_secs(2));
+            running[i].signal(Signal::SIGCONT)?;
+        }
+        Fault::Term => {
+            running[i].signal(Signal::SIGTERM)?;
+            let status = running[i].wait_timeout(Duration::from_secs(5));
+            timeline.term_exit = status.and_then(|s| s.code());
+            if status.is_none() {
+                kill(&mut running[i])?;
+            }
+            restart(running)?;
+        }
+        Fault::CrashLoop => {
+            kill(&mut running[i])?;
+            for _ in 0..3 {
+                restart(running)?;
+                kill(&mut running[i])?;
+            }
+            restart(running)?;
+        }
+    }
+    Ok(())
+}
+
+/// Removes what a case leaves in /dev/shm under its prefix (iceoryx2's 16-byte management file).
+fn remove_shared_memory(prefix: &str) {
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
+/// The matrix as a Markdown table.
+pub fn table(outcomes: &[Outcome]) -> String {
+    let mut s = String::from(
+        "| case | outcome | worst control lateness | control ticks missed | time to safe torque | victim back after | frames lost |\n|---|---|---|---|---|---|---|\n",
+    );
+    for o in outcomes {
+        s += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            o.case,
+            if o.passed() {
+                "pass".to_owned()
+            } else {
+                format!("FAIL: {}", o.failures.join("; "))
+            },
+            o.worst_control_lateness_us
+                .map_or("-".into(), |v| format!("{v:.0} us")),
+            o.control_missed.map_or("-".into(), |v| v.to_string()),
+            o.safe_torque.map_or("-".into(), |(ticks, ms)| format!(
+                "{ticks} ticks ({ms:.0} ms)"
+            )),
+            o.rejoin_ms.map_or("-".into(), |v| format!("{v:.0} ms")),
+            o.frames_lost
+        );
+    }
+    s
+}

@@ -1,0 +1,264 @@
+//! What a fault case must show, checked on the witness's frames and the logger's episode:
+//! no torque out of range or NaN ever reaches a motor; control answers every device sample
+//! unless control is the victim; when control dies or stalls, the device applies zero torque
+//! within 3 ticks of the last command; a restarted service reports health within 1 s and no dead
+//! iceoryx2 node is left; the logger's episode holds what it received before SIGTERM, and a
+//! killed logger's file reads back to its last chunk, marked cut short.
+
+use super::observe::Seen;
+use super::{Case, Fault, Timeline};
+use crate::supervise::Service;
+use shared::frames::{device_status, service_id};
+use shared::Config;
+use std::collections::HashSet;
+
+/// The outcome of one case.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Outcome {
+    /// The case's name.
+    pub case: String,
+    /// What failed; empty when the case passed.
+    pub failures: Vec<String>,
+    /// Worst lateness control reported in its health (sample stamp to command published, us).
+    pub worst_control_lateness_us: Option<f64>,
+    /// Device samples control did not answer (none when control is the victim).
+    pub control_missed: Option<u64>,
+    /// From control's last command to the device applying zero torque, when control is the
+    /// victim: device ticks, and ms between the two samples' stamps.
+    pub safe_torque: Option<(u64, f64)>,
+    /// From the restart to the victim's first health frame (ms).
+    pub rejoin_ms: Option<f64>,
+    /// The logger's count of lost frames, or how its file ends.
+    pub frames_lost: String,
+    /// Largest motor torque applied, as a fraction of its limit.
+    pub max_torque_fraction: f64,
+}
+
+impl Outcome {
+    /// No check failed.
+    pub fn passed(&self) -> bool {
+        self.failures.is_empty()
+    }
+}
+
+/// Judges a case.
+pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome {
+    let mut failures = Vec::new();
+    let (victim, fault) = match case {
+        Case::Inject { victim, fault } => (Some(*victim), Some(*fault)),
+        Case::SlowInference => (None, None),
+    };
+    if seen.samples.len() < 1000 {
+        failures.push(format!("only {} device samples seen", seen.samples.len()));
+    }
+
+    // No torque out of range or NaN, ever.
+    let limit = config.control.torque_limit_nm;
+    let mut max_fraction = 0.0f64;
+    for s in &seen.samples {
+        for tau in [&s.applied_master_torque, &s.applied_slave_torque] {
+            for i in 0..3 {
+                if !tau[i].is_finite() || tau[i].abs() > limit[i] + 1e-12 {
+                    failures.push(format!(
+                        "torque {} on joint {} at sample {}",
+                        tau[i],
+                        i + 1,
+                        s.header.seq
+                    ));
+                }
+                max_fraction = max_fraction.max(tau[i].abs() / limit[i]);
+            }
+        }
+    }
+
+    // Control answers every sample (the last 20 ms may still be in flight).
+    let control_victim = victim == Some(Service::Control);
+    let answered: HashSet<u64> = seen.states.iter().map(|s| s.header.stamp_ns).collect();
+    let end = seen
+        .states
+        .iter()
+        .map(|s| s.header.stamp_ns)
+        .max()
+        .unwrap_or(0);
+    let missed = seen
+        .samples
+        .iter()
+        .filter(|s| s.header.stamp_ns + 20_000_000 < end && !answered.contains(&s.header.stamp_ns))
+        .count() as u64;
+    let control_missed = (!control_victim).then_some(missed);
+    if !control_victim && missed > 0 {
+        failures.push(format!("control missed {missed} device samples"));
+    }
+    let worst = seen
+        .health
+        .iter()
+        .filter(|h| h.service == service_id::CONTROL)
+        .map(|h| h.lateness.max_ns)
+        .max()
+        .map(|ns| ns as f64 / 1e3);
+
+    // Control gone: zero torque within 3 ticks of its last command.
+    let mut safe_torque = None;
+    if control_victim {
+        let first_zero = seen.samples.iter().find(|s| {
+            s.header.stamp_ns > t.fault_ns
+                && s.status & device_status::COMMAND_STALE != 0
+                && s.applied_slave_torque == [0.0; 3]
+                && s.applied_master_torque == [0.0; 3]
+        });
+        match first_zero {
+            None => failures.push("the device never applied zero torque".into()),
+            Some(z) => {
+                let last = seen
+                    .commands
+                    .iter()
+                    .filter(|c| c.header.stamp_ns < z.header.stamp_ns)
+                    .max_by_key(|c| c.header.stamp_ns);
+                if let Some(c) = last {
+                    let ticks = z.header.seq.saturating_sub(c.sample_seq);
+                    let ms = (z.header.stamp_ns - c.header.stamp_ns) as f64 / 1e6;
+                    safe_torque = Some((ticks, ms));
+                    if ticks > 4 {
+                        failures.push(format!(
+                            "zero torque {} ticks after the last command",
+                            ticks - 1
+                        ));
+                    }
+                }
+            }
+        }
+    }
+
+    // The restarted victim rejoins within 1 s; nothing stale is left.
+    let mut rejoin_ms = None;
+    if let (Some(v), Some(restart)) = (victim, t.restarted_ns) {
+        let id = v.health_id();
+        match seen
+            .health
+            .iter()
+            .filter(|h| h.service == id && h.header.stamp_ns >= restart)
+            .map(|h| h.header.stamp_ns)
+            .min()
+        {
+            Some(first) => {
+                let ms = (first - restart) as f64 / 1e6;
+                rejoin_ms = Some(ms);
+                if ms > 1000.0 {
+                    failures.push(format!("{} back only after {ms:.0} ms", v.binary()));
+                }
+            }
+            None => failures.push(format!("{} did not come back", v.binary())),
+        }
+    }
+    if t.dead_nodes != 0 {
+        failures.push(format!("{} dead iceoryx2 nodes left", t.dead_nodes));
+    }
+    if fault == Some(Fault::Term) && t.term_exit != Some(0) {
+        failures.push(format!("exit code {:?} after SIGTERM", t.term_exit));
+    }
+
+    // The fault took effect: a stopped victim went quiet, the heavy model missed periods.
+    if let (Some(v), Some(Fault::Stop)) = (victim, fault) {
+        let id = v.health_id();
+        let stamps: Vec<u64> = seen
+            .health
+            .iter()
+            .filter(|h| h.service == id)
+            .map(|h| h.header.stamp_ns)
+            .collect();
+        let longest = stamps
+            .windows(2)
+            .map(|w| w[1].saturating_sub(w[0]))
+            .max()
+            .unwrap_or(0);
+        if longest < 1_500_000_000 {
+            failures.push(format!(
+                "{} never went quiet (longest health gap {} ms)",
+                v.binary(),
+                longest / 1_000_000
+            ));
+        }
+    }
+    if matches!(case, Case::SlowInference)
+        && !seen
+            .health
+            .iter()
+            .any(|h| h.service == service_id::INFERENCE && h.missed_ticks > 0)
+    {
+        failures.push("the heavy model kept its period: not a slow inference case".into());
+    }
+
+    let frames_lost = episode_checks(victim, fault, t, &mut failures);
+    Outcome {
+        case: case.name(),
+        failures,
+        worst_control_lateness_us: worst,
+        control_missed,
+        safe_torque,
+        rejoin_ms,
+        frames_lost,
+        max_torque_fraction: max_fraction,
+    }
+}
+
+/// The logger's episode: complete with every frame before a SIGTERM, cut short but readable
+/// after a SIGKILL. Returns the frames-lost column.
+fn episode_checks(
+    victim: Option<Service>,
+    fault: Option<Fault>,
+    t: &Timeline,
+    failures: &mut Vec<String>,
+) -> String {
+    let complete = t.episodes.join("case.mcap");
+    let partial = t.episodes.join("case.mcap.part");
+    let killed_logger =
+        victim == Some(Service::Logger) && matches!(fault, Some(Fault::Kill | Fault::CrashLoop));
+    if killed_logger {
+        return match logger::reader::read_episode(&partial) {
+            Ok(e) if e.truncated.is_some() && e.device_samples.len() >= 500 => {
+                format!("cut short, {} samples read back", e.device_samples.len())
+            }
+            Ok(e) => {
+                failures.push(format!(
+                    "the killed logger's file: {} samples, truncated {:?}",
+                    e.device_samples.len(),
+                    e.truncated
+                ));
+                "?".into()
+            }
+            Err(e) => {
+                failures.push(format!("the killed logger's file does not read: {e}"));
+                "?".into()
+            }
+        };
+    }
+    let e = match logger::reader::read_episode(&complete) {
+        Ok(e) => e,
+        Err(e) => {
+            failures.push(format!("no complete episode: {e}"));
+            return "?".into();
+        }
+    };
+    if e.truncated.is_some() || e.summary.is_none() {
+        failures.push("the episode is not complete".into());
+    }
+    let lost = e
+        .summary
+        .as_ref()
+        .and_then(|s| s.get("lost_total").cloned())
+        .unwrap_or_else(|| "?".into());
+    if victim == Some(Service::Logger) && fault == Some(Fault::Term) {
+        // Everything received up to the SIGTERM is on disk: the file runs up to the fault.
+        let last = e.device_samples.last().map_or(0, |s| s.header.stamp_ns);
+        if last + 50_000_000 < t.fault_ns {
+            failures.push(format!(
+                "the episode ends {:.0} ms before the SIGTERM",
+                (t.fault_ns - last) as f64 / 1e6
+            ));
+        }
+    }
+    if matches!(victim, Some(Service::Control | Service::Inference) | None) && lost != "0" {
+        failures.push(format!("the logger lost {lost} frames"));
+    }
+    lost
+}
