@@ -151,6 +151,10 @@ pub struct DeviceConfig {
     pub command_wait_fraction: f64,
     /// Seed of the simulated operator's demonstration.
     pub seed: u64,
+    /// Which arms: `simulator` (the default) or `touch` (two Geomagic Touch through OpenHaptics).
+    pub backend: DeviceBackend,
+    /// The Touch backend's library and device names.
+    pub touch: TouchConfig,
 }
 
 impl Default for DeviceConfig {
@@ -159,6 +163,41 @@ impl Default for DeviceConfig {
             command_timeout_ticks: 3,
             command_wait_fraction: 0.7,
             seed: 1,
+            backend: DeviceBackend::Simulator,
+            touch: TouchConfig::default(),
+        }
+    }
+}
+
+/// Which arms the device process drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceBackend {
+    /// The physics simulator of both arms and the slave's world.
+    Simulator,
+    /// Two Geomagic Touch arms through OpenHaptics' HD API.
+    Touch,
+}
+
+/// Two Geomagic Touch arms through OpenHaptics' HD API.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TouchConfig {
+    /// The HD library, loaded at run time: a file name is looked up by the dynamic linker
+    /// (`LD_LIBRARY_PATH`, /usr/lib), a path is used as it is.
+    pub library: String,
+    /// The master's device name, as Touch Setup shows it.
+    pub master: String,
+    /// The slave's device name.
+    pub slave: String,
+}
+
+impl Default for TouchConfig {
+    fn default() -> Self {
+        Self {
+            library: "libHD.so".into(),
+            master: "Master".into(),
+            slave: "Slave".into(),
         }
     }
 }
@@ -779,6 +818,22 @@ impl Config {
             return invalid(
                 "device.command_wait_fraction",
                 format!("must be between 0 and 1, got {}", d.command_wait_fraction),
+            );
+        }
+        let t = &d.touch;
+        for (key, v) in [
+            ("device.touch.library", &t.library),
+            ("device.touch.master", &t.master),
+            ("device.touch.slave", &t.slave),
+        ] {
+            if v.is_empty() {
+                return invalid(key, "must not be empty".into());
+            }
+        }
+        if t.master == t.slave {
+            return invalid(
+                "device.touch.slave",
+                format!("must differ from device.touch.master ({:?})", t.master),
             );
         }
         let l = &self.logger;

@@ -1,10 +1,13 @@
 //! The device process put together: configuration with the command line's overrides, signals,
-//! the simulated backend with its virtual operator, the health log, and the loop.
+//! the backend (the simulator with its virtual operator, or the Touch arms), the health log,
+//! and the loop.
 
 use crate::service;
 use crate::sim::{Driver, Simulator};
+use crate::touch::TouchBackend;
 use anyhow::Context;
 use shared::clock::MonotonicClock;
+use shared::config::DeviceBackend;
 use shared::frames::service_id;
 use shared::shutdown::Shutdown;
 use shared::{health_log, process, Config};
@@ -38,7 +41,31 @@ pub enum Hands {
     Nobody,
 }
 
-/// Runs the simulated device until SIGTERM or SIGINT.
+/// The simulator with the master held by `hands`.
+fn simulator(config: &Config, hands: Hands) -> Simulator {
+    let seed = config.device.seed;
+    let driver = match hands {
+        Hands::Operator => Driver::Operator {
+            config: config.operator.clone(),
+            seed,
+        },
+        Hands::Nobody => Driver::Nobody {
+            start: crate::sim::start_pose(&config.simulator, &config.operator, seed),
+        },
+    };
+    tracing::info!(
+        "device: simulator, ruler at {} deg, {} seed {seed}, prefix {}",
+        config.simulator.world.ruler_angle_deg,
+        match hands {
+            Hands::Operator => "operator holding the master, demonstration",
+            Hands::Nobody => "nobody holding the master, start point of",
+        },
+        config.runtime.prefix
+    );
+    Simulator::new(&config.simulator, config.control.period_s, driver)
+}
+
+/// Runs the device (the simulator or the Touch arms, as configured) until SIGTERM or SIGINT.
 pub fn run(config: &Config, hands: Hands) -> anyhow::Result<()> {
     let shutdown = Shutdown::on_signals().context("cannot install signal handlers")?;
     let prefix = &config.runtime.prefix;
@@ -52,35 +79,40 @@ pub fn run(config: &Config, hands: Hands) -> anyhow::Result<()> {
     // After the health-log thread exists, so only the loop runs with real-time priority.
     let granted = shared::realtime::request(config.runtime.realtime_priority);
     shared::realtime::report("device", &granted);
-    let seed = config.device.seed;
-    let driver = match hands {
-        Hands::Operator => Driver::Operator {
-            config: config.operator.clone(),
-            seed,
-        },
-        Hands::Nobody => Driver::Nobody {
-            start: crate::sim::start_pose(&config.simulator, &config.operator, seed),
-        },
-    };
-    let mut sim = Simulator::new(&config.simulator, config.control.period_s, driver);
-    tracing::info!(
-        "device: simulator, ruler at {} deg, {} seed {seed}, prefix {prefix}",
-        config.simulator.world.ruler_angle_deg,
-        match hands {
-            Hands::Operator => "operator holding the master, demonstration",
-            Hands::Nobody => "nobody holding the master, start point of",
+    let summary = match config.device.backend {
+        DeviceBackend::Simulator => {
+            let mut sim = simulator(config, hands);
+            let summary = service::run(config, &mut sim, prefix, &MonotonicClock::new(), &shutdown)
+                .context("device loop failed")?;
+            tracing::info!("device: drew {:.1} mm", sim.drawn_length_m() * 1e3);
+            summary
         }
-    );
-    let summary = service::run(config, &mut sim, prefix, &MonotonicClock::new(), &shutdown)
-        .context("device loop failed")?;
+        DeviceBackend::Touch => {
+            let t = &config.device.touch;
+            let mut touch = TouchBackend::open(t).context("cannot start the Touch backend")?;
+            tracing::info!(
+                "device: Touch arms {:?} (master) and {:?} (slave) through {}, prefix {prefix}",
+                t.master,
+                t.slave,
+                t.library
+            );
+            service::run(
+                config,
+                &mut touch,
+                prefix,
+                &MonotonicClock::new(),
+                &shutdown,
+            )
+            .context("device loop failed")?
+        }
+    };
     shutdown.request();
     let _ = log.join();
     tracing::info!(
-        "device: stopped after {} ticks, {} missed, {} without a fresh command, drew {:.1} mm",
+        "device: stopped after {} ticks, {} missed, {} without a fresh command",
         summary.ticks,
         summary.missed_ticks,
         summary.stale_ticks,
-        sim.drawn_length_m() * 1e3
     );
     Ok(())
 }

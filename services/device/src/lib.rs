@@ -1,11 +1,13 @@
 //! The device process's library. A [`Backend`] owns two Touch arms (or their simulation): each
 //! tick the device reads both arms' joint angles and then writes both arms' motor torques. The
 //! default backend is [`sim::Simulator`], the physics of both arms, the slave's paper, ruler and
-//! protractor, and a virtual operator holding the master.
+//! protractor, and a virtual operator holding the master; [`touch::TouchBackend`] drives two
+//! real Geomagic Touch arms through OpenHaptics' HD API.
 
 pub mod app;
 pub mod service;
 pub mod sim;
+pub mod touch;
 
 use shared::frames::SimTruth;
 use shared::Joint3;
@@ -41,5 +43,11 @@ pub trait Backend {
     /// hardware.
     fn truth(&self, _seq: u64, _stamp_ns: u64) -> Option<SimTruth> {
         None
+    }
+
+    /// The hardware's latched error code (for the Touch, an HD error), 0 while none; the device
+    /// loop reports it in its health state.
+    fn fault_code(&self) -> u32 {
+        0
     }
 }

@@ -45,6 +45,12 @@ pub fn describe_status(status: u32) -> String {
     if status & device_status::DEVICE_ERROR != 0 {
         words.push("device error");
     }
+    let hd = status >> 16;
+    let named;
+    if hd != 0 {
+        named = format!("{} (0x{hd:04x})", crate::touch::hd::error_name(hd));
+        words.push(&named);
+    }
     if words.is_empty() {
         words.push("idle");
     }
@@ -182,7 +188,7 @@ pub fn run(
             let frame = Health {
                 header: FrameHeader::new(health_seq, wake),
                 service: service_id::DEVICE,
-                state: status,
+                state: status | (backend.fault_code().min(0xffff) << 16),
                 ticks: summary.ticks,
                 missed_ticks: summary.missed_ticks,
                 faults: summary.stale_ticks,
