@@ -513,8 +513,12 @@ pub struct OperatorConfig {
     pub start_jitter_m: f64,
     /// Height of point 1 above the paper (m).
     pub start_height_m: [f64; 2],
-    /// Step 2: duration of the approach from point 1 to the ruler (s).
+    /// Step 2: time scale of the move from point 1 (s); the pencil is down on the paper after
+    /// 40 % of it, and the hand starts to feel for the ruler after half of it.
     pub approach_s: [f64; 2],
+    /// Step 2: speed of the forward move (+x, whatever the ruler's inclination) towards the
+    /// ruler until the hand feels it (m/s).
+    pub approach_speed_m_s: [f64; 2],
     /// Step 3: sliding speed along the edge (m/s).
     pub speed_m_s: [f64; 2],
     /// Step 3: length the hand intends to draw along the edge (m).
@@ -541,6 +545,7 @@ impl Default for OperatorConfig {
             start_jitter_m: 0.004,
             start_height_m: [0.001, 0.004],
             approach_s: [1.0, 1.5],
+            approach_speed_m_s: [0.015, 0.025],
             speed_m_s: [0.012, 0.02],
             line_length_m: [0.04, 0.05],
             press_down_n: [0.6, 1.0],
@@ -692,6 +697,7 @@ impl Config {
         non_negative("operator.start_jitter_m", o.start_jitter_m)?;
         pair("operator.start_height_m", o.start_height_m, false)?;
         pair("operator.approach_s", o.approach_s, true)?;
+        pair("operator.approach_speed_m_s", o.approach_speed_m_s, true)?;
         pair("operator.speed_m_s", o.speed_m_s, true)?;
         pair("operator.line_length_m", o.line_length_m, true)?;
         pair("operator.press_down_n", o.press_down_n, false)?;

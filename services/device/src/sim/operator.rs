@@ -4,8 +4,9 @@
 //!
 //! 1. hold at point 1 (just above the paper, behind the ruler) while master and slave
 //!    synchronise;
-//! 2. move down onto the paper and across to the ruler, until the hand *feels* the ruler push
-//!    back through the master (if it has not by the end of the planned move it keeps searching);
+//! 2. move down onto the paper and forward (+x, the same direction whatever the ruler's
+//!    inclination, as a person does who does not aim at the edge), until the hand *feels* the
+//!    ruler push back through the master;
 //! 3. slide along the edge to point 3, regulating the felt force down onto the paper and
 //!    against the edge: when it feels less than it wants, it pushes further.
 //!
@@ -39,8 +40,10 @@ pub struct Demonstration {
     pub hold_s: f64,
     /// Point 1 (m).
     pub start: Vector3<f64>,
-    /// Step 2 planned duration (s).
+    /// Step 2 time scale (s): the pencil is down after 40 % of it.
     pub approach_s: f64,
+    /// Step 2 forward speed (m/s).
+    pub approach_speed_m_s: f64,
     /// Sliding speed (m/s).
     pub speed_m_s: f64,
     /// Intended line length along the edge (m).
@@ -86,6 +89,7 @@ impl Demonstration {
             hold_s,
             start,
             approach_s: pick(config.approach_s),
+            approach_speed_m_s: pick(config.approach_speed_m_s),
             speed_m_s: pick(config.speed_m_s),
             line_length_m: pick(config.line_length_m),
             press_down_n: pick(config.press_down_n),
@@ -103,10 +107,14 @@ impl Demonstration {
 const FORCE_REGULATION_S: f64 = 0.3;
 /// Cut-off of what the hand feels (rad/s).
 const FEEL_CUTOFF_RAD_S: f64 = 60.0;
+/// Time the hand takes to reach its forward speed in step 2 (s).
+const APPROACH_RAMP_S: f64 = 0.3;
+/// How far forward the hand goes looking for the ruler before it stops (m).
+const FORWARD_LIMIT_M: f64 = 0.05;
+/// Distance over which it slows down before that limit (m).
+const FORWARD_STOP_M: f64 = 0.005;
 /// Time the hand takes to reach its sliding speed (s).
 const SPEED_RAMP_S: f64 = 0.2;
-/// How fast the hand searches further for an edge it has not felt yet (m/s).
-const SEARCH_SPEED_M_S: f64 = 0.01;
 
 /// The hand.
 #[derive(Debug, Clone)]
@@ -120,6 +128,7 @@ pub struct Operator {
     target: Vector3<f64>,
     target_velocity: Vector3<f64>,
     approach_to: Vector3<f64>,
+    forward: f64,
     slide_origin: f64,
     slide_distance: f64,
     slide_speed: f64,
@@ -142,6 +151,7 @@ impl Operator {
             target: demo.start,
             target_velocity: Vector3::zeros(),
             approach_to: demo.start,
+            forward: 0.0,
             slide_origin: 0.0,
             slide_distance: 0.0,
             slide_speed: 0.0,
@@ -186,32 +196,33 @@ impl Operator {
             Phase::Hold => {
                 target = demo.start;
                 if t >= demo.hold_s {
-                    let f = self.edge.locate([demo.start.x, demo.start.y]);
-                    let (on_edge, frame) = self.edge.point_at(f.along);
-                    let into = demo.press_edge_n / k;
                     self.approach_to = Vector3::new(
-                        on_edge[0] + frame.normal[0] * into,
-                        on_edge[1] + frame.normal[1] * into,
+                        demo.start.x,
+                        demo.start.y,
                         self.paper_z - demo.press_down_n / k,
                     );
+                    self.forward = 0.0;
                     self.enter(Phase::Approach, t);
                 }
             }
             Phase::Approach => {
-                let tau = (t - self.phase_start) / demo.approach_s;
-                let lateral = minimum_jerk(tau);
+                let elapsed = t - self.phase_start;
+                let tau = elapsed / demo.approach_s;
                 let vertical = minimum_jerk(tau / 0.4);
+                // Forward at the hand's speed, reached smoothly, until the edge is felt; a hand
+                // that has gone `FORWARD_LIMIT_M` without feeling it slows down and stops.
+                let ramp = minimum_jerk(elapsed / APPROACH_RAMP_S);
+                let left = ((FORWARD_LIMIT_M - self.forward) / FORWARD_STOP_M).clamp(0.0, 1.0);
+                self.forward += demo.approach_speed_m_s * ramp * left.sqrt() * dt;
                 let from = demo.start;
                 let to = self.approach_to;
                 let frame = self.edge.locate([x.x, x.y]);
                 let n = Vector3::new(frame.normal[0], frame.normal[1], 0.0);
-                // Keep searching towards the edge past the planned end.
-                let search = (tau - 1.0).max(0.0) * demo.approach_s * SEARCH_SPEED_M_S;
                 target = Vector3::new(
-                    from.x + (to.x - from.x) * lateral,
-                    from.y + (to.y - from.y) * lateral,
+                    from.x + self.forward,
+                    from.y,
                     from.z + (to.z - from.z) * vertical,
-                ) + n * search;
+                );
                 let felt_edge = self.felt.dot(&n);
                 if tau > 0.5 && felt_edge >= self.contact_threshold_n {
                     self.slide_origin = frame.along;
@@ -319,5 +330,57 @@ mod tests {
         }
         assert_eq!(hand.phase(), Phase::Approach);
         assert!(hand.target().z < w.paper_height_m);
+    }
+
+    #[test]
+    fn the_approach_is_forward_whatever_the_inclination() {
+        let o = OperatorConfig::default();
+        let at = |deg: f64| {
+            let w = WorldConfig {
+                ruler_angle_deg: deg,
+                ..WorldConfig::default()
+            };
+            let demo = Demonstration::draw(&o, &w, 4);
+            let mut hand = Operator::new(demo, &o, &w);
+            let mut t = 0.0;
+            let mut targets = Vec::new();
+            // The stylus follows the target exactly: nothing is felt, no edge is reached.
+            while t < demo.hold_s + 0.8 {
+                t += 0.001;
+                let target = hand.target();
+                hand.update(t, 0.001, &target, &Vector3::zeros());
+                targets.push(hand.target());
+            }
+            assert_eq!(hand.phase(), Phase::Approach, "{deg} deg");
+            (demo, targets)
+        };
+        let (demo, flat) = at(0.0);
+        let (_, steep) = at(60.0);
+        for (a, b) in flat.iter().zip(&steep) {
+            assert!((a - b).norm() < 1e-12, "same hand motion before the edge is felt");
+        }
+        let last = flat.last().unwrap();
+        let moved = last - demo.start;
+        assert!(moved.x > 0.005, "forward by {:.1} mm", moved.x * 1e3);
+        assert!(moved.y.abs() < 3.0 * demo.tremor_m, "no sideways move: {:.3} mm", moved.y * 1e3);
+    }
+
+    #[test]
+    fn a_hand_that_never_feels_the_ruler_stops() {
+        let (o, w) = (OperatorConfig::default(), WorldConfig::default());
+        let demo = Demonstration::draw(&o, &w, 5);
+        let mut hand = Operator::new(demo, &o, &w);
+        let mut t = 0.0;
+        while t < demo.hold_s + 10.0 {
+            t += 0.001;
+            let target = hand.target();
+            hand.update(t, 0.001, &target, &Vector3::zeros());
+        }
+        let forward = hand.target().x - demo.start.x;
+        assert!(
+            forward <= FORWARD_LIMIT_M + 3.0 * demo.tremor_m && forward > FORWARD_LIMIT_M - 0.002,
+            "stopped after {:.1} mm",
+            forward * 1e3
+        );
     }
 }
