@@ -8,4 +8,5 @@ pub mod pipeline;
 pub mod plot;
 pub mod policy;
 pub mod runtime;
+pub mod scaling;
 pub mod train;

@@ -176,14 +176,14 @@ fn model_card(
          `{data}`; SHA-256 of the episode files `{hash}`. The first {drop} s of each (synchronisation)\n  \
          are dropped.\n\
          - **Training**: {iters} steps of Adam (lr {lr}), batch {batch} random windows of {window} s from\n  \
-         random demonstrations, MSE, seed {seed}, one CPU thread: {secs:.0} s.\n\
+         random demonstrations, {loss}, seed {seed}, one CPU thread: {secs:.0} s.\n\
          - **Losses** (MSE, normalised units): validation {val_loss:.4e} on the held-out demonstration\n  \
          (hold-last-value baseline {base:.4e}, ratio {ratio:.2}); training, mean of the last 100 steps,\n  \
          {train_tail:.4e}.{prior} Curves: `{fig}`.\n\n\
          ## Reproduce\n\n\
          ```sh\n\
          bilateral record --fast --angle 0,30,60 --count 5 --seconds 10 --out data/\n\
-         bilateral train --model {kind} --data data/ --out {name}\n\
+         bilateral train --model {kind} --data data/ --out {name}{iters_arg}\n\
          ```\n",
         kind = kind as u32,
         period = meta.policy_period_s,
@@ -197,6 +197,16 @@ fn model_card(
         hash = meta.data_hash,
         drop = t.drop_first_s,
         iters = t.iterations,
+        iters_arg = if t.iterations == shared::config::TrainingConfig::default().iterations {
+            String::new()
+        } else {
+            format!(" --iterations {}", t.iterations)
+        },
+        loss = if t.standardize_models.contains(&(kind as u32)) {
+            "MSE in standardised\n  units (folded into the exported weights)"
+        } else {
+            "MSE"
+        },
         lr = t.learning_rate,
         batch = t.batch,
         window = t.window_s,

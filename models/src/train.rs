@@ -2,10 +2,13 @@
 //! layer; each step draws `batch` random demonstrations and a random window of `window_s` from
 //! each; Adam on the mean squared error in normalised units. Initial weights (PyTorch's uniform
 //! initialisation) and window draws come from one seeded generator, and candle runs on one
-//! thread, so the same seed gives the same weights.
+//! thread, so the same seed gives the same weights. For `standardize_models` the network trains in
+//! standardised units and the loss weighs each output by its own spread ([`crate::scaling`]);
+//! the exported weights have the scaling folded in.
 
 use crate::dataset::{Dataset, Sequence};
 use crate::policy::{LstmLayer, PolicyWeights};
+use crate::scaling::Scaling;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{rnn::LSTMState, LSTMConfig, Linear, Module, Optimizer, VarBuilder, VarMap, RNN};
 use rand::{Rng, SeedableRng};
@@ -51,6 +54,30 @@ pub struct Net {
     hidden: usize,
     varmap: VarMap,
     skip: Option<(crate::policy::Skip, Tensor, Tensor)>,
+    scale: Option<(Scaling, ScaleTensors)>,
+}
+
+/// [`Scaling`] as row tensors [1, n]: input mean and 1/std, output std and mean.
+struct ScaleTensors {
+    input_mean: Tensor,
+    input_inv_std: Tensor,
+    output_std: Tensor,
+    output_mean: Tensor,
+}
+
+impl ScaleTensors {
+    fn new(s: &Scaling, dev: &Device) -> Result<Self, TrainError> {
+        let row = |v: Vec<f32>| -> Result<Tensor, TrainError> {
+            let n = v.len();
+            Ok(Tensor::from_vec(v, (1, n), dev)?)
+        };
+        Ok(Self {
+            input_mean: row(s.input_mean.clone())?,
+            input_inv_std: row(s.input_std.iter().map(|v| 1.0 / v).collect())?,
+            output_std: row(s.output_std.clone())?,
+            output_mean: row(s.output_mean.clone())?,
+        })
+    }
 }
 
 fn uniform(rng: &mut ChaCha8Rng, n: usize, bound: f32) -> Vec<f32> {
@@ -65,6 +92,7 @@ impl Net {
         layers: usize,
         output: usize,
         skip: Option<crate::policy::Skip>,
+        scaling: Option<Scaling>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self, TrainError> {
         let dev = Device::Cpu;
@@ -115,17 +143,35 @@ impl Net {
             }
             None => None,
         };
+        let scale = match scaling {
+            Some(s) => {
+                let t = ScaleTensors::new(&s, &dev)?;
+                Some((s, t))
+            }
+            None => None,
+        };
         Ok(Self {
             layers: lstms,
             linear,
             hidden,
             varmap,
             skip,
+            scale,
         })
     }
 
     /// Runs the network over `steps` inputs of shape [batch, input]; returns outputs per step.
     pub fn forward(&self, steps: &[Tensor]) -> Result<Vec<Tensor>, TrainError> {
+        self.forward_noisy(steps, None)
+    }
+
+    /// [`Net::forward`] with `noise` (one tensor per step, the inputs' shape) added to what the
+    /// LSTM sees, after any standardisation; the skip term sees the clean input.
+    fn forward_noisy(
+        &self,
+        steps: &[Tensor],
+        noise: Option<&[Tensor]>,
+    ) -> Result<Vec<Tensor>, TrainError> {
         let batch = steps.first().map(|t| t.dim(0)).transpose()?.unwrap_or(1);
         let mut states: Vec<LSTMState> = self
             .layers
@@ -133,13 +179,24 @@ impl Net {
             .map(|l| l.zero_state(batch))
             .collect::<Result<_, _>>()?;
         let mut out = Vec::with_capacity(steps.len());
-        for x in steps {
-            let mut input = x.clone();
+        for (k, x) in steps.iter().enumerate() {
+            let mut input = match &self.scale {
+                Some((_, s)) => x
+                    .broadcast_sub(&s.input_mean)?
+                    .broadcast_mul(&s.input_inv_std)?,
+                None => x.clone(),
+            };
+            if let Some(n) = noise.and_then(|n| n.get(k)) {
+                input = (input + n)?;
+            }
             for (layer, state) in self.layers.iter().zip(states.iter_mut()) {
                 *state = layer.step(&input, state)?;
                 input = state.h.clone();
             }
-            let y = self.linear.forward(&input)?;
+            let mut y = self.linear.forward(&input)?;
+            if let Some((_, s)) = &self.scale {
+                y = y.broadcast_mul(&s.output_std)?.broadcast_add(&s.output_mean)?;
+            }
             out.push(match &self.skip {
                 Some((_, w, b)) => (y + x.matmul(w)?.broadcast_add(b)?)?,
                 None => y,
@@ -161,7 +218,7 @@ impl Net {
             .collect()
     }
 
-    /// The weights as plain data.
+    /// The weights as plain data, any standardisation folded in.
     pub fn weights(&self) -> Result<PolicyWeights, TrainError> {
         let data = self.varmap.data().lock().expect("varmap");
         let get = |name: &str| -> Result<Vec<f32>, TrainError> {
@@ -181,7 +238,7 @@ impl Net {
         }
         let linear_w = get("linear.weight")?;
         let linear_b = get("linear.bias")?;
-        Ok(PolicyWeights {
+        let mut w = PolicyWeights {
             input_size: layers[0].w_ih.len() / (4 * self.hidden),
             hidden_size: self.hidden,
             output_size: linear_b.len(),
@@ -189,7 +246,11 @@ impl Net {
             linear_w,
             linear_b,
             skip: self.skip.as_ref().map(|s| s.0.clone()),
-        })
+        };
+        if let Some((s, _)) = &self.scale {
+            s.fold(&mut w);
+        }
+        Ok(w)
     }
 }
 
@@ -242,12 +303,17 @@ pub fn train(
         let pred: Vec<Vec<f32>> = data.validation.inputs.iter().map(|x| s.apply(x)).collect();
         mse(&pred, &data.validation.targets)
     });
+    let scaling = settings
+        .standardize_models
+        .contains(&(data.kind as u32))
+        .then(|| Scaling::from_data(&data.train, skip.as_ref()));
     let net = Net::new(
         n_in,
         settings.hidden_size,
         settings.layers,
         n_out,
         skip,
+        scaling,
         &mut rng,
     )?;
     let params = candle_nn::ParamsAdamW {
@@ -265,6 +331,8 @@ pub fn train(
     };
     let started = Instant::now();
     let b = settings.batch;
+    let normal = rand_distr::Normal::new(0.0f32, settings.input_noise.max(0.0) as f32)
+        .map_err(|e| TrainError::Settings(format!("training.input_noise: {e}")))?;
     for step in 0..settings.iterations {
         let progress = step as f64 / settings.iterations.max(2).saturating_sub(1) as f64;
         opt.set_learning_rate(
@@ -280,6 +348,7 @@ pub fn train(
             })
             .collect();
         let mut xs = Vec::with_capacity(window);
+        let mut noise = Vec::with_capacity(window);
         let mut ys = Vec::with_capacity(window * b * n_out);
         for t in 0..window {
             let mut x = Vec::with_capacity(b * n_in);
@@ -287,15 +356,26 @@ pub fn train(
                 x.extend_from_slice(&data.train[s].inputs[start + t]);
             }
             xs.push(Tensor::from_vec(x, (b, n_in), &dev)?);
+            if settings.input_noise > 0.0 {
+                let n: Vec<f32> = (0..b * n_in).map(|_| rng.sample(normal)).collect();
+                noise.push(Tensor::from_vec(n, (b, n_in), &dev)?);
+            }
             for &(s, start) in &picks {
                 ys.extend_from_slice(&data.train[s].targets[start + t]);
             }
         }
         let target = Tensor::from_vec(ys, (window, b, n_out), &dev)?;
-        let pred = Tensor::stack(&net.forward(&xs)?, 0)?;
-        let loss = candle_nn::loss::mse(&pred, &target)?;
-        opt.backward_step(&loss)?;
-        let loss = loss.to_scalar::<f32>()?;
+        let noisy = (!noise.is_empty()).then_some(noise.as_slice());
+        let pred = Tensor::stack(&net.forward_noisy(&xs, noisy)?, 0)?;
+        let plain = candle_nn::loss::mse(&pred, &target)?;
+        match &net.scale {
+            Some((_, s)) => {
+                let z = (&pred - &target)?.broadcast_div(&s.output_std)?;
+                opt.backward_step(&z.sqr()?.mean_all()?)?;
+            }
+            None => opt.backward_step(&plain)?,
+        }
+        let loss = plain.to_scalar::<f32>()?;
         report.train_loss.push(loss);
         if step % 100 == 99 || step + 1 == settings.iterations {
             let pred = net.predict(&data.validation)?;

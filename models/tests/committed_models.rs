@@ -1,11 +1,12 @@
-//! The committed model (`models/model2.onnx`) against the data it was trained on, recorded
-//! again (recording in virtual time is byte-for-byte reproducible): the data hash in the model
-//! matches, and on the held-out demonstration it predicts better than a constant (the mean of
-//! its training targets) and beats the hold-last-value baseline a policy can run: the slave's
-//! last observed state held as the master command (master = slave, master torque = -slave
-//! torque). It does not beat holding the *target's* current value, which the policy never
-//! observes; the model card gives that figure too. Model 1 is not committed: it does not yet
-//! beat a constant on the held-out demonstration.
+//! The committed models (`models/model1.onnx`, `models/model2.onnx`) against the data they were
+//! trained on, recorded again (recording in virtual time is byte-for-byte reproducible): the
+//! data hash in each model matches, and on the held-out demonstration each predicts better than
+//! a constant (the mean of its training targets) and beats the hold-last-value baseline a policy
+//! can run: the slave's last observed state held as the master command (master = slave, master
+//! torque = -slave torque). For model 1 that command, through the 4-channel law, is a zero
+//! torque reference (no position error, forces in balance). Neither model is asked to beat
+//! holding the *target's* current value, which the policy never observes; the model cards give
+//! that figure too.
 
 use models::dataset::{self, Dataset, ModelKind};
 use models::policy::Skip;
@@ -43,44 +44,68 @@ fn constant_mean(set: &Dataset) -> Vec<Vec<f32>> {
     vec![mean; set.validation.targets.len()]
 }
 
+/// What a policy that only sees the slave can run without learning anything: the slave's last
+/// observed state held as the master command, in the model's output units.
+fn slave_held(set: &Dataset) -> Vec<Vec<f32>> {
+    let v = &set.validation;
+    match set.kind {
+        ModelKind::MasterCommand => {
+            let prior =
+                Skip::bilateral_prior(&set.inputs, &set.outputs).expect("model 2 has the prior");
+            v.inputs.iter().map(|x| prior.apply(x)).collect()
+        }
+        ModelKind::TorqueReference => {
+            // tau_ref_s = (J/2)(Kp + Kv s)(0) - (Kf/2)(-tau_res_s + tau_res_s) = 0.
+            let zero: Vec<f32> = set
+                .outputs
+                .iter()
+                .map(|s| s.normalise(0.0) as f32)
+                .collect();
+            vec![zero; v.targets.len()]
+        }
+    }
+}
+
 #[test]
 fn committed_models_match_their_data_and_beat_the_baselines_they_can_run() {
     let dir = tempfile::tempdir().unwrap();
     fifteen_demonstrations(dir.path());
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let (file, kind) = ("model2.onnx", ModelKind::MasterCommand);
-    let set = dataset::load(dir.path(), kind, &Config::default()).unwrap();
-    let mut policy =
-        OrtPolicy::open(root.join(file), None).unwrap_or_else(|e| panic!("{file}: {e}"));
-    assert_eq!(policy.metadata().model_kind, kind as u32);
-    assert_eq!(
-        policy.metadata().data_hash,
-        set.data_hash,
-        "{file} was trained on other data"
-    );
-    let v = &set.validation;
-    let pred: Vec<Vec<f32>> = v
-        .inputs
-        .iter()
-        .map(|x| policy.step(x).unwrap().to_vec())
-        .collect();
-    let model = mse(&pred, &v.targets);
-    let constant = mse(&constant_mean(&set), &v.targets);
-    let oracle = mse(&v.current, &v.targets);
-    eprintln!(
-        "{file} on {}: MSE {model:.4e}; constant {constant:.4e}; target held {oracle:.4e}",
-        v.name
-    );
-    assert!(
-        model < constant,
-        "{file}: {model:e} is no better than a constant ({constant:e})"
-    );
-    let prior = Skip::bilateral_prior(&set.inputs, &set.outputs).expect("model 2 has the prior");
-    let held: Vec<Vec<f32>> = v.inputs.iter().map(|x| prior.apply(x)).collect();
-    let held = mse(&held, &v.targets);
-    eprintln!("{file}: slave state held as the command {held:.4e}");
-    assert!(
-        model < held,
-        "{file}: {model:e} does not beat holding the slave's state ({held:e})"
-    );
+    for (file, kind) in [
+        ("model1.onnx", ModelKind::TorqueReference),
+        ("model2.onnx", ModelKind::MasterCommand),
+    ] {
+        let set = dataset::load(dir.path(), kind, &Config::default()).unwrap();
+        let mut policy =
+            OrtPolicy::open(root.join(file), None).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(policy.metadata().model_kind, kind as u32);
+        assert_eq!(
+            policy.metadata().data_hash,
+            set.data_hash,
+            "{file} was trained on other data"
+        );
+        let v = &set.validation;
+        let pred: Vec<Vec<f32>> = v
+            .inputs
+            .iter()
+            .map(|x| policy.step(x).unwrap().to_vec())
+            .collect();
+        let model = mse(&pred, &v.targets);
+        let constant = mse(&constant_mean(&set), &v.targets);
+        let held = mse(&slave_held(&set), &v.targets);
+        let oracle = mse(&v.current, &v.targets);
+        eprintln!(
+            "{file} on {}: MSE {model:.4e}; constant {constant:.4e}; slave state held {held:.4e}; \
+             target held {oracle:.4e}",
+            v.name
+        );
+        assert!(
+            model < constant,
+            "{file}: {model:e} is no better than a constant ({constant:e})"
+        );
+        assert!(
+            model < held,
+            "{file}: {model:e} does not beat holding the slave's state ({held:e})"
+        );
+    }
 }

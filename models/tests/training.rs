@@ -42,8 +42,24 @@ fn same_seed_same_weights_and_onnx_runtime_matches_the_trainer() {
     let (c, _) = train::train(&data, &settings(6).training, |_, _| {}).unwrap();
     assert_ne!(a.weights().unwrap(), c.weights().unwrap());
     assert_eq!(report.train_loss.len(), 12);
+    assert_onnx_runtime_matches(dir.path(), &data, &config, &a);
 
-    // Export and run the whole held-out demonstration through ONNX Runtime step by step.
+    // Trained in standardised units with input noise: the folded export still matches.
+    let mut scaled = config.clone();
+    scaled.training.standardize_models = vec![2];
+    scaled.training.input_noise = 0.1;
+    let (s, _) = train::train(&data, &scaled.training, |_, _| {}).unwrap();
+    assert_ne!(s.weights().unwrap(), a.weights().unwrap());
+    assert_onnx_runtime_matches(dir.path(), &data, &scaled, &s);
+}
+
+/// Exports `net` and runs the whole held-out demonstration through ONNX Runtime step by step.
+fn assert_onnx_runtime_matches(
+    dir: &Path,
+    data: &dataset::Dataset,
+    config: &Config,
+    a: &train::Net,
+) {
     let meta = PolicyMetadata {
         model_kind: 2,
         schema_version: shared::SCHEMA_VERSION,
@@ -56,7 +72,7 @@ fn same_seed_same_weights_and_onnx_runtime_matches_the_trainer() {
         hidden_size: 100,
         num_layers: 2,
     };
-    let path = dir.path().join("m.onnx");
+    let path = dir.join("m.onnx");
     models::onnx::write(&path, &a.weights().unwrap(), &meta).unwrap();
     let mut ort = OrtPolicy::open(&path, None).unwrap_or_else(|e| panic!("{e}"));
     let trainer = a.predict(&data.validation).unwrap();

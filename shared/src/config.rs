@@ -88,6 +88,17 @@ pub struct TrainingConfig {
     pub hidden_size: usize,
     /// LSTM layers. The paper: 2.
     pub layers: usize,
+    /// Models (1, 2) trained in standardised units: each input, and each output's learned term
+    /// (model 2: its residual over the bilateral prior), by its training-set mean and standard
+    /// deviation, the loss weighing each output by its own spread; folded into the exported
+    /// weights, so the model file and its min-max normalisation are unchanged. Measured: it
+    /// lets model 1 learn its small torque references; model 2 did worse in closed loop with it.
+    pub standardize_models: Vec<u32>,
+    /// Standard deviation of Gaussian noise added to every input the LSTM sees in training
+    /// (standardised units if the model is standardised, else normalised units); 0: none. A
+    /// regulariser against memorising the few demonstrations (the skip term sees the clean
+    /// input); 0.1 did not help model 1 on the held-out demonstration.
+    pub input_noise: f64,
     /// Seed of the initial weights and of the window draws.
     pub seed: u64,
     /// Episode held out for validation (file name without `.mcap`); empty: the last in name order.
@@ -108,6 +119,8 @@ impl Default for TrainingConfig {
             learning_rate_final: 3e-4,
             hidden_size: 100,
             layers: 2,
+            standardize_models: vec![1],
+            input_noise: 0.0,
             seed: 1,
             validation_episode: String::new(),
         }
@@ -760,6 +773,13 @@ impl Config {
         positive("training.window_s", t.window_s)?;
         positive("training.learning_rate", t.learning_rate)?;
         positive("training.learning_rate_final", t.learning_rate_final)?;
+        non_negative("training.input_noise", t.input_noise)?;
+        if let Some(m) = t.standardize_models.iter().find(|m| !(1..=2).contains(*m)) {
+            return invalid(
+                "training.standardize_models",
+                format!("{m} is not a model (1 or 2)"),
+            );
+        }
         for (key, v) in [
             ("training.batch", t.batch),
             ("training.iterations", t.iterations),
