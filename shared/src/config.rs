@@ -90,6 +90,17 @@ pub struct TrainingConfig {
     pub hidden_size: usize,
     /// LSTM layers. The paper: 2.
     pub layers: usize,
+    /// Models (1, 2) trained in standardised units: each input, and each output's learned term
+    /// (model 2: its residual over the bilateral prior), by its training-set mean and standard
+    /// deviation, the loss weighing each output by its own spread; folded into the exported
+    /// weights, so the model file and its min-max normalisation are unchanged. Measured: it
+    /// lets model 1 learn its small torque references; model 2 did worse in closed loop with it.
+    pub standardize_models: Vec<u32>,
+    /// Standard deviation of Gaussian noise added to every input the LSTM sees in training
+    /// (standardised units if the model is standardised, else normalised units); 0: none. A
+    /// regulariser against memorising the few demonstrations (the skip term sees the clean
+    /// input); 0.1 did not help model 1 on the held-out demonstration.
+    pub input_noise: f64,
     /// Seed of the initial weights and of the window draws.
     pub seed: u64,
     /// Episode held out for validation (file name without `.mcap`); empty: the last in name order.
@@ -110,6 +121,8 @@ impl Default for TrainingConfig {
             learning_rate_final: 3e-4,
             hidden_size: 100,
             layers: 2,
+            standardize_models: vec![1],
+            input_noise: 0.0,
             seed: 1,
             validation_episode: String::new(),
         }
@@ -591,8 +604,12 @@ pub struct OperatorConfig {
     pub start_jitter_m: f64,
     /// Height of point 1 above the paper (m).
     pub start_height_m: [f64; 2],
-    /// Step 2: duration of the approach from point 1 to the ruler (s).
+    /// Step 2: time scale of the move from point 1 (s); the pencil is down on the paper after
+    /// 40 % of it, and the hand starts to feel for the ruler after half of it.
     pub approach_s: [f64; 2],
+    /// Step 2: speed of the forward move (+x, whatever the ruler's inclination) towards the
+    /// ruler until the hand feels it (m/s).
+    pub approach_speed_m_s: [f64; 2],
     /// Step 3: sliding speed along the edge (m/s).
     pub speed_m_s: [f64; 2],
     /// Step 3: length the hand intends to draw along the edge (m).
@@ -619,6 +636,7 @@ impl Default for OperatorConfig {
             start_jitter_m: 0.004,
             start_height_m: [0.001, 0.004],
             approach_s: [1.0, 1.5],
+            approach_speed_m_s: [0.015, 0.025],
             speed_m_s: [0.012, 0.02],
             line_length_m: [0.04, 0.05],
             press_down_n: [0.6, 1.0],
@@ -776,6 +794,7 @@ impl Config {
         non_negative("operator.start_jitter_m", o.start_jitter_m)?;
         pair("operator.start_height_m", o.start_height_m, false)?;
         pair("operator.approach_s", o.approach_s, true)?;
+        pair("operator.approach_speed_m_s", o.approach_speed_m_s, true)?;
         pair("operator.speed_m_s", o.speed_m_s, true)?;
         pair("operator.line_length_m", o.line_length_m, true)?;
         pair("operator.press_down_n", o.press_down_n, false)?;
@@ -861,6 +880,13 @@ impl Config {
         positive("training.window_s", t.window_s)?;
         positive("training.learning_rate", t.learning_rate)?;
         positive("training.learning_rate_final", t.learning_rate_final)?;
+        non_negative("training.input_noise", t.input_noise)?;
+        if let Some(m) = t.standardize_models.iter().find(|m| !(1..=2).contains(*m)) {
+            return invalid(
+                "training.standardize_models",
+                format!("{m} is not a model (1 or 2)"),
+            );
+        }
         for (key, v) in [
             ("training.batch", t.batch),
             ("training.iterations", t.iterations),
