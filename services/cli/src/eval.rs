@@ -145,10 +145,15 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let stem = args
+    let model_stem = args
         .model
         .file_stem()
         .map_or("model".into(), |s| s.to_string_lossy().into_owned());
+    // One table per model and edge, so the protractor's does not replace the ruler's.
+    let stem = match args.edge {
+        EdgeArg::Ruler => model_stem.clone(),
+        EdgeArg::Protractor => format!("{model_stem}-protractor"),
+    };
     let mut rows = Vec::new();
     for setup in setups {
         let angle = setup.unwrap_or(base.simulator.world.ruler_angle_deg);
@@ -161,7 +166,7 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
             outcomes.push(o);
         }
         let label = setup.map_or("protractor".into(), |a| format!("{a}deg"));
-        draw(args, &base, angle, &stem, &label, &outcomes)?;
+        draw(args, &base, angle, &model_stem, &label, &outcomes)?;
         rows.push(row(kind, setup, &outcomes));
     }
     let report = Report {

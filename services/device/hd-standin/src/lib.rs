@@ -8,7 +8,8 @@
 //! virtual operator's demonstration), `hd_standin_freeze`, `hd_standin_inject` (the next `hdGetError` inside a frame
 //! reports an error), `hd_standin_call_log` (the HD calls so far, consecutive repeats folded)
 //! and `hd_standin_last_torque` / `hd_standin_drawn_mm`.
-#![allow(unsafe_code)] // An `extern "C"` library: raw pointers at the boundary, by design.
+#![allow(unsafe_code)]
+// An `extern "C"` library: raw pointers at the boundary, by design.
 // The exported functions have the HD API's safe-looking C signatures; the pointers they take
 // are the C caller's contract, as in libHD itself.
 #![allow(clippy::not_unsafe_ptr_arg_deref)]

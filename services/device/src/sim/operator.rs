@@ -357,12 +357,19 @@ mod tests {
         let (demo, flat) = at(0.0);
         let (_, steep) = at(60.0);
         for (a, b) in flat.iter().zip(&steep) {
-            assert!((a - b).norm() < 1e-12, "same hand motion before the edge is felt");
+            assert!(
+                (a - b).norm() < 1e-12,
+                "same hand motion before the edge is felt"
+            );
         }
         let last = flat.last().unwrap();
         let moved = last - demo.start;
         assert!(moved.x > 0.005, "forward by {:.1} mm", moved.x * 1e3);
-        assert!(moved.y.abs() < 3.0 * demo.tremor_m, "no sideways move: {:.3} mm", moved.y * 1e3);
+        assert!(
+            moved.y.abs() < 3.0 * demo.tremor_m,
+            "no sideways move: {:.3} mm",
+            moved.y * 1e3
+        );
     }
 
     #[test]
