@@ -53,8 +53,14 @@ fn mean_std(rows: impl Iterator<Item = Vec<f32>>, n: usize) -> (Vec<f32>, Vec<f3
 impl Scaling {
     /// The statistics of the training sequences; with `skip`, of the residual target.
     pub fn from_data(train: &[Sequence], skip: Option<&Skip>) -> Self {
-        let n_in = train.first().and_then(|s| s.inputs.first()).map_or(0, Vec::len);
-        let n_out = train.first().and_then(|s| s.targets.first()).map_or(0, Vec::len);
+        let n_in = train
+            .first()
+            .and_then(|s| s.inputs.first())
+            .map_or(0, Vec::len);
+        let n_out = train
+            .first()
+            .and_then(|s| s.targets.first())
+            .map_or(0, Vec::len);
         let inputs = train.iter().flat_map(|s| s.inputs.iter().cloned());
         let (input_mean, input_std) = mean_std(inputs, n_in);
         let residuals = train.iter().flat_map(|s| {
@@ -114,7 +120,11 @@ mod tests {
         };
         let s = Scaling::from_data(std::slice::from_ref(&seq), None);
         assert_eq!(s.input_mean, vec![0.5, 0.5]);
-        assert_eq!(s.input_std, vec![0.5, 1.0], "a constant input is left unscaled");
+        assert_eq!(
+            s.input_std,
+            vec![0.5, 1.0],
+            "a constant input is left unscaled"
+        );
         assert_eq!((s.output_mean[0], s.output_std[0]), (3.0, 1.0));
         // Skip y = 2 x0: residuals 2 and 2, constant.
         let skip = Skip {
@@ -138,8 +148,12 @@ mod tests {
         s.fold(&mut folded);
         let (mut a, mut b) = (PolicyState::zeros(&w), PolicyState::zeros(&folded));
         for t in 0..20 {
-            let x: Vec<f32> = (0..3).map(|i| 0.2 + 0.03 * (t * (i + 1)) as f32 % 0.7).collect();
-            let z: Vec<f32> = (0..3).map(|i| (x[i] - s.input_mean[i]) / s.input_std[i]).collect();
+            let x: Vec<f32> = (0..3)
+                .map(|i| 0.2 + 0.03 * (t * (i + 1)) as f32 % 0.7)
+                .collect();
+            let z: Vec<f32> = (0..3)
+                .map(|i| (x[i] - s.input_mean[i]) / s.input_std[i])
+                .collect();
             let scaled: Vec<f32> = a
                 .step(&w, &z)
                 .iter()

@@ -195,7 +195,9 @@ impl Net {
             }
             let mut y = self.linear.forward(&input)?;
             if let Some((_, s)) = &self.scale {
-                y = y.broadcast_mul(&s.output_std)?.broadcast_add(&s.output_mean)?;
+                y = y
+                    .broadcast_mul(&s.output_std)?
+                    .broadcast_add(&s.output_mean)?;
             }
             out.push(match &self.skip {
                 Some((_, w, b)) => (y + x.matmul(w)?.broadcast_add(b)?)?,
