@@ -285,6 +285,18 @@ fn start_up_errors_name_what_to_fix() {
             && e.contains("device.touch.slave"),
         "{e}"
     );
+    // The master, opened before the slave failed, is released again.
+    let log = hooks.call_log();
+    let tail: Vec<&str> = log.iter().rev().take(3).rev().map(String::as_str).collect();
+    assert_eq!(
+        tail,
+        [
+            "hdMakeCurrentDevice",
+            "hdDisable(0x4000)",
+            "hdDisableDevice"
+        ],
+        "{log:#?}"
+    );
 }
 
 #[test]

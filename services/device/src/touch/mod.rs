@@ -76,6 +76,19 @@ pub enum TouchError {
     },
 }
 
+/// Disables force output and the devices `opened` (a start-up that failed half-way).
+#[allow(unsafe_code)]
+fn release(api: &HdApi, opened: &[Hhd]) {
+    for &h in opened {
+        // SAFETY: handles from hdInitDevice, not yet disabled.
+        unsafe {
+            (api.make_current_device)(h);
+            (api.disable)(codes::HD_FORCE_OUTPUT);
+            (api.disable_device)(h);
+        }
+    }
+}
+
 /// What the callback and the device loop share.
 struct Exchange {
     api: ApiFns,
@@ -204,24 +217,26 @@ impl TouchBackend {
             if let Some(reason) = error(&api)
                 .or_else(|| (h == codes::HD_INVALID_HANDLE).then(|| "invalid handle".to_owned()))
             {
+                release(&api, &devices[..d]);
                 return Err(TouchError::DeviceNotFound {
                     role,
                     name: name.clone(),
                     reason,
                 });
             }
+            devices[d] = h;
             // SAFETY: a valid handle from hdInitDevice.
             unsafe {
                 (api.make_current_device)(h);
                 (api.enable)(codes::HD_FORCE_OUTPUT);
             }
             if let Some(reason) = error(&api) {
+                release(&api, &devices[..=d]);
                 return Err(TouchError::Call {
                     call: "hdEnable(HD_FORCE_OUTPUT)",
                     reason,
                 });
             }
-            devices[d] = h;
         }
         let fns = ApiFns {
             make_current_device: api.make_current_device,
