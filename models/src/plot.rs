@@ -39,7 +39,8 @@ pub fn ensure_font() -> Result<(), PlotError> {
     .map_err(PlotError::Font)
 }
 
-fn draw_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
+/// The error of drawing the figure at `path`.
+pub fn draw_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
     PlotError::Draw {
         path: path.display().to_string(),
         reason: e.to_string(),
@@ -102,13 +103,22 @@ pub fn loss_curves(
         .map_err(|e| draw_err(path, e))?
         .label("hold-last-value baseline (validation)")
         .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));
+    legend(&mut chart, path)?;
+    root.present().map_err(|e| draw_err(path, e))?;
+    Ok(())
+}
+
+/// Draws the legend of the labelled series of `chart` (the figure at `path`), in the style of
+/// every figure of the project.
+pub fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    path: &Path,
+) -> Result<(), PlotError> {
     chart
         .configure_series_labels()
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
         .draw()
-        .map_err(|e| draw_err(path, e))?;
-    root.present().map_err(|e| draw_err(path, e))?;
-    Ok(())
+        .map_err(|e| draw_err(path, e))
 }

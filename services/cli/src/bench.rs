@@ -137,11 +137,12 @@ pub fn run(
                     w.record(t.elapsed().as_nanos() as u64);
                 }
             }
-            let s = w.stats();
             println!(
-                "policy step through ONNX Runtime ({}, {} steps after 1000 warm-up, {pause_ms} ms pause between steps, {:.1} s in all): median {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
-                model.display(), steps, opened.elapsed().as_secs_f64(),
-                s.median_ns as f64 / 1e3, s.p99_ns as f64 / 1e3, s.p999_ns as f64 / 1e3, s.max_ns as f64 / 1e3
+                "policy step through ONNX Runtime ({}, {} steps after 1000 warm-up, {pause_ms} ms pause between steps, {:.1} s in all): {}",
+                model.display(),
+                steps,
+                opened.elapsed().as_secs_f64(),
+                shared::timing::format_us(&w.stats())
             );
             Ok(ExitCode::SUCCESS)
         }

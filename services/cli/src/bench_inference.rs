@@ -14,7 +14,7 @@ use shared::clock::{Clock, MonotonicClock};
 use shared::frames::service_id;
 use shared::ipc::{Ipc, MODEL_REQUEST, MODEL_STATUS};
 use shared::model_frames::{model_result, ModelRequest};
-use shared::timing::Window;
+use shared::timing::{format_us, Window};
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -89,21 +89,17 @@ pub fn run(
         )
     })?;
     let stats: RunStats = serde_json::from_str(&text)?;
-    let t = stats.step_time;
     println!(
         "bench inference: {} in its own process, {:.0} s real-time autonomous run, 15 deg ruler",
         model.display(),
         args.seconds
     );
     println!(
-        "  policy step in the inference process ({} steps, {} failed, {} periods missed): median {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+        "  policy step in the inference process ({} steps, {} failed, {} periods missed): {}",
         stats.steps,
         stats.failed_steps,
         stats.missed_periods,
-        t.median_ns as f64 / 1e3,
-        t.p99_ns as f64 / 1e3,
-        t.p999_ns as f64 / 1e3,
-        t.max_ns as f64 / 1e3
+        format_us(&stats.step_time)
     );
     let s = swap_times.stats();
     println!(

@@ -8,6 +8,7 @@ use models::runtime::OrtPolicy;
 use shared::clock::MonotonicClock;
 use shared::frames::service_id;
 use shared::shutdown::Shutdown;
+use shared::timing::format_us;
 use shared::{health_log, Config};
 use std::path::Path;
 
@@ -52,19 +53,15 @@ pub fn run(config: &Config, policy: OrtPolicy) -> anyhow::Result<service::Summar
         .context("inference loop failed")?;
     shutdown.request();
     let _ = log.join();
-    let t = summary.step_time.stats();
     tracing::info!(
         "inference: stopped after {} steps ({} failed, {} periods missed), {} swaps, {} refused; \
-         step time median {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+         step time {}",
         summary.steps,
         summary.failed_steps,
         summary.missed_periods,
         summary.swaps,
         summary.rejected,
-        t.median_ns as f64 / 1e3,
-        t.p99_ns as f64 / 1e3,
-        t.p999_ns as f64 / 1e3,
-        t.max_ns as f64 / 1e3,
+        format_us(&summary.step_time.stats()),
     );
     Ok(summary)
 }

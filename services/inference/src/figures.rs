@@ -4,16 +4,51 @@
 
 use crate::eval::TrialOutcome;
 use device::sim::edge::Edge;
-use models::plot::{ensure_font, PlotError};
+use models::plot::{draw_err, ensure_font, legend, PlotError};
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use shared::config::WorldConfig;
 use std::path::Path;
 
-fn draw_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
-    PlotError::Draw {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    }
+/// A chart of the top view.
+type TopView<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The top view on `root` (mm; horizontal y to the left, so the figure shows what the operator
+/// sees, vertical x forward; equal scale over `points` and the edge), with its mesh and the
+/// edge of `world` drawn and labelled.
+fn top_view<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, Shift>,
+    path: &Path,
+    title: &str,
+    x_desc: &str,
+    world: &WorldConfig,
+    points: impl Iterator<Item = (f64, f64)>,
+) -> Result<TopView<'a, 'b>, PlotError> {
+    let edge = edge_line(world, -0.01, 0.07);
+    let ((x0, x1), (y0, y1)) = bounds(points.chain(edge.iter().copied()));
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x1..x0, y0..y1)
+        .map_err(|e| draw_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("x, forward (mm)")
+        .label_style(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    chart
+        .draw_series(LineSeries::new(edge, BLACK.stroke_width(4)))
+        .map_err(|e| draw_err(path, e))?
+        .label("edge")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(4)));
+    Ok(chart)
 }
 
 /// Edge points (mm) from arc length `from` to `to` (m).
@@ -44,9 +79,8 @@ fn bounds(points: impl Iterator<Item = (f64, f64)>) -> ((f64, f64), (f64, f64)) 
     )
 }
 
-/// Every trial's pencil path over the edge, seen from above (horizontal: y to the left, so
-/// the figure shows what the operator sees; vertical: x forward). Marking parts in green for
-/// a success and red for a failure, moves above the paper in grey.
+/// Every trial's pencil path over the edge, in the top view. Marking parts in green for a
+/// success and red for a failure, moves above the paper in grey.
 pub fn traces(
     path: &Path,
     world: &WorldConfig,
@@ -54,33 +88,11 @@ pub fn traces(
     title: &str,
 ) -> Result<(), PlotError> {
     ensure_font()?;
-    let edge = edge_line(world, -0.01, 0.07);
     let all = trials
         .iter()
-        .flat_map(|t| t.trace.iter().map(|p| (p.tip[1] * 1e3, p.tip[0] * 1e3)))
-        .chain(edge.iter().copied());
-    let ((x0, x1), (y0, y1)) = bounds(all);
+        .flat_map(|t| t.trace.iter().map(|p| (p.tip[1] * 1e3, p.tip[0] * 1e3)));
     let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d(x1..x0, y0..y1)
-        .map_err(|e| draw_err(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc("y, to the left (mm)")
-        .y_desc("x, forward (mm)")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
-    chart
-        .draw_series(LineSeries::new(edge, BLACK.stroke_width(4)))
-        .map_err(|e| draw_err(path, e))?
-        .label("edge")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(4)));
+    let mut chart = top_view(&root, path, title, "y, to the left (mm)", world, all)?;
     for t in trials {
         let color = if t.success { GREEN } else { RED };
         chart
@@ -112,7 +124,6 @@ pub fn trajectory(
 ) -> Result<(), PlotError> {
     ensure_font()?;
     let mm_per_n = 10.0;
-    let edge = edge_line(world, -0.01, 0.07);
     let at = |p: &[f64; 3]| (p[1] * 1e3, p[0] * 1e3);
     let arrows: Vec<_> = trial.trace.iter().step_by(20).collect();
     let tips = |f: fn(&crate::eval::TracePoint) -> [f64; 3]| {
@@ -131,30 +142,10 @@ pub fn trajectory(
         .trace
         .iter()
         .map(|p| at(&p.tip))
-        .chain(edge.iter().copied())
         .chain(commanded.iter().chain(&response).map(|a| a[1]));
-    let ((x0, x1), (y0, y1)) = bounds(all);
     let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d(x1..x0, y0..y1)
-        .map_err(|e| draw_err(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc(format!("y, to the left (mm); forces {mm_per_n} mm per N"))
-        .y_desc("x, forward (mm)")
-        .label_style(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
-    chart
-        .draw_series(LineSeries::new(edge, BLACK.stroke_width(4)))
-        .map_err(|e| draw_err(path, e))?
-        .label("edge")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(4)));
+    let x_desc = format!("y, to the left (mm); forces {mm_per_n} mm per N");
+    let mut chart = top_view(&root, path, title, &x_desc, world, all)?;
     chart
         .draw_series(LineSeries::new(
             trial.trace.iter().map(|p| at(&p.tip)),
@@ -181,13 +172,7 @@ pub fn trajectory(
             .label(label)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))?;
+    legend(&mut chart, path)?;
     root.present().map_err(|e| draw_err(path, e))?;
     Ok(())
 }
