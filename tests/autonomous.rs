@@ -7,15 +7,14 @@
 
 mod support;
 
+use cli::model::ModelClient;
 use cli::supervise::Service;
 use nix::sys::signal::Signal;
-use shared::clock::{Clock, MonotonicClock};
 use shared::frames::{control_flags, service_id, ControlMode};
-use shared::ipc::{MODEL_REQUEST, MODEL_STATUS};
-use shared::model_frames::{model_result, ModelRequest, ModelStatus};
+use shared::model_frames::{model_result, ModelStatus};
 use shared::Config;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use support::{wait_for_file, Bench};
 
 fn model2() -> PathBuf {
@@ -80,26 +79,17 @@ fn assert_no_control_tick_missed(e: &logger::reader::Episode) {
 
 /// Asks the inference process to load `path` and waits for its answer.
 fn load(bench: &Bench, path: &Path) -> ModelStatus {
-    let clock = MonotonicClock::new();
-    let statuses = bench.ipc.buffered(MODEL_STATUS, 8).unwrap();
-    let publisher = bench.ipc.publisher(MODEL_REQUEST).unwrap();
-    let id = clock.now();
-    let request = ModelRequest::load(clock.now(), id, &path.display().to_string()).unwrap();
-    publisher.send_copy(request).unwrap();
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(20) {
-        while let Ok(Some(s)) = statuses.receive() {
-            if s.request_id == id {
-                return *s.payload();
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    panic!(
-        "no answer to loading {}\n{}",
-        path.display(),
-        bench.log_text()
-    );
+    let client = ModelClient::open(&bench.ipc).unwrap();
+    client
+        .load(path, Duration::from_secs(20))
+        .unwrap()
+        .unwrap_or_else(|| {
+            panic!(
+                "no answer to loading {}\n{}",
+                path.display(),
+                bench.log_text()
+            )
+        })
 }
 
 #[test]

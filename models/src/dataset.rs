@@ -298,7 +298,7 @@ pub fn checked_states(path: &Path) -> Result<Vec<ControlState>, DatasetError> {
             });
         }
     }
-    if let Some(lost) = e.summary.as_ref().and_then(|s| s.get("lost_total")) {
+    if let Some(lost) = e.lost_total() {
         if lost != "0" {
             return Err(DatasetError::Gap {
                 path: label,

@@ -145,6 +145,19 @@ pub fn dead_nodes(prefix: &str) -> Result<usize, IpcError> {
     Ok(dead)
 }
 
+/// Removes the files under `prefix` left in /dev/shm after every process of a deployment
+/// stopped (iceoryx2 keeps a 16-byte management file per prefix): for tests and benches that
+/// use a prefix of their own once.
+pub fn remove_prefix_files(prefix: &str) {
+    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
+        for e in entries.flatten() {
+            if e.file_name().to_string_lossy().starts_with(prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
 /// A process's iceoryx2 node.
 pub struct Ipc {
     node: Node<ipc::Service>,

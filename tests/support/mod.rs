@@ -119,13 +119,7 @@ impl Drop for Bench {
         for r in self.running.iter_mut().rev() {
             r.stop(Duration::from_secs(5));
         }
-        if let Ok(entries) = std::fs::read_dir("/dev/shm") {
-            for e in entries.flatten() {
-                if e.file_name().to_string_lossy().starts_with(&self.prefix) {
-                    let _ = std::fs::remove_file(e.path());
-                }
-            }
-        }
+        shared::ipc::remove_prefix_files(&self.prefix);
     }
 }
 

@@ -109,11 +109,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
             outcome.drawn_m * 1e3
         ),
     )?;
-    let lost = episode
-        .summary
-        .as_ref()
-        .and_then(|s| s.get("lost_total").cloned())
-        .unwrap_or_else(|| "?".into());
+    let lost = episode.lost_total().unwrap_or("?");
     println!(
         "{mode} drew {:.1} mm along the {angle} degree ruler through the real processes \
          ({} device samples, {} without a usable policy command, {lost} frames lost) -> {}",

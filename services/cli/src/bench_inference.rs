@@ -5,15 +5,15 @@
 //! to the answer that the new model runs, with the control ticks that went without a usable
 //! command meanwhile.
 
+use crate::model::ModelClient;
 use crate::status::collect;
 use crate::up::{launches, start_bench, stop_bench, Plan};
 use anyhow::Context;
 use clap::Args;
 use inference::app::RunStats;
-use shared::clock::{Clock, MonotonicClock};
 use shared::frames::service_id;
-use shared::ipc::{Ipc, MODEL_REQUEST, MODEL_STATUS};
-use shared::model_frames::{model_result, ModelRequest};
+use shared::ipc::Ipc;
+use shared::model_frames::model_result;
 use shared::timing::{format_us, Window};
 use shared::Config;
 use std::path::{Path, PathBuf};
@@ -120,10 +120,8 @@ pub fn run(
 
 /// Swaps between `a` and `b` every `swap_every` for `seconds`; the request-to-answer times.
 fn swaps(prefix: &str, args: &InferenceArgs, a: &Path, b: &Path) -> anyhow::Result<(Window, u64)> {
-    let ipc = Ipc::open(prefix, "bench-inference")?;
-    let statuses = ipc.buffered(MODEL_STATUS, 8)?;
-    let publisher = ipc.publisher(MODEL_REQUEST)?;
-    let clock = MonotonicClock::new();
+    let node = Ipc::open(prefix, "bench-inference")?;
+    let client = ModelClient::open(&node)?;
     let mut times = Window::new();
     let mut refused = 0;
     let end = Instant::now() + Duration::from_secs_f64(args.seconds);
@@ -133,27 +131,13 @@ fn swaps(prefix: &str, args: &InferenceArgs, a: &Path, b: &Path) -> anyhow::Resu
         std::thread::sleep(next.saturating_duration_since(Instant::now()));
         next += Duration::from_secs_f64(args.swap_every);
         let path = which.next().expect("cycle");
-        let id = clock.now();
-        let sent = clock.now();
-        publisher
-            .send_copy(
-                ModelRequest::load(sent, id, &path.display().to_string())
-                    .map_err(anyhow::Error::msg)?,
-            )
-            .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
-        let give_up = Instant::now() + Duration::from_secs(10);
-        'answer: while Instant::now() < give_up {
-            while let Ok(Some(s)) = statuses.receive() {
-                if s.request_id == id {
-                    if s.result == model_result::LOADED {
-                        times.record(clock.now() - sent);
-                    } else {
-                        refused += 1;
-                    }
-                    break 'answer;
-                }
+        let sent = Instant::now();
+        match client.load(path, Duration::from_secs(10))? {
+            Some(s) if s.result == model_result::LOADED => {
+                times.record(sent.elapsed().as_nanos() as u64)
             }
-            std::thread::sleep(Duration::from_micros(200));
+            Some(_) => refused += 1,
+            None => {}
         }
     }
     std::thread::sleep(end.saturating_duration_since(Instant::now()));

@@ -3,10 +3,13 @@
 //! model runs and since when.
 
 use clap::Subcommand;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::ipc;
 use shared::clock::{Clock, MonotonicClock};
-use shared::ipc::{Ipc, MODEL_REQUEST, MODEL_STATUS};
+use shared::ipc::{Ipc, IpcError, MODEL_REQUEST, MODEL_STATUS};
 use shared::model_frames::{model_result, ModelRequest, ModelStatus};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -26,13 +29,67 @@ pub enum ModelCommand {
     Show,
 }
 
+/// The inference process's model topics, seen from a client: load requests out, status in.
+pub struct ModelClient {
+    statuses: Subscriber<ipc::Service, ModelStatus, ()>,
+    // Kept as long as the client: a dropped publisher takes its unread frames with it.
+    requests: Publisher<ipc::Service, ModelRequest, ()>,
+    clock: MonotonicClock,
+}
+
+impl ModelClient {
+    /// Opens both topics on `node`.
+    pub fn open(node: &Ipc) -> Result<Self, IpcError> {
+        Ok(Self {
+            statuses: node.buffered(MODEL_STATUS, 8)?,
+            requests: node.publisher(MODEL_REQUEST)?,
+            clock: MonotonicClock::new(),
+        })
+    }
+
+    /// Asks the running inference process to load `path` (absolute) and waits up to `timeout`
+    /// for its answer; `None` if none came.
+    pub fn load(&self, path: &Path, timeout: Duration) -> anyhow::Result<Option<ModelStatus>> {
+        let request_id = self.clock.now().max(1);
+        let request = ModelRequest::load(self.clock.now(), request_id, &path.display().to_string())
+            .map_err(anyhow::Error::msg)?;
+        self.requests
+            .send_copy(request)
+            .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
+        Ok(self.wait(timeout, |s| s.request_id == request_id))
+    }
+
+    /// The newest status within `timeout` (the topic keeps the last one for late readers).
+    pub fn status(&self, timeout: Duration) -> Option<ModelStatus> {
+        self.wait(timeout, |_| true)
+    }
+
+    fn wait(
+        &self,
+        timeout: Duration,
+        wanted: impl Fn(&ModelStatus) -> bool,
+    ) -> Option<ModelStatus> {
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            while let Ok(Some(sample)) = self.statuses.receive() {
+                let s = *sample.payload();
+                if wanted(&s) {
+                    return Some(s);
+                }
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        None
+    }
+}
+
 /// Runs a model subcommand.
 pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
-    let ipc = Ipc::open(prefix, "model-request")?;
-    let statuses = ipc.buffered(MODEL_STATUS, 8)?;
+    let node = Ipc::open(prefix, "model-request")?;
+    let client = ModelClient::open(&node)?;
     let clock = MonotonicClock::new();
     match cmd {
-        ModelCommand::Show => match wait_status(&statuses, Duration::from_secs(1), |_| true) {
+        ModelCommand::Show => match client.status(Duration::from_secs(1)) {
             Some(s) => {
                 print!("{}", describe(&s, clock.now()));
                 Ok(ExitCode::SUCCESS)
@@ -44,16 +101,8 @@ pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
         },
         ModelCommand::Load { file, timeout } => {
             let path = std::path::absolute(&file)?;
-            let request_id = clock.now().max(1);
-            let request = ModelRequest::load(clock.now(), request_id, &path.display().to_string())
-                .map_err(anyhow::Error::msg)?;
-            // Kept until the answer: a dropped publisher takes its unread frames with it.
-            let publisher = ipc.publisher(MODEL_REQUEST)?;
-            publisher
-                .send_copy(request)
-                .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
             let wait = Duration::from_secs_f64(timeout.clamp(0.1, 600.0));
-            match wait_status(&statuses, wait, |s| s.request_id == request_id) {
+            match client.load(&path, wait)? {
                 Some(s) if s.result == model_result::LOADED => {
                     println!("loaded {}", path.display());
                     print!("{}", describe(&s, clock.now()));
@@ -74,24 +123,6 @@ pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
             }
         }
     }
-}
-
-fn wait_status(
-    sub: &iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, ModelStatus, ()>,
-    timeout: Duration,
-    wanted: impl Fn(&ModelStatus) -> bool,
-) -> Option<ModelStatus> {
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        while let Ok(Some(sample)) = sub.receive() {
-            let s = *sample.payload();
-            if wanted(&s) {
-                return Some(s);
-            }
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    None
 }
 
 /// The status in words.

@@ -107,11 +107,7 @@ pub fn run(
                 .iter()
                 .map(|t| (t.pencil_tip, t.pencil_on_paper != 0));
             let drawn = drawn_length(world, trace);
-            let lost = episode
-                .summary
-                .as_ref()
-                .and_then(|s| s.get("lost_total").cloned())
-                .unwrap_or_else(|| "?".into());
+            let lost = episode.lost_total().unwrap_or("?");
             let ok = drawn >= world.success_length_m && lost == "0";
             all_ok &= ok;
             println!(

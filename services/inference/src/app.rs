@@ -1,7 +1,7 @@
 //! The inference process put together: the model to start with, signals, the health log and
 //! the loop.
 
-use crate::loader::{open_checked, Requirements};
+use crate::loader::{check, Requirements};
 use crate::service;
 use anyhow::Context;
 use models::runtime::OrtPolicy;
@@ -33,9 +33,7 @@ pub fn initial_model(
         model_kind: kind.unwrap_or(policy.metadata().model_kind),
         policy_period_s: config.training.policy_period_s,
     };
-    drop(policy);
-    open_checked(&path, library, &required)
-        .with_context(|| format!("cannot start with model {}", path.display()))
+    check(policy, &required).with_context(|| format!("cannot start with model {}", path.display()))
 }
 
 /// Runs the inference process with `policy` until SIGTERM or SIGINT; returns the loop's summary.

@@ -3,12 +3,11 @@
 //! path from the simulator's ground truth, the forces from the control states and the policy
 //! commands in effect.
 
-use crate::eval::{tip_force, TracePoint, TrialOutcome};
+use crate::eval::{commanded_torque, tip_force, TracePoint, TrialOutcome};
 use device::sim::edge::drawn_length;
 use device::sim::kinematics::Kinematics;
 use logger::reader::Episode;
 use shared::config::Config;
-use shared::frames::model_kind;
 use std::collections::HashMap;
 
 /// The outcome of the run in `episode` under `config` (its world is the run's).
@@ -43,10 +42,7 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         let (force_command, force_response) = match state {
             Some(s) => {
                 let q = s.slave.angle;
-                let tau = command.map_or([0.0; 3], |p| match p.model_kind {
-                    model_kind::TORQUE_REFERENCE => [p.values[0], p.values[1], p.values[2]],
-                    _ => [p.values[6], p.values[7], p.values[8]],
-                });
+                let tau = command.map_or([0.0; 3], commanded_torque);
                 (
                     tip_force(&kinematics, &q, &tau),
                     tip_force(&kinematics, &q, &s.slave.reaction_torque),

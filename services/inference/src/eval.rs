@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use shared::config::{Config, EdgeKind};
-use shared::frames::{ControlMode, PolicyCommand};
+use shared::frames::{model_kind, ControlMode, PolicyCommand};
 use shared::units::nanos_from_seconds;
 use std::collections::VecDeque;
 
@@ -151,13 +151,7 @@ pub fn run_trial(
         }
         if k % 10 == 9 {
             let q = tick.state.slave.angle;
-            let torque_command = match mode {
-                ControlMode::AutonomousModel1 => {
-                    current.map(|c| [c.values[0], c.values[1], c.values[2]])
-                }
-                _ => current.map(|c| [c.values[6], c.values[7], c.values[8]]),
-            }
-            .unwrap_or([0.0; 3]);
+            let torque_command = current.as_ref().map_or([0.0; 3], commanded_torque);
             trace.push(TracePoint {
                 time_s: tick.time_s,
                 tip: tick.truth.pencil_tip,
@@ -177,6 +171,15 @@ pub fn run_trial(
         stale_ticks,
         trace,
     })
+}
+
+/// The joint torque a policy command asks of the slave (N·m): model 1's torque reference,
+/// model 2's master reaction torque.
+pub fn commanded_torque(p: &PolicyCommand) -> [f64; 3] {
+    match p.model_kind {
+        model_kind::TORQUE_REFERENCE => [p.values[0], p.values[1], p.values[2]],
+        _ => [p.values[6], p.values[7], p.values[8]],
+    }
 }
 
 /// The force at the tip that joint torques `tau` balance: `J⁻ᵀ τ` (N); zero at a singularity.

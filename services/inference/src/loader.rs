@@ -45,12 +45,17 @@ pub fn open_checked(
     library: Option<&Path>,
     required: &Requirements,
 ) -> Result<OrtPolicy, LoadError> {
-    let mut policy = OrtPolicy::open(path, library)?;
+    check(OrtPolicy::open(path, library)?, required)
+}
+
+/// Checks an opened model against `required`: kind, schema version, policy period, and a dry
+/// run with finite outputs.
+pub fn check(mut policy: OrtPolicy, required: &Requirements) -> Result<OrtPolicy, LoadError> {
     policy.check_compatible(required.model_kind, SCHEMA_VERSION)?;
     let found = policy.metadata().policy_period_s;
     if (found - required.policy_period_s).abs() > 1e-9 {
         return Err(LoadError::WrongPeriod {
-            path: path.to_path_buf(),
+            path: policy.path().to_path_buf(),
             expected: required.policy_period_s,
             found,
         });

@@ -65,6 +65,16 @@ pub struct Episode {
     pub topics: Vec<String>,
 }
 
+impl Episode {
+    /// The summary's count of frames the logger lost (`lost_total`), if the summary is there.
+    pub fn lost_total(&self) -> Option<&str> {
+        self.summary
+            .as_ref()
+            .and_then(|s| s.get("lost_total"))
+            .map(String::as_str)
+    }
+}
+
 /// Reads the episode at `path`.
 pub fn read_episode(path: &Path) -> Result<Episode, ReadError> {
     let label = path.display().to_string();

@@ -143,6 +143,12 @@ pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outc
         model: Some(model),
     };
     let l = launches(&plan);
+    // How a dead service is started again: as before, but a restarted logger starts idle (the
+    // episode of the first one is what is judged).
+    let restarts = launches(&Plan {
+        episode: None,
+        ..plan
+    });
     let clock = MonotonicClock::new();
     let witness = observe::Witness::start(&prefix);
     let config = setup.config.as_deref();
@@ -156,7 +162,7 @@ pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outc
     let injected = match case {
         Case::Inject { victim, fault } => inject(
             &mut running,
-            &l,
+            &restarts,
             *victim,
             *fault,
             &prefix,
@@ -171,7 +177,7 @@ pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outc
     timeline.dead_nodes = shared::ipc::dead_nodes(&prefix).unwrap_or(usize::MAX);
     let seen = witness.finish().map_err(anyhow::Error::msg);
     stop_bench(&mut running);
-    remove_shared_memory(&prefix);
+    shared::ipc::remove_prefix_files(&prefix);
     injected?;
     Ok(verdict::judge(case, &seen?, &timeline, &setup.limits))
 }
@@ -179,7 +185,7 @@ pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outc
 #[allow(clippy::too_many_arguments)]
 fn inject(
     running: &mut [Running],
-    launches: &[Launch],
+    restarts: &[Launch],
     victim: Service,
     fault: Fault,
     prefix: &str,
@@ -192,17 +198,11 @@ fn inject(
         .iter()
         .position(|r| r.service == victim)
         .ok_or_else(|| anyhow::anyhow!("{} is not running", victim.binary()))?;
-    let mut launch = launches
+    let launch = restarts
         .iter()
         .find(|l| l.service == victim)
         .cloned()
         .expect("every running service has its launch");
-    if victim == Service::Logger {
-        // A restarted logger starts idle: the episode of the first one is what is judged.
-        launch
-            .args
-            .retain(|a| a != "--episode" && a != "case" && a != "--ticks" && a != "0");
-    }
     let mut restart = |running: &mut [Running]| -> anyhow::Result<()> {
         std::thread::sleep(RESTART_AFTER);
         timeline.restarted_ns = Some(clock.now());
@@ -245,17 +245,6 @@ fn inject(
         }
     }
     Ok(())
-}
-
-/// Removes what a case leaves in /dev/shm under its prefix (iceoryx2's 16-byte management file).
-fn remove_shared_memory(prefix: &str) {
-    if let Ok(entries) = std::fs::read_dir("/dev/shm") {
-        for e in entries.flatten() {
-            if e.file_name().to_string_lossy().starts_with(prefix) {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
-    }
 }
 
 /// The matrix as a Markdown table.

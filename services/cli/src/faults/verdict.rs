@@ -242,11 +242,7 @@ fn episode_checks(
     if e.truncated.is_some() || e.summary.is_none() {
         failures.push("the episode is not complete".into());
     }
-    let lost = e
-        .summary
-        .as_ref()
-        .and_then(|s| s.get("lost_total").cloned())
-        .unwrap_or_else(|| "?".into());
+    let lost = e.lost_total().unwrap_or("?").to_owned();
     if victim == Some(Service::Logger) && fault == Some(Fault::Term) {
         // Everything received up to the SIGTERM is on disk: the file runs up to the fault.
         let last = e.device_samples.last().map_or(0, |s| s.header.stamp_ns);
