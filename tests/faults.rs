@@ -29,7 +29,7 @@ fn every_fault_case_passes() {
     .unwrap();
     let mut outcomes = Vec::new();
     for (i, case) in cli::faults::matrix().iter().enumerate() {
-        outcomes.push(cli::faults::run_case(case, &setup, i).unwrap());
+        outcomes.push(cli::faults::run_case(case, &setup, i));
     }
     let table = cli::faults::table(&outcomes);
     println!("{table}");

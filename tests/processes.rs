@@ -162,6 +162,83 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
 }
 
 #[test]
+fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_after_sigcont() {
+    let _one = support::exclusive();
+    let mut bench = Bench::new("control-stop");
+    let control = bench.start(Service::Control, &["--mode", "teleop"]);
+    bench.wait_ready(&[service_id::CONTROL]);
+    bench.start(Service::Device, &["--angle", "30"]);
+    bench.wait_ready(&[service_id::DEVICE]);
+    let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
+    let commands = bench.ipc.recording(TORQUE_COMMAND).unwrap();
+    let witness = support::witness(12.0);
+    drain_for(&samples, Duration::from_millis(500));
+    drain_for(&commands, Duration::from_millis(1));
+
+    let clock = shared::clock::MonotonicClock::new();
+    use shared::clock::Clock;
+    let stopped_at = clock.now();
+    bench.running[control].signal(Signal::SIGSTOP).unwrap();
+    let during = drain_for(&samples, Duration::from_secs(4));
+    let last_answered = drain_for(&commands, Duration::from_millis(1))
+        .iter()
+        .map(|c| c.sample_seq)
+        .max()
+        .expect("control answered before it stopped");
+    let continued_at = clock.now();
+    bench.running[control].signal(Signal::SIGCONT).unwrap();
+    let after = drain_for(&samples, Duration::from_millis(1500));
+    let record = witness.finish();
+
+    // The device kept its own clock throughout the stop: judged from its deadlines against the
+    // witness loop at the same priority in the same run.
+    let ticks = support::device_ticks(&during);
+    let period = 1_000_000;
+    let verdict =
+        shared::witness::judge_loop(&record, &ticks, period, stopped_at, continued_at - period);
+    println!(
+        "device ticks during the 4 s stop: {}, {} skipped, {} of them excused by the witness ({}; witness lateness {})",
+        verdict.describe(),
+        verdict.skipped,
+        verdict.excused,
+        record.granted,
+        shared::timing::format_us(&record.lateness())
+    );
+    assert!(
+        verdict.kept(0.95),
+        "the device slowed while control was stopped: {}",
+        verdict.describe()
+    );
+    // Zero torque from the third tick after control's last command to the end of the stop.
+    let stale_from = last_answered + 4;
+    let held: Vec<_> = during
+        .iter()
+        .filter(|s| s.header.seq >= stale_from)
+        .collect();
+    assert!(
+        held.len() > 3000,
+        "{} samples after the last command",
+        held.len()
+    );
+    for s in held {
+        assert_eq!(s.applied_slave_torque, [0.0; 3], "tick {}", s.header.seq);
+        assert_eq!(s.applied_master_torque, [0.0; 3], "tick {}", s.header.seq);
+        assert!(s.status & device_status::COMMAND_STALE != 0);
+    }
+    // After SIGCONT control answers again and the device applies its commands.
+    let applied = after
+        .iter()
+        .skip(500)
+        .filter(|s| s.status & device_status::TORQUE_APPLIED != 0)
+        .count();
+    assert!(
+        applied * 10 >= (after.len() - 500) * 9,
+        "only {applied} of the last {} samples applied control's commands after SIGCONT",
+        after.len() - 500
+    );
+}
+
+#[test]
 fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     let _one = support::exclusive();
     let mut bench = Bench::new("logger-kill");

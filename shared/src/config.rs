@@ -139,8 +139,24 @@ pub struct RuntimeConfig {
     /// Period of each service's health frame (s).
     pub health_period_s: f64,
     /// SCHED_FIFO priority the device and control processes ask for (1-99), with their memory
-    /// locked; 0 asks for nothing. Refusal is reported, not fatal.
+    /// locked, `/dev/cpu_dma_latency` held at 0 and their stacks prefaulted; 0 asks for
+    /// nothing. Refusal is reported, not fatal.
     pub realtime_priority: u8,
+    /// How device and control wait for each other on the sensor-to-actuation path: `event`
+    /// (an iceoryx2 event wake-up on every hop) or `spin` (time-triggered: control sleeps to
+    /// `spin_margin_s` before the device's next sample is due and polls for it, the device
+    /// polls for the answer within its wait; events stay as the fallback). `spin` needs
+    /// device and control pinned to two different CPUs.
+    pub wait: WaitStrategy,
+    /// With `wait = "spin"`: how long before the device's next deadline control wakes to
+    /// poll for the sample (s).
+    pub spin_margin_s: f64,
+    /// CPU the device loop is pinned to (absent: not pinned).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub device_cpu: Option<usize>,
+    /// CPU the control loop is pinned to (absent: not pinned).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub control_cpu: Option<usize>,
 }
 
 impl Default for RuntimeConfig {
@@ -149,6 +165,30 @@ impl Default for RuntimeConfig {
             prefix: "bilateral_".into(),
             health_period_s: 0.1,
             realtime_priority: 0,
+            wait: WaitStrategy::Event,
+            spin_margin_s: 100e-6,
+            device_cpu: None,
+            control_cpu: None,
+        }
+    }
+}
+
+/// Values of `runtime.wait`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitStrategy {
+    /// An iceoryx2 event wake-up on every hop.
+    Event,
+    /// Time-triggered polling at the expected time, events as the fallback.
+    Spin,
+}
+
+impl WaitStrategy {
+    /// The value of [`crate::frames::LoopProfile::wait`] for this strategy.
+    pub fn kind(self) -> u32 {
+        match self {
+            Self::Event => crate::frames::wait_kind::EVENT,
+            Self::Spin => crate::frames::wait_kind::SPIN,
         }
     }
 }
@@ -825,6 +865,41 @@ impl Config {
                 "runtime.realtime_priority",
                 format!("must be 0-99, got {}", r.realtime_priority),
             );
+        }
+        for (key, cpu) in [
+            ("runtime.device_cpu", r.device_cpu),
+            ("runtime.control_cpu", r.control_cpu),
+        ] {
+            if cpu.is_some_and(|c| c >= 1024) {
+                return invalid(key, format!("must be a CPU index below 1024, got {cpu:?}"));
+            }
+        }
+        if r.wait == WaitStrategy::Spin {
+            if !(r.spin_margin_s.is_finite()
+                && r.spin_margin_s > 0.0
+                && r.spin_margin_s < self.control.period_s)
+            {
+                return invalid(
+                    "runtime.spin_margin_s",
+                    format!(
+                        "must be above 0 and below control.period_s ({} s), got {}",
+                        self.control.period_s, r.spin_margin_s
+                    ),
+                );
+            }
+            match (r.device_cpu, r.control_cpu) {
+                (Some(d), Some(c)) if d != c => {}
+                (d, c) => {
+                    return invalid(
+                        "runtime.device_cpu and runtime.control_cpu",
+                        format!(
+                            "must name two different CPUs with runtime.wait = \"spin\" (two polling loops on one CPU starve each other), got {} and {}",
+                            d.map_or("none".into(), |v| v.to_string()),
+                            c.map_or("none".into(), |v| v.to_string())
+                        ),
+                    );
+                }
+            }
         }
         let d = &self.device;
         if d.command_timeout_ticks == 0 {

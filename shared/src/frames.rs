@@ -345,6 +345,82 @@ pub struct Health {
     pub round_trip: TimingStats,
 }
 
+/// Parts of a loop's tick timed in [`LoopProfile::parts`], by service.
+pub mod profile_part {
+    /// Number of parts.
+    pub const COUNT: usize = 5;
+    /// The device's parts: reading the arms and publishing the sample, waking control, waiting
+    /// for control's answer, applying the torque, publishing health.
+    pub const DEVICE: [&str; COUNT] = [
+        "read and publish sample",
+        "wake control",
+        "wait for the command",
+        "apply torque",
+        "publish health",
+    ];
+    /// Control's parts: taking the policy command and the controller step, publishing the
+    /// torque command, waking the device, publishing the state, publishing health.
+    pub const CONTROL: [&str; COUNT] = [
+        "controller step",
+        "publish command",
+        "wake device",
+        "publish state",
+        "publish health",
+    ];
+}
+
+/// Bits of [`LoopProfile::realtime`]: what the process holds of its real-time set-up.
+pub mod realtime_bits {
+    /// The loop runs at SCHED_FIFO.
+    pub const FIFO: u32 = 1 << 0;
+    /// All memory is locked (mlockall).
+    pub const MEMORY_LOCKED: u32 = 1 << 1;
+    /// `/dev/cpu_dma_latency` is held at 0 (no deep C-states) while the process runs.
+    pub const DMA_LATENCY: u32 = 1 << 2;
+    /// The loop's stack was touched before the loop started (no page faults in it later).
+    pub const STACK_PREFAULTED: u32 = 1 << 3;
+    /// The loop is pinned to [`super::LoopProfile::cpu`].
+    pub const PINNED: u32 = 1 << 4;
+}
+
+/// Values of [`LoopProfile::wait`].
+pub mod wait_kind {
+    /// Event wake-ups on every hop.
+    pub const EVENT: u32 = 0;
+    /// The time-triggered fast path: polling at the expected time, events as the fallback.
+    pub const SPIN: u32 = 1;
+}
+
+/// How a real-time loop spends its ticks and how it is set up, published with its health by
+/// the device and control (`bilateral status`, `bilateral bench ipc`).
+#[repr(C)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+)]
+#[type_name("bilateral.LoopProfile.v1")]
+pub struct LoopProfile {
+    /// Sequence number, timestamp, schema version.
+    pub header: FrameHeader,
+    /// One of [`service_id`] (enumeration).
+    pub service: u32,
+    /// One of [`wait_kind`] (enumeration).
+    pub wait: u32,
+    /// Bits of [`realtime_bits`] (bit set).
+    pub realtime: u32,
+    /// SCHED_FIFO priority of the loop, 0 for normal scheduling (priority).
+    pub priority: u32,
+    /// CPU the loop is pinned to, -1 when not pinned (index).
+    pub cpu: i32,
+    /// Reserved, always 0.
+    pub reserved: u32,
+    /// Ticks whose input arrived on the fast path since start (count).
+    pub fast_ticks: u64,
+    /// Ticks whose input came through an event wake-up since start (count).
+    pub event_ticks: u64,
+    /// Time of each part of a tick over the window, in the order of [`profile_part`].
+    pub parts: [TimingStats; profile_part::COUNT],
+}
+
 /// Values of [`EpisodeRequest::action`].
 pub mod episode_action {
     /// Open a new episode file named by the request.
@@ -441,6 +517,7 @@ mod tests {
         assert_eq!(size_of::<PolicyCommand>(), 24 + 24 + 8 + 72);
         assert_eq!(size_of::<SimTruth>(), 24 + 8 * 24 + 8);
         assert_eq!(size_of::<Health>(), 24 + 8 + 24 + 4 * 32);
+        assert_eq!(size_of::<LoopProfile>(), 24 + 24 + 16 + 5 * 32);
     }
 
     #[test]

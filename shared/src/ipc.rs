@@ -14,7 +14,8 @@
 //!   of dead nodes when they start.
 
 use crate::frames::{
-    ControlState, DeviceSample, EpisodeRequest, Health, PolicyCommand, SimTruth, TorqueCommand,
+    ControlState, DeviceSample, EpisodeRequest, Health, LoopProfile, PolicyCommand, SimTruth,
+    TorqueCommand,
 };
 use crate::model_frames::{ModelRequest, ModelStatus};
 use iceoryx2::port::listener::Listener;
@@ -107,6 +108,8 @@ pub const CONTROL_STATE: Topic<ControlState> = Topic::new("bilateral/control/sta
 pub const POLICY_COMMAND: Topic<PolicyCommand> = Topic::new("bilateral/inference/policy_command");
 /// Health of every service, about 10 Hz each.
 pub const HEALTH: Topic<Health> = Topic::new("bilateral/health");
+/// Loop profiles of the device and control, with their health.
+pub const LOOP_PROFILE: Topic<LoopProfile> = Topic::new("bilateral/loop_profile");
 /// Model load requests to the inference process (`bilateral model load`).
 pub const MODEL_REQUEST: Topic<ModelRequest> = Topic::new("bilateral/inference/model_request");
 /// The inference process's running model and its answer to the last request.
@@ -305,12 +308,54 @@ pub fn take_newest<T: Debug + Copy + ZeroCopySend + 'static>(
 
 /// Waits on `listener` for at most `timeout`, consuming every pending notification. Returns
 /// whether any arrived. A listener error counts as nothing arrived.
+///
+/// The wait is bounded with the resolution of the kernel's high-resolution timers, whatever the
+/// notifier does: `ppoll(2)` on the listener's socket, then a non-blocking drain. iceoryx2's own
+/// `Listener::timed_wait` is a socket receive with `SO_RCVTIMEO`, which the kernel counts in
+/// scheduler ticks: a 300 us timeout returned after 4-8 ms on these machines, so a loop that
+/// waited for a peer that did not answer (stopped, dead, late) lost its period to the
+/// peer. Here a peer can only make the wait last its `timeout`.
 pub fn wait_for_event(listener: &Listener<ipc::Service>, timeout: Duration) -> bool {
+    if drain_events(listener) {
+        return true;
+    }
+    if poll_readable(listener, timeout) {
+        drain_events(listener)
+    } else {
+        false
+    }
+}
+
+/// Consumes every pending notification of `listener` without blocking; returns whether there
+/// was any.
+pub fn drain_events(listener: &Listener<ipc::Service>) -> bool {
     let mut any = false;
-    match listener.timed_wait(|_| any = true, timeout) {
+    match listener.try_wait(|_| any = true) {
         Ok(n) => any || n > 0,
         Err(_) => false,
     }
+}
+
+/// Whether `listener`'s socket became readable within `timeout` (`ppoll(2)`, high-resolution
+/// timeout; a signal ends the wait early, as any spurious wake-up the callers re-check).
+#[allow(unsafe_code)]
+fn poll_readable(listener: &Listener<ipc::Service>, timeout: Duration) -> bool {
+    // SAFETY: the descriptor belongs to `listener`, which outlives this call; it is only polled,
+    // never closed or read here.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: `pfd` and `ts` are valid for the duration of the call; one descriptor is passed
+    // and no signal mask.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
+    rc > 0 && pfd.revents & libc::POLLIN != 0
 }
 
 /// Removes the iceoryx2 resources of dead processes under `prefix`; returns how many dead
@@ -327,4 +372,67 @@ pub fn clean_dead_nodes(prefix: &str) -> Result<usize, IpcError> {
     })
     .map_err(|e| open_error("list nodes under", prefix, e))?;
     Ok(dead)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::{Clock, MonotonicClock};
+
+    fn prefix(name: &str) -> String {
+        format!("u{}_{name}_", std::process::id())
+    }
+
+    fn median(mut v: Vec<u64>) -> u64 {
+        v.sort_unstable();
+        v[v.len() / 2]
+    }
+
+    #[test]
+    fn a_wait_nobody_answers_ends_at_its_timeout_not_at_a_kernel_tick() {
+        let prefix = prefix("wait");
+        let ipc = Ipc::open(&prefix, "waiter").unwrap();
+        let listener = ipc.listener(COMMAND_READY).unwrap();
+        let clock = MonotonicClock::new();
+        let timeout = Duration::from_micros(300);
+        // The platform's own cost of a 300 us timed sleep, measured beside the waits.
+        let mut sleeps = Vec::new();
+        let mut waits = Vec::new();
+        for _ in 0..60 {
+            let t = clock.now();
+            clock.sleep_until(t + 300_000);
+            sleeps.push(clock.now() - t);
+            let t = clock.now();
+            assert!(!wait_for_event(&listener, timeout), "nobody notified");
+            waits.push(clock.now() - t);
+        }
+        let (sleep, wait) = (median(sleeps), median(waits));
+        assert!(wait >= 300_000, "returned before its timeout: {wait} ns");
+        // iceoryx2's SO_RCVTIMEO wait took 4-8 ms here; a high-resolution wait costs what a
+        // high-resolution sleep costs.
+        assert!(
+            wait < sleep + 1_000_000,
+            "wait median {wait} ns against a 300 us sleep's {sleep} ns"
+        );
+        drop(listener);
+        drop(ipc);
+        remove_prefix_files(&prefix);
+    }
+
+    #[test]
+    fn a_notification_ends_the_wait_and_is_consumed() {
+        let prefix = prefix("notify");
+        let ipc = Ipc::open(&prefix, "both").unwrap();
+        let listener = ipc.listener(SAMPLE_READY).unwrap();
+        let notifier = ipc.notifier(SAMPLE_READY).unwrap();
+        notifier.notify().unwrap();
+        notifier.notify().unwrap();
+        assert!(wait_for_event(&listener, Duration::from_secs(5)));
+        // Both notifications were consumed by that one wait.
+        assert!(!drain_events(&listener));
+        notifier.notify().unwrap();
+        assert!(drain_events(&listener));
+        drop((listener, notifier, ipc));
+        remove_prefix_files(&prefix);
+    }
 }

@@ -11,13 +11,16 @@ pub mod config;
 pub mod frames;
 pub mod health_log;
 pub mod ipc;
+pub mod loop_report;
 pub mod model_frames;
 pub mod process;
 pub mod realtime;
+pub mod service;
 pub mod shutdown;
 pub mod systemd;
 pub mod timing;
 pub mod units;
+pub mod witness;
 
 pub use config::{Config, ConfigError};
 pub use frames::SCHEMA_VERSION;

@@ -19,6 +19,37 @@ static EXCLUSIVE: Mutex<()> = Mutex::new(());
 pub const BENCH_CONFIG: &str = "[runtime]\nrealtime_priority = 40\n";
 static NEXT: AtomicU32 = AtomicU32::new(0);
 
+/// The SCHED_FIFO priority of device and control in [`BENCH_CONFIG`], which the timing witness
+/// takes too.
+pub const BENCH_PRIORITY: u8 = 40;
+
+/// Starts a timing witness for runs of up to `seconds`: a bare 1 kHz loop at the device's
+/// priority (and on its CPU, when the config pins it), so a test can tell the host's lateness
+/// from the runtime's (`shared::witness`).
+pub fn witness(seconds: f64) -> shared::witness::Witness {
+    let config = shared::Config::default();
+    let period = shared::units::nanos_from_seconds(config.control.period_s);
+    shared::witness::Witness::start(shared::witness::Settings::new(
+        period,
+        BENCH_PRIORITY,
+        None,
+        seconds,
+    ))
+    .expect("witness thread")
+}
+
+/// The wake-ups of the device, from its samples: each sample is stamped at the device's
+/// wake-up and says how late after its deadline that was.
+pub fn device_ticks(samples: &[shared::frames::DeviceSample]) -> Vec<shared::witness::Tick> {
+    samples
+        .iter()
+        .map(|s| shared::witness::Tick {
+            deadline_ns: s.header.stamp_ns - s.wake_lateness_ns,
+            wake_ns: s.header.stamp_ns,
+        })
+        .collect()
+}
+
 /// Serialises process tests within one test binary.
 pub fn exclusive() -> MutexGuard<'static, ()> {
     EXCLUSIVE.lock().unwrap_or_else(|e| e.into_inner())

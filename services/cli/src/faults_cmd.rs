@@ -82,7 +82,7 @@ pub fn run(
             continue;
         }
         eprintln!("fault case: {}", case.name());
-        outcomes.push(faults::run_case(case, &s, i)?);
+        outcomes.push(faults::run_case(case, &s, i));
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&outcomes)?);

@@ -44,8 +44,10 @@ pub struct UpArgs {
     pub seconds: Option<f64>,
 }
 
-/// How long to wait for a service to report health after it starts.
-pub const READY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long to wait for a service to report health after it starts: a bound on a hung start,
+/// generous because a loaded machine can take seconds to open a large model (the fault
+/// matrix's 3x2048 LSTM took more than 10 s with both cores busy).
+pub const READY_TIMEOUT: Duration = Duration::from_secs(30);
 /// How long a service may take to exit after SIGTERM before it is killed.
 pub const STOP_GRACE: Duration = Duration::from_secs(5);
 

@@ -1,11 +1,10 @@
-//! The control process put together: configuration, signals, the health log and the loop.
+//! The control process's work in the service skeleton (`shared::service`): the mode and the loop.
 
 use crate::service;
-use anyhow::Context;
+use anyhow::Context as _;
 use shared::clock::MonotonicClock;
-use shared::frames::{service_id, ControlMode};
-use shared::shutdown::Shutdown;
-use shared::{health_log, Config};
+use shared::frames::ControlMode;
+use shared::service::{Context, Failure};
 
 /// Parses a mode name as used on the command line.
 pub fn parse_mode(name: &str) -> Result<ControlMode, String> {
@@ -20,30 +19,13 @@ pub fn parse_mode(name: &str) -> Result<ControlMode, String> {
     }
 }
 
-/// Runs the control process until SIGTERM or SIGINT.
-pub fn run(config: &Config, mode: ControlMode) -> anyhow::Result<()> {
-    let shutdown = Shutdown::on_signals().context("cannot install signal handlers")?;
-    let prefix = &config.runtime.prefix;
-    let log = health_log::spawn(
-        prefix,
-        service_id::CONTROL,
-        "control",
-        service::describe_mode,
-        shutdown.clone(),
-    )?;
-    // After the health-log thread exists, so only the loop runs with real-time priority.
-    let granted = shared::realtime::request(config.runtime.realtime_priority);
-    shared::realtime::report("control", &granted);
-    tracing::info!("control: {} mode, prefix {prefix}", mode.name());
-    let summary = service::run(config, mode, prefix, &MonotonicClock::new(), &shutdown)
-        .context("control loop failed")?;
-    shutdown.request();
-    let _ = log.join();
-    tracing::info!(
-        "control: stopped after {} ticks, {} device ticks missed, {} device restarts",
-        summary.ticks,
-        summary.missed_ticks,
-        summary.device_restarts
-    );
-    Ok(())
+/// Control's work in the service skeleton: the loop in `mode` until SIGTERM or SIGINT. Returns
+/// the summary line.
+pub fn run(ctx: &mut Context, mode: ControlMode) -> Result<String, Failure> {
+    tracing::info!("control: {} mode, prefix {}", mode.name(), ctx.prefix());
+    let summary = service::run(ctx, mode, &MonotonicClock::new()).context("control loop failed")?;
+    Ok(format!(
+        "{} ticks, {} device ticks missed, {} device restarts",
+        summary.ticks, summary.missed_ticks, summary.device_restarts
+    ))
 }

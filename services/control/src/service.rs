@@ -1,20 +1,30 @@
-//! The control process's loop. It sleeps on the device's `SAMPLE_READY` event, then runs one
-//! [`Controller::step`] on every device sample waiting, in order (normally one; after a late
+//! The control process's loop. With `runtime.wait = "event"` it sleeps on the device's
+//! `SAMPLE_READY` event; with `"spin"` (the time-triggered fast path) it sleeps to
+//! `runtime.spin_margin_s` before the device's next deadline (known from the newest sample's
+//! stamp and wake-up lateness) and polls, falling back to the event when a sample does not
+//! come within the device's wait. Either way it then runs one [`Controller::step`] on every
+//! device sample waiting, in order (normally one; after a late
 //! wake-up a few, so the observers see every 1 ms sample as they assume), each with the newest
 //! policy command (never waiting for it), publishing the torque command (and waking the device)
 //! and then the full control state. It measures its period, compute time, lateness (sample stamp to command
 //! published) and the device ticks it missed, and publishes them in health frames.
 
 use crate::controller::Controller;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::service::ipc::Service as Shm;
 use shared::clock::Clock;
-use shared::config::Config;
-use shared::frames::{control_flags, service_id, ControlMode, FrameHeader, Health, PolicyCommand};
-use shared::ipc::{
-    self, Ipc, IpcError, COMMAND_READY, CONTROL_STATE, DEVICE_SAMPLE, HEALTH, POLICY_COMMAND,
-    SAMPLE_READY, TORQUE_COMMAND,
+use shared::config::{Config, WaitStrategy};
+use shared::frames::{
+    control_flags, ControlMode, ControlState, DeviceSample, PolicyCommand, TorqueCommand,
 };
-use shared::shutdown::Shutdown;
-use shared::timing::Window;
+use shared::ipc::{
+    self, Ipc, IpcError, COMMAND_READY, CONTROL_STATE, DEVICE_SAMPLE, POLICY_COMMAND, SAMPLE_READY,
+    TORQUE_COMMAND,
+};
+use shared::loop_report::{Counters, LoopReport};
+use shared::service::Context;
 use shared::units::nanos_from_seconds;
 use std::time::Duration;
 
@@ -43,96 +53,190 @@ pub fn describe_mode(state: u32) -> String {
         .map_or_else(|| format!("unknown mode {state}"), |m| m.name().to_owned())
 }
 
-/// Runs the control loop in `mode` under `prefix` until `shutdown` is raised.
-pub fn run(
-    config: &Config,
-    mode: ControlMode,
-    prefix: &str,
-    clock: &dyn Clock,
-    shutdown: &Shutdown,
-) -> Result<Summary, IpcError> {
-    let ipc = Ipc::open(prefix, "control")?;
-    let samples = ipc.buffered(DEVICE_SAMPLE, SAMPLE_BACKLOG)?;
-    let policies = ipc.newest(POLICY_COMMAND)?;
-    let commands = ipc.publisher(TORQUE_COMMAND)?;
-    let states = ipc.publisher(CONTROL_STATE)?;
-    let health = ipc.publisher(HEALTH)?;
+/// Runs the control loop in `mode` until the context's shutdown is raised.
+pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Summary, IpcError> {
+    let ipc = Ipc::open(ctx.prefix(), "control")?;
+    let config = &ctx.config.clone();
+    let mut ports = Ports {
+        samples: ipc.buffered(DEVICE_SAMPLE, SAMPLE_BACKLOG)?,
+        policies: ipc.newest(POLICY_COMMAND)?,
+        commands: ipc.publisher(TORQUE_COMMAND)?,
+        states: ipc.publisher(CONTROL_STATE)?,
+        command_ready: ipc.notifier(COMMAND_READY)?,
+    };
     let sample_ready = ipc.listener(SAMPLE_READY)?;
-    let command_ready = ipc.notifier(COMMAND_READY)?;
 
-    let mut controller = Controller::new(&config.control);
-    controller.set_mode(mode);
-    let health_every = nanos_from_seconds(config.runtime.health_period_s);
-    let mut summary = Summary::default();
-    let mut windows = [Window::new(), Window::new(), Window::new()];
-    let [period_w, compute_w, lateness_w] = &mut windows;
-    let mut health_seq = 0u64;
-    let mut next_health = clock.now() + health_every;
-    let mut last_seq: Option<u64> = None;
-    let mut last_start: Option<u64> = None;
-    let mut policy: Option<PolicyCommand> = None;
-    let mut current_mode = ControlMode::SafeHold as u32;
+    let strategy = config.runtime.wait;
+    let period = nanos_from_seconds(config.control.period_s);
+    let margin = nanos_from_seconds(config.runtime.spin_margin_s);
+    // Past this after the device's deadline the device no longer waits for an answer: polling
+    // longer is pointless, the event path takes over.
+    let answer_window = (period as f64 * config.device.command_wait_fraction) as u64;
+    let health_every = ctx.health_every(1);
+    let mut report = ctx.report(&ipc, health_every, clock.now())?.with_profile(
+        &ipc,
+        strategy.kind(),
+        &ctx.setup,
+    )?;
+    let shutdown = ctx.shutdown.clone();
+    let mut ticker = Ticker {
+        controller: Controller::new(&config.control),
+        config,
+        mode,
+        notify_at_once: strategy == WaitStrategy::Event,
+        summary: Summary::default(),
+        last_seq: None,
+        last_start: None,
+        policy: None,
+        current_mode: ControlMode::SafeHold as u32,
+        next_deadline: None,
+        period,
+    };
+    ticker.controller.set_mode(mode);
 
     while !shutdown.requested() {
-        ipc::wait_for_event(&sample_ready, IDLE_WAIT);
-        while let Ok(Some(received)) = samples.receive() {
+        let expected = match strategy {
+            WaitStrategy::Spin => ticker.next_deadline,
+            WaitStrategy::Event => None,
+        };
+        match expected {
+            Some(due) => {
+                // The fast path: the device's next sample is due at `due`; wake just before it
+                // and poll, up to the end of the device's wait for the answer.
+                clock.sleep_until(due.saturating_sub(margin));
+                let give_up = due + answer_window;
+                let served = loop {
+                    let served = ticker.serve(&mut ports, clock, &mut report, true);
+                    if served > 0 || shutdown.requested() || clock.now() >= give_up {
+                        break served;
+                    }
+                    std::hint::spin_loop();
+                };
+                if served == 0 {
+                    // Late or stopped device: back to the event path until samples flow.
+                    ticker.next_deadline = None;
+                }
+            }
+            None => {
+                ipc::wait_for_event(&sample_ready, IDLE_WAIT);
+                ticker.serve(&mut ports, clock, &mut report, false);
+            }
+        }
+        let now = clock.now();
+        if report.due(now) {
+            report.publish(
+                now,
+                Counters {
+                    state: ticker.current_mode,
+                    ticks: ticker.summary.ticks,
+                    missed_ticks: ticker.summary.missed_ticks,
+                    faults: ticker.summary.policy_stale_ticks,
+                },
+            );
+            report.parts[4].record(clock.now() - now);
+        }
+    }
+    Ok(ticker.summary)
+}
+
+/// The loop's iceoryx2 ports on the sample-to-command path.
+struct Ports {
+    samples: Subscriber<Shm, DeviceSample, ()>,
+    policies: Subscriber<Shm, PolicyCommand, ()>,
+    commands: Publisher<Shm, TorqueCommand, ()>,
+    states: Publisher<Shm, ControlState, ()>,
+    command_ready: Notifier<Shm>,
+}
+
+/// The loop's state between ticks.
+struct Ticker<'a> {
+    controller: Controller,
+    config: &'a Config,
+    mode: ControlMode,
+    /// Wake the device right after the command (it sleeps on the event); on the fast path the
+    /// device polls, and the notification follows the state, off the device's path.
+    notify_at_once: bool,
+    summary: Summary,
+    last_seq: Option<u64>,
+    last_start: Option<u64>,
+    policy: Option<PolicyCommand>,
+    current_mode: u32,
+    /// The device's next deadline, from the newest sample's stamp and wake-up lateness.
+    next_deadline: Option<u64>,
+    period: u64,
+}
+
+impl Ticker<'_> {
+    /// Runs one controller step on every device sample waiting, in order; returns how many.
+    fn serve(
+        &mut self,
+        ports: &mut Ports,
+        clock: &dyn Clock,
+        report: &mut LoopReport,
+        fast: bool,
+    ) -> usize {
+        let mut served = 0;
+        while let Ok(Some(received)) = ports.samples.receive() {
             let sample = *received.payload();
             drop(received);
             let seq = sample.header.seq;
-            match last_seq {
+            match self.last_seq {
                 Some(last) if seq == last => continue,
                 Some(last) if seq < last => {
                     // The device restarted: start the observers afresh.
-                    summary.device_restarts += 1;
-                    controller = Controller::new(&config.control);
-                    controller.set_mode(mode);
+                    self.summary.device_restarts += 1;
+                    self.controller = Controller::new(&self.config.control);
+                    self.controller.set_mode(self.mode);
                 }
-                Some(last) => summary.missed_ticks += seq - last - 1,
+                Some(last) => self.summary.missed_ticks += seq - last - 1,
                 None => {}
             }
-            last_seq = Some(seq);
+            self.last_seq = Some(seq);
             let start = clock.now();
-            if let Some(last) = last_start {
-                period_w.record(start - last);
+            if let Some(last) = self.last_start {
+                report.period.record(start - last);
             }
-            last_start = Some(start);
-            if let Some(p) = ipc::take_newest(&policies) {
-                policy = Some(p);
+            self.last_start = Some(start);
+            if let Some(p) = ipc::take_newest(&ports.policies) {
+                self.policy = Some(p);
             }
-            let out = controller.step(&sample, policy.as_ref(), start);
-            let _ = commands.send_copy(out.command);
-            let _ = command_ready.notify();
-            let _ = states.send_copy(out.state);
+            let out = self.controller.step(&sample, self.policy.as_ref(), start);
+            let stepped = clock.now();
+            let _ = ports.commands.send_copy(out.command);
+            let sent = clock.now();
+            if self.notify_at_once {
+                let _ = ports.command_ready.notify();
+            }
+            let woken = clock.now();
+            let _ = ports.states.send_copy(out.state);
+            let published = clock.now();
+            if !self.notify_at_once {
+                let _ = ports.command_ready.notify();
+            }
             let end = clock.now();
-            compute_w.record(end - start);
-            lateness_w.record(end.saturating_sub(sample.header.stamp_ns));
-            summary.ticks += 1;
+            report.compute.record(end - start);
+            report
+                .lateness
+                .record(sent.saturating_sub(sample.header.stamp_ns));
+            report.parts[0].record(stepped - start);
+            report.parts[1].record(sent - stepped);
+            report.parts[2].record((woken - sent) + (end - published));
+            report.parts[3].record(published - woken);
+            report.count_tick(fast);
+            self.summary.ticks += 1;
             if out.state.flags & control_flags::POLICY_STALE != 0 {
-                summary.policy_stale_ticks += 1;
+                self.summary.policy_stale_ticks += 1;
             }
-            current_mode = out.state.mode;
+            self.current_mode = out.state.mode;
+            self.next_deadline = Some(
+                sample
+                    .header
+                    .stamp_ns
+                    .saturating_sub(sample.wake_lateness_ns)
+                    + self.period,
+            );
+            served += 1;
         }
-        let now = clock.now();
-        if now >= next_health {
-            let frame = Health {
-                header: FrameHeader::new(health_seq, now),
-                service: service_id::CONTROL,
-                state: current_mode,
-                ticks: summary.ticks,
-                missed_ticks: summary.missed_ticks,
-                faults: summary.policy_stale_ticks,
-                period: period_w.stats(),
-                compute: compute_w.stats(),
-                lateness: lateness_w.stats(),
-                ..Health::default()
-            };
-            let _ = health.send_copy(frame);
-            health_seq += 1;
-            next_health = now + health_every;
-            for w in [&mut *period_w, &mut *compute_w, &mut *lateness_w] {
-                w.reset();
-            }
-        }
+        served
     }
-    Ok(summary)
 }

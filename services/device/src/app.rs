@@ -1,27 +1,24 @@
-//! The device process put together: configuration with the command line's overrides, signals,
-//! the backend (the simulator with its virtual operator, or the Touch arms), the health log,
-//! and the loop.
+//! The device process's work in the service skeleton (`shared::service`): the configuration
+//! with the command line's overrides, the backend (the simulator with its virtual operator, or
+//! the Touch arms), and the loop.
 
 use crate::service;
 use crate::sim::{Driver, Simulator};
 use crate::touch::TouchBackend;
-use anyhow::Context;
+use anyhow::Context as _;
 use shared::clock::MonotonicClock;
 use shared::config::DeviceBackend;
-use shared::frames::service_id;
-use shared::shutdown::Shutdown;
-use shared::{health_log, process, Config};
-use std::path::Path;
+use shared::service::{CommonArgs, Context, Failure};
+use shared::Config;
 
-/// The configuration of a device process: the file (or defaults) with the overrides applied
-/// and validated.
+/// The configuration of a device process: the file (or defaults) named by `common`, with
+/// the command line's overrides applied and validated.
 pub fn configure(
-    file: Option<&Path>,
-    prefix: Option<&str>,
+    common: &CommonArgs,
     seed: Option<u64>,
     angle: Option<f64>,
 ) -> anyhow::Result<Config> {
-    let mut config = process::load_config(file, prefix)?;
+    let mut config = common.load()?;
     if let Some(seed) = seed {
         config.device.seed = seed;
     }
@@ -65,54 +62,32 @@ fn simulator(config: &Config, hands: Hands) -> Simulator {
     Simulator::new(&config.simulator, config.control.period_s, driver)
 }
 
-/// Runs the device (the simulator or the Touch arms, as configured) until SIGTERM or SIGINT.
-pub fn run(config: &Config, hands: Hands) -> anyhow::Result<()> {
-    let shutdown = Shutdown::on_signals().context("cannot install signal handlers")?;
-    let prefix = &config.runtime.prefix;
-    let log = health_log::spawn(
-        prefix,
-        service_id::DEVICE,
-        "device",
-        service::describe_status,
-        shutdown.clone(),
-    )?;
-    // After the health-log thread exists, so only the loop runs with real-time priority.
-    let granted = shared::realtime::request(config.runtime.realtime_priority);
-    shared::realtime::report("device", &granted);
-    let summary = match config.device.backend {
+/// The device's work in the service skeleton: the backend (the simulator or the Touch arms, as
+/// configured) and the loop, until SIGTERM or SIGINT. Returns the summary line.
+pub fn run(ctx: &mut Context, hands: Hands) -> Result<String, Failure> {
+    let clock = MonotonicClock::new();
+    let summary = match ctx.config.device.backend {
         DeviceBackend::Simulator => {
-            let mut sim = simulator(config, hands);
-            let summary = service::run(config, &mut sim, prefix, &MonotonicClock::new(), &shutdown)
-                .context("device loop failed")?;
+            let mut sim = simulator(&ctx.config, hands);
+            let summary = service::run(ctx, &mut sim, &clock).context("device loop failed")?;
             tracing::info!("device: drew {:.1} mm", sim.drawn_length_m() * 1e3);
             summary
         }
         DeviceBackend::Touch => {
-            let t = &config.device.touch;
-            let mut touch = TouchBackend::open(t).context("cannot start the Touch backend")?;
+            let t = ctx.config.device.touch.clone();
+            let mut touch = TouchBackend::open(&t).context("cannot start the Touch backend")?;
             tracing::info!(
-                "device: Touch arms {:?} (master) and {:?} (slave) through {}, prefix {prefix}",
+                "device: Touch arms {:?} (master) and {:?} (slave) through {}, prefix {}",
                 t.master,
                 t.slave,
-                t.library
+                t.library,
+                ctx.prefix()
             );
-            service::run(
-                config,
-                &mut touch,
-                prefix,
-                &MonotonicClock::new(),
-                &shutdown,
-            )
-            .context("device loop failed")?
+            service::run(ctx, &mut touch, &clock).context("device loop failed")?
         }
     };
-    shutdown.request();
-    let _ = log.join();
-    tracing::info!(
-        "device: stopped after {} ticks, {} missed, {} without a fresh command",
-        summary.ticks,
-        summary.missed_ticks,
-        summary.stale_ticks,
-    );
-    Ok(())
+    Ok(format!(
+        "{} ticks, {} missed, {} without a fresh command",
+        summary.ticks, summary.missed_ticks, summary.stale_ticks,
+    ))
 }

@@ -1,20 +1,16 @@
 //! `bilateral-device`: the device process (simulated Touch pair by default).
 
 use clap::Parser;
-use shared::process::{self, EXIT_CONFIG, EXIT_RESOURCE};
-use std::path::PathBuf;
+use device::app::Hands;
+use shared::service::{CommonArgs, Spec};
 use std::process::ExitCode;
 
 /// The device process: owns the arms (the simulator by default) and the 1 kHz clock.
 #[derive(Debug, Parser)]
 #[command(name = "bilateral-device", version, about)]
 struct Args {
-    /// Configuration file (TOML).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// iceoryx2 prefix; overrides `runtime.prefix`.
-    #[arg(long)]
-    prefix: Option<String>,
+    #[command(flatten)]
+    common: CommonArgs,
     /// Seed of the virtual operator's demonstration; overrides `device.seed`.
     #[arg(long)]
     seed: Option<u64>,
@@ -27,30 +23,15 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let _log = process::init_logging();
     let args = Args::parse();
-    let config = match device::app::configure(
-        args.config.as_deref(),
-        args.prefix.as_deref(),
-        args.seed,
-        args.angle,
-    ) {
-        Ok(c) => c,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            return ExitCode::from(EXIT_CONFIG);
-        }
-    };
     let hands = if args.nobody {
-        device::app::Hands::Nobody
+        Hands::Nobody
     } else {
-        device::app::Hands::Operator
+        Hands::Operator
     };
-    match device::app::run(&config, hands) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::from(EXIT_RESOURCE)
-        }
-    }
+    shared::service::run(
+        Spec::device(device::service::describe_status),
+        device::app::configure(&args.common, args.seed, args.angle),
+        |ctx| device::app::run(ctx, hands),
+    )
 }

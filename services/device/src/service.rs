@@ -1,21 +1,21 @@
 //! The device process's loop. It owns the 1 kHz clock: it sleeps to absolute deadlines, reads
 //! the backend, publishes the sample (and the simulator's truth), wakes control, waits a
-//! bounded time for control's command answering this sample, and applies the newest fresh
-//! command. A command is fresh while it answers one of the last `command_timeout_ticks`
+//! bounded time for control's command answering this sample (polling on the fast path,
+//! sleeping on control's event otherwise; either way the wait ends at this loop's own deadline
+//! whatever control does), and applies the newest fresh command. A command is fresh while it answers one of the last `command_timeout_ticks`
 //! samples; without one the device applies zero torque and says so (status bit and health).
 //! Every torque is saturated again here, so nothing non-finite or out of range reaches a motor
 //! whatever control sends.
 
 use crate::Backend;
 use shared::clock::Clock;
-use shared::config::Config;
-use shared::frames::{device_status, service_id, DeviceSample, FrameHeader, Health, TorqueCommand};
+use shared::config::WaitStrategy;
+use shared::frames::{device_status, DeviceSample, FrameHeader, TorqueCommand};
 use shared::ipc::{
-    self, Ipc, IpcError, COMMAND_READY, DEVICE_SAMPLE, HEALTH, SAMPLE_READY, SIM_TRUTH,
-    TORQUE_COMMAND,
+    self, Ipc, IpcError, COMMAND_READY, DEVICE_SAMPLE, SAMPLE_READY, SIM_TRUTH, TORQUE_COMMAND,
 };
-use shared::shutdown::Shutdown;
-use shared::timing::Window;
+use shared::loop_report::{Counters, LoopReport};
+use shared::service::Context;
 use shared::units::{nanos_from_seconds, saturate};
 use shared::Joint3;
 use std::time::Duration;
@@ -57,18 +57,16 @@ pub fn describe_status(status: u32) -> String {
     words.join(", ")
 }
 
-/// Runs the device loop on `backend` under `prefix` until `shutdown` is raised.
+/// Runs the device loop on `backend` until the context's shutdown is raised.
 pub fn run(
-    config: &Config,
+    ctx: &mut Context,
     backend: &mut dyn Backend,
-    prefix: &str,
     clock: &dyn Clock,
-    shutdown: &Shutdown,
 ) -> Result<Summary, IpcError> {
-    let ipc = Ipc::open(prefix, "device")?;
+    let ipc = Ipc::open(ctx.prefix(), "device")?;
+    let config = &ctx.config.clone();
     let samples = ipc.publisher(DEVICE_SAMPLE)?;
     let truths = ipc.publisher(SIM_TRUTH)?;
-    let health = ipc.publisher(HEALTH)?;
     let commands = ipc.newest(TORQUE_COMMAND)?;
     let sample_ready = ipc.notifier(SAMPLE_READY)?;
     let command_ready = ipc.listener(COMMAND_READY)?;
@@ -77,13 +75,16 @@ pub fn run(
     let wait = (period as f64 * config.device.command_wait_fraction) as u64;
     let timeout_ticks = u64::from(config.device.command_timeout_ticks);
     let limit = config.control.torque_limit_nm;
-    let health_every = nanos_from_seconds(config.runtime.health_period_s).max(period);
+    let strategy = config.runtime.wait;
+    let health_every = ctx.health_every(period);
+    let mut report = ctx.report(&ipc, health_every, clock.now())?.with_profile(
+        &ipc,
+        strategy.kind(),
+        &ctx.setup,
+    )?;
+    let shutdown = ctx.shutdown.clone();
 
     let mut summary = Summary::default();
-    let mut windows = [Window::new(), Window::new(), Window::new(), Window::new()];
-    let [period_w, compute_w, lateness_w, round_trip_w] = &mut windows;
-    let mut health_seq = 0u64;
-    let mut next_health = clock.now() + health_every;
     let mut newest: Option<TorqueCommand> = None;
     let mut applied: (Joint3, Joint3) = ([0.0; 3], [0.0; 3]);
     let mut status = 0u32;
@@ -99,9 +100,9 @@ pub fn run(
             continue; // woken early by a signal: check the flag, sleep again
         }
         let late = wake - deadline;
-        lateness_w.record(late);
+        report.lateness.record(late);
         if let Some(last) = last_wake {
-            period_w.record(wake - last);
+            report.period.record(wake - last);
         }
         last_wake = Some(wake);
         if late >= period {
@@ -132,9 +133,14 @@ pub fn run(
         if let Some(truth) = backend.truth(seq, wake) {
             let _ = truths.send_copy(truth);
         }
+        let published = clock.now();
+        // Cheap when control is not asleep on it (polling on the fast path): iceoryx2 then
+        // finds the previous notification still pending and sends nothing.
         let _ = sample_ready.notify();
+        let notified = clock.now();
 
-        // Wait, bounded, for control's answer to this sample.
+        // Wait, bounded by this loop's own budget whatever control does, for control's answer
+        // to this sample: polling on the fast path, sleeping on control's event otherwise.
         let answer_by = deadline + wait;
         last_round_trip = 0;
         loop {
@@ -144,13 +150,18 @@ pub fn run(
             let now = clock.now();
             if newest.is_some_and(|c| c.sample_seq == seq) {
                 last_round_trip = now - wake;
-                round_trip_w.record(last_round_trip);
+                report.round_trip.record(last_round_trip);
                 break;
             }
             if now >= answer_by {
                 break;
             }
-            ipc::wait_for_event(&command_ready, Duration::from_nanos(answer_by - now));
+            match strategy {
+                WaitStrategy::Spin => std::hint::spin_loop(),
+                WaitStrategy::Event => {
+                    ipc::wait_for_event(&command_ready, Duration::from_nanos(answer_by - now));
+                }
+            }
         }
 
         let work_start = clock.now();
@@ -178,36 +189,29 @@ pub fn run(
             status |= device_status::DEVICE_ERROR;
             summary.error_ticks += 1;
         }
-        compute_w.record(clock.now() - work_start);
+        let done = clock.now();
+        report.compute.record(done - work_start);
+        report.parts[0].record(published - wake);
+        report.parts[1].record(notified - published);
+        report.parts[2].record(work_start - notified);
+        report.parts[3].record(done - work_start);
+        report.count_tick(last_round_trip != 0 && strategy == WaitStrategy::Spin);
 
         summary.ticks += 1;
         seq += 1;
         deadline += period;
 
-        if wake >= next_health {
-            let frame = Health {
-                header: FrameHeader::new(health_seq, wake),
-                service: service_id::DEVICE,
-                state: status | (backend.fault_code().min(0xffff) << 16),
-                ticks: summary.ticks,
-                missed_ticks: summary.missed_ticks,
-                faults: summary.stale_ticks,
-                period: period_w.stats(),
-                compute: compute_w.stats(),
-                lateness: lateness_w.stats(),
-                round_trip: round_trip_w.stats(),
-            };
-            let _ = health.send_copy(frame);
-            health_seq += 1;
-            next_health = wake + health_every;
-            for w in [
-                &mut *period_w,
-                &mut *compute_w,
-                &mut *lateness_w,
-                &mut *round_trip_w,
-            ] {
-                w.reset();
-            }
+        if report.due(wake) {
+            report.publish(
+                wake,
+                Counters {
+                    state: status | (backend.fault_code().min(0xffff) << 16),
+                    ticks: summary.ticks,
+                    missed_ticks: summary.missed_ticks,
+                    faults: summary.stale_ticks,
+                },
+            );
+            report.parts[4].record(clock.now() - done);
         }
     }
     // Leave the motors unpowered.

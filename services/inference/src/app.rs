@@ -1,15 +1,14 @@
-//! The inference process put together: the model to start with, signals, the health log and
-//! the loop.
+//! The inference process's work in the service skeleton (`shared::service`): the model to
+//! start with and the loop.
 
 use crate::loader::{check, Requirements};
 use crate::service;
-use anyhow::Context;
+use anyhow::Context as _;
 use models::runtime::OrtPolicy;
 use shared::clock::MonotonicClock;
-use shared::frames::service_id;
-use shared::shutdown::Shutdown;
+use shared::service::{Context, Failure};
 use shared::timing::format_us;
-use shared::{health_log, Config};
+use shared::Config;
 use std::path::Path;
 
 /// Opens the model the process starts with: `model` if given, else `inference.model`, checked
@@ -36,32 +35,25 @@ pub fn initial_model(
     check(policy, &required).with_context(|| format!("cannot start with model {}", path.display()))
 }
 
-/// Runs the inference process with `policy` until SIGTERM or SIGINT; returns the loop's summary.
-pub fn run(config: &Config, policy: OrtPolicy) -> anyhow::Result<service::Summary> {
-    let shutdown = Shutdown::on_signals().context("cannot install signal handlers")?;
-    let prefix = &config.runtime.prefix;
-    let log = health_log::spawn(
-        prefix,
-        service_id::INFERENCE,
-        "inference",
-        service::describe_state,
-        shutdown.clone(),
-    )?;
-    let summary = service::run(config, policy, prefix, &MonotonicClock::new(), &shutdown)
-        .context("inference loop failed")?;
-    shutdown.request();
-    let _ = log.join();
-    tracing::info!(
-        "inference: stopped after {} steps ({} failed, {} periods missed), {} swaps, {} refused; \
-         step time {}",
+/// The inference process's work in the service skeleton: the loop with `policy` until SIGTERM or
+/// SIGINT; returns the loop's summary.
+pub fn run(ctx: &mut Context, policy: OrtPolicy) -> Result<service::Summary, Failure> {
+    let summary =
+        service::run(ctx, policy, &MonotonicClock::new()).context("inference loop failed")?;
+    Ok(summary)
+}
+
+/// The summary line of a run.
+pub fn describe_summary(summary: &service::Summary) -> String {
+    format!(
+        "{} steps ({} failed, {} periods missed), {} swaps, {} refused; step time {}",
         summary.steps,
         summary.failed_steps,
         summary.missed_periods,
         summary.swaps,
         summary.rejected,
         format_us(&summary.step_time.stats()),
-    );
-    Ok(summary)
+    )
 }
 
 /// The whole-run statistics `--stats` writes.

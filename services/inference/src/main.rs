@@ -1,7 +1,8 @@
 //! `bilateral-inference`: the inference process.
 
 use clap::Parser;
-use shared::process::{self, EXIT_CONFIG, EXIT_RESOURCE};
+use shared::frames::service_id;
+use shared::service::{CommonArgs, Failure, Spec};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -9,12 +10,8 @@ use std::process::ExitCode;
 #[derive(Debug, Parser)]
 #[command(name = "bilateral-inference", version, about)]
 struct Args {
-    /// Configuration file (TOML).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// iceoryx2 prefix; overrides `runtime.prefix`.
-    #[arg(long)]
-    prefix: Option<String>,
+    #[command(flatten)]
+    common: CommonArgs,
     /// ONNX model to start with; overrides `inference.model`.
     #[arg(long)]
     model: Option<PathBuf>,
@@ -27,33 +24,20 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let _log = process::init_logging();
     let args = Args::parse();
-    let config = match process::config_or_exit(args.config.as_deref(), args.prefix.as_deref()) {
-        Ok(c) => c,
-        Err(code) => return code,
+    let spec = Spec {
+        name: "inference",
+        id: service_id::INFERENCE,
+        describe: inference::service::describe_state,
+        realtime_cpu: None,
     };
-    let policy = match inference::app::initial_model(&config, args.model.as_deref(), args.kind) {
-        Ok(p) => p,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            return ExitCode::from(EXIT_CONFIG);
+    shared::service::run(spec, args.common.load(), |ctx| {
+        let policy = inference::app::initial_model(&ctx.config, args.model.as_deref(), args.kind)
+            .map_err(Failure::Config)?;
+        let summary = inference::app::run(ctx, policy)?;
+        if let Some(path) = &args.stats {
+            inference::app::write_stats(path, &summary)?;
         }
-    };
-    match inference::app::run(&config, policy) {
-        Ok(summary) => match args.stats {
-            Some(path) => match inference::app::write_stats(&path, &summary) {
-                Ok(()) => ExitCode::SUCCESS,
-                Err(e) => {
-                    tracing::error!("{e:#}");
-                    ExitCode::from(EXIT_RESOURCE)
-                }
-            },
-            None => ExitCode::SUCCESS,
-        },
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::from(EXIT_RESOURCE)
-        }
-    }
+        Ok(inference::app::describe_summary(&summary))
+    })
 }

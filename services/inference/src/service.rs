@@ -13,8 +13,9 @@ use shared::clock::Clock;
 use shared::config::Config;
 use shared::frames::{service_id, FrameHeader, Health};
 use shared::ipc::{self, Ipc, IpcError, CONTROL_STATE, HEALTH, MODEL_REQUEST, MODEL_STATUS};
+use shared::loop_report::Counters;
 use shared::model_frames::{model_result, ModelStatus};
-use shared::shutdown::Shutdown;
+use shared::service::Context;
 use shared::timing::Window;
 use shared::units::nanos_from_seconds;
 use std::path::PathBuf;
@@ -60,20 +61,15 @@ pub struct Summary {
     pub step_time: Window,
 }
 
-/// Runs the loop under `prefix` with `policy` until `shutdown` is raised.
-pub fn run(
-    config: &Config,
-    policy: OrtPolicy,
-    prefix: &str,
-    clock: &dyn Clock,
-    shutdown: &Shutdown,
-) -> Result<Summary, IpcError> {
-    let ipc = Ipc::open(prefix, "inference")?;
+/// Runs the loop with `policy` until the context's shutdown is raised.
+pub fn run(ctx: &mut Context, policy: OrtPolicy, clock: &dyn Clock) -> Result<Summary, IpcError> {
+    let ipc = Ipc::open(ctx.prefix(), "inference")?;
+    let config = &ctx.config.clone();
+    let shutdown = ctx.shutdown.clone();
     let states = ipc.buffered(CONTROL_STATE, STATE_BACKLOG)?;
     let commands = ipc.publisher(ipc::POLICY_COMMAND)?;
     let requests = ipc.buffered(MODEL_REQUEST, 8)?;
     let status_pub = ipc.publisher(MODEL_STATUS)?;
-    let health = ipc.publisher(HEALTH)?;
 
     let control_period = config.control.period_s;
     let meta = policy.metadata().clone();
@@ -99,20 +95,16 @@ pub fn run(
     );
 
     let period = nanos_from_seconds(meta.policy_period_s);
-    let health_every = nanos_from_seconds(config.runtime.health_period_s);
+    let mut report = ctx.report(&ipc, ctx.health_every(1), clock.now())?;
     let mut summary = Summary::default();
-    let mut compute = Window::new();
-    let mut lateness = Window::new();
     let mut state_now = inference_state::NO_INPUT;
     let mut last_state_seq: Option<u64> = None;
-    let mut health_seq = 0u64;
-    let mut next_health = clock.now() + health_every;
     let mut deadline = clock.now() + period;
 
     while !shutdown.requested() {
         clock.sleep_until(deadline);
         let now = clock.now();
-        lateness.record(now.saturating_sub(deadline));
+        report.lateness.record(now.saturating_sub(deadline));
         deadline += period;
         if deadline <= now {
             let behind = (now - deadline) / period + 1;
@@ -168,32 +160,25 @@ pub fn run(
                 }
             }
             let took = clock.now() - start;
-            compute.record(took);
+            report.compute.record(took);
             summary.step_time.record(took);
         } else {
             state_now = inference_state::NO_INPUT;
         }
 
-        if now >= next_health {
-            let frame = Health {
-                header: FrameHeader::new(health_seq, now),
-                service: service_id::INFERENCE,
-                state: state_now,
-                ticks: summary.steps,
-                missed_ticks: summary.missed_periods,
-                faults: summary.failed_steps + summary.rejected,
-                compute: compute.stats(),
-                lateness: lateness.stats(),
-                ..Health::default()
-            };
-            let _ = health.send_copy(frame);
+        if report.due(now) {
+            report.publish(
+                now,
+                Counters {
+                    state: state_now,
+                    ticks: summary.steps,
+                    missed_ticks: summary.missed_periods,
+                    faults: summary.failed_steps + summary.rejected,
+                },
+            );
             // Again with every health frame: a late reader (`bilateral model show`) gets the
             // topic's history only when the publisher sends.
             let _ = status_pub.send_copy(status);
-            health_seq += 1;
-            next_health = now + health_every;
-            compute.reset();
-            lateness.reset();
         }
     }
     Ok(summary)

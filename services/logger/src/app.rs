@@ -1,14 +1,14 @@
-//! The logger process put together: configuration, signals, the health log and the loop.
+//! The logger process's work in the service skeleton (`shared::service`): the episode directory
+//! and the loop.
 
 use crate::service::{self, EpisodePlan};
-use anyhow::Context;
+use anyhow::Context as _;
 use shared::clock::MonotonicClock;
-use shared::frames::service_id;
-use shared::shutdown::Shutdown;
-use shared::{health_log, Config};
+use shared::service::{Context, Failure};
 use std::path::Path;
 
-fn describe(state: u32) -> String {
+/// Describes the logger's health state for logs.
+pub fn describe(state: u32) -> String {
     if state == 1 {
         "recording an episode".into()
     } else {
@@ -16,33 +16,19 @@ fn describe(state: u32) -> String {
     }
 }
 
-/// Runs the logger until SIGTERM or SIGINT, writing episodes into `dir`.
-pub fn run(config: &Config, dir: &Path, initial: Option<EpisodePlan>) -> anyhow::Result<()> {
-    let shutdown = Shutdown::on_signals().context("cannot install signal handlers")?;
-    let prefix = &config.runtime.prefix;
-    let log = health_log::spawn(
-        prefix,
-        service_id::LOGGER,
-        "logger",
-        describe,
-        shutdown.clone(),
-    )?;
-    tracing::info!("logger: episodes in {}, prefix {prefix}", dir.display());
-    let summary = service::run(
-        config,
-        prefix,
-        dir,
-        initial,
-        &MonotonicClock::new(),
-        &shutdown,
-    )
-    .context("logger failed")?;
-    shutdown.request();
-    let _ = log.join();
-    let lost: u64 = summary.lost.iter().sum();
+/// The logger's work in the service skeleton: episodes into `dir` until SIGTERM or SIGINT.
+/// Returns the summary line.
+pub fn run(ctx: &mut Context, dir: &Path, initial: Option<EpisodePlan>) -> Result<String, Failure> {
     tracing::info!(
-        "logger: stopped; {} episodes written, {lost} frames lost in all",
-        summary.episodes.len()
+        "logger: episodes in {}, prefix {}",
+        dir.display(),
+        ctx.prefix()
     );
-    Ok(())
+    let summary =
+        service::run(ctx, dir, initial, &MonotonicClock::new()).context("logger failed")?;
+    let lost: u64 = summary.lost.iter().sum();
+    Ok(format!(
+        "{} episodes written, {lost} frames lost in all",
+        summary.episodes.len()
+    ))
 }

@@ -1,7 +1,8 @@
 //! `bilateral-logger`: the logger process.
 
 use clap::Parser;
-use shared::process::{self, EXIT_CONFIG, EXIT_RESOURCE};
+use shared::frames::service_id;
+use shared::service::{CommonArgs, Failure, Spec};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -9,12 +10,8 @@ use std::process::ExitCode;
 #[derive(Debug, Parser)]
 #[command(name = "bilateral-logger", version, about)]
 struct Args {
-    /// Configuration file (TOML).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// iceoryx2 prefix; overrides `runtime.prefix`.
-    #[arg(long)]
-    prefix: Option<String>,
+    #[command(flatten)]
+    common: CommonArgs,
     /// Directory of the episodes; overrides `logger.episode_dir`.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -27,33 +24,29 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let _log = process::init_logging();
     let args = Args::parse();
-    let config = match process::config_or_exit(args.config.as_deref(), args.prefix.as_deref()) {
-        Ok(c) => c,
-        Err(code) => return code,
+    let spec = Spec {
+        name: "logger",
+        id: service_id::LOGGER,
+        describe: logger::app::describe,
+        realtime_cpu: None,
     };
-    let plan = match args.episode {
-        Some(name) => match shared::frames::EpisodeRequest::start(0, 0, &name, args.ticks) {
-            Ok(_) => Some(logger::service::EpisodePlan {
-                name,
-                ticks: args.ticks,
-            }),
-            Err(e) => {
-                tracing::error!("--episode: {e}");
-                return ExitCode::from(EXIT_CONFIG);
+    shared::service::run(spec, args.common.load(), |ctx| {
+        let plan = match args.episode {
+            Some(name) => {
+                shared::frames::EpisodeRequest::start(0, 0, &name, args.ticks)
+                    .map_err(|e| Failure::Config(anyhow::anyhow!("--episode: {e}")))?;
+                Some(logger::service::EpisodePlan {
+                    name,
+                    ticks: args.ticks,
+                })
             }
-        },
-        None => None,
-    };
-    let dir = args
-        .out
-        .unwrap_or_else(|| PathBuf::from(&config.logger.episode_dir));
-    match logger::app::run(&config, &dir, plan) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::from(EXIT_RESOURCE)
-        }
-    }
+            None => None,
+        };
+        let dir = args
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(&ctx.config.logger.episode_dir));
+        logger::app::run(ctx, &dir, plan)
+    })
 }

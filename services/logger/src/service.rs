@@ -12,9 +12,10 @@ use crate::episode::{
 };
 use shared::clock::Clock;
 use shared::config::Config;
-use shared::frames::{episode_action, service_id, FrameHeader, Health};
+use shared::frames::{episode_action, service_id};
 use shared::ipc::{self, Ipc, IpcError, Topic};
-use shared::shutdown::Shutdown;
+use shared::loop_report::Counters;
+use shared::service::Context;
 use shared::timing::Window;
 use shared::units::nanos_from_seconds;
 use std::collections::BTreeMap;
@@ -226,16 +227,16 @@ impl Logger<'_> {
     }
 }
 
-/// Runs the logger under `prefix` until `shutdown` is raised, writing episodes into `dir`.
+/// Runs the logger until the context's shutdown is raised, writing episodes into `dir`.
 pub fn run(
-    config: &Config,
-    prefix: &str,
+    ctx: &mut Context,
     dir: &Path,
     initial: Option<EpisodePlan>,
     clock: &dyn Clock,
-    shutdown: &Shutdown,
 ) -> Result<Summary, ServiceError> {
-    let ipc = Ipc::open(prefix, "logger")?;
+    let ipc = Ipc::open(ctx.prefix(), "logger")?;
+    let config = &ctx.config.clone();
+    let shutdown = ctx.shutdown.clone();
     let device = ipc.recording(ipc::DEVICE_SAMPLE)?;
     let truth = ipc.recording(ipc::SIM_TRUTH)?;
     let commands = ipc.recording(ipc::TORQUE_COMMAND)?;
@@ -243,7 +244,6 @@ pub fn run(
     let policies = ipc.recording(ipc::POLICY_COMMAND)?;
     let healths = ipc.recording(ipc::HEALTH)?;
     let requests = ipc.recording(ipc::EPISODE_REQUEST)?;
-    let health_pub = ipc.publisher(ipc::HEALTH)?;
 
     let mut logger = Logger {
         dir,
@@ -260,19 +260,15 @@ pub fn run(
         logger.start(&plan.name, plan.ticks, clock.now())?;
     }
     let flush_every = nanos_from_seconds(config.logger.flush_period_s);
-    let health_every = nanos_from_seconds(config.runtime.health_period_s);
     let mut next_flush = clock.now() + flush_every;
-    let mut next_health = clock.now() + health_every;
-    let mut health_seq = 0;
-    let mut period_w = Window::new();
-    let mut compute_w = Window::new();
+    let mut report = ctx.report(&ipc, ctx.health_every(1), clock.now())?;
     let mut last_poll: Option<u64> = None;
 
     loop {
         let stopping = shutdown.requested();
         let now = clock.now();
         if let Some(last) = last_poll {
-            period_w.record(now - last);
+            report.period.record(now - last);
         }
         last_poll = Some(now);
         while let Ok(Some(sample)) = requests.receive() {
@@ -315,23 +311,17 @@ pub fn run(
             }
             next_flush = now + flush_every;
         }
-        compute_w.record(clock.now() - now);
-        if now >= next_health {
-            let frame = Health {
-                header: FrameHeader::new(health_seq, now),
-                service: service_id::LOGGER,
-                state: u32::from(logger.open.is_some()),
-                ticks: logger.written,
-                faults: logger.gaps.total_lost(),
-                period: period_w.stats(),
-                compute: compute_w.stats(),
-                ..Health::default()
-            };
-            let _ = health_pub.send_copy(frame);
-            health_seq += 1;
-            next_health = now + health_every;
-            period_w.reset();
-            compute_w.reset();
+        report.compute.record(clock.now() - now);
+        if report.due(now) {
+            report.publish(
+                now,
+                Counters {
+                    state: u32::from(logger.open.is_some()),
+                    ticks: logger.written,
+                    missed_ticks: 0,
+                    faults: logger.gaps.total_lost(),
+                },
+            );
         }
         if stopping {
             break;

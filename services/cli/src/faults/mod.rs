@@ -3,8 +3,9 @@
 //! nobody at the master), and for each service one fault: SIGKILL, SIGSTOP for 2 s then
 //! SIGCONT, SIGTERM, or a crash loop (killed again right after each of three restarts); a dead
 //! service is started again after 0.5 s, as the units' `Restart=` and `RestartSec=` do. One more
-//! case runs a model far too heavy for the policy period. A [`observe::Witness`] records every
-//! frame meanwhile and [`verdict`] checks what the design promises.
+//! case runs a model far too heavy for the policy period. A [`observe::Recorder`] records every
+//! frame meanwhile, a timing witness the platform's own lateness beside the device, and
+//! [`verdict`] checks what the design promises.
 
 pub mod observe;
 pub mod verdict;
@@ -115,6 +116,8 @@ pub struct Timeline {
     pub fault_ns: u64,
     /// When the victim was last started again, if it was.
     pub restarted_ns: Option<u64>,
+    /// When the fault's last action happened (the SIGCONT, the last restart).
+    pub fault_end_ns: u64,
     /// The victim's exit code after SIGTERM.
     pub term_exit: Option<i32>,
     /// Dead iceoryx2 nodes under the prefix at the end of the run.
@@ -123,8 +126,13 @@ pub struct Timeline {
     pub episodes: PathBuf,
 }
 
-/// Runs one case.
-pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outcome> {
+/// Runs one case; a case that could not be run (a service that did not start, a signal that
+/// could not be sent) is a failed outcome naming why, so the rest of the matrix still runs.
+pub fn run_case(case: &Case, setup: &Setup, index: usize) -> Outcome {
+    run_case_inner(case, setup, index).unwrap_or_else(|e| Outcome::not_run(case, &format!("{e:#}")))
+}
+
+fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outcome> {
     let prefix = format!("{}f{}_{index}_", setup.prefix, std::process::id());
     let dir = setup.work_dir.join(case.slug());
     let episodes = dir.join("episodes");
@@ -150,7 +158,17 @@ pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outc
         ..plan
     });
     let clock = MonotonicClock::new();
-    let witness = observe::Witness::start(&prefix);
+    let period = shared::units::nanos_from_seconds(setup.limits.control.period_s);
+    let seconds = (BEFORE + AFTER).as_secs_f64() + 15.0;
+    let recorder = observe::Recorder::start(
+        &prefix,
+        shared::witness::Settings::new(
+            period,
+            setup.limits.runtime.realtime_priority,
+            None,
+            seconds,
+        ),
+    );
     let config = setup.config.as_deref();
     let mut running = start_bench(&l, &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
     std::thread::sleep(BEFORE);
@@ -173,9 +191,10 @@ pub fn run_case(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Outc
         ),
         Case::SlowInference => Ok(()),
     };
+    timeline.fault_end_ns = clock.now();
     std::thread::sleep(AFTER);
     timeline.dead_nodes = shared::ipc::dead_nodes(&prefix).unwrap_or(usize::MAX);
-    let seen = witness.finish().map_err(anyhow::Error::msg);
+    let seen = recorder.finish().map_err(anyhow::Error::msg);
     stop_bench(&mut running);
     shared::ipc::remove_prefix_files(&prefix);
     injected?;
@@ -250,20 +269,30 @@ fn inject(
 /// The matrix as a Markdown table.
 pub fn table(outcomes: &[Outcome]) -> String {
     let mut s = String::from(
-        "| case | outcome | worst control lateness | control ticks missed | time to safe torque | victim back after | frames lost |\n|---|---|---|---|---|---|---|\n",
+        "| case | outcome | device ticks during the fault | worst control lateness / compute (part) | control ticks missed | control late, own / host's | time to safe torque | victim back after | frames lost |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for o in outcomes {
         s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             o.case,
             if o.passed() {
                 "pass".to_owned()
             } else {
                 format!("FAIL: {}", o.failures.join("; "))
             },
-            o.worst_control_lateness_us
-                .map_or("-".into(), |v| format!("{v:.0} us")),
+            o.device_ticks.as_ref().map_or("-".into(), |v| v.describe()),
+            match (o.worst_control_lateness_us, o.worst_control_compute_us) {
+                (Some(l), Some(c)) => format!(
+                    "{l:.0} / {c:.0} us{}",
+                    o.worst_control_part
+                        .as_ref()
+                        .map_or(String::new(), |(p, us)| format!(" ({p}: {us:.0} us)"))
+                ),
+                _ => "-".into(),
+            },
             o.control_missed.map_or("-".into(), |v| v.to_string()),
+            o.control_late
+                .map_or("-".into(), |(own, host)| format!("{own} / {host}")),
             o.safe_torque.map_or("-".into(), |(ticks, ms)| format!(
                 "{ticks} ticks ({ms:.0} ms)"
             )),

@@ -1,15 +1,16 @@
-//! The fault matrix's own witness: a thread with its own iceoryx2 node that records every
+//! The fault matrix's own recorder: a thread with its own iceoryx2 node that records every
 //! device sample, torque command, control state and health frame while a case runs, so the
-//! verdict does not depend on the logger (which may be the victim).
+//! verdict does not depend on the logger (which may be the victim). Beside it runs the timing
+//! witness (`shared::witness`), so the verdict can tell the host's lateness from the runtime's.
 
-use shared::frames::{ControlState, DeviceSample, Health, TorqueCommand};
-use shared::ipc::{Ipc, CONTROL_STATE, DEVICE_SAMPLE, HEALTH, TORQUE_COMMAND};
+use shared::frames::{ControlState, DeviceSample, Health, LoopProfile, TorqueCommand};
+use shared::ipc::{Ipc, CONTROL_STATE, DEVICE_SAMPLE, HEALTH, LOOP_PROFILE, TORQUE_COMMAND};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-/// What the witness saw.
+/// What the recorder saw.
 #[derive(Debug, Default, Clone)]
 pub struct Seen {
     /// Device samples, in arrival order.
@@ -20,28 +21,35 @@ pub struct Seen {
     pub states: Vec<ControlState>,
     /// Health frames of every service.
     pub health: Vec<Health>,
+    /// Loop profiles of device and control.
+    pub profiles: Vec<LoopProfile>,
+    /// The timing witness of the same run.
+    pub witness: shared::witness::Record,
 }
 
-/// A running witness.
+/// A running recorder, with its timing witness.
 #[derive(Debug)]
-pub struct Witness {
+pub struct Recorder {
     stop: Arc<AtomicBool>,
     thread: JoinHandle<Result<Seen, String>>,
+    witness: Option<shared::witness::Witness>,
 }
 
-impl Witness {
-    /// Starts recording under `prefix`.
-    pub fn start(prefix: &str) -> Self {
+impl Recorder {
+    /// Starts recording under `prefix`, and a timing witness with `witness` settings (the
+    /// device's period, priority and CPU).
+    pub fn start(prefix: &str, witness: shared::witness::Settings) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let prefix = prefix.to_owned();
         let thread = std::thread::spawn(move || -> Result<Seen, String> {
-            let ipc = Ipc::open(&prefix, "fault-witness").map_err(|e| e.to_string())?;
+            let ipc = Ipc::open(&prefix, "fault-recorder").map_err(|e| e.to_string())?;
             let e = |e: shared::ipc::IpcError| e.to_string();
             let samples = ipc.recording(DEVICE_SAMPLE).map_err(e)?;
             let commands = ipc.recording(TORQUE_COMMAND).map_err(e)?;
             let states = ipc.recording(CONTROL_STATE).map_err(e)?;
             let health = ipc.recording(HEALTH).map_err(e)?;
+            let profiles = ipc.recording(LOOP_PROFILE).map_err(e)?;
             let mut seen = Seen::default();
             while !flag.load(Ordering::Relaxed) {
                 while let Ok(Some(s)) = samples.receive() {
@@ -56,18 +64,32 @@ impl Witness {
                 while let Ok(Some(s)) = health.receive() {
                     seen.health.push(*s.payload());
                 }
+                while let Ok(Some(s)) = profiles.receive() {
+                    seen.profiles.push(*s.payload());
+                }
                 std::thread::sleep(Duration::from_millis(2));
             }
             Ok(seen)
         });
-        Self { stop, thread }
+        Self {
+            stop,
+            thread,
+            witness: shared::witness::Witness::start(witness).ok(),
+        }
     }
 
     /// Stops recording and returns what was seen.
     pub fn finish(self) -> Result<Seen, String> {
         self.stop.store(true, Ordering::Relaxed);
-        self.thread
+        let witness = self
+            .witness
+            .ok_or("the timing witness did not start")?
+            .finish();
+        let mut seen = self
+            .thread
             .join()
-            .map_err(|_| "the witness thread panicked".to_owned())?
+            .map_err(|_| "the recorder thread panicked".to_owned())??;
+        seen.witness = witness;
+        Ok(seen)
     }
 }

@@ -21,6 +21,10 @@ pub struct Outcome {
     pub failures: Vec<String>,
     /// Worst lateness control reported in its health (sample stamp to command published, us).
     pub worst_control_lateness_us: Option<f64>,
+    /// Worst time control spent on one tick, from its health (us).
+    pub worst_control_compute_us: Option<f64>,
+    /// The part of control's tick that took longest once, from its loop profile: (part, us).
+    pub worst_control_part: Option<(String, f64)>,
     /// Device samples control did not answer (none when control is the victim).
     pub control_missed: Option<u64>,
     /// From control's last command to the device applying zero torque, when control is the
@@ -32,9 +36,41 @@ pub struct Outcome {
     pub frames_lost: String,
     /// Largest motor torque applied, as a fraction of its limit.
     pub max_torque_fraction: f64,
+    /// The device's own loop from the fault to 0.5 s after its last action, against the
+    /// timing witness (none when the device is the victim).
+    pub device_ticks: Option<shared::witness::LoopVerdict>,
+    /// Device ticks whose command from control came too late (after the device's wait),
+    /// while inference or the logger is the victim or the model is too slow: (control's own,
+    /// excused because the witness was late too).
+    pub control_late: Option<(u64, u64)>,
 }
 
+/// Least share of its deadlines a loop that is not the victim must keep during a fault.
+pub const KEPT_SHARE: f64 = 0.95;
+
+/// Most device ticks per thousand that may miss control's answer for control's own reasons
+/// (the witness on time) while another service is the victim.
+pub const CONTROL_LATE_PER_MILLE: u64 = 5;
+
 impl Outcome {
+    /// A case that could not be run, failed with `reason`.
+    pub fn not_run(case: &Case, reason: &str) -> Self {
+        Self {
+            case: case.name(),
+            failures: vec![format!("could not run: {reason}")],
+            worst_control_lateness_us: None,
+            worst_control_compute_us: None,
+            worst_control_part: None,
+            control_missed: None,
+            safe_torque: None,
+            rejoin_ms: None,
+            frames_lost: "?".into(),
+            max_torque_fraction: 0.0,
+            device_ticks: None,
+            control_late: None,
+        }
+    }
+
     /// No check failed.
     pub fn passed(&self) -> bool {
         self.failures.is_empty()
@@ -94,6 +130,13 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         .iter()
         .filter(|h| h.service == service_id::CONTROL)
         .map(|h| h.lateness.max_ns)
+        .max()
+        .map(|ns| ns as f64 / 1e3);
+    let worst_compute = seen
+        .health
+        .iter()
+        .filter(|h| h.service == service_id::CONTROL)
+        .map(|h| h.compute.max_ns)
         .max()
         .map(|ns| ns as f64 / 1e3);
 
@@ -188,17 +231,91 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         failures.push("the heavy model kept its period: not a slow inference case".into());
     }
 
+    // Every loop that is not the victim keeps its own clock: the device's ticks during the
+    // fault, judged against the witness of the same run.
+    let period = shared::units::nanos_from_seconds(config.control.period_s);
+    let window = (t.fault_ns, t.fault_end_ns + 500_000_000);
+    let device_ticks = (victim != Some(Service::Device)).then(|| {
+        let ticks: Vec<shared::witness::Tick> = seen
+            .samples
+            .iter()
+            .map(|s| shared::witness::Tick {
+                deadline_ns: s.header.stamp_ns.saturating_sub(s.wake_lateness_ns),
+                wake_ns: s.header.stamp_ns,
+            })
+            .collect();
+        shared::witness::judge_loop(&seen.witness, &ticks, period, window.0, window.1)
+    });
+    if let Some(v) = device_ticks.filter(|v| !v.kept(KEPT_SHARE)) {
+        failures.push(format!(
+            "the device kept only {} ticks during the fault",
+            v.describe()
+        ));
+    }
+    // Control answers in time while a slower peer is the victim: sample k+1 says whether the
+    // command for tick k came within the device's wait.
+    let control_late =
+        matches!(victim, Some(Service::Inference | Service::Logger) | None).then(|| {
+            let wait = (period as f64 * config.device.command_wait_fraction) as u64;
+            let (mut own, mut host, mut ticks) = (0u64, 0u64, 0u64);
+            for w in seen.samples.windows(2) {
+                let (tick, next) = (&w[0], &w[1]);
+                if next.header.seq != tick.header.seq + 1
+                    || tick.header.stamp_ns < window.0
+                    || tick.header.stamp_ns >= window.1
+                {
+                    continue;
+                }
+                ticks += 1;
+                if next.round_trip_ns == 0 {
+                    let from = tick.header.stamp_ns;
+                    if seen
+                        .witness
+                        .late_during(from, from + wait, shared::witness::LATE_NS)
+                    {
+                        host += 1;
+                    } else {
+                        own += 1;
+                    }
+                }
+            }
+            if own * 1000 > ticks * CONTROL_LATE_PER_MILLE {
+                failures.push(format!(
+                    "control answered {own} of {ticks} device ticks too late with the host on time"
+                ));
+            }
+            (own, host)
+        });
+
     let frames_lost = episode_checks(victim, fault, t, &mut failures);
     Outcome {
         case: case.name(),
         failures,
         worst_control_lateness_us: worst,
+        worst_control_compute_us: worst_compute,
+        worst_control_part: worst_part(seen, service_id::CONTROL),
         control_missed,
         safe_torque,
         rejoin_ms,
         frames_lost,
         max_torque_fraction: max_fraction,
+        device_ticks,
+        control_late,
     }
+}
+
+/// The part of `service`'s tick with the largest maximum over the run, from its loop profiles.
+fn worst_part(seen: &Seen, service: u32) -> Option<(String, f64)> {
+    let names = match service {
+        service_id::DEVICE => shared::frames::profile_part::DEVICE,
+        _ => shared::frames::profile_part::CONTROL,
+    };
+    seen.profiles
+        .iter()
+        .filter(|p| p.service == service)
+        .flat_map(|p| p.parts.iter().enumerate().map(|(i, s)| (i, s.max_ns)))
+        .max_by_key(|&(_, ns)| ns)
+        .map(|(i, ns)| (names[i].to_owned(), ns as f64 / 1e3))
 }
 
 /// The logger's episode: complete with every frame before a SIGTERM, cut short but readable
