@@ -52,7 +52,7 @@ pub enum Command {
     /// Runs on the in-process simulator in virtual time.
     #[command(subcommand)]
     Sim(sim::SimCommand),
-    /// Starts device, control and logger as child processes; stops them on SIGTERM/Ctrl-C.
+    /// Starts the service processes (with --autonomous, inference too); stops them on SIGTERM/Ctrl-C.
     Up(up::UpArgs),
     /// Records teleoperation demonstrations in real time through the processes.
     Record(record::RecordArgs),
