@@ -1,6 +1,7 @@
 //! Configuration case files: every file in `config/valid/` loads; every file in
-//! `config/invalid/` is refused with an error that names the key given on its first line
-//! (`# expect: KEY`).
+//! `config/invalid/` is refused with an error about the dotted key given on its first line
+//! (`# expect: KEY`), naming the key and the file, parse-level errors (unknown key, wrong type)
+//! included.
 
 use shared::Config;
 use std::path::{Path, PathBuf};
@@ -46,12 +47,22 @@ fn invalid_files_are_refused_naming_the_key() {
             .to_owned();
         let err = Config::load(&file).expect_err(&format!("{} was accepted", file.display()));
         let message = err.to_string();
-        assert!(
-            message.contains(&key),
-            "{}: error does not name `{key}`: {message}",
+        assert_eq!(
+            err.key(),
+            Some(key.as_str()),
+            "{}: error is not about `{key}`: {message}",
             file.display()
         );
-        assert!(message.contains(&file.display().to_string()) || message.contains(&key));
+        assert!(
+            message.contains(&format!("`{key}`")),
+            "{}: message does not name `{key}`: {message}",
+            file.display()
+        );
+        assert!(
+            message.contains(&file.display().to_string()),
+            "{}: message does not name the file: {message}",
+            file.display()
+        );
         kinds += 1;
     }
     assert!(kinds >= 3);
