@@ -313,7 +313,7 @@ fn record_writes_one_complete_episode_per_demonstration() {
     };
     let code = cli::record::run(&args, &Config::default(), &bench.prefix, None).unwrap();
     // 1.5 s is still step 1 of the demonstration: nothing drawn, so record reports failure.
-    assert_eq!(code, std::process::ExitCode::from(cli::EXIT_UNSUCCESSFUL));
+    assert_eq!(code, std::process::ExitCode::from(cli::EXIT_FAILURE));
     for seed in [7, 8] {
         let path = bench.episodes().join(format!("demo_45deg_seed{seed}.mcap"));
         let e = logger::reader::read_episode(&path).unwrap_or_else(|err| panic!("{err}"));

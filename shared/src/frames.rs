@@ -353,6 +353,11 @@ pub mod episode_action {
     pub const STOP: u32 = 2;
 }
 
+/// An episode name the logger refuses (it becomes a file name in the episode directory).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("episode name {0:?} must be 1-64 characters of letters, digits, '-', '_' or '.', not starting with '.'")]
+pub struct EpisodeNameError(pub String);
+
 /// Asks the logger to start or stop an episode.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -385,7 +390,12 @@ impl Default for EpisodeRequest {
 impl EpisodeRequest {
     /// A request to start episode `name` (at most 64 bytes of letters, digits, `-`, `_`, `.`)
     /// recording `ticks` device samples (0: until stopped).
-    pub fn start(seq: u64, stamp_ns: Nanos, name: &str, ticks: u64) -> Result<Self, String> {
+    pub fn start(
+        seq: u64,
+        stamp_ns: Nanos,
+        name: &str,
+        ticks: u64,
+    ) -> Result<Self, EpisodeNameError> {
         let ok = !name.is_empty()
             && name.len() <= 64
             && !name.starts_with('.')
@@ -393,9 +403,7 @@ impl EpisodeRequest {
                 .chars()
                 .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
         if !ok {
-            return Err(format!(
-                "episode name {name:?} must be 1-64 characters of letters, digits, '-', '_' or '.', not starting with '.'"
-            ));
+            return Err(EpisodeNameError(name.to_owned()));
         }
         let mut bytes = [0u8; 64];
         bytes[..name.len()].copy_from_slice(name.as_bytes());

@@ -8,12 +8,14 @@
 
 pub mod clock;
 pub mod config;
+pub mod exit;
 pub mod frames;
 pub mod health_log;
 pub mod ipc;
 pub mod model_frames;
 pub mod process;
 pub mod realtime;
+pub mod shm;
 pub mod shutdown;
 pub mod systemd;
 pub mod timing;

@@ -38,7 +38,7 @@ pub struct ModelRequest {
 
 impl ModelRequest {
     /// A request to load `path` (at most [`PATH_BYTES`] bytes).
-    pub fn load(stamp_ns: Nanos, request_id: u64, path: &str) -> Result<Self, String> {
+    pub fn load(stamp_ns: Nanos, request_id: u64, path: &str) -> Result<Self, TextFieldError> {
         Ok(Self {
             header: FrameHeader::new(request_id, stamp_ns),
             request_id,
@@ -115,15 +115,40 @@ impl ModelStatus {
     }
 }
 
-fn to_fixed<const N: usize>(text: &str, what: &str) -> Result<[u8; N], String> {
+/// A text that cannot go into a frame's fixed-size field.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TextFieldError {
+    /// Longer than the field.
+    #[error("{what} is {len} bytes, at most {max} fit in a frame: {text}")]
+    TooLong {
+        /// Which field.
+        what: &'static str,
+        /// Its length (bytes).
+        len: usize,
+        /// The field's size (bytes).
+        max: usize,
+        /// The text.
+        text: String,
+    },
+    /// Contains a NUL byte, which ends the field's text.
+    #[error("{what} contains a NUL byte")]
+    Nul {
+        /// Which field.
+        what: &'static str,
+    },
+}
+
+fn to_fixed<const N: usize>(text: &str, what: &'static str) -> Result<[u8; N], TextFieldError> {
     if text.len() > N {
-        return Err(format!(
-            "{what} is {} bytes, at most {N} fit in a frame: {text}",
-            text.len()
-        ));
+        return Err(TextFieldError::TooLong {
+            what,
+            len: text.len(),
+            max: N,
+            text: text.to_owned(),
+        });
     }
     if text.contains('\0') {
-        return Err(format!("{what} contains a NUL byte"));
+        return Err(TextFieldError::Nul { what });
     }
     let mut out = [0u8; N];
     out[..text.len()].copy_from_slice(text.as_bytes());

@@ -5,14 +5,7 @@
 use crate::config::{Config, ConfigError};
 use std::path::Path;
 
-/// Exit code: clean shutdown.
-pub const EXIT_OK: u8 = 0;
-/// Exit code: the service failed while running.
-pub const EXIT_FAILURE: u8 = 1;
-/// Exit code: bad arguments or configuration (systemd should not restart on this).
-pub const EXIT_CONFIG: u8 = 2;
-/// Exit code: a resource could not be set up (shared memory, device, file).
-pub const EXIT_RESOURCE: u8 = 3;
+pub use crate::exit::{EXIT_CONFIG, EXIT_FAILURE, EXIT_OK, EXIT_RESOURCE};
 
 /// Loads the config file, or the defaults when none is given, and applies a prefix override.
 pub fn load_config(path: Option<&Path>, prefix: Option<&str>) -> Result<Config, ConfigError> {

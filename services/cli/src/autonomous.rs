@@ -17,7 +17,12 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
     let model = match (&args.model, config.inference.model.as_str()) {
         (Some(m), _) => m.clone(),
         (None, m) if !m.is_empty() => PathBuf::from(m),
-        _ => anyhow::bail!("--autonomous needs --model FILE (or inference.model in the config)"),
+        _ => {
+            return Err(crate::CliError::bad_input(
+                "--autonomous needs --model FILE (or inference.model in the config)",
+            )
+            .into())
+        }
     };
     model_and_mode_of(&model)
 }
@@ -78,8 +83,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     };
     let shutdown = Shutdown::on_signals()?;
     let prefix = config.runtime.prefix.as_str();
-    let mut running =
-        start_bench(&launches(&plan), prefix, config_path, None).map_err(anyhow::Error::msg)?;
+    let mut running = start_bench(&launches(&plan), prefix, config_path, None)?;
     tracing::info!(
         "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
         model.display()
@@ -93,7 +97,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     stop_bench(&mut running);
     if let Some(reason) = failed {
         tracing::error!("up: {reason}; stopped the others");
-        return Ok(ExitCode::from(crate::EXIT_IO));
+        return Ok(ExitCode::from(crate::EXIT_RESOURCE));
     }
     let episode = logger::reader::read_episode(&path)
         .with_context(|| format!("the run was not recorded in {}", path.display()))?;
@@ -122,6 +126,6 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     Ok(if outcome.success {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_UNSUCCESSFUL)
+        ExitCode::from(crate::EXIT_FAILURE)
     })
 }

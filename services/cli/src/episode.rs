@@ -31,10 +31,9 @@ const CONFIRM_TIMEOUT: Duration = Duration::from_secs(3);
 pub fn run(cmd: EpisodeCommand, prefix: &str) -> anyhow::Result<ExitCode> {
     let clock = MonotonicClock::new();
     let (request, want_open) = match &cmd {
-        EpisodeCommand::Start { name, ticks } => (
-            EpisodeRequest::start(0, clock.now(), name, *ticks).map_err(anyhow::Error::msg)?,
-            true,
-        ),
+        EpisodeCommand::Start { name, ticks } => {
+            (EpisodeRequest::start(0, clock.now(), name, *ticks)?, true)
+        }
         EpisodeCommand::Stop => (EpisodeRequest::stop(0, clock.now()), false),
     };
     let ipc = Ipc::open(prefix, "episode-request")?;
@@ -44,8 +43,7 @@ pub fn run(cmd: EpisodeCommand, prefix: &str) -> anyhow::Result<ExitCode> {
         .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
     let start = Instant::now();
     while start.elapsed() < CONFIRM_TIMEOUT {
-        let health = collect(prefix, Duration::from_millis(150), &[service_id::LOGGER])
-            .map_err(anyhow::Error::msg)?;
+        let health = collect(prefix, Duration::from_millis(150), &[service_id::LOGGER])?;
         if let Some(h) = health.get(&service_id::LOGGER) {
             if (h.state == 1) == want_open && h.header.stamp_ns > request.header.stamp_ns {
                 println!(
@@ -60,5 +58,5 @@ pub fn run(cmd: EpisodeCommand, prefix: &str) -> anyhow::Result<ExitCode> {
         "error: the logger under prefix {prefix} did not confirm within {:.0} s (is it running?)",
         CONFIRM_TIMEOUT.as_secs_f64()
     );
-    Ok(ExitCode::from(crate::EXIT_UNSUCCESSFUL))
+    Ok(ExitCode::from(crate::EXIT_FAILURE))
 }

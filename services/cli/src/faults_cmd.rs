@@ -92,6 +92,6 @@ pub fn run(
     Ok(if outcomes.iter().all(|o| o.passed()) {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_UNSUCCESSFUL)
+        ExitCode::from(crate::EXIT_FAILURE)
     })
 }

@@ -1,9 +1,14 @@
 //! The operator's command-line tool: `sim teleop` runs a demonstration in virtual time on the
 //! in-process harness; `up` starts the service processes for a lab bench; `record` records
-//! demonstrations through them in real time; `status` prints their live health.
+//! demonstrations through them in real time; `status` prints their live health; `train`,
+//! `eval`, `model`, `episode`, `bench` and `faults` do what their help says.
 //!
-//! Exit codes: 0 success; 1 the run completed but the demonstration drew less than the success
-//! length; 2 bad arguments or configuration; 3 an I/O error (e.g. the CSV file).
+//! Errors and exit codes ([`shared::exit`], the same for every binary): 0 success; 1 it ran but
+//! did not succeed; 2 bad arguments or configuration (the message names the argument or key);
+//! 3 a resource could not be set up or written. Commands return `anyhow` errors; [`exit_class`]
+//! finds the class in the error's chain (a [`CliError`], a [`shared::ConfigError`], an
+//! iceoryx2 or I/O error, ...), and [`check_arguments`] refuses bad arguments before anything
+//! starts.
 
 pub mod autonomous;
 pub mod bench;
@@ -21,15 +26,71 @@ pub mod train;
 pub mod up;
 
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+pub use shared::exit::{ExitClass, EXIT_CONFIG, EXIT_FAILURE, EXIT_RESOURCE};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-/// Exit code: bad arguments or configuration.
-pub const EXIT_CONFIG: u8 = 2;
-/// Exit code: an output could not be written.
-pub const EXIT_IO: u8 = 3;
-/// Exit code: the run completed but did not succeed.
-pub const EXIT_UNSUCCESSFUL: u8 = 1;
+/// An error of the command line that knows its exit class.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct CliError {
+    class: ExitClass,
+    message: String,
+}
+
+impl CliError {
+    /// A bad argument (exit code 2); `message` names it.
+    pub fn bad_input(message: impl Into<String>) -> Self {
+        Self {
+            class: ExitClass::BadInput,
+            message: message.into(),
+        }
+    }
+
+    /// A resource that could not be set up or written (exit code 3).
+    pub fn resource(message: impl Into<String>) -> Self {
+        Self {
+            class: ExitClass::Resource,
+            message: message.into(),
+        }
+    }
+
+    /// Its class.
+    pub fn class(&self) -> ExitClass {
+        self.class
+    }
+}
+
+/// The exit class of a command's error: the first error in its chain that has one; an error
+/// of none of these kinds ran and failed (1).
+pub fn exit_class(error: &anyhow::Error) -> ExitClass {
+    // Errors wrapped with `anyhow::Error::msg` are only reachable through the top level.
+    if let Some(e) = error.downcast_ref::<supervise::SuperviseError>() {
+        return e.exit_class();
+    }
+    if error.downcast_ref::<shared::ipc::IpcError>().is_some() {
+        return ExitClass::Resource;
+    }
+    for cause in error.chain() {
+        if let Some(e) = cause.downcast_ref::<CliError>() {
+            return e.class();
+        }
+        if cause.is::<shared::ConfigError>() {
+            return ExitClass::BadInput;
+        }
+        if cause.is::<shared::ipc::IpcError>()
+            || cause.is::<std::io::Error>()
+            || cause.is::<logger::episode::EpisodeError>()
+            || cause.is::<csv::Error>()
+        {
+            return ExitClass::Resource;
+        }
+        if let Some(e) = cause.downcast_ref::<supervise::SuperviseError>() {
+            return e.exit_class();
+        }
+    }
+    ExitClass::Failed
+}
 
 /// The bilateral-control imitation-learning runtime.
 #[derive(Debug, Parser)]
@@ -90,13 +151,37 @@ pub fn main(cli: Cli) -> ExitCode {
     let config = match shared::process::load_config(cli.config.as_deref(), cli.prefix.as_deref()) {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("error: {e:#}");
-            return ExitCode::from(EXIT_CONFIG);
+            eprintln!("error: {e}");
+            return ExitClass::BadInput.exit_code();
         }
     };
     let prefix = config.runtime.prefix.clone();
-    let config_path = cli.config.as_deref();
-    let result = match cli.command {
+    let result = check_arguments(&cli.command)
+        .map_err(anyhow::Error::from)
+        .and_then(|()| run_command(cli.command, config, cli.config.as_deref()));
+    // Every node this process opened is dropped by now; if none is left under the prefix, the
+    // one file iceoryx2 leaves behind goes too.
+    let _ = shared::shm::release_prefix(&prefix);
+    result.unwrap_or_else(|e| {
+        let class = exit_class(&e);
+        eprintln!("error: {e:#}");
+        if e.chain().any(|c| c.is::<shared::ipc::IpcError>()) {
+            let dir = Path::new(shared::shm::SHM_DIR);
+            if let Some(why) = shared::shm::wrong_user(dir, &prefix, shared::shm::current_uid()) {
+                eprintln!("error: {why}");
+            }
+        }
+        class.exit_code()
+    })
+}
+
+fn run_command(
+    command: Command,
+    config: shared::Config,
+    config_path: Option<&Path>,
+) -> anyhow::Result<ExitCode> {
+    let prefix = config.runtime.prefix.clone();
+    match command {
         Command::Sim(cmd) => sim::run(cmd, config),
         Command::Up(args) => up::run(&args, &config, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
@@ -111,19 +196,112 @@ pub fn main(cli: Cli) -> ExitCode {
             print!("{}", config.to_toml());
             Ok(ExitCode::SUCCESS)
         }
-    };
-    result.unwrap_or_else(|e| {
-        eprintln!("error: {e:#}");
-        ExitCode::from(EXIT_IO)
-    })
+    }
+}
+
+fn existing(what: &str, path: &Path) -> Result<(), CliError> {
+    if path.exists() {
+        Ok(())
+    } else {
+        Err(CliError::bad_input(format!(
+            "{what} {}: no such file or directory",
+            path.display()
+        )))
+    }
+}
+
+fn seconds(what: &str, value: f64, min: f64, max: f64) -> Result<(), CliError> {
+    if value.is_finite() && value >= min && value <= max && value > 0.0 {
+        Ok(())
+    } else {
+        Err(CliError::bad_input(format!(
+            "{what} must be within {min}..={max} s and above 0, got {value}"
+        )))
+    }
+}
+
+fn at_least_one(what: &str, value: u64) -> Result<(), CliError> {
+    if value >= 1 {
+        Ok(())
+    } else {
+        Err(CliError::bad_input(format!(
+            "{what} must be at least 1, got 0"
+        )))
+    }
+}
+
+/// Refuses bad arguments before a command starts anything (exit code 2): input files that do
+/// not exist, lengths and counts out of range, names the services would refuse. What clap can
+/// check (types, choices, required options) it already has.
+pub fn check_arguments(command: &Command) -> Result<(), CliError> {
+    const DAY: f64 = 86_400.0;
+    match command {
+        Command::Sim(sim::SimCommand::Teleop(a)) => seconds("--seconds", a.seconds, 0.0, 3600.0),
+        Command::Up(a) => {
+            if let Some(s) = a.seconds {
+                seconds("--seconds", s, 0.0, DAY)?;
+            }
+            if let Some(m) = &a.model {
+                existing("--model", m)?;
+                if !a.autonomous {
+                    return Err(CliError::bad_input(
+                        "--model needs --autonomous (or give --mode model1/model2)",
+                    ));
+                }
+            }
+            if a.ticks > 0 && a.episode.is_none() {
+                return Err(CliError::bad_input("--ticks needs --episode NAME"));
+            }
+            if let Some(name) = &a.episode {
+                episode_name(name)?;
+            }
+            Ok(())
+        }
+        Command::Record(a) => {
+            seconds("--seconds", a.seconds, 0.0, 600.0)?;
+            at_least_one("--count", a.count.into())
+        }
+        Command::Status(a) => seconds("--wait", a.wait, 0.0, 60.0),
+        Command::Train(a) => existing("--data", &a.data),
+        Command::Eval(a) => {
+            existing("--model", &a.model)?;
+            at_least_one("--trials", a.trials)?;
+            seconds("--seconds", a.seconds, 0.0, DAY)
+        }
+        Command::Model(model::ModelCommand::Load { file, timeout }) => {
+            existing("FILE", file)?;
+            seconds("--timeout", *timeout, 0.0, DAY)
+        }
+        Command::Model(model::ModelCommand::Show) | Command::Config => Ok(()),
+        Command::Episode(episode::EpisodeCommand::Start { name, .. }) => episode_name(name),
+        Command::Episode(episode::EpisodeCommand::Stop) => Ok(()),
+        Command::Bench(bench::BenchCommand::Ipc(a)) => seconds("--seconds", a.seconds, 1.0, DAY),
+        Command::Bench(bench::BenchCommand::Policy { model, steps, .. }) => {
+            existing("--model", model)?;
+            at_least_one("--steps", *steps as u64)
+        }
+        Command::Bench(bench::BenchCommand::Inference(a)) => {
+            existing("--model", &a.model)?;
+            seconds("--seconds", a.seconds, 2.0, DAY)?;
+            seconds("--swap-every", a.swap_every, 0.5, DAY)
+        }
+        Command::Bench(bench::BenchCommand::UdsControl { .. }) => Ok(()),
+        Command::Faults(a) => existing("--model", &a.model),
+    }
+}
+
+fn episode_name(name: &str) -> Result<(), CliError> {
+    shared::frames::EpisodeRequest::start(0, 0, name, 0)
+        .map(|_| ())
+        .map_err(|e| CliError::bad_input(e.to_string()))
 }
 
 fn status_command(args: &StatusArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let window = std::time::Duration::from_secs_f64(args.wait.clamp(0.05, 60.0));
-    let frames = status::collect(prefix, window, &[]).map_err(anyhow::Error::msg)?;
+    let frames = status::collect(prefix, window, &[])?;
     if frames.is_empty() {
         println!("no service reports health under prefix {prefix}");
-        return Ok(ExitCode::from(EXIT_UNSUCCESSFUL));
+        return Ok(ExitClass::Failed.exit_code());
     }
     print!("{}", status::table(&frames));
     Ok(ExitCode::SUCCESS)

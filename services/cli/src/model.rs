@@ -51,8 +51,8 @@ impl ModelClient {
     /// for its answer; `None` if none came.
     pub fn load(&self, path: &Path, timeout: Duration) -> anyhow::Result<Option<ModelStatus>> {
         let request_id = self.clock.now().max(1);
-        let request = ModelRequest::load(self.clock.now(), request_id, &path.display().to_string())
-            .map_err(anyhow::Error::msg)?;
+        let request =
+            ModelRequest::load(self.clock.now(), request_id, &path.display().to_string())?;
         self.requests
             .send_copy(request)
             .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
@@ -96,7 +96,7 @@ pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
             }
             None => {
                 eprintln!("error: no inference process answers under prefix {prefix}");
-                Ok(ExitCode::from(crate::EXIT_UNSUCCESSFUL))
+                Ok(ExitCode::from(crate::EXIT_FAILURE))
             }
         },
         ModelCommand::Load { file, timeout } => {
@@ -111,14 +111,14 @@ pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
                 Some(s) => {
                     eprintln!("error: refused {}: {}", path.display(), s.reason());
                     eprintln!("the running model is unchanged: {}", s.path());
-                    Ok(ExitCode::from(crate::EXIT_UNSUCCESSFUL))
+                    Ok(ExitCode::from(crate::EXIT_FAILURE))
                 }
                 None => {
                     eprintln!(
                         "error: no answer from an inference process under prefix {prefix} within {:.1} s",
                         wait.as_secs_f64()
                     );
-                    Ok(ExitCode::from(crate::EXIT_UNSUCCESSFUL))
+                    Ok(ExitCode::from(crate::EXIT_FAILURE))
                 }
             }
         }

@@ -60,7 +60,11 @@ pub fn run(
     config_path: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
-        anyhow::bail!("--seconds must be in (0, 600], got {}", args.seconds);
+        return Err(crate::CliError::bad_input(format!(
+            "--seconds must be in (0, 600], got {}",
+            args.seconds
+        ))
+        .into());
     }
     let ticks = (args.seconds / config.control.period_s).round() as u64;
     let mut all_ok = true;
@@ -74,10 +78,11 @@ pub fn run(
             let name = episode_name(angle, seed);
             let path = args.out.join(format!("{name}.mcap"));
             if path.exists() {
-                anyhow::bail!(
+                return Err(crate::CliError::bad_input(format!(
                     "{} exists already: choose another --out or --seed",
                     path.display()
-                );
+                ))
+                .into());
             }
             if args.fast {
                 harness::record::record_episode(&config, seed, args.seconds, &args.out, &name)
@@ -91,8 +96,7 @@ pub fn run(
                     episode: Some((&name, ticks)),
                     model: None,
                 });
-                let mut running =
-                    start_bench(&l, prefix, config_path, None).map_err(anyhow::Error::msg)?;
+                let mut running = start_bench(&l, prefix, config_path, None)?;
                 let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);
                 while !path.exists() && Instant::now() < deadline {
                     std::thread::sleep(Duration::from_millis(50));
@@ -123,6 +127,6 @@ pub fn run(
     Ok(if all_ok {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_UNSUCCESSFUL)
+        ExitCode::from(crate::EXIT_FAILURE)
     })
 }

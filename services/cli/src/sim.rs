@@ -1,6 +1,6 @@
 //! `bilateral sim ...`: runs on the in-process harness in virtual time.
 
-use crate::{EXIT_CONFIG, EXIT_UNSUCCESSFUL};
+use crate::{EXIT_CONFIG, EXIT_FAILURE};
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use harness::{Report, Tick};
@@ -114,7 +114,7 @@ fn teleop(config: &Config, args: &TeleopArgs) -> anyhow::Result<ExitCode> {
     Ok(if report.success {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(EXIT_UNSUCCESSFUL)
+        ExitCode::from(EXIT_FAILURE)
     })
 }
 

@@ -2,8 +2,9 @@
 //! topic for a moment. Also the readiness check `up` and `record` use before starting the
 //! device.
 
+use crate::supervise::SuperviseError;
 use shared::frames::{service_id, ControlMode, Health, TimingStats};
-use shared::ipc::{Ipc, HEALTH};
+use shared::ipc::{Ipc, IpcError, HEALTH};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -24,9 +25,9 @@ pub fn collect(
     prefix: &str,
     window: Duration,
     until: &[u32],
-) -> Result<BTreeMap<u32, Health>, String> {
-    let ipc = Ipc::open(prefix, "status").map_err(|e| e.to_string())?;
-    let sub = ipc.recording(HEALTH).map_err(|e| e.to_string())?;
+) -> Result<BTreeMap<u32, Health>, IpcError> {
+    let ipc = Ipc::open(prefix, "status")?;
+    let sub = ipc.recording(HEALTH)?;
     let start = Instant::now();
     let mut newest = BTreeMap::new();
     while start.elapsed() < window {
@@ -43,7 +44,7 @@ pub fn collect(
 }
 
 /// Waits until every service in `ids` publishes health, or fails naming those that did not.
-pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), String> {
+pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), SuperviseError> {
     let seen = collect(prefix, timeout, ids)?;
     let missing: Vec<&str> = ids
         .iter()
@@ -53,11 +54,10 @@ pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), St
     if missing.is_empty() {
         Ok(())
     } else {
-        Err(format!(
-            "no health from {} within {:.1} s",
-            missing.join(", "),
-            timeout.as_secs_f64()
-        ))
+        Err(SuperviseError::NotReady {
+            missing: missing.join(", "),
+            seconds: timeout.as_secs_f64(),
+        })
     }
 }
 

@@ -9,6 +9,63 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+/// Why a service could not be started, or did not come up.
+#[derive(Debug, thiserror::Error)]
+pub enum SuperviseError {
+    /// The path of the running executable is unknown.
+    #[error("cannot find the running executable: {0}")]
+    CurrentExe(std::io::Error),
+    /// The service's binary is not beside this executable.
+    #[error("cannot find {binary} beside {exe}: build the workspace first (cargo build --release --workspace)")]
+    NoBinary {
+        /// The binary's file name.
+        binary: &'static str,
+        /// This executable.
+        exe: String,
+    },
+    /// The log file could not be opened.
+    #[error("cannot open log {path}: {source}")]
+    Log {
+        /// The file.
+        path: String,
+        /// The reason.
+        source: std::io::Error,
+    },
+    /// The process could not be started.
+    #[error("cannot start {path}: {source}")]
+    Spawn {
+        /// The binary.
+        path: String,
+        /// The reason.
+        source: std::io::Error,
+    },
+    /// The health topic could not be opened.
+    #[error(transparent)]
+    Ipc(#[from] shared::ipc::IpcError),
+    /// Services started but did not report health in time.
+    #[error("no health from {missing} within {seconds:.1} s")]
+    NotReady {
+        /// The services that did not report, comma-separated.
+        missing: String,
+        /// How long it waited (s).
+        seconds: f64,
+    },
+    /// An empty list of launches.
+    #[error("nothing to start")]
+    Nothing,
+}
+
+impl SuperviseError {
+    /// Its exit class: a service that started but did not come up ran and failed; the rest
+    /// are resources that could not be set up.
+    pub fn exit_class(&self) -> shared::exit::ExitClass {
+        match self {
+            SuperviseError::NotReady { .. } => shared::exit::ExitClass::Failed,
+            _ => shared::exit::ExitClass::Resource,
+        }
+    }
+}
+
 /// The service binaries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Service {
@@ -45,9 +102,8 @@ impl Service {
 }
 
 /// Where the binary of `service` is: beside the current executable, or one directory up.
-pub fn binary_path(service: Service) -> Result<PathBuf, String> {
-    let exe =
-        std::env::current_exe().map_err(|e| format!("cannot find the running executable: {e}"))?;
+pub fn binary_path(service: Service) -> Result<PathBuf, SuperviseError> {
+    let exe = std::env::current_exe().map_err(SuperviseError::CurrentExe)?;
     let mut dir = exe.parent().map(Path::to_path_buf);
     for _ in 0..2 {
         if let Some(d) = dir {
@@ -58,11 +114,10 @@ pub fn binary_path(service: Service) -> Result<PathBuf, String> {
             dir = d.parent().map(Path::to_path_buf);
         }
     }
-    Err(format!(
-        "cannot find {} beside {}: build the workspace first (cargo build --release --workspace)",
-        service.binary(),
-        exe.display()
-    ))
+    Err(SuperviseError::NoBinary {
+        binary: service.binary(),
+        exe: exe.display().to_string(),
+    })
 }
 
 /// A running service process.
@@ -141,7 +196,7 @@ pub fn start(
     prefix: &str,
     config: Option<&Path>,
     log: Option<&Path>,
-) -> Result<Running, String> {
+) -> Result<Running, SuperviseError> {
     let path = binary_path(launch.service)?;
     let mut cmd = Command::new(&path);
     cmd.arg("--prefix").arg(prefix);
@@ -158,17 +213,22 @@ pub fn start(
                 .create(true)
                 .append(true)
                 .open(file)
-                .map_err(|e| format!("cannot open log {}: {e}", file.display()))?;
-            let g = f.try_clone().map_err(|e| e.to_string())?;
+                .and_then(|f| Ok((f.try_clone()?, f)))
+                .map_err(|source| SuperviseError::Log {
+                    path: file.display().to_string(),
+                    source,
+                })?;
+            let (g, f) = f;
             cmd.stdout(f).stderr(g);
         }
         None => {
             cmd.stdout(Stdio::inherit()).stderr(Stdio::inherit());
         }
     }
-    let child = cmd
-        .spawn()
-        .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
+    let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
+        path: path.display().to_string(),
+        source,
+    })?;
     Ok(Running {
         service: launch.service,
         child,

@@ -3,19 +3,44 @@
 //! SIGTERM or Ctrl-C, or when one of them exits on its own.
 
 use crate::status::wait_ready;
-use crate::supervise::{self, Launch, Running, Service};
+use crate::supervise::{self, Launch, Running, Service, SuperviseError};
 use clap::Args;
 use shared::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
+/// The control modes `up --mode` takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    /// 4-channel bilateral teleoperation: a person (or the simulator's operator) moves the master.
+    Teleop,
+    /// Autonomous, model 1 (a policy gives the slave's torque reference).
+    Model1,
+    /// Autonomous, model 2 (a policy gives master commands to the slave's bilateral law).
+    Model2,
+    /// Hold both arms where they are.
+    Hold,
+}
+
+impl ModeArg {
+    /// The name `bilateral-control --mode` takes.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ModeArg::Teleop => "teleop",
+            ModeArg::Model1 => "model1",
+            ModeArg::Model2 => "model2",
+            ModeArg::Hold => "hold",
+        }
+    }
+}
+
 /// Arguments of `bilateral up`.
 #[derive(Debug, Args)]
 pub struct UpArgs {
-    /// Control mode: teleop, model1, model2 or hold.
-    #[arg(long, default_value = "teleop")]
-    pub mode: String,
+    /// Control mode.
+    #[arg(long, value_enum, default_value_t = ModeArg::Teleop)]
+    pub mode: ModeArg,
     /// Seed of the simulated operator's demonstration.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -108,10 +133,10 @@ pub fn start_bench(
     prefix: &str,
     config: Option<&Path>,
     log: Option<&Path>,
-) -> Result<Vec<Running>, String> {
+) -> Result<Vec<Running>, SuperviseError> {
     let mut running = Vec::new();
     let result = (|| {
-        let (last, first) = launches.split_last().ok_or("nothing to start")?;
+        let (last, first) = launches.split_last().ok_or(SuperviseError::Nothing)?;
         for l in first {
             running.push(supervise::start(l, prefix, config, log)?);
         }
@@ -173,10 +198,9 @@ pub fn run(
     }
     let prefix = config.runtime.prefix.as_str();
     let config = config_path;
-    control::app::parse_mode(&args.mode).map_err(anyhow::Error::msg)?;
     let shutdown = Shutdown::on_signals()?;
     let plan = Plan {
-        mode: &args.mode,
+        mode: args.mode.as_str(),
         seed: args.seed,
         angle: args.angle,
         out: args.out.as_deref(),
@@ -184,7 +208,7 @@ pub fn run(
         model: None,
     };
     let l = launches(&plan);
-    let mut running = start_bench(&l, prefix, config, None).map_err(anyhow::Error::msg)?;
+    let mut running = start_bench(&l, prefix, config, None)?;
     tracing::info!("up: device, control and logger running under prefix {prefix}; SIGTERM or Ctrl-C stops them");
     let deadline = args
         .seconds
@@ -196,7 +220,7 @@ pub fn run(
     match failed {
         Some(reason) => {
             tracing::error!("up: {reason}; stopped the others");
-            Ok(ExitCode::from(crate::EXIT_IO))
+            Ok(ExitCode::from(crate::EXIT_FAILURE))
         }
         None => Ok(ExitCode::SUCCESS),
     }

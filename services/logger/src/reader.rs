@@ -117,13 +117,11 @@ pub fn read_episode_bytes(bytes: &[u8], label: &str) -> Result<Episode, ReadErro
             }
             Record::Message { header, data } => {
                 if let Some(channel) = channels.get(&header.channel_id) {
-                    decode(&mut episode, *channel, &data).map_err(|reason| {
-                        ReadError::BadMessage {
-                            path: label.to_owned(),
-                            topic: channel.topic().to_owned(),
-                            index,
-                            reason,
-                        }
+                    decode(&mut episode, *channel, &data).map_err(|e| ReadError::BadMessage {
+                        path: label.to_owned(),
+                        topic: channel.topic().to_owned(),
+                        index,
+                        reason: e.to_string(),
                     })?;
                 }
                 index += 1;
@@ -135,9 +133,9 @@ pub fn read_episode_bytes(bytes: &[u8], label: &str) -> Result<Episode, ReadErro
     Ok(episode)
 }
 
-fn decode(e: &mut Episode, channel: Channel, data: &[u8]) -> Result<(), String> {
-    fn parse<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, String> {
-        serde_json::from_slice(data).map_err(|e| e.to_string())
+fn decode(e: &mut Episode, channel: Channel, data: &[u8]) -> Result<(), serde_json::Error> {
+    fn parse<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, serde_json::Error> {
+        serde_json::from_slice(data)
     }
     match channel {
         Channel::DeviceSample => e.device_samples.push(parse(data)?),

@@ -1,0 +1,120 @@
+//! Every `bilateral` command shown in a shell block of README.md and docs/*.md parses: its
+//! arguments are accepted by the command-line parser, and `--help` of the subcommand it uses
+//! exits 0. A renamed option or subcommand breaks this test instead of the manual.
+
+use clap::{CommandFactory, Parser};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn pages() -> Vec<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let mut pages = vec![root.join("README.md")];
+    let mut docs: Vec<PathBuf> = std::fs::read_dir(root.join("docs"))
+        .expect("docs/ exists")
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "md"))
+        .collect();
+    docs.sort();
+    pages.extend(docs);
+    pages
+}
+
+/// The `bilateral` command lines in the ```sh blocks of `text`: each line's commands (split at
+/// `&&`, comments dropped) that run the `bilateral` binary, as their arguments after it.
+fn commands(text: &str) -> Vec<Vec<String>> {
+    let mut out = Vec::new();
+    let mut in_sh = false;
+    for line in text.lines() {
+        let trimmed = line.trim();
+        if trimmed.starts_with("```") {
+            in_sh = !in_sh && (trimmed == "```sh" || trimmed == "```bash");
+            continue;
+        }
+        if !in_sh {
+            continue;
+        }
+        let code = trimmed.split(" #").next().unwrap_or("");
+        for part in code.split("&&") {
+            let words: Vec<&str> = part.split_whitespace().collect();
+            // The binary, not the user of `sudo -u bilateral`.
+            let binary = |i: usize| {
+                let w = words[i];
+                (w == "bilateral" || w.ends_with("/bilateral")) && (i == 0 || words[i - 1] != "-u")
+            };
+            if let Some(i) = (0..words.len()).find(|&i| binary(i)) {
+                out.push(words[i + 1..].iter().map(|w| w.to_string()).collect());
+            }
+        }
+    }
+    out
+}
+
+/// The subcommand path of `args` (`["bench", "ipc"]`), by clap's own tree.
+fn subcommand_path(args: &[String]) -> Vec<String> {
+    let mut cmd = cli::Cli::command();
+    let mut path = Vec::new();
+    for a in args {
+        if a.starts_with('-') {
+            // Global options take a value: skip it as well.
+            continue;
+        }
+        match cmd.find_subcommand(a) {
+            Some(sub) => {
+                path.push(a.clone());
+                cmd = sub.clone();
+            }
+            None => break,
+        }
+    }
+    path
+}
+
+#[test]
+fn every_command_in_the_readme_and_docs_parses() {
+    let mut checked = 0;
+    let mut helps = std::collections::BTreeSet::new();
+    for page in pages() {
+        let text = std::fs::read_to_string(&page).unwrap();
+        for args in commands(&text) {
+            let line = format!("bilateral {}", args.join(" "));
+            let parsed = cli::Cli::try_parse_from(
+                std::iter::once("bilateral".to_owned()).chain(args.clone()),
+            );
+            if let Err(e) = parsed {
+                panic!("{}: `{line}` does not parse:\n{e}", page.display());
+            }
+            helps.insert(subcommand_path(&args));
+            checked += 1;
+        }
+    }
+    assert!(
+        checked >= 20,
+        "only {checked} commands found: is the extraction broken?"
+    );
+    for path in helps {
+        let status = Command::new(env!("CARGO_BIN_EXE_bilateral"))
+            .args(&path)
+            .arg("--help")
+            .stdout(std::process::Stdio::null())
+            .status()
+            .unwrap();
+        assert!(
+            status.success(),
+            "bilateral {} --help: {status}",
+            path.join(" ")
+        );
+    }
+}
+
+#[test]
+fn the_extraction_finds_commands_after_sudo_and_paths() {
+    let text = "```sh\nbash deploy/setup.sh && ./target/release/bilateral up --seconds 8   # run\nsudo -u bilateral /opt/bilateral/bin/bilateral status\n```\n```\nbilateral not-a-shell-block\n```\n";
+    let found = commands(text);
+    assert_eq!(
+        found,
+        vec![
+            vec!["up".to_owned(), "--seconds".into(), "8".into()],
+            vec!["status".to_owned()]
+        ]
+    );
+}
