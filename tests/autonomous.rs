@@ -106,7 +106,7 @@ fn model2_draws_along_a_15_degree_ruler_through_the_processes() {
     );
     let mut config = Config::default();
     config.simulator.world.ruler_angle_deg = 15.0;
-    let outcome = inference::episode_trace::outcome(&config, &e, 1);
+    let outcome = eval::episode_trace::outcome(&config, &e, 1);
     assert!(
         outcome.drawn_m >= 0.02,
         "drew {:.1} mm",

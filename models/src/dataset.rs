@@ -10,6 +10,7 @@
 //! different schema version, missing topics, losses or a cut-short file is refused.
 
 use crate::policy::Signal;
+use onnx_policy::InputMap;
 use sha2::{Digest, Sha256};
 use shared::config::{Config, JointRange};
 use shared::frames::ControlState;
@@ -208,16 +209,6 @@ pub fn signals_for(kind: ModelKind, config: &Config) -> (Vec<Signal>, Vec<Signal
     }
 }
 
-/// The raw (SI) input vector of a control state: slave angle, velocity, reaction torque.
-pub fn raw_input(s: &ControlState) -> [f64; 9] {
-    let a = &s.slave;
-    let mut x = [0.0; 9];
-    x[..3].copy_from_slice(&a.angle);
-    x[3..6].copy_from_slice(&a.velocity);
-    x[6..].copy_from_slice(&a.reaction_torque);
-    x
-}
-
 fn raw_target(kind: ModelKind, s: &ControlState) -> Vec<f64> {
     match kind {
         ModelKind::TorqueReference => s.slave.torque_reference.to_vec(),
@@ -351,7 +342,12 @@ pub fn sequence(
         }
         acc.iter().map(|a| a / span as f64).collect()
     };
-    let input = |s: &ControlState| raw_input(s).to_vec();
+    let map = InputMap::new(&inputs_s).expect("the data set's own input names");
+    let input = |s: &ControlState| {
+        let mut v = vec![0.0; map.len()];
+        map.read(s, &mut v);
+        v
+    };
     let target = |s: &ControlState| raw_target(kind, s);
     let mut k = skip.max(span - 1);
     while k + horizon < states.len() {

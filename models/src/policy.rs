@@ -9,6 +9,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use onnx_policy::metadata::{names, PolicyMetadata, Signal, METADATA_KEY};
+
 /// Weights of one LSTM layer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LstmLayer {
@@ -98,78 +100,6 @@ impl Skip {
             })
             .collect()
     }
-}
-
-/// A named quantity of the policy's input or output, with its unit and min-max range.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Signal {
-    /// Name, e.g. `slave.angle[0]`.
-    pub name: String,
-    /// SI unit, e.g. `rad`.
-    pub unit: String,
-    /// Value that normalises to 0.
-    pub min: f64,
-    /// Value that normalises to 1.
-    pub max: f64,
-}
-
-impl Signal {
-    /// `(x - min) / (max - min)`.
-    pub fn normalise(&self, x: f64) -> f64 {
-        (x - self.min) / (self.max - self.min)
-    }
-
-    /// `min + y (max - min)`.
-    pub fn denormalise(&self, y: f64) -> f64 {
-        self.min + y * (self.max - self.min)
-    }
-}
-
-/// What the inference process must know to run a model; stored in the ONNX file's
-/// `metadata_props` (key [`METADATA_KEY`], JSON).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PolicyMetadata {
-    /// 1: slave torque reference; 2: master angle/velocity/torque command.
-    pub model_kind: u32,
-    /// Frame schema version of the data it was trained on.
-    pub schema_version: u32,
-    /// Period at which it is stepped (s); 0.02 by default.
-    pub policy_period_s: f64,
-    /// How far ahead its outputs are (s); 0.02 by default.
-    pub horizon_s: f64,
-    /// Whether each input is the mean of the control states over the policy period ending at
-    /// the step (as in training), rather than the newest state alone.
-    #[serde(default)]
-    pub input_mean_over_period: bool,
-    /// Inputs, in order, with normalisation ranges.
-    pub inputs: Vec<Signal>,
-    /// Outputs, in order, with normalisation ranges.
-    pub outputs: Vec<Signal>,
-    /// SHA-256 of the training data (episode files, sorted by name), hex.
-    pub data_hash: String,
-    /// Hidden units per layer and layer count, repeated for checks.
-    pub hidden_size: usize,
-    /// LSTM layers.
-    pub num_layers: usize,
-}
-
-/// Key of the JSON metadata in the ONNX file's `metadata_props`.
-pub const METADATA_KEY: &str = "bilateral.policy";
-
-/// Names of the ONNX graph's inputs and outputs.
-pub mod names {
-    /// Input: one step, [1, 1, input_size], normalised.
-    pub const X: &str = "x";
-    /// Input: hidden state, [layers, 1, hidden].
-    pub const H0: &str = "initial_h";
-    /// Input: cell state, [layers, 1, hidden].
-    pub const C0: &str = "initial_c";
-    /// Output: [1, output_size], normalised.
-    pub const Y: &str = "y";
-    /// Output: hidden state after the step, [layers, 1, hidden].
-    pub const H1: &str = "h_out";
-    /// Output: cell state after the step, [layers, 1, hidden].
-    pub const C1: &str = "c_out";
 }
 
 /// Carried state of the network: h and c per layer.
@@ -281,18 +211,6 @@ impl PolicyWeights {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn signals_normalise_and_back() {
-        let s = Signal {
-            name: "a".into(),
-            unit: "rad".into(),
-            min: -0.5,
-            max: 0.5,
-        };
-        assert_eq!(s.normalise(0.0), 0.5);
-        assert!((s.denormalise(s.normalise(0.123)) - 0.123).abs() < 1e-15);
-    }
 
     #[test]
     fn the_bilateral_prior_maps_slave_to_master() {

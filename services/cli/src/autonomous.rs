@@ -97,9 +97,9 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     }
     let episode = logger::reader::read_episode(&path)
         .with_context(|| format!("the run was not recorded in {}", path.display()))?;
-    let outcome = inference::episode_trace::outcome(&run_config, &episode, seed);
+    let outcome = eval::episode_trace::outcome(&run_config, &episode, seed);
     let figure = path.with_extension("png");
-    inference::figures::trajectory(
+    eval::figures::trajectory(
         &figure,
         &run_config.simulator.world,
         &outcome,

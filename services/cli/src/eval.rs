@@ -5,8 +5,9 @@
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use inference::eval::{run_trial, EvalSettings, TrialOutcome};
-use inference::{figures, PolicyRunner};
+use eval::figures;
+use eval::trial::{run_trial, EvalSettings, TrialOutcome};
+use inference::PolicyRunner;
 use models::runtime::OrtPolicy;
 use serde::Serialize;
 use shared::config::EdgeKind;
@@ -236,7 +237,7 @@ fn draw(
     let Some(first) = outcomes.first() else {
         return Ok(());
     };
-    let world = inference::eval::trial_config(base, angle, first.seed, &EvalSettings::default())
+    let world = eval::trial::trial_config(base, angle, first.seed, &EvalSettings::default())
         .simulator
         .world;
     let all: Vec<&TrialOutcome> = outcomes.iter().collect();

@@ -4,7 +4,7 @@
 use crate::loader::{check, Requirements};
 use crate::service;
 use anyhow::Context;
-use models::runtime::OrtPolicy;
+use onnx_policy::OrtPolicy;
 use shared::clock::MonotonicClock;
 use shared::frames::service_id;
 use shared::shutdown::Shutdown;

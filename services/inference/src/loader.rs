@@ -5,7 +5,7 @@
 //! Replaced models are handed back to the thread to be dropped there, so the loop never waits
 //! for ONNX Runtime to free a session either.
 
-use models::runtime::{OrtPolicy, RuntimeError};
+use onnx_policy::{OrtPolicy, RuntimeError};
 use shared::SCHEMA_VERSION;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver, Sender};

@@ -1,17 +1,16 @@
 //! The policy's pure core: control states in, policy commands out, no clock and no I/O.
 //!
-//! [`PolicyRunner`] keeps the last policy period of control states (the model was trained on the
-//! mean over the period ending at each step when its metadata says `input_mean_over_period`, on
-//! the newest state otherwise), normalises that input with the ranges in the model's metadata,
+//! [`PolicyRunner`] keeps the model's inputs (read by name from each control state: the slave's
+//! angle, velocity and reaction torque, or fewer, as the model's metadata lists them) over the
+//! last policy period (the model was trained on the mean over the period ending at each step
+//! when its metadata says `input_mean_over_period`, on the newest state otherwise), normalises that input with the ranges in the model's metadata,
 //! steps the LSTM with its carried state and denormalises the output into a [`PolicyCommand`]
 //! stamped with the newest state's sequence number, the model's identity and kind, and an expiry.
 //! The inference process and the virtual-time evaluation both drive it.
 
-use models::dataset::raw_input;
-use models::runtime::{OrtPolicy, RuntimeError};
+use onnx_policy::{OrtPolicy, RuntimeError};
 use shared::frames::{ControlState, FrameHeader, PolicyCommand};
 use shared::units::{all_finite, nanos_from_seconds, Nanos};
-use std::collections::VecDeque;
 
 /// Why a step gave no command.
 #[derive(Debug, thiserror::Error)]
@@ -40,11 +39,58 @@ pub struct PolicyRunner {
     policy: OrtPolicy,
     identity: u64,
     span: usize,
-    window: VecDeque<[f64; 9]>,
+    window: Window,
     newest_state: Option<u64>,
     x: Vec<f32>,
     seq: u64,
     expiry_ns: Nanos,
+}
+
+/// The inputs of the last `span` control states, in a ring of fixed size (no allocation per
+/// state).
+#[derive(Debug, Clone)]
+struct Window {
+    values: Vec<f64>,
+    inputs: usize,
+    span: usize,
+    next: usize,
+    filled: usize,
+}
+
+impl Window {
+    fn new(inputs: usize, span: usize) -> Self {
+        Self {
+            values: vec![0.0; inputs * span],
+            inputs,
+            span,
+            next: 0,
+            filled: 0,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.next = 0;
+        self.filled = 0;
+    }
+
+    /// The slot the next state's inputs go into; it counts as filled from now.
+    fn push(&mut self) -> &mut [f64] {
+        let at = self.next * self.inputs;
+        self.next = (self.next + 1) % self.span;
+        self.filled = (self.filled + 1).min(self.span);
+        &mut self.values[at..at + self.inputs]
+    }
+
+    /// Mean of input `i` over the filled slots (NaN when empty).
+    fn mean(&self, i: usize) -> f64 {
+        let sum: f64 = (0..self.filled)
+            .map(|slot| {
+                let newest_first = (self.next + self.span - 1 - slot) % self.span;
+                self.values[newest_first * self.inputs + i]
+            })
+            .sum();
+        sum / self.filled as f64
+    }
 }
 
 /// Control states averaged into one input.
@@ -82,7 +128,7 @@ impl PolicyRunner {
             policy,
             identity,
             span,
-            window: VecDeque::with_capacity(span),
+            window: Window::new(inputs, span),
             newest_state: None,
             x: vec![0.0; inputs],
             seq: 0,
@@ -105,18 +151,22 @@ impl PolicyRunner {
         self.span
     }
 
-    /// Puts `policy` in charge from the next step, with a zero LSTM state, keeping the input
-    /// window and the command numbering; returns the model it replaces.
+    /// Puts `policy` in charge from the next step, with a zero LSTM state, keeping the command
+    /// numbering and the input window (emptied if the new model reads other inputs or averages
+    /// over another span); returns the model it replaces.
     pub fn replace_policy(&mut self, mut policy: OrtPolicy, control_period_s: f64) -> OrtPolicy {
         policy.reset();
         let meta = policy.metadata();
-        self.span = span(
+        let span = span(
             meta.input_mean_over_period,
             meta.policy_period_s,
             control_period_s,
         );
-        while self.window.len() > self.span {
-            self.window.pop_front();
+        // A model that reads other inputs, or over another span, starts with an empty window.
+        if span != self.span || policy.input_map() != self.policy.input_map() {
+            self.span = span;
+            self.window = Window::new(meta.inputs.len(), span);
+            self.newest_state = None;
         }
         self.x = vec![0.0; meta.inputs.len()];
         self.identity = policy.identity();
@@ -133,10 +183,8 @@ impl PolicyRunner {
 
     /// Takes in one control state (call it for every state, in order).
     pub fn observe(&mut self, state: &ControlState) {
-        if self.window.len() == self.span {
-            self.window.pop_front();
-        }
-        self.window.push_back(raw_input(state));
+        let slot = self.window.push();
+        self.policy.input_map().read(state, slot);
         self.newest_state = Some(state.header.seq);
     }
 
@@ -150,11 +198,9 @@ impl PolicyRunner {
     /// after a failed or non-finite network step the caller should [`PolicyRunner::reset`].
     pub fn step(&mut self, now_ns: Nanos) -> Result<PolicyCommand, StepError> {
         let state_seq = self.newest_state.ok_or(StepError::NoInput)?;
-        let n = self.window.len() as f64;
         let meta = self.policy.metadata();
         for (i, signal) in meta.inputs.iter().enumerate() {
-            let mean = self.window.iter().map(|v| v[i]).sum::<f64>() / n;
-            self.x[i] = signal.normalise(mean) as f32;
+            self.x[i] = signal.normalise(self.window.mean(i)) as f32;
         }
         if !self.x.iter().all(|v| v.is_finite()) {
             return Err(StepError::NonFiniteInput);

@@ -8,7 +8,7 @@
 
 use crate::loader::{Loaded, Loader, Requirements};
 use crate::runner::{PolicyRunner, StepError};
-use models::runtime::OrtPolicy;
+use onnx_policy::OrtPolicy;
 use shared::clock::Clock;
 use shared::config::Config;
 use shared::frames::{service_id, FrameHeader, Health};

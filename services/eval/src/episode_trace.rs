@@ -3,7 +3,7 @@
 //! path from the simulator's ground truth, the forces from the control states and the policy
 //! commands in effect.
 
-use crate::eval::{commanded_torque, tip_force, TracePoint, TrialOutcome};
+use crate::trial::{commanded_torque, tip_force, TracePoint, TrialOutcome};
 use device::sim::edge::drawn_length;
 use device::sim::kinematics::Kinematics;
 use logger::reader::Episode;

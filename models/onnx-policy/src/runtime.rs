@@ -17,8 +17,8 @@ use ort::value::{TensorElementType, TensorRef, ValueType};
 
 use sha2::{Digest, Sha256};
 
+use crate::metadata::{names, InputMap, PolicyMetadata, UnknownInput};
 use crate::onnx::{self, MetadataError, ReadError};
-use crate::policy::{names, PolicyMetadata};
 
 /// File name of the ONNX Runtime library this project pins.
 pub const LIBRARY_FILE: &str = "libonnxruntime.so.1.31.1";
@@ -89,6 +89,14 @@ pub enum RuntimeError {
         path: PathBuf,
         /// Why it did not parse.
         source: MetadataError,
+    },
+    /// An input's name names no field of a control state.
+    #[error("{}: {source}", path.display())]
+    UnknownInput {
+        /// The file.
+        path: PathBuf,
+        /// The input.
+        source: UnknownInput,
     },
     /// ONNX Runtime refused the model.
     #[error("{}: ONNX Runtime could not create a session: {reason}", path.display())]
@@ -396,6 +404,7 @@ fn check_graph(session: &Session, m: &PolicyMetadata, path: &Path) -> Result<(),
 pub struct OrtPolicy {
     session: Session,
     meta: PolicyMetadata,
+    inputs: InputMap,
     path: PathBuf,
     sha256: [u8; 32],
     h: Vec<f32>,
@@ -415,7 +424,7 @@ impl std::fmt::Debug for OrtPolicy {
 impl OrtPolicy {
     /// Opens the ONNX file at `path` (ONNX Runtime from [`environment`]`(lib)`, one intra-op
     /// thread) and checks it: it exists and is a file, is ONNX and complete, carries valid
-    /// policy metadata, and its inputs and outputs have the names and shapes the metadata implies.
+    /// policy metadata whose inputs name fields of a control state, and its inputs and outputs have the names and shapes the metadata implies.
     pub fn open(path: impl AsRef<Path>, lib: Option<&Path>) -> Result<Self, RuntimeError> {
         let path = path.as_ref().to_path_buf();
         match std::fs::metadata(&path) {
@@ -451,6 +460,10 @@ impl OrtPolicy {
             },
         })?;
         drop(model);
+        let inputs = InputMap::new(&meta.inputs).map_err(|source| RuntimeError::UnknownInput {
+            path: path.clone(),
+            source,
+        })?;
         let env = environment(lib)?;
         let session_err = |e: &dyn StdError| RuntimeError::Session {
             path: path.clone(),
@@ -470,6 +483,7 @@ impl OrtPolicy {
             h: vec![0.0; state_len],
             c: vec![0.0; state_len],
             y: vec![0.0; meta.outputs.len()],
+            inputs,
             meta,
             path,
             sha256,
@@ -491,6 +505,11 @@ impl OrtPolicy {
     /// The metadata stored in the file.
     pub fn metadata(&self) -> &PolicyMetadata {
         &self.meta
+    }
+
+    /// How its inputs are read out of a control state.
+    pub fn input_map(&self) -> &InputMap {
+        &self.inputs
     }
 
     /// The file the model was loaded from.

@@ -9,7 +9,7 @@
 use prost::Message;
 
 use super::proto::ModelProto;
-use crate::policy::{PolicyMetadata, METADATA_KEY};
+use crate::metadata::{PolicyMetadata, METADATA_KEY};
 
 /// Why bytes are not a usable ONNX model.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

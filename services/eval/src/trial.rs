@@ -6,10 +6,10 @@
 //! up to ±`friction_spread`), and encoder noise. Success is the paper's: a line of
 //! `success_length_m` or more drawn along the edge.
 
-use crate::runner::{PolicyRunner, StepError};
 use device::sim::kinematics::Kinematics;
 use device::sim::Driver;
 use harness::Harness;
+use inference::{PolicyRunner, StepError};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

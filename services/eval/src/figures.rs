@@ -2,7 +2,7 @@
 //! seen from above, and one trial's tip trajectory with the force the policy commands and the
 //! force the slave exerts, drawn as vectors along the path (as in the paper's last figures).
 
-use crate::eval::TrialOutcome;
+use crate::trial::TrialOutcome;
 use device::sim::edge::Edge;
 use models::plot::{draw_err, ensure_font, legend, PlotError};
 use plotters::coord::types::RangedCoordf64;
@@ -126,7 +126,7 @@ pub fn trajectory(
     let mm_per_n = 10.0;
     let at = |p: &[f64; 3]| (p[1] * 1e3, p[0] * 1e3);
     let arrows: Vec<_> = trial.trace.iter().step_by(20).collect();
-    let tips = |f: fn(&crate::eval::TracePoint) -> [f64; 3]| {
+    let tips = |f: fn(&crate::trial::TracePoint) -> [f64; 3]| {
         arrows
             .iter()
             .map(move |p| {

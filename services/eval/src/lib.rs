@@ -1,0 +1,10 @@
+//! The evaluation of trained policies, apart from the real-time processes: [`trial`] runs
+//! autonomous trials in virtual time (the simulator, the controller and the inference process's
+//! own [`inference::PolicyRunner`] stepped together, the policy's latency emulated),
+//! [`episode_trace`] turns a run recorded by the logger into the same outcome, and [`figures`]
+//! draws them. The `bilateral eval` command and `bilateral up --autonomous` use it; the
+//! `bilateral-inference` process does not link it.
+
+pub mod episode_trace;
+pub mod figures;
+pub mod trial;
