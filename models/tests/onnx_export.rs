@@ -38,6 +38,19 @@ fn signals(prefix: &str, n: usize) -> Vec<Signal> {
         .collect()
 }
 
+/// `n` inputs named after fields of a control state (the runtime reads them by name).
+fn inputs(n: usize) -> Vec<Signal> {
+    let quantities = ["angle", "velocity", "reaction_torque", "torque_reference"];
+    signals("", n)
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| Signal {
+            name: format!("slave.{}[{}]", quantities[(i / 3) % 4], i % 3),
+            ..s
+        })
+        .collect()
+}
+
 fn meta_for(w: &PolicyWeights) -> PolicyMetadata {
     PolicyMetadata {
         model_kind: if w.output_size == 3 { 1 } else { 2 },
@@ -45,7 +58,7 @@ fn meta_for(w: &PolicyWeights) -> PolicyMetadata {
         policy_period_s: 0.02,
         horizon_s: 0.02,
         input_mean_over_period: true,
-        inputs: signals("slave.in", w.input_size),
+        inputs: inputs(w.input_size),
         outputs: signals("out", w.output_size),
         data_hash: "0123abcd".into(),
         hidden_size: w.hidden_size,
@@ -259,6 +272,14 @@ fn each_bad_file_gives_its_own_error() {
     let err = open(&write_model(d, "badmeta.onnx", &bad_meta)).unwrap_err();
     assert!(matches!(err, RuntimeError::InvalidMetadata { .. }), "{err}");
 
+    // An input that names no field of a control state.
+    let mut m = meta_for(&w);
+    m.inputs[4].name = "slave.acceleration[1]".into();
+    let err = open(&write_model(d, "unknown-input.onnx", &with_metadata(&w, &m))).unwrap_err();
+    assert!(
+        matches!(&err, RuntimeError::UnknownInput { source, .. } if source.name == "slave.acceleration[1]"),
+        "{err}"
+    );
     // The graph takes 8 inputs, the metadata lists 9.
     let w8 = PolicyWeights::pseudo_random(8, 20, 2, 3, 9);
     let err = open(&write_model(
