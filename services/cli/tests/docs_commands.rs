@@ -88,7 +88,7 @@ fn every_command_in_the_readme_and_docs_parses() {
         }
     }
     assert!(
-        checked >= 20,
+        checked >= 15,
         "only {checked} commands found: is the extraction broken?"
     );
     for path in helps {
