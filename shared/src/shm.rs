@@ -17,10 +17,11 @@ use std::path::Path;
 pub const SHM_DIR: &str = "/dev/shm";
 
 /// Whether `name` is a file of `prefix` (and not of a longer prefix that starts the same way):
-/// iceoryx2 puts a 40-digit hex hash right after the prefix.
+/// iceoryx2 puts a 40-digit hex hash and `_` right after the prefix.
 pub fn is_prefix_file(name: &str, prefix: &str) -> bool {
     name.strip_prefix(prefix).is_some_and(|rest| {
-        rest.len() > 40 && rest.as_bytes()[..40].iter().all(u8::is_ascii_hexdigit)
+        let rest = rest.as_bytes();
+        rest.len() > 41 && rest[..40].iter().all(u8::is_ascii_hexdigit) && rest[40] == b'_'
     })
 }
 
@@ -139,6 +140,9 @@ mod tests {
             "lab"
         ));
         assert!(!is_prefix_file("lab_notes.txt", "lab"));
+        // A longer prefix whose next character is a hex digit is not this prefix's either.
+        assert!(!is_prefix_file(&format!("labc{HASH}_x.dynamic"), "lab"));
+        assert!(is_prefix_file(&format!("labc{HASH}_x.dynamic"), "labc"));
     }
 
     #[test]
