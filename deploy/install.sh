@@ -6,8 +6,11 @@
 #   models    -> /var/lib/bilateral/models episodes     -> /var/lib/bilateral/episodes
 # and a system user `bilateral` that runs every service (iceoryx2's shared memory is private
 # to its user, so the operator runs `bilateral` commands as that user too: `sudo -u bilateral`).
-# An existing config is kept. DESTDIR=/some/dir stages everything under that directory instead
-# (no user is created and systemctl is not called): the tests install that way.
+# An existing config is kept. DESTDIR=/some/dir installs under that directory instead and does
+# not call systemctl: into a plain staging directory only the files; into a system image (a root
+# file system with an etc/passwd, e.g. one a container boots) also the user, created in the
+# image's own etc/passwd by systemd-sysusers --root, with /var/lib/bilateral owned by it. The
+# tests install both ways (tests/systemd.rs stages; tests/systemd_boot.rs boots the image).
 # Undo with deploy/uninstall.sh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -30,6 +33,7 @@ install -m 0644 "$lib" "$root/opt/bilateral/lib/"
 install -m 0644 README.md "$root/opt/bilateral/README.md"
 install -m 0644 deploy/systemd/*.service deploy/systemd/bilateral.target "$root/etc/systemd/system/"
 install -m 0644 models/*.onnx models/*.md "$root/var/lib/bilateral/models/"
+install -D -m 0644 deploy/sysusers.d/bilateral.conf "$root/etc/sysusers.d/bilateral.conf"
 
 config="$root/etc/bilateral/bilateral.toml"
 if [[ ! -e "$config" ]]; then
@@ -56,11 +60,23 @@ BILATERAL_DEVICE_ARGS=--nobody --angle 15
 ENV
 fi
 
+# The user: on this system, or in a system image under DESTDIR (not in a bare staging tree).
+if [[ -z "$root" || -e "$root/etc/passwd" ]]; then
+  if command -v systemd-sysusers >/dev/null; then
+    systemd-sysusers ${root:+--root="$root"} "$root/etc/sysusers.d/bilateral.conf"
+  elif [[ -z "$root" ]]; then
+    id bilateral >/dev/null 2>&1 || useradd --system --home-dir /var/lib/bilateral --shell /usr/sbin/nologin bilateral
+  else
+    echo "error: systemd-sysusers is missing: it creates the bilateral user in $root" >&2; exit 2
+  fi
+  # Numeric ids from the target's own passwd (an image's user is unknown to this system).
+  ids=$(awk -F: '$1 == "bilateral" { print $3 ":" $4 }' "$root/etc/passwd")
+  [[ -n "$ids" ]] || { echo "error: no bilateral user in $root/etc/passwd" >&2; exit 3; }
+  chown -R "$ids" "$root/var/lib/bilateral"
+fi
 if [[ -z "$root" ]]; then
-  id bilateral >/dev/null 2>&1 || useradd --system --home-dir /var/lib/bilateral --shell /usr/sbin/nologin bilateral
-  chown -R bilateral:bilateral /var/lib/bilateral
   systemctl daemon-reload
   echo "installed; start with: systemctl enable --now bilateral.target"
 else
-  echo "staged under $root"
+  echo "installed under $root"
 fi

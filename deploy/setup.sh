@@ -2,7 +2,8 @@
 # What a fresh machine needs besides the Rust toolchain, all pinned:
 # - ONNX Runtime's shared library from the PyPI wheel (checksums checked), for inference;
 # - Python's onnx package, whose checker the tests run on exported models;
-# - systemd-analyze (Debian's systemd package), with which the tests verify deploy/systemd/.
+# - systemd-analyze (Debian's systemd package), with which the tests verify deploy/systemd/, and
+#   debootstrap and systemd-nspawn (systemd-container), with which they boot the deployment.
 # Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -10,11 +11,26 @@ bash deploy/fetch-onnxruntime.sh
 if ! python3 -c 'import onnx, sys; sys.exit(0 if onnx.__version__ == "1.17.0" else 1)' 2>/dev/null; then
     python3 -m pip install --quiet --disable-pip-version-check onnx==1.17.0
 fi
-if ! command -v systemd-analyze >/dev/null; then
+# Debian packages the tests need: systemd-analyze verifies the units (tests/systemd.rs);
+# debootstrap and systemd-nspawn build and boot the Debian root file system in which
+# tests/systemd_boot.rs runs the deployment under a real systemd.
+declare -A package_of=([systemd-analyze]=systemd [debootstrap]="debootstrap debian-archive-keyring" [systemd-nspawn]=systemd-container)
+missing=()
+for tool in systemd-analyze debootstrap systemd-nspawn; do
+    # shellcheck disable=SC2206 # a tool may need two packages
+    command -v "$tool" >/dev/null || missing+=(${package_of[$tool]})
+done
+if ((${#missing[@]})); then
     if [[ $EUID -eq 0 ]] && command -v apt-get >/dev/null; then
-        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq systemd
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
     else
-        echo "setup: systemd-analyze is missing; install Debian's systemd package (tests/systemd.rs needs it)" >&2
+        # Not fatal: the simulator and most tests run without them; the systemd tests fail
+        # with this same advice.
+        echo "setup: warning: Debian packages missing, which the systemd tests need: ${missing[*]};" \
+            "run this script as root on Debian, or install them (apt-get install ${missing[*]})" >&2
+        echo "setup: ONNX Runtime and onnx 1.17.0 ready"
+        exit 0
     fi
 fi
-echo "setup: ONNX Runtime, onnx 1.17.0 and systemd-analyze ready"
+echo "setup: ONNX Runtime, onnx 1.17.0, systemd-analyze, debootstrap and systemd-nspawn ready"

@@ -162,3 +162,5 @@ pub fn wait_for_file(path: &Path, timeout: Duration) -> bool {
     }
     false
 }
+
+pub mod nspawn;
