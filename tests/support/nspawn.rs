@@ -89,8 +89,18 @@ pub fn run_bounded(
         });
     }
     let readers = [
-        collect(child.stdout.take().map(|p| Box::new(p) as Box<dyn Read + Send>)),
-        collect(child.stderr.take().map(|p| Box::new(p) as Box<dyn Read + Send>)),
+        collect(
+            child
+                .stdout
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>),
+        ),
+        collect(
+            child
+                .stderr
+                .take()
+                .map(|p| Box::new(p) as Box<dyn Read + Send>),
+        ),
     ];
     let deadline = Instant::now() + timeout;
     let status = loop {
@@ -185,15 +195,23 @@ fn is_root() -> bool {
 /// What this machine lacks to boot the deployment, as advice, or `Ok`.
 pub fn preconditions() -> Result<(), String> {
     if !is_root() {
-        return Err("the systemd boot tests need root: they build a root file system with \
+        return Err(
+            "the systemd boot tests need root: they build a root file system with \
                     debootstrap, mount an overlay and boot it with systemd-nspawn; run the test \
                     command as root (CI does)"
-            .into());
+                .into(),
+        );
     }
-    let missing: Vec<&str> = ["debootstrap", "systemd-nspawn", "nsenter", "setpriv", "mount"]
-        .into_iter()
-        .filter(|t| which(t).is_none())
-        .collect();
+    let missing: Vec<&str> = [
+        "debootstrap",
+        "systemd-nspawn",
+        "nsenter",
+        "setpriv",
+        "mount",
+    ]
+    .into_iter()
+    .filter(|t| which(t).is_none())
+    .collect();
     if !missing.is_empty() {
         return Err(format!(
             "the systemd boot tests need {}, not installed here: run `bash deploy/setup.sh` as \
@@ -247,8 +265,8 @@ fn build_or_reuse() -> Result<PathBuf, String> {
         cmd.arg(mirror);
     }
     let out = run_bounded(&mut cmd, None, BUILD_TIMEOUT);
-    let built = matches!(&out, Ok(o) if o.success())
-        && building.join("usr/lib/systemd/systemd").is_file();
+    let built =
+        matches!(&out, Ok(o) if o.success()) && building.join("usr/lib/systemd/systemd").is_file();
     if !built {
         let _ = std::fs::remove_dir_all(&building);
         let detail = match out {
@@ -285,7 +303,10 @@ fn alive(pid: u32) -> bool {
 /// running on one of them.
 fn reap_stale(dir: &Path) {
     // Every name starts with (or, for a build, ends in) the PID of the process that made it.
-    let dead = |pid: Option<&str>| pid.and_then(|p| p.parse::<u32>().ok()).is_some_and(|p| !alive(p));
+    let dead = |pid: Option<&str>| {
+        pid.and_then(|p| p.parse::<u32>().ok())
+            .is_some_and(|p| !alive(p))
+    };
     for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
         let name = entry.file_name().to_string_lossy().into_owned();
         if dead(name.rsplit_once(".building-").map(|(_, pid)| pid)) {
@@ -301,7 +322,9 @@ fn reap_stale(dir: &Path) {
         if dead(name.split('-').next()) {
             let root = entry.path().join("root");
             for pid in processes_on(&root) {
-                let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
+                let _ = Command::new("kill")
+                    .args(["-KILL", &pid.to_string()])
+                    .status();
             }
             let cleanup = Cleanup {
                 run: entry.path(),
@@ -469,8 +492,7 @@ pub struct JournalEntry {
 
 /// The host's CLOCK_MONOTONIC in microseconds (the container shares it, and so does its journal).
 pub fn monotonic_us() -> u64 {
-    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
-        .expect("CLOCK_MONOTONIC");
+    let t = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).expect("CLOCK_MONOTONIC");
     t.tv_sec() as u64 * 1_000_000 + t.tv_nsec() as u64 / 1_000
 }
 
@@ -602,8 +624,9 @@ impl Container {
                     self.console()
                 );
             }
-            let children = std::fs::read_to_string(format!("/proc/{nspawn}/task/{nspawn}/children"))
-                .unwrap_or_default();
+            let children =
+                std::fs::read_to_string(format!("/proc/{nspawn}/task/{nspawn}/children"))
+                    .unwrap_or_default();
             if let Some(pid) = children
                 .split_whitespace()
                 .filter_map(|p| p.parse::<u32>().ok())
@@ -689,8 +712,17 @@ impl Container {
         run_bounded(
             Command::new("nsenter")
                 .args(["--target", &leader, "--all", "--"])
-                .args(["env", "-i", "PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"])
-                .args(["LANG=C.UTF-8", "SYSTEMD_COLORS=0", "SYSTEMD_PAGER=", "TERM=dumb"])
+                .args([
+                    "env",
+                    "-i",
+                    "PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin",
+                ])
+                .args([
+                    "LANG=C.UTF-8",
+                    "SYSTEMD_COLORS=0",
+                    "SYSTEMD_PAGER=",
+                    "TERM=dumb",
+                ])
                 .args(args),
             stdin,
             timeout,
@@ -746,7 +778,14 @@ impl Container {
     pub fn journal_text(&self, n: usize) -> String {
         let lines = n.to_string();
         self.try_exec(
-            &["journalctl", "--no-pager", "-n", &lines, "-o", "short-monotonic"],
+            &[
+                "journalctl",
+                "--no-pager",
+                "-n",
+                &lines,
+                "-o",
+                "short-monotonic",
+            ],
             None,
             COMMAND_TIMEOUT,
         )
@@ -791,7 +830,10 @@ impl Container {
     pub fn host_pid(&self, pid: u32) -> Option<u32> {
         let ns = std::fs::read_link(format!("/proc/{}/ns/pid", self.leader)).ok()?;
         self.host_pids().into_iter().find(|p| {
-            std::fs::read_link(format!("/proc/{p}/ns/pid")).ok().as_ref() == Some(&ns)
+            std::fs::read_link(format!("/proc/{p}/ns/pid"))
+                .ok()
+                .as_ref()
+                == Some(&ns)
                 && std::fs::read_to_string(format!("/proc/{p}/status"))
                     .ok()
                     .and_then(|s| {
@@ -813,7 +855,12 @@ impl Container {
             .flatten()
             .flatten()
             .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
-            .filter(|p| std::fs::read_link(format!("/proc/{p}/ns/pid")).ok().as_ref() == Some(&ns))
+            .filter(|p| {
+                std::fs::read_link(format!("/proc/{p}/ns/pid"))
+                    .ok()
+                    .as_ref()
+                    == Some(&ns)
+            })
             .collect()
     }
 
@@ -845,13 +892,17 @@ impl Container {
             if self.leader != 0 {
                 let _ = self.try_exec(&["systemctl", "poweroff"], None, Duration::from_secs(10));
             } else {
-                let _ = Command::new("kill").args(["-TERM", &nspawn.id().to_string()]).status();
+                let _ = Command::new("kill")
+                    .args(["-TERM", &nspawn.id().to_string()])
+                    .status();
             }
             // The units stop in order, each within its TimeoutStopSec (5 s).
             if !exited(&mut nspawn, Duration::from_secs(45)) {
                 problems.push("the container did not power off within 45 s; killed".to_owned());
                 if self.leader != 0 {
-                    let _ = Command::new("kill").args(["-KILL", &self.leader.to_string()]).status();
+                    let _ = Command::new("kill")
+                        .args(["-KILL", &self.leader.to_string()])
+                        .status();
                 }
                 let _ = nspawn.kill();
                 if !exited(&mut nspawn, Duration::from_secs(10)) {
