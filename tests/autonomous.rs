@@ -106,7 +106,7 @@ fn model2_draws_along_a_15_degree_ruler_through_the_processes() {
     );
     let mut config = Config::default();
     config.simulator.world.ruler_angle_deg = 15.0;
-    let outcome = inference::episode_trace::outcome(&config, &e, 1);
+    let outcome = eval::episode_trace::outcome(&config, &e, 1);
     assert!(
         outcome.drawn_m >= 0.02,
         "drew {:.1} mm",
@@ -189,14 +189,52 @@ fn a_stalled_inference_process_leaves_control_on_time_and_in_safe_hold() {
         "safe hold {} ms after the expiry",
         (first_hold.header.stamp_ns as f64 - last.expiry_ns as f64) / 1e6
     );
+    // A state is stamped with its device sample; control judges freshness when it runs, a
+    // little later, so the last states before the resumed command's stamp may already use it.
+    // Every other state after the expiry holds.
     for s in during
         .iter()
         .filter(|s| s.header.stamp_ns >= last.expiry_ns + 1_000_000)
     {
-        assert_eq!(
+        assert!(
+            s.mode == ControlMode::SafeHold as u32 || s.policy_seq >= resumed.header.seq,
+            "not holding during the stall: state {} (stamp {} ns) in mode {} used command {}; \
+             the last command before the stall was {} (expiry {} ns), the first after it {}",
+            s.header.seq,
+            s.header.stamp_ns,
             s.mode,
-            ControlMode::SafeHold as u32,
-            "not holding during the stall"
+            s.policy_seq,
+            last.header.seq,
+            last.expiry_ns,
+            resumed.header.seq
+        );
+    }
+    // The safety property itself, over the whole run: no state used an expired command.
+    for s in e
+        .control_states
+        .iter()
+        .filter(|s| s.mode == ControlMode::AutonomousModel2 as u32)
+    {
+        let Some(used) = e
+            .policy_commands
+            .iter()
+            .find(|c| c.header.seq == s.policy_seq)
+        else {
+            // Only a command sent before the logger subscribed may be missing from the log.
+            assert!(
+                s.policy_seq < e.policy_commands[0].header.seq,
+                "state {} used command {} that the log lacks",
+                s.header.seq,
+                s.policy_seq
+            );
+            continue;
+        };
+        assert!(
+            s.header.stamp_ns < used.expiry_ns,
+            "state {} used command {} {} ns after its expiry",
+            s.header.seq,
+            used.header.seq,
+            s.header.stamp_ns - used.expiry_ns
         );
     }
     // After SIGCONT control runs the policy again.

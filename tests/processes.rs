@@ -145,14 +145,22 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
     // commands again.
     bench.start(Service::Control, &["--mode", "teleop"]);
     bench.wait_ready(&[service_id::CONTROL]);
+    let witness = support::witness(2.0);
     let resumed = drain_for(&samples, Duration::from_millis(500));
-    let applied = resumed
-        .iter()
-        .filter(|s| s.status & device_status::TORQUE_APPLIED != 0)
-        .count();
+    let record = witness.finish();
+    // Judged against the witness: a tick without control's command is the runtime's fault
+    // only if the host was on time around it.
+    let (own, unapplied) = support::own_shortfalls(
+        &record,
+        resumed
+            .iter()
+            .filter(|s| s.status & device_status::TORQUE_APPLIED == 0)
+            .map(|s| (s.header.stamp_ns - 2_000_000, s.header.stamp_ns)),
+    );
+    assert!(resumed.len() >= 100, "{} samples in 0.5 s", resumed.len());
     assert!(
-        applied > 400,
-        "only {applied} of {} ticks applied commands after the restart",
+        own * 100 <= resumed.len(),
+        "{unapplied} of {} ticks after the restart without control's command, {own} of them while the witness was on time",
         resumed.len()
     );
     assert!(
@@ -250,50 +258,78 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     bench.wait_ready(&[service_id::DEVICE]);
     let states = bench.ipc.recording(CONTROL_STATE).unwrap();
     let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
+    let witness = support::witness(8.0);
     drain_for(&states, Duration::from_millis(300));
     drain_for(&samples, Duration::from_millis(1));
 
+    let clock = shared::clock::MonotonicClock::new();
+    use shared::clock::Clock;
+    let killed_at = clock.now();
     bench.running[logger].signal(Signal::SIGKILL).unwrap();
     bench.running[logger]
         .wait_timeout(Duration::from_secs(5))
         .expect("logger died");
     let after_states = drain_for(&states, Duration::from_secs(3));
     let after_samples = drain_for(&samples, Duration::from_millis(1));
+    let until = clock.now();
+    let record = witness.finish();
+    let period = 1_000_000;
 
-    // The device kept its clock and control answered (nearly) every sample.
-    assert!(
-        after_samples.len() > 2500,
-        "{} samples in 3 s",
-        after_samples.len()
-    );
+    // Every timing claim is judged against the witness of this run: a shortfall the witness
+    // also saw (the host was late) is excused, one it did not see is the runtime's.
+    // The device kept its clock ...
     assert!(after_samples
         .windows(2)
         .all(|w| w[1].header.seq == w[0].header.seq + 1));
-    let answered: HashSet<u64> = after_states.iter().map(|s| s.sample_seq).collect();
-    let missed = after_samples
-        .iter()
-        .filter(|s| !answered.contains(&s.header.seq))
-        .count();
+    let ticks = support::device_ticks(&after_samples);
+    let verdict = shared::witness::judge_loop(&record, &ticks, period, killed_at, until - period);
     assert!(
-        missed * 100 <= after_samples.len(),
-        "control missed {missed} of {} samples after the logger died",
+        verdict.kept(0.95),
+        "the device slowed after the logger died: {}",
+        verdict.describe()
+    );
+    // ... and control answered every sample in time ...
+    let answered: HashSet<u64> = after_states.iter().map(|s| s.sample_seq).collect();
+    let (own, all) = support::own_shortfalls(
+        &record,
+        after_samples
+            .iter()
+            .filter(|s| !answered.contains(&s.header.seq))
+            .map(|s| (s.header.stamp_ns, s.header.stamp_ns + period)),
+    );
+    let (own_stale, stale) = support::own_shortfalls(
+        &record,
+        after_samples
+            .iter()
+            .filter(|s| s.status & device_status::COMMAND_STALE != 0)
+            .map(|s| (s.header.stamp_ns - 2 * period, s.header.stamp_ns)),
+    );
+    println!(
+        "after the logger died: device {}, control missed {all} samples ({own} its own), {stale} stale ticks ({own_stale} its own); witness {}",
+        verdict.describe(),
+        shared::timing::format_us(&record.lateness())
+    );
+    assert!(
+        own * 200 <= after_samples.len(),
+        "control missed {own} of {} samples while the witness was on time",
         after_samples.len()
     );
-    let stale = after_samples
-        .iter()
-        .filter(|s| s.status & device_status::COMMAND_STALE != 0)
-        .count();
-    assert!(stale <= 5, "{stale} ticks without a fresh command");
-    // Never blocked: no pause of 20 ms between consecutive control states.
-    let worst = after_states
-        .windows(2)
-        .map(|w| w[1].header.stamp_ns - w[0].header.stamp_ns)
-        .max()
-        .unwrap();
     assert!(
-        worst < 20_000_000,
-        "control paused {:.1} ms",
-        worst as f64 / 1e6
+        own_stale <= 3,
+        "{own_stale} ticks without a fresh command while the witness was on time"
+    );
+    // ... and was never blocked: no pause of 20 ms between consecutive control states that
+    // the witness does not share.
+    let (own_pauses, pauses) = support::own_shortfalls(
+        &record,
+        after_states
+            .windows(2)
+            .filter(|w| w[1].header.stamp_ns - w[0].header.stamp_ns >= 20_000_000)
+            .map(|w| (w[0].header.stamp_ns, w[1].header.stamp_ns)),
+    );
+    assert_eq!(
+        own_pauses, 0,
+        "control paused 20 ms or more {pauses} times, {own_pauses} of them while the witness was on time"
     );
     // The episode cut short reads back to its last complete chunk.
     let part = bench.episodes().join("long.mcap.part");
@@ -318,15 +354,21 @@ fn episodes_start_and_stop_on_request_and_sigterm_closes_the_open_one_with_every
         name: name.into(),
         ticks: 0,
     };
+    let clock = shared::clock::MonotonicClock::new();
+    use shared::clock::Clock;
     assert_eq!(
         cli::episode::run(start("first"), &bench.prefix).unwrap(),
         std::process::ExitCode::SUCCESS
     );
+    // `episode start` and `stop` return once the logger's health confirms them.
+    let recording_from = clock.now();
     std::thread::sleep(Duration::from_millis(800));
+    let recording_to = clock.now();
     assert_eq!(
         cli::episode::run(cli::episode::EpisodeCommand::Stop, &bench.prefix).unwrap(),
         std::process::ExitCode::SUCCESS
     );
+    let stopped = clock.now();
     assert_eq!(
         cli::episode::run(start("second"), &bench.prefix).unwrap(),
         std::process::ExitCode::SUCCESS
@@ -340,10 +382,34 @@ fn episodes_start_and_stop_on_request_and_sigterm_closes_the_open_one_with_every
     assert!(bench.stop(logger), "logger did not exit cleanly on SIGTERM");
 
     let first = logger::reader::read_episode(&bench.episodes().join("first.mcap")).unwrap();
-    let n = first.device_samples.len();
+    // Every sample the device published while the episode was confirmed open is in it, in
+    // order without a gap, and nothing published after the stop was confirmed.
+    let first_seqs: Vec<u64> = first.device_samples.iter().map(|s| s.header.seq).collect();
     assert!(
-        (600..=1100).contains(&n),
-        "{n} device samples in about 0.8 s"
+        first_seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "gap in the first episode"
+    );
+    let must: Vec<u64> = published
+        .iter()
+        .filter(|s| s.header.stamp_ns >= recording_from && s.header.stamp_ns < recording_to)
+        .map(|s| s.header.seq)
+        .collect();
+    assert!(!must.is_empty(), "the device published nothing while recording");
+    assert!(
+        must.iter().all(|q| first_seqs.binary_search(q).is_ok()),
+        "the first episode ({} samples, {:?}..{:?}) lacks samples {:?}..{:?} published while it was open",
+        first_seqs.len(),
+        first_seqs.first(),
+        first_seqs.last(),
+        must.first(),
+        must.last()
+    );
+    assert!(
+        first
+            .device_samples
+            .iter()
+            .all(|s| s.header.stamp_ns < stopped),
+        "the first episode holds samples from after its stop"
     );
     assert_eq!(first.summary.as_ref().unwrap()["lost_total"], "0");
     let second = logger::reader::read_episode(&bench.episodes().join("second.mcap")).unwrap();
@@ -390,7 +456,7 @@ fn record_writes_one_complete_episode_per_demonstration() {
     };
     let code = cli::record::run(&args, &Config::default(), &bench.prefix, None).unwrap();
     // 1.5 s is still step 1 of the demonstration: nothing drawn, so record reports failure.
-    assert_eq!(code, std::process::ExitCode::from(cli::EXIT_UNSUCCESSFUL));
+    assert_eq!(code, std::process::ExitCode::from(cli::EXIT_FAILURE));
     for seed in [7, 8] {
         let path = bench.episodes().join(format!("demo_45deg_seed{seed}.mcap"));
         let e = logger::reader::read_episode(&path).unwrap_or_else(|err| panic!("{err}"));

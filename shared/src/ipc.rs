@@ -4,8 +4,9 @@
 //! - Every topic is publish-subscribe with *safe overflow*: a publisher never blocks, whatever
 //!   a subscriber does (even a killed one); a full subscriber buffer loses its oldest frame.
 //! - Control-loop readers use a buffer of 1 ([`Topic::newest`]): they always get the newest
-//!   value. The logger uses [`RECORDING_BUFFER`] frames ([`Topic::recording`]) and counts gaps
-//!   by sequence number.
+//!   value. The logger buffers a topic's whole capacity ([`Topic::recording`]: 4 s of a 1 kHz
+//!   topic, less for slow topics, whose segments stay small) and counts gaps by sequence
+//!   number.
 //! - Two event services wake the loop: the device notifies `SAMPLE_READY` after publishing a
 //!   sample, control notifies `COMMAND_READY` after publishing its command.
 //! - All names live under the iceoryx2 `global.prefix`, so two deployments (or two tests) with
@@ -76,6 +77,9 @@ fn open_error(what: &'static str, name: &str, e: impl Debug) -> IpcError {
 pub struct Topic<T> {
     /// Service name under the prefix.
     pub name: &'static str,
+    /// Most frames a subscriber of this topic may buffer (it sizes the shared-memory segment
+    /// of every publisher: a peer that starts maps it, so a slow topic keeps it small).
+    pub capacity: usize,
     _frame: PhantomData<T>,
 }
 
@@ -88,9 +92,16 @@ impl<T> Clone for Topic<T> {
 impl<T> Copy for Topic<T> {}
 
 impl<T> Topic<T> {
+    /// A 1 kHz topic: subscribers may buffer [`RECORDING_BUFFER`] frames.
     const fn new(name: &'static str) -> Self {
+        Self::with_capacity(name, RECORDING_BUFFER)
+    }
+
+    /// A topic whose subscribers buffer at most `capacity` frames.
+    const fn with_capacity(name: &'static str, capacity: usize) -> Self {
         Self {
             name,
+            capacity,
             _frame: PhantomData,
         }
     }
@@ -104,18 +115,18 @@ pub const SIM_TRUTH: Topic<SimTruth> = Topic::new("bilateral/device/sim_truth");
 pub const TORQUE_COMMAND: Topic<TorqueCommand> = Topic::new("bilateral/control/torque_command");
 /// Control states, 1 kHz, from control.
 pub const CONTROL_STATE: Topic<ControlState> = Topic::new("bilateral/control/state");
-/// Policy commands, at the policy period, from inference.
-pub const POLICY_COMMAND: Topic<PolicyCommand> = Topic::new("bilateral/inference/policy_command");
-/// Health of every service, about 10 Hz each.
-pub const HEALTH: Topic<Health> = Topic::new("bilateral/health");
+/// Policy commands, at the policy period (50 Hz), from inference: 5 s of buffer.
+pub const POLICY_COMMAND: Topic<PolicyCommand> = Topic::with_capacity("bilateral/inference/policy_command", 256);
+/// Health of every service, about 10 Hz each: 5 s of five services' frames.
+pub const HEALTH: Topic<Health> = Topic::with_capacity("bilateral/health", 256);
 /// Loop profiles of the device and control, with their health.
-pub const LOOP_PROFILE: Topic<LoopProfile> = Topic::new("bilateral/loop_profile");
+pub const LOOP_PROFILE: Topic<LoopProfile> = Topic::with_capacity("bilateral/loop_profile", 64);
 /// Model load requests to the inference process (`bilateral model load`).
-pub const MODEL_REQUEST: Topic<ModelRequest> = Topic::new("bilateral/inference/model_request");
+pub const MODEL_REQUEST: Topic<ModelRequest> = Topic::with_capacity("bilateral/inference/model_request", 16);
 /// The inference process's running model and its answer to the last request.
-pub const MODEL_STATUS: Topic<ModelStatus> = Topic::new("bilateral/inference/model_status");
+pub const MODEL_STATUS: Topic<ModelStatus> = Topic::with_capacity("bilateral/inference/model_status", 16);
 /// Episode start/stop requests to the logger.
-pub const EPISODE_REQUEST: Topic<EpisodeRequest> = Topic::new("bilateral/logger/episode_request");
+pub const EPISODE_REQUEST: Topic<EpisodeRequest> = Topic::with_capacity("bilateral/logger/episode_request", 16);
 
 /// Event: the device published a sample.
 pub const SAMPLE_READY: &str = "bilateral/device/sample_ready";
@@ -204,7 +215,7 @@ impl Ipc {
             .publish_subscribe::<T>()
             .enable_safe_overflow(true)
             .history_size(1)
-            .subscriber_max_buffer_size(RECORDING_BUFFER)
+            .subscriber_max_buffer_size(topic.capacity)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_publishers(MAX_PUBLISHERS)
             .max_nodes(MAX_NODES)
@@ -239,15 +250,16 @@ impl Ipc {
         topic: Topic<T>,
         frames: usize,
     ) -> Result<Subscriber<ipc::Service, T, ()>, IpcError> {
-        self.subscriber(topic, frames.clamp(1, RECORDING_BUFFER))
+        self.subscriber(topic, frames.clamp(1, topic.capacity))
     }
 
-    /// A subscriber that holds [`RECORDING_BUFFER`] frames (logger, tests).
+    /// A subscriber that holds the topic's whole capacity ([`RECORDING_BUFFER`] frames of a
+    /// 1 kHz topic; logger, tests).
     pub fn recording<T: Debug + Copy + ZeroCopySend + 'static>(
         &self,
         topic: Topic<T>,
     ) -> Result<Subscriber<ipc::Service, T, ()>, IpcError> {
-        self.subscriber(topic, RECORDING_BUFFER)
+        self.subscriber(topic, topic.capacity)
     }
 
     fn subscriber<T: Debug + Copy + ZeroCopySend + 'static>(

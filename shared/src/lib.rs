@@ -8,6 +8,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod exit;
 pub mod frames;
 pub mod health_log;
 pub mod ipc;
@@ -16,6 +17,7 @@ pub mod model_frames;
 pub mod process;
 pub mod realtime;
 pub mod service;
+pub mod shm;
 pub mod shutdown;
 pub mod systemd;
 pub mod timing;

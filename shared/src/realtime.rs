@@ -79,12 +79,7 @@ pub fn prepare(priority: u8, cpu: Option<usize>) -> Setup {
         };
     }
     let priority = i32::from(priority.min(99));
-    let memory_locked = Some(
-        nix::sys::mman::mlockall(
-            nix::sys::mman::MlockAllFlags::MCL_CURRENT | nix::sys::mman::MlockAllFlags::MCL_FUTURE,
-        )
-        .map_err(|e| format!("mlockall: {e}")),
-    );
+    let memory_locked = Some(lock_memory());
     prefault_stack();
     Setup {
         scheduling: Some(set_fifo(priority).map(|()| priority)),
@@ -135,6 +130,10 @@ pub fn report(name: &str, setup: &Setup) {
 #[inline(never)]
 fn prefault_stack() {
     let mut buf = [0u8; STACK_PREFAULT_BYTES];
+    // Touch every page (with MCL_ONFAULT a page is locked when first touched).
+    for i in (0..STACK_PREFAULT_BYTES).step_by(4096) {
+        buf[i] = 1;
+    }
     std::hint::black_box(&mut buf);
 }
 
@@ -170,8 +169,10 @@ fn set_fifo(priority: i32) -> Result<(), String> {
     }
 }
 
-/// Puts the calling thread on `cpu` (if given) and at SCHED_FIFO `priority` (if not 0); returns
-/// what was granted, in words, for reports ("FIFO 40 on CPU 1", or the refusals).
+/// Puts the calling thread on `cpu` (if given) and at SCHED_FIFO `priority` (0: back to normal
+/// scheduling); returns what was granted, in words, for reports ("FIFO 40 on CPU 1", or the
+/// refusals).
+#[allow(unsafe_code)]
 pub fn pin_this_thread(priority: u8, cpu: Option<usize>) -> String {
     let mut words = Vec::new();
     if priority > 0 {
@@ -181,6 +182,9 @@ pub fn pin_this_thread(priority: u8, cpu: Option<usize>) -> String {
             Err(e) => words.push(format!("normal scheduling ({e})")),
         }
     } else {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: as in `set_fifo`; SCHED_OTHER at 0 is always allowed.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
         words.push("normal scheduling".to_owned());
     }
     if let Some(cpu) = cpu {
@@ -214,5 +218,21 @@ pub fn set_affinity(cpu: usize) -> Result<(), String> {
             "sched_setaffinity(CPU {cpu}): {}",
             std::io::Error::last_os_error()
         ))
+    }
+}
+
+/// Locks all memory mapped now and later. `MCL_ONFAULT` locks later mappings as their pages are
+/// touched instead of populating them whole at `mmap`: a peer's shared-memory segment that the
+/// loop thread maps when a peer (re)starts would otherwise be faulted in page by page inside
+/// that tick (measured: control 7-27 ticks late whenever the logger or the inference process
+/// restarted, with `MCL_CURRENT | MCL_FUTURE`).
+#[allow(unsafe_code)]
+fn lock_memory() -> Result<(), String> {
+    // SAFETY: mlockall takes flags only and changes no memory.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(format!("mlockall: {}", std::io::Error::last_os_error()))
     }
 }

@@ -7,7 +7,7 @@
 use crate::frames::service_id;
 use crate::ipc::{Ipc, IpcError};
 use crate::loop_report::LoopReport;
-use crate::process::{EXIT_CONFIG, EXIT_OK, EXIT_RESOURCE};
+use crate::exit::{EXIT_CONFIG, EXIT_OK, EXIT_RESOURCE};
 use crate::realtime::Setup;
 use crate::shutdown::Shutdown;
 use crate::units::{nanos_from_seconds, Nanos};

@@ -50,6 +50,23 @@ pub fn device_ticks(samples: &[shared::frames::DeviceSample]) -> Vec<shared::wit
         .collect()
 }
 
+/// Of the moments `[from, to]` where the runtime fell short (a sample not answered, a pause),
+/// how many the witness was on time for: those are the runtime's own, the others the host's.
+pub fn own_shortfalls(
+    record: &shared::witness::Record,
+    moments: impl IntoIterator<Item = (u64, u64)>,
+) -> (usize, usize) {
+    let mut own = 0;
+    let mut all = 0;
+    for (from, to) in moments {
+        all += 1;
+        if !record.late_during(from, to, shared::witness::LATE_NS) {
+            own += 1;
+        }
+    }
+    (own, all)
+}
+
 /// Serialises process tests within one test binary.
 pub fn exclusive() -> MutexGuard<'static, ()> {
     EXCLUSIVE.lock().unwrap_or_else(|e| e.into_inner())
@@ -193,3 +210,5 @@ pub fn wait_for_file(path: &Path, timeout: Duration) -> bool {
     }
     false
 }
+
+pub mod nspawn;

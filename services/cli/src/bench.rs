@@ -1,7 +1,10 @@
 //! `bilateral bench ipc`: the sensor-to-actuation round trip of the real device and control
-//! processes over iceoryx2, and the 1 kHz loop's period error and missed ticks; then, in the
-//! same run, the same loop (simulator, controller, same frames, same blocking wake-ups) over a
-//! Unix datagram socket as the baseline. Prints median / p99 / p99.9 / max of each.
+//! processes over iceoryx2, with event wake-ups and with the time-triggered fast path
+//! (`runtime.wait = "spin"`), and the same loop (simulator, controller, same frames) over a Unix
+//! datagram socket as the baseline, in one run. Beside each, a timing witness (a bare loop on
+//! absolute 1 ms deadlines at the device's priority and on its CPU) measures the platform's own
+//! jitter, so the runtime's missed deadlines read as a ratio to the host's. Prints median / p99
+//! / p99.9 / max of each.
 
 use crate::supervise::{Launch, Service};
 use crate::up::{start_bench, stop_bench};
@@ -15,6 +18,7 @@ use shared::ipc::{Ipc, DEVICE_SAMPLE};
 use shared::shutdown::Shutdown;
 use shared::timing::Window;
 use shared::units::nanos_from_seconds;
+use shared::config::WaitStrategy;
 use shared::Config;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
@@ -51,6 +55,12 @@ pub enum BenchCommand {
         /// Socket to send commands to.
         #[arg(long)]
         reply: PathBuf,
+        /// SCHED_FIFO priority (0: normal scheduling).
+        #[arg(long, default_value_t = 0)]
+        priority: u8,
+        /// CPU to run on.
+        #[arg(long)]
+        cpu: Option<usize>,
     },
 }
 
@@ -58,7 +68,7 @@ pub enum BenchCommand {
 #[derive(Debug, Args)]
 pub struct IpcArgs {
     /// Seconds to measure each transport.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 20.0)]
     pub seconds: f64,
 }
 
@@ -72,21 +82,42 @@ pub struct LoopTiming {
     pub round_trip: Window,
     /// |period - nominal| (ns).
     pub period_error: Window,
+    /// Wake-up after the deadline (ns).
+    pub lateness: Window,
     /// Ticks measured.
     pub ticks: u64,
-    /// Deadlines skipped (a wake-up later than a whole period).
+    /// Deadlines missed: woken more than [`shared::witness::LATE_NS`] late, or skipped.
     pub missed: u64,
     /// Ticks whose command did not arrive in time.
     pub unanswered: u64,
 }
 
 impl LoopTiming {
-    fn add_period(&mut self, delta_ns: u64, period_ns: u64) {
-        self.period_error.record(delta_ns.abs_diff(period_ns));
-        if delta_ns >= period_ns + period_ns / 2 {
-            self.missed += (delta_ns + period_ns / 2) / period_ns - 1;
+    fn add_tick(&mut self, previous_deadline: Option<u64>, deadline: u64, wake: u64, period: u64) {
+        let late = wake.saturating_sub(deadline);
+        self.lateness.record(late);
+        if late > shared::witness::LATE_NS {
+            self.missed += 1;
         }
+        if let Some(p) = previous_deadline {
+            self.missed += shared::witness::skipped_between(p, deadline, period);
+            self.period_error
+                .record((deadline - p + late).abs_diff(period));
+        }
+        self.ticks += 1;
     }
+}
+
+/// The witness's deadlines missed the same way as [`LoopTiming::missed`].
+fn witness_missed(record: &shared::witness::Record) -> u64 {
+    record.late(shared::witness::LATE_NS) as u64 + record.skipped()
+}
+
+/// One transport's figures with its witness.
+struct Measured {
+    name: String,
+    timing: LoopTiming,
+    witness: shared::witness::Record,
 }
 
 /// Runs a bench subcommand.
@@ -102,16 +133,7 @@ pub fn run(
             if !(args.seconds.is_finite() && args.seconds >= 1.0) {
                 anyhow::bail!("--seconds must be at least 1, got {}", args.seconds);
             }
-            let period = nanos_from_seconds(config.control.period_s);
-            let iox = iceoryx2_loop(&format!("{prefix}bench_"), args.seconds, period)?;
-            let uds = uds_loop(config, args.seconds)?;
-            println!("bench ipc: {:.0} s per transport, 1 kHz, simulator + 4-channel controller, device and control in separate processes", args.seconds);
-            print_timing("iceoryx2 (shared memory, event wake-ups)", &iox);
-            print_timing("unix datagram socket (blocking recv)", &uds);
-            let ratio = uds.round_trip.stats().median_ns as f64
-                / iox.round_trip.stats().median_ns.max(1) as f64;
-            println!("round-trip median, socket / iceoryx2: {ratio:.2}");
-            Ok(ExitCode::SUCCESS)
+            bench_ipc(config, prefix, args.seconds)
         }
         BenchCommand::Policy {
             model,
@@ -146,14 +168,105 @@ pub fn run(
             );
             Ok(ExitCode::SUCCESS)
         }
-        BenchCommand::UdsControl { socket, reply } => {
-            uds_control(config, &socket, &reply)?;
+        BenchCommand::UdsControl {
+            socket,
+            reply,
+            priority,
+            cpu,
+        } => {
+            uds_control(config, &socket, &reply, priority, cpu)?;
             Ok(ExitCode::SUCCESS)
         }
     }
 }
 
-fn print_timing(name: &str, t: &LoopTiming) {
+/// The three transports side by side, each with its witness.
+fn bench_ipc(config: &Config, prefix: &str, seconds: f64) -> anyhow::Result<ExitCode> {
+    let period = nanos_from_seconds(config.control.period_s);
+    let priority = config.runtime.realtime_priority;
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // The fast path needs device and control on two CPUs: the config's, else the last two.
+    let (device_cpu, control_cpu) = match (config.runtime.device_cpu, config.runtime.control_cpu) {
+        (Some(d), Some(c)) if d != c => (d, c),
+        _ if cpus >= 2 => (cpus - 1, cpus - 2),
+        _ => anyhow::bail!("the fast path needs two CPUs; this machine has {cpus}"),
+    };
+    let dir = tempfile::tempdir().context("cannot create the bench's directory")?;
+    let mut runs = Vec::new();
+    for (name, wait) in [
+        ("iceoryx2, event wake-ups", WaitStrategy::Event),
+        ("iceoryx2, fast path (spin)", WaitStrategy::Spin),
+    ] {
+        let mut c = config.clone();
+        c.runtime.wait = wait;
+        c.runtime.device_cpu = Some(device_cpu);
+        c.runtime.control_cpu = Some(control_cpu);
+        c.validate().context("the bench's configuration")?;
+        let path = dir.path().join(format!("{}.toml", wait.name()));
+        std::fs::write(&path, c.to_toml()).context("cannot write the bench's configuration")?;
+        let witness = shared::witness::Witness::start(shared::witness::Settings::new(
+            period,
+            priority,
+            Some(device_cpu),
+            seconds + WARM_UP.as_secs_f64() + 30.0,
+        ))?;
+        let timing = iceoryx2_loop(&format!("{prefix}bench_{}_", wait.name()), seconds, &path);
+        let witness = witness.finish();
+        runs.push(Measured {
+            name: name.into(),
+            timing: timing?,
+            witness,
+        });
+    }
+    let witness = shared::witness::Witness::start(shared::witness::Settings::new(
+        period,
+        priority,
+        Some(device_cpu),
+        seconds + WARM_UP.as_secs_f64() + 30.0,
+    ))?;
+    let uds = uds_loop(config, seconds, priority, device_cpu, control_cpu);
+    runs.push(Measured {
+        name: "unix datagram socket (blocking recv)".into(),
+        timing: uds?,
+        witness: witness.finish(),
+    });
+
+    println!(
+        "bench ipc: {seconds:.0} s per transport, 1 kHz, simulator + 4-channel controller, device and control in separate processes, device on CPU {device_cpu} and control on CPU {control_cpu}, real-time priority {priority}; witness: a bare loop on absolute 1 ms deadlines at the device's priority on its CPU, beside each transport"
+    );
+    for m in &runs {
+        print_timing(m);
+    }
+    let [event, spin, socket] = &runs[..] else {
+        unreachable!("three transports")
+    };
+    let ratio = |a: &Window, b: &Window, f: fn(&TimingStats) -> u64| {
+        f(&a.stats()) as f64 / f(&b.stats()).max(1) as f64
+    };
+    println!(
+        "round trip, fast path / socket: median {:.2}x, p99 {:.2}x; event / socket: median {:.2}x, p99 {:.2}x",
+        ratio(&spin.timing.round_trip, &socket.timing.round_trip, |s| s.median_ns),
+        ratio(&spin.timing.round_trip, &socket.timing.round_trip, |s| s.p99_ns),
+        ratio(&event.timing.round_trip, &socket.timing.round_trip, |s| s.median_ns),
+        ratio(&event.timing.round_trip, &socket.timing.round_trip, |s| s.p99_ns),
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// "3.1x" or, when the witness missed none, "n/a (witness 0)".
+fn missed_ratio(runtime: u64, witness: u64) -> String {
+    if witness == 0 {
+        if runtime == 0 {
+            "1.00x (both 0)".into()
+        } else {
+            format!("n/a (witness 0, runtime {runtime})")
+        }
+    } else {
+        format!("{:.2}x", runtime as f64 / witness as f64)
+    }
+}
+
+fn print_timing(m: &Measured) {
     let f = |s: TimingStats| {
         format!(
             "median {:>6.1}  p99 {:>6.1}  p99.9 {:>7.1}  max {:>7.1} us",
@@ -163,7 +276,9 @@ fn print_timing(name: &str, t: &LoopTiming) {
             s.max_ns as f64 / 1e3
         )
     };
-    println!("{name}:");
+    let t = &m.timing;
+    let w_missed = witness_missed(&m.witness);
+    println!("{}:", m.name);
     println!(
         "  round trip (sensor to actuation): {}",
         f(t.round_trip.stats())
@@ -172,52 +287,72 @@ fn print_timing(name: &str, t: &LoopTiming) {
         "  period error |T - 1 ms|:          {}",
         f(t.period_error.stats())
     );
+    println!("  wake-up lateness, device:         {}", f(t.lateness.stats()));
     println!(
-        "  ticks {}, missed deadlines {}, commands not in time {}",
-        t.ticks, t.missed, t.unanswered
+        "  wake-up lateness, witness:        {}",
+        f(m.witness.lateness())
+    );
+    println!(
+        "  ticks {}, commands not in time {}, missed deadlines (> 300 us late or skipped) {} vs witness {} of {} ({}; {})",
+        t.ticks,
+        t.unanswered,
+        t.missed,
+        w_missed,
+        m.witness.ticks.len(),
+        missed_ratio(t.missed, w_missed),
+        m.witness.granted
     );
 }
 
-/// The real device and control processes; timing read from the device's samples.
-fn iceoryx2_loop(prefix: &str, seconds: f64, period: u64) -> anyhow::Result<LoopTiming> {
+/// The real device and control processes with the configuration at `config`; timing read from
+/// the device's samples.
+fn iceoryx2_loop(prefix: &str, seconds: f64, config: &Path) -> anyhow::Result<LoopTiming> {
     let control = Launch::new(Service::Control, &["--mode", "teleop"]);
     let device = Launch::new(Service::Device, &[]);
     let log = std::env::temp_dir().join(format!("{prefix}services.log"));
-    let mut running =
-        start_bench(&[control, device], prefix, None, Some(&log)).map_err(anyhow::Error::msg)?;
+    let mut running = start_bench(&[control, device], prefix, Some(config), Some(&log))
+        .map_err(anyhow::Error::msg)?;
     let result = (|| {
         let ipc = Ipc::open(prefix, "bench")?;
         let samples = ipc.recording(DEVICE_SAMPLE)?;
         std::thread::sleep(WARM_UP);
         while let Ok(Some(_)) = samples.receive() {}
         let mut t = LoopTiming::default();
-        let mut last: Option<DeviceSample> = None;
+        let mut last: Option<u64> = None;
         let start = Instant::now();
         while start.elapsed().as_secs_f64() < seconds {
             while let Ok(Some(s)) = samples.receive() {
                 let s: DeviceSample = *s.payload();
-                if let Some(prev) = last {
-                    t.add_period(s.header.stamp_ns - prev.header.stamp_ns, period);
-                    if s.round_trip_ns > 0 {
-                        t.round_trip.record(s.round_trip_ns);
-                    } else {
-                        t.unanswered += 1;
-                    }
-                    t.ticks += 1;
+                let deadline = s.header.stamp_ns - s.wake_lateness_ns;
+                t.add_tick(last, deadline, s.header.stamp_ns, PERIOD_NS);
+                if s.round_trip_ns > 0 {
+                    t.round_trip.record(s.round_trip_ns);
+                } else {
+                    t.unanswered += 1;
                 }
-                last = Some(s);
+                last = Some(deadline);
             }
             std::thread::sleep(Duration::from_millis(2));
         }
         Ok::<_, anyhow::Error>(t)
     })();
     stop_bench(&mut running);
+    shared::ipc::remove_prefix_files(prefix);
     let _ = std::fs::remove_file(&log);
     result
 }
 
+/// The device's period the benches assume (the paper's 1 kHz).
+const PERIOD_NS: u64 = 1_000_000;
+
 /// The same loop over Unix datagram sockets: this process is the device, a child the control.
-fn uds_loop(config: &Config, seconds: f64) -> anyhow::Result<LoopTiming> {
+fn uds_loop(
+    config: &Config,
+    seconds: f64,
+    priority: u8,
+    device_cpu: usize,
+    control_cpu: usize,
+) -> anyhow::Result<LoopTiming> {
     let dir = tempfile::tempdir().context("cannot create a socket directory")?;
     let device_path = dir.path().join("device.sock");
     let control_path = dir.path().join("control.sock");
@@ -228,6 +363,10 @@ fn uds_loop(config: &Config, seconds: f64) -> anyhow::Result<LoopTiming> {
         .arg(&control_path)
         .arg("--reply")
         .arg(&device_path)
+        .arg("--priority")
+        .arg(priority.to_string())
+        .arg("--cpu")
+        .arg(control_cpu.to_string())
         .spawn()
         .context("cannot start the socket baseline's control process")?;
     let ready = Instant::now();
@@ -236,6 +375,9 @@ fn uds_loop(config: &Config, seconds: f64) -> anyhow::Result<LoopTiming> {
     }
     let period = nanos_from_seconds(config.control.period_s);
     let wait = (period as f64 * config.device.command_wait_fraction) as u64;
+    // This thread is the socket baseline's device: the device's priority and CPU.
+    let granted = shared::realtime::pin_this_thread(priority, Some(device_cpu));
+    tracing::debug!("socket baseline device thread: {granted}");
     let clock = MonotonicClock::new();
     let driver = Driver::Operator {
         config: config.operator.clone(),
@@ -245,7 +387,7 @@ fn uds_loop(config: &Config, seconds: f64) -> anyhow::Result<LoopTiming> {
     let mut t = LoopTiming::default();
     let mut buf = [0u8; std::mem::size_of::<TorqueCommand>()];
     let mut deadline = clock.now() + period;
-    let mut last_wake = None;
+    let mut last_deadline = None;
     let warm_up = (WARM_UP.as_secs_f64() / config.control.period_s) as u64;
     let ticks = warm_up + (seconds / config.control.period_s) as u64;
     let mut command = TorqueCommand::default();
@@ -255,10 +397,8 @@ fn uds_loop(config: &Config, seconds: f64) -> anyhow::Result<LoopTiming> {
         }
         clock.sleep_until(deadline);
         let wake = clock.now();
-        if let Some(last) = last_wake {
-            t.add_period(wake - last, period);
-        }
-        last_wake = Some(wake);
+        t.add_tick(last_deadline, deadline, wake, period);
+        last_deadline = Some(deadline);
         let r = sim.read();
         let sample = DeviceSample {
             header: FrameHeader::new(seq, wake),
@@ -293,7 +433,6 @@ fn uds_loop(config: &Config, seconds: f64) -> anyhow::Result<LoopTiming> {
             t.unanswered += 1;
         }
         sim.write(command.master_torque, command.slave_torque);
-        t.ticks += 1;
         deadline += period;
         let late = clock.now().saturating_sub(deadline);
         if late >= period {
@@ -302,11 +441,19 @@ fn uds_loop(config: &Config, seconds: f64) -> anyhow::Result<LoopTiming> {
     }
     let _ = child.kill();
     let _ = child.wait();
+    let _ = shared::realtime::pin_this_thread(0, None);
     Ok(t)
 }
 
 /// The control side of the socket baseline: blocking receive, one controller step, reply.
-fn uds_control(config: &Config, socket: &Path, reply: &Path) -> anyhow::Result<()> {
+fn uds_control(
+    config: &Config,
+    socket: &Path,
+    reply: &Path,
+    priority: u8,
+    cpu: Option<usize>,
+) -> anyhow::Result<()> {
+    let _ = shared::realtime::pin_this_thread(priority, cpu);
     let s = UnixDatagram::bind(socket).context("cannot bind the control socket")?;
     let shutdown = Shutdown::on_signals()?;
     s.set_read_timeout(Some(Duration::from_millis(100)))?;

@@ -1,9 +1,13 @@
 //! `bilateral status`: the live health of every service under a prefix, read from the health
-//! topic for a moment. Also the readiness check `up` and `record` use before starting the
+//! topic for a moment, and the real-time loops' set-up and tick parts from their profiles. Also the readiness check `up` and `record` use before starting the
 //! device.
 
-use shared::frames::{service_id, ControlMode, Health, TimingStats};
-use shared::ipc::{Ipc, HEALTH};
+use crate::supervise::SuperviseError;
+use shared::frames::{
+    profile_part, realtime_bits, service_id, wait_kind, ControlMode, Health, LoopProfile,
+    TimingStats,
+};
+use shared::ipc::{Ipc, IpcError, HEALTH, LOOP_PROFILE};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
@@ -24,9 +28,9 @@ pub fn collect(
     prefix: &str,
     window: Duration,
     until: &[u32],
-) -> Result<BTreeMap<u32, Health>, String> {
-    let ipc = Ipc::open(prefix, "status").map_err(|e| e.to_string())?;
-    let sub = ipc.recording(HEALTH).map_err(|e| e.to_string())?;
+) -> Result<BTreeMap<u32, Health>, IpcError> {
+    let ipc = Ipc::open(prefix, "status")?;
+    let sub = ipc.recording(HEALTH)?;
     let start = Instant::now();
     let mut newest = BTreeMap::new();
     while start.elapsed() < window {
@@ -43,7 +47,7 @@ pub fn collect(
 }
 
 /// Waits until every service in `ids` publishes health, or fails naming those that did not.
-pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), String> {
+pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), SuperviseError> {
     let seen = collect(prefix, timeout, ids)?;
     let missing: Vec<&str> = ids
         .iter()
@@ -53,11 +57,10 @@ pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), St
     if missing.is_empty() {
         Ok(())
     } else {
-        Err(format!(
-            "no health from {} within {:.1} s",
-            missing.join(", "),
-            timeout.as_secs_f64()
-        ))
+        Err(SuperviseError::NotReady {
+            missing: missing.join(", "),
+            seconds: timeout.as_secs_f64(),
+        })
     }
 }
 
@@ -119,6 +122,79 @@ pub fn table(frames: &BTreeMap<u32, Health>) -> String {
             us(&h.lateness),
             us(&h.round_trip)
         ));
+    }
+    out
+}
+
+/// The newest loop profile of each real-time loop under `prefix`, listened to for `window`.
+pub fn collect_profiles(
+    prefix: &str,
+    window: Duration,
+) -> Result<BTreeMap<u32, LoopProfile>, IpcError> {
+    let ipc = Ipc::open(prefix, "status-profile")?;
+    let sub = ipc.recording(LOOP_PROFILE)?;
+    let start = Instant::now();
+    let mut newest = BTreeMap::new();
+    while start.elapsed() < window {
+        while let Ok(Some(sample)) = sub.receive() {
+            let p: LoopProfile = *sample.payload();
+            newest.insert(p.service, p);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(newest)
+}
+
+/// What a loop holds of its real-time set-up, in words: "FIFO 40, memory locked,
+/// cpu_dma_latency 0, stack prefaulted, CPU 1".
+pub fn realtime_words(p: &LoopProfile) -> String {
+    let mut words = Vec::new();
+    let has = |bit| p.realtime & bit != 0;
+    words.push(if has(realtime_bits::FIFO) {
+        format!("FIFO {}", p.priority)
+    } else {
+        "normal scheduling".into()
+    });
+    for (bit, word) in [
+        (realtime_bits::MEMORY_LOCKED, "memory locked"),
+        (realtime_bits::DMA_LATENCY, "cpu_dma_latency 0"),
+        (realtime_bits::STACK_PREFAULTED, "stack prefaulted"),
+    ] {
+        if has(bit) {
+            words.push(word.into());
+        }
+    }
+    words.push(if has(realtime_bits::PINNED) {
+        format!("CPU {}", p.cpu)
+    } else {
+        "any CPU".into()
+    });
+    words.join(", ")
+}
+
+/// The loops' set-up and where their ticks go, part by part (`bilateral status`).
+pub fn profile_table(profiles: &BTreeMap<u32, LoopProfile>) -> String {
+    let mut out = String::new();
+    for p in profiles.values() {
+        let wait = if p.wait == wait_kind::SPIN {
+            "fast path (spin)"
+        } else {
+            "event wake-ups"
+        };
+        out.push_str(&format!(
+            "{}: {wait}; {}; ticks on the fast path {}, by event {}\n",
+            service_name(p.service),
+            realtime_words(p),
+            p.fast_ticks,
+            p.event_ticks
+        ));
+        let names = match p.service {
+            service_id::DEVICE => profile_part::DEVICE,
+            _ => profile_part::CONTROL,
+        };
+        for (name, stats) in names.iter().zip(&p.parts) {
+            out.push_str(&format!("    {name:<26} {:>13} us\n", us(stats)));
+        }
     }
     out
 }

@@ -14,7 +14,7 @@ use shared::frames::{device_status, DeviceSample, FrameHeader, TorqueCommand};
 use shared::ipc::{
     self, Ipc, IpcError, COMMAND_READY, DEVICE_SAMPLE, SAMPLE_READY, SIM_TRUTH, TORQUE_COMMAND,
 };
-use shared::loop_report::{Counters, LoopReport};
+use shared::loop_report::Counters;
 use shared::service::Context;
 use shared::units::{nanos_from_seconds, saturate};
 use shared::Joint3;

@@ -4,7 +4,7 @@
 use crate::loader::{check, Requirements};
 use crate::service;
 use anyhow::Context as _;
-use models::runtime::OrtPolicy;
+use onnx_policy::OrtPolicy;
 use shared::clock::MonotonicClock;
 use shared::service::{Context, Failure};
 use shared::timing::format_us;

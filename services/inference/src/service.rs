@@ -8,11 +8,11 @@
 
 use crate::loader::{Loaded, Loader, Requirements};
 use crate::runner::{PolicyRunner, StepError};
-use models::runtime::OrtPolicy;
+use onnx_policy::OrtPolicy;
 use shared::clock::Clock;
-use shared::config::Config;
-use shared::frames::{service_id, FrameHeader, Health};
-use shared::ipc::{self, Ipc, IpcError, CONTROL_STATE, HEALTH, MODEL_REQUEST, MODEL_STATUS};
+
+use shared::frames::FrameHeader;
+use shared::ipc::{self, Ipc, IpcError, CONTROL_STATE, MODEL_REQUEST, MODEL_STATUS};
 use shared::loop_report::Counters;
 use shared::model_frames::{model_result, ModelStatus};
 use shared::service::Context;

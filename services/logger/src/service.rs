@@ -11,12 +11,12 @@ use crate::episode::{
     summary_metadata, Channel, EpisodeError, EpisodeFile, Recordable, SummaryFacts, WriterSettings,
 };
 use shared::clock::Clock;
-use shared::config::Config;
-use shared::frames::{episode_action, service_id};
+
+use shared::frames::episode_action;
 use shared::ipc::{self, Ipc, IpcError, Topic};
 use shared::loop_report::Counters;
 use shared::service::Context;
-use shared::timing::Window;
+
 use shared::units::nanos_from_seconds;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

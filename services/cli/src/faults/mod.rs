@@ -112,6 +112,8 @@ const AFTER: Duration = Duration::from_millis(2000);
 /// The timeline of a case, for the verdict (monotonic ns).
 #[derive(Debug, Clone, Default)]
 pub struct Timeline {
+    /// When the services were first started (before any of them).
+    pub started_ns: u64,
     /// When the fault was injected.
     pub fault_ns: u64,
     /// When the victim was last started again, if it was.
@@ -170,9 +172,11 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
         ),
     );
     let config = setup.config.as_deref();
+    let started_ns = clock.now();
     let mut running = start_bench(&l, &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
     std::thread::sleep(BEFORE);
     let mut timeline = Timeline {
+        started_ns,
         fault_ns: clock.now(),
         episodes: episodes.clone(),
         ..Timeline::default()

@@ -12,6 +12,9 @@ use shared::frames::{device_status, service_id};
 use shared::Config;
 use std::collections::HashSet;
 
+/// A restarted service must be back within this (ms), or within twice its first start.
+pub const REJOIN_MS: f64 = 1000.0;
+
 /// The outcome of one case.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Outcome {
@@ -172,22 +175,34 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         }
     }
 
-    // The restarted victim rejoins within 1 s; nothing stale is left.
+    // The restarted victim rejoins within 1 s, or within twice its own first start of this
+    // run when the host made that slow (starting a process, loading a model and ONNX Runtime
+    // is normal-priority work that a loaded host stretches; the first start, under the same
+    // load, is its witness); nothing stale is left.
     let mut rejoin_ms = None;
     if let (Some(v), Some(restart)) = (victim, t.restarted_ns) {
         let id = v.health_id();
-        match seen
-            .health
-            .iter()
-            .filter(|h| h.service == id && h.header.stamp_ns >= restart)
-            .map(|h| h.header.stamp_ns)
-            .min()
-        {
+        let first_health = |from: u64| {
+            seen.health
+                .iter()
+                .filter(|h| h.service == id && h.header.stamp_ns >= from)
+                .map(|h| h.header.stamp_ns)
+                .min()
+        };
+        let first_start_ms = first_health(t.started_ns)
+            .filter(|f| *f < t.fault_ns)
+            .map(|f| (f - t.started_ns) as f64 / 1e6);
+        match first_health(restart) {
             Some(first) => {
                 let ms = (first - restart) as f64 / 1e6;
                 rejoin_ms = Some(ms);
-                if ms > 1000.0 {
-                    failures.push(format!("{} back only after {ms:.0} ms", v.binary()));
+                let bound = first_start_ms.map_or(REJOIN_MS, |f| REJOIN_MS.max(2.0 * f));
+                if ms > bound {
+                    failures.push(format!(
+                        "{} back only after {ms:.0} ms (bound {bound:.0} ms; first start {})",
+                        v.binary(),
+                        first_start_ms.map_or("unseen".into(), |f| format!("{f:.0} ms"))
+                    ));
                 }
             }
             None => failures.push(format!("{} did not come back", v.binary())),

@@ -260,6 +260,9 @@ pub extern "C" fn hdGetErrorString(code: u32) -> *const c_char {
     text.as_ptr()
 }
 
+/// SCHED_FIFO priority of the servo thread (above the device loop's default 40, as HD's is).
+const SERVO_PRIORITY: u8 = 45;
+
 /// `void hdStartScheduler(void)`: the 1 kHz servo thread.
 #[no_mangle]
 pub extern "C" fn hdStartScheduler() {
@@ -271,6 +274,9 @@ pub extern "C" fn hdStartScheduler() {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     let thread = std::thread::spawn(move || {
+        // Like OpenHaptics' servo thread, the scheduler runs at a real-time priority when it may
+        // (root, CAP_SYS_NICE), so a busy host does not stretch the simulated servo loop.
+        let _ = shared::realtime::pin_this_thread(SERVO_PRIORITY, None);
         let start = Instant::now();
         let mut tick = 0u32;
         while !flag.load(Ordering::Relaxed) {

@@ -308,6 +308,9 @@ fn teleoperation_through_the_standin_tracks_like_the_simulator() {
     let mut b = TouchBackend::open(&config()).unwrap();
     let mut c = Controller::new(&cfg.control);
     c.set_mode(ControlMode::Teleoperation);
+    // The test is the device loop here: real-time priority when it may, as the device's.
+    let granted = shared::realtime::pin_this_thread(40, None);
+    let mut late_ticks = 0u32;
     let start = Instant::now();
     let (mut sq, mut n) = (0.0f64, 0u64);
     let mut seq = 0;
@@ -331,8 +334,14 @@ fn teleoperation_through_the_standin_tracks_like_the_simulator() {
             n += 3;
         }
         seq += 1;
-        std::thread::sleep(tick.saturating_duration_since(Instant::now()));
+        let now = Instant::now();
+        if now > tick + Duration::from_micros(300) {
+            late_ticks += 1;
+        }
+        std::thread::sleep(tick.saturating_duration_since(now));
     }
+    // Back to normal scheduling for the rest of the test thread's life.
+    let _ = shared::realtime::pin_this_thread(0, None);
     drop(b);
     let rms_mrad = (sq / n as f64).sqrt() * 1e3;
     let drawn = hooks.drawn_mm();
@@ -352,7 +361,7 @@ fn teleoperation_through_the_standin_tracks_like_the_simulator() {
     let harness_mrad = (hsq / hn as f64).sqrt() * 1e3;
     let harness_mm = report.drawn_length_m * 1e3;
     println!(
-        "RMS(theta_m - theta_s) after 6 s: {rms_mrad:.2} mrad through the stand-in, {harness_mrad:.2} on the harness; drawn {drawn:.1} mm and {harness_mm:.1} mm"
+        "RMS(theta_m - theta_s) after 6 s: {rms_mrad:.2} mrad through the stand-in, {harness_mrad:.2} on the harness; drawn {drawn:.1} mm and {harness_mm:.1} mm; loop {granted}, {late_ticks} of {seq} ticks over 300 us late"
     );
     assert!(
         rms_mrad < 1.5 * harness_mrad + 1.0,
