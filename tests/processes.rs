@@ -148,20 +148,26 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
     let witness = support::witness(2.0);
     let resumed = drain_for(&samples, Duration::from_millis(500));
     let record = witness.finish();
-    // Judged against the witness: a tick without control's command is the runtime's fault
-    // only if the host was on time around it.
+    // From control's first command on, every tick applies one. Judged against the witness: a
+    // tick without control's command is the runtime's fault only if the host was on time
+    // around it.
+    let first = resumed
+        .iter()
+        .position(|s| s.status & device_status::TORQUE_APPLIED != 0)
+        .expect("the device applies the restarted control's commands");
+    let answered = &resumed[first..];
     let (own, unapplied) = support::own_shortfalls(
         &record,
-        resumed
+        answered
             .iter()
             .filter(|s| s.status & device_status::TORQUE_APPLIED == 0)
             .map(|s| (s.header.stamp_ns - 2_000_000, s.header.stamp_ns)),
     );
-    assert!(resumed.len() >= 100, "{} samples in 0.5 s", resumed.len());
+    assert!(answered.len() >= 100, "{} samples after the restart", answered.len());
     assert!(
-        own * 100 <= resumed.len(),
-        "{unapplied} of {} ticks after the restart without control's command, {own} of them while the witness was on time",
-        resumed.len()
+        own * 100 <= answered.len(),
+        "{unapplied} of {} ticks after control's first command without one, {own} of them while the witness was on time",
+        answered.len()
     );
     assert!(
         shared::ipc::clean_dead_nodes(&bench.prefix).unwrap() == 0,
