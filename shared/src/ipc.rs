@@ -355,6 +355,19 @@ fn poll_readable(listener: &Listener<ipc::Service>, timeout: Duration) -> bool {
     // SAFETY: the descriptor belongs to `listener`, which outlives this call; it is only polled,
     // never closed or read here.
     let fd = unsafe { listener.file_descriptor().native_handle() };
+    poll_raw(fd, timeout)
+}
+
+/// Whether `fd` became readable within `timeout`, with `ppoll(2)`'s high-resolution timeout
+/// (not `SO_RCVTIMEO`, which the kernel rounds up to its scheduler tick). For the socket
+/// baseline of `bilateral bench ipc`, so both transports wait the same way.
+pub fn wait_readable(fd: &impl std::os::fd::AsFd, timeout: Duration) -> bool {
+    use std::os::fd::AsRawFd;
+    poll_raw(fd.as_fd().as_raw_fd(), timeout)
+}
+
+#[allow(unsafe_code)]
+fn poll_raw(fd: std::os::fd::RawFd, timeout: Duration) -> bool {
     let mut pfd = libc::pollfd {
         fd,
         events: libc::POLLIN,

@@ -226,7 +226,7 @@ fn bench_ipc(config: &Config, prefix: &str, seconds: f64) -> anyhow::Result<Exit
     ))?;
     let uds = uds_loop(config, seconds, priority, device_cpu, control_cpu);
     runs.push(Measured {
-        name: "unix datagram socket (blocking recv)".into(),
+        name: "unix datagram socket (ppoll wake-ups)".into(),
         timing: uds?,
         witness: witness.finish(),
     });
@@ -357,6 +357,8 @@ fn uds_loop(
     let device_path = dir.path().join("device.sock");
     let control_path = dir.path().join("control.sock");
     let socket = UnixDatagram::bind(&device_path).context("cannot bind the device socket")?;
+    // Waits are ppoll(2) with the rest of the answer window, as the device's on iceoryx2.
+    socket.set_nonblocking(true)?;
     let exe = std::env::current_exe()?;
     let mut child = std::process::Command::new(exe)
         .args(["bench", "uds-control", "--socket"])
@@ -406,9 +408,13 @@ fn uds_loop(
             slave_angle: r.slave_angle,
             ..DeviceSample::default()
         };
-        socket
-            .send_to(bytemuck::bytes_of(&sample), &control_path)
-            .context("socket send")?;
+        match socket.send_to(bytemuck::bytes_of(&sample), &control_path) {
+            // A full queue at a late control loses this sample, as a full iceoryx2 buffer would.
+            Err(e) if e.kind() != std::io::ErrorKind::WouldBlock => {
+                return Err(e).context("socket send")
+            }
+            _ => {}
+        }
         let answer_by = deadline + wait;
         let mut answered = false;
         loop {
@@ -416,7 +422,9 @@ fn uds_loop(
             if now >= answer_by {
                 break;
             }
-            socket.set_read_timeout(Some(Duration::from_nanos(answer_by - now)))?;
+            if !shared::ipc::wait_readable(&socket, Duration::from_nanos(answer_by - now)) {
+                continue;
+            }
             match socket.recv(&mut buf) {
                 Ok(n) if n == buf.len() => {
                     command = bytemuck::pod_read_unaligned(&buf);
