@@ -39,12 +39,14 @@ config="$root/etc/bilateral/bilateral.toml"
 if [[ ! -e "$config" ]]; then
   {
     echo "# Written by deploy/install.sh: the defaults (the paper's tables, the simulated lab)"
-    echo "# with the lab PC's paths. Every key: tests/config/valid/defaults.toml."
+    echo "# with the lab PC's paths, real-time priority 70 and the fast path (device on CPU 1,"
+    echo "# control on CPU 0, as the units' CPUAffinity). Every key: tests/config/valid/defaults.toml."
     "$bin/bilateral" config | sed \
       -e 's|^episode_dir = .*|episode_dir = "/var/lib/bilateral/episodes"|' \
       -e 's|^model = ""|model = "/var/lib/bilateral/models/model2.onnx"|' \
       -e "s|^onnxruntime_library = \"\"|onnxruntime_library = \"/opt/bilateral/lib/$(basename "$lib")\"|" \
-      -e 's|^realtime_priority = 0|realtime_priority = 70|'
+      -e 's|^realtime_priority = 0|realtime_priority = 70|' \
+      -e 's|^wait = "event"|wait = "spin"\ndevice_cpu = 1\ncontrol_cpu = 0|'
   } > "$config"
   "$bin/bilateral" --config "$config" config > /dev/null
 fi

@@ -1,12 +1,14 @@
 //! The real processes over iceoryx2: a recorded demonstration end to end, the device's command
-//! watchdog when control is killed, and a killed logger not disturbing the control loop.
+//! watchdog when control is killed or stopped, the fast path and its fallback to events, and a
+//! killed logger not disturbing the control loop. Every timing claim is judged against a
+//! timing witness running beside the services (`shared::witness`).
 
 mod support;
 
 use cli::supervise::Service;
 use nix::sys::signal::Signal;
-use shared::frames::{device_status, service_id, DeviceSample, TorqueCommand};
-use shared::ipc::{CONTROL_STATE, DEVICE_SAMPLE, TORQUE_COMMAND};
+use shared::frames::{device_status, service_id, DeviceSample, LoopProfile, TorqueCommand};
+use shared::ipc::{CONTROL_STATE, DEVICE_SAMPLE, LOOP_PROFILE, TORQUE_COMMAND};
 use shared::Config;
 use std::collections::{HashMap, HashSet};
 use std::time::Duration;
@@ -250,6 +252,74 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
         "only {applied} of the last {} samples applied control's commands after SIGCONT",
         after.len() - 500
     );
+}
+
+#[test]
+fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_late() {
+    let _one = support::exclusive();
+    let mut bench = Bench::with_runtime(
+        "spin",
+        "wait = \"spin\"\ndevice_cpu = 1\ncontrol_cpu = 0\n",
+    );
+    let control = bench.start(Service::Control, &["--mode", "teleop"]);
+    bench.wait_ready(&[service_id::CONTROL]);
+    let device = bench.start(Service::Device, &["--angle", "30"]);
+    bench.wait_ready(&[service_id::DEVICE]);
+    let profiles = bench.ipc.recording(LOOP_PROFILE).unwrap();
+    let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
+    let newest_control = |frames: &[LoopProfile]| {
+        *frames
+            .iter()
+            .rev()
+            .find(|p| p.service == service_id::CONTROL)
+            .expect("control publishes its loop profile")
+    };
+    let before = newest_control(&drain_for(&profiles, Duration::from_millis(1000)));
+    drain_for(&samples, Duration::from_millis(1));
+    assert_eq!(before.wait, shared::frames::wait_kind::SPIN);
+    assert!(
+        before.fast_ticks > before.event_ticks,
+        "control answered {} ticks by polling, {} through events",
+        before.fast_ticks,
+        before.event_ticks
+    );
+
+    // The device stops for 100 ms: the sample control polls for does not come, it falls back
+    // to the event path, is woken by the first sample after SIGCONT and polls again after it.
+    bench.running[device].signal(Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    bench.running[device].signal(Signal::SIGCONT).unwrap();
+    let witness = support::witness(3.0);
+    let after = newest_control(&drain_for(&profiles, Duration::from_millis(1500)));
+    let resumed = drain_for(&samples, Duration::from_millis(1));
+    let record = witness.finish();
+    let fell_back = after.event_ticks - before.event_ticks;
+    let polled = after.fast_ticks - before.fast_ticks;
+    println!("after the stop: {fell_back} ticks through events, {polled} by polling");
+    assert!(fell_back >= 1, "control did not fall back to the event path");
+    assert!(
+        polled > 10 * fell_back,
+        "control did not return to the fast path: {polled} ticks polled, {fell_back} through events"
+    );
+    // Every sample after the fallback is answered in time, unless the host was late too.
+    let first = resumed
+        .iter()
+        .position(|s| s.round_trip_ns > 0)
+        .expect("control answers after SIGCONT");
+    let (own, unanswered) = support::own_shortfalls(
+        &record,
+        resumed[first..]
+            .iter()
+            .skip(1)
+            .filter(|s| s.round_trip_ns == 0)
+            .map(|s| (s.header.stamp_ns - 2_000_000, s.header.stamp_ns)),
+    );
+    assert!(
+        own * 100 <= resumed.len(),
+        "{unanswered} of {} samples unanswered after the fallback, {own} while the witness was on time",
+        resumed.len()
+    );
+    assert!(bench.stop(device) && bench.stop(control));
 }
 
 #[test]

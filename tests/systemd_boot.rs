@@ -420,7 +420,6 @@ fn control_killed_with_sigkill_is_restarted_after_restart_sec_with_zero_torque_i
 }
 
 #[test]
-#[ignore = "issue 19: while control is gone the device loop slows to 125 Hz and its own watchdog fires; run once the device loop is fixed"]
 fn control_stopped_with_sigstop_is_restarted_by_its_watchdog_and_only_control_is() {
     let _one = support::exclusive();
     let c = up("sigstop");
@@ -470,7 +469,6 @@ fn control_stopped_with_sigstop_is_restarted_by_its_watchdog_and_only_control_is
 }
 
 #[test]
-#[ignore = "issue 19: while control is gone the device loop slows to 125 Hz and its own watchdog fires; run once the device loop is fixed"]
 fn control_crashing_past_its_start_limit_fails_for_good_and_the_device_keeps_zero_torque() {
     let _one = support::exclusive();
     let c = up("crashloop");

@@ -107,6 +107,18 @@ impl Bench {
         }
     }
 
+    /// A bench whose processes get [`BENCH_CONFIG`] followed by `runtime_keys` (more keys of
+    /// its `[runtime]` section).
+    pub fn with_runtime(test: &str, runtime_keys: &str) -> Self {
+        let bench = Self::new(test);
+        std::fs::write(
+            bench.dir.path().join("bench.toml"),
+            format!("{BENCH_CONFIG}{runtime_keys}"),
+        )
+        .unwrap();
+        bench
+    }
+
     /// The episodes directory.
     pub fn episodes(&self) -> PathBuf {
         self.dir.path().join("episodes")

@@ -130,13 +130,15 @@ pub fn run(
             ..DeviceSample::default()
         };
         let _ = samples.send_copy(sample);
-        if let Some(truth) = backend.truth(seq, wake) {
-            let _ = truths.send_copy(truth);
-        }
         let published = clock.now();
-        // Cheap when control is not asleep on it (polling on the fast path): iceoryx2 then
-        // finds the previous notification still pending and sends nothing.
-        let _ = sample_ready.notify();
+        // On the fast path control polls for the sample and the notification is only its
+        // fallback: while control answered the last tick by polling, the notification goes out
+        // after the answer, off the sensor-to-actuation path; otherwise (event path, or control
+        // fell back) at once.
+        let notify_first = strategy == WaitStrategy::Event || last_round_trip == 0;
+        if notify_first {
+            let _ = sample_ready.notify();
+        }
         let notified = clock.now();
 
         // Wait, bounded by this loop's own budget whatever control does, for control's answer
@@ -164,7 +166,14 @@ pub fn run(
             }
         }
 
+        if !notify_first {
+            let _ = sample_ready.notify();
+        }
         let work_start = clock.now();
+        // The simulator's ground truth of this tick, off the sensor-to-actuation path.
+        if let Some(truth) = backend.truth(seq, wake) {
+            let _ = truths.send_copy(truth);
+        }
         let fresh = newest.filter(|c| {
             c.sample_seq <= seq
                 && seq - c.sample_seq < timeout_ticks
