@@ -74,11 +74,11 @@ impl LoopReport {
             health: ipc.publisher(HEALTH)?,
             log,
             profile: None,
-            period: Window::new(),
-            compute: Window::new(),
-            lateness: Window::new(),
-            round_trip: Window::new(),
-            parts: std::array::from_fn(|_| Window::new()),
+            period: Window::compact(),
+            compute: Window::compact(),
+            lateness: Window::compact(),
+            round_trip: Window::compact(),
+            parts: std::array::from_fn(|_| Window::compact()),
         })
     }
 

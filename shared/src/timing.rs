@@ -7,6 +7,8 @@ use hdrhistogram::Histogram;
 
 /// Largest value a window can hold (10 s in ns); larger values are clamped to it.
 const MAX_NS: u64 = 10_000_000_000;
+/// Largest value a compact window holds (1 s in ns).
+const COMPACT_MAX_NS: u64 = 1_000_000_000;
 
 /// A histogram of nanosecond values with 3 significant digits.
 #[derive(Debug, Clone)]
@@ -28,9 +30,21 @@ impl Window {
         }
     }
 
-    /// Records one value (ns); values outside 1 ns..10 s are clamped.
+    /// A small window for a loop's per-tick figures: up to 1 s, 2 significant digits (1 %),
+    /// 24 KiB of buckets instead of [`Window::new`]'s 400 KiB, so that summarising and
+    /// resetting the windows of a health period costs the loop tens of microseconds, not the
+    /// 440 us measured with the full ones.
+    pub fn compact() -> Self {
+        Self {
+            histogram: Histogram::new_with_bounds(1, COMPACT_MAX_NS, 2).expect("valid bounds"),
+        }
+    }
+
+    /// Records one value (ns); values outside 1 ns up to the window's bound (10 s, or 1 s for
+    /// a compact window) are clamped.
     pub fn record(&mut self, nanos: u64) {
-        let _ = self.histogram.record(nanos.clamp(1, MAX_NS));
+        let high = self.histogram.high();
+        let _ = self.histogram.record(nanos.clamp(1, high));
     }
 
     /// Number of values recorded.
@@ -89,5 +103,18 @@ mod tests {
         assert!(s.max_ns >= 1_000_000 && s.max_ns < 1_001_000);
         w.reset();
         assert_eq!(w.stats(), TimingStats::default());
+    }
+
+    #[test]
+    fn a_compact_window_is_within_one_percent_and_clamps_at_one_second() {
+        let mut w = Window::compact();
+        for v in 1..=1000u64 {
+            w.record(v * 1000);
+        }
+        let s = w.stats();
+        assert!((s.median_ns as f64 / 500_000.0 - 1.0).abs() < 0.01, "{s:?}");
+        assert!((s.p99_ns as f64 / 990_000.0 - 1.0).abs() < 0.01, "{s:?}");
+        w.record(5_000_000_000);
+        assert!(w.stats().max_ns <= 1_010_000_000, "{:?}", w.stats());
     }
 }

@@ -256,7 +256,8 @@ pub fn judge(facts: &Facts, config: &Config, witness: Option<&Record>) -> Vec<Ch
         )
     });
 
-    let priority = u64::from(config.runtime.realtime_priority.max(1));
+    // The priority the config asks for, or (when it asks for none) the process tests' 40.
+    let priority = u64::from(witness_priority(config));
     let may_fifo =
         facts.has_capability(CAP_SYS_NICE) || facts.rtprio_limit.is_none_or(|l| l >= priority);
     let may_lock = facts.has_capability(CAP_IPC_LOCK)
@@ -500,13 +501,22 @@ fn histogram(r: &Record) -> String {
     parts.join(", ")
 }
 
+/// The SCHED_FIFO priority checked and given to the witness: the config's, else 40.
+fn witness_priority(config: &Config) -> u8 {
+    if config.runtime.realtime_priority == 0 {
+        40
+    } else {
+        config.runtime.realtime_priority
+    }
+}
+
 /// Prints the report; the exit code is 1 when any check failed.
 pub fn run(args: &DoctorArgs, config: &Config) -> anyhow::Result<ExitCode> {
     let live = args.root == Path::new("/");
     let facts = Facts::gather(&args.root, config, live);
     let witness = (args.witness_seconds > 0.0).then(|| {
         let period = shared::units::nanos_from_seconds(config.control.period_s);
-        let priority = config.runtime.realtime_priority.max(40);
+        let priority = witness_priority(config);
         shared::witness::run_for(
             Settings::new(
                 period,
