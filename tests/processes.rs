@@ -165,7 +165,11 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
             .filter(|s| s.status & device_status::TORQUE_APPLIED == 0)
             .map(|s| (s.header.stamp_ns - 2_000_000, s.header.stamp_ns)),
     );
-    assert!(answered.len() >= 100, "{} samples after the restart", answered.len());
+    assert!(
+        answered.len() >= 100,
+        "{} samples after the restart",
+        answered.len()
+    );
     assert!(
         own * 100 <= answered.len(),
         "{unapplied} of {} ticks after control's first command without one, {own} of them while the witness was on time",
@@ -257,10 +261,8 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
 #[test]
 fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_late() {
     let _one = support::exclusive();
-    let mut bench = Bench::with_runtime(
-        "spin",
-        "wait = \"spin\"\ndevice_cpu = 1\ncontrol_cpu = 0\n",
-    );
+    let mut bench =
+        Bench::with_runtime("spin", "wait = \"spin\"\ndevice_cpu = 1\ncontrol_cpu = 0\n");
     let control = bench.start(Service::Control, &["--mode", "teleop"]);
     bench.wait_ready(&[service_id::CONTROL]);
     let device = bench.start(Service::Device, &["--angle", "30"]);
@@ -296,7 +298,10 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
     let fell_back = after.event_ticks - before.event_ticks;
     let polled = after.fast_ticks - before.fast_ticks;
     println!("after the stop: {fell_back} ticks through events, {polled} by polling");
-    assert!(fell_back >= 1, "control did not fall back to the event path");
+    assert!(
+        fell_back >= 1,
+        "control did not fall back to the event path"
+    );
     assert!(
         polled > 10 * fell_back,
         "control did not return to the fast path: {polled} ticks polled, {fell_back} through events"
@@ -470,7 +475,10 @@ fn episodes_start_and_stop_on_request_and_sigterm_closes_the_open_one_with_every
         .filter(|s| s.header.stamp_ns >= recording_from && s.header.stamp_ns < recording_to)
         .map(|s| s.header.seq)
         .collect();
-    assert!(!must.is_empty(), "the device published nothing while recording");
+    assert!(
+        !must.is_empty(),
+        "the device published nothing while recording"
+    );
     assert!(
         must.iter().all(|q| first_seqs.binary_search(q).is_ok()),
         "the first episode ({} samples, {:?}..{:?}) lacks samples {:?}..{:?} published while it was open",

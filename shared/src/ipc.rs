@@ -116,17 +116,21 @@ pub const TORQUE_COMMAND: Topic<TorqueCommand> = Topic::new("bilateral/control/t
 /// Control states, 1 kHz, from control.
 pub const CONTROL_STATE: Topic<ControlState> = Topic::new("bilateral/control/state");
 /// Policy commands, at the policy period (50 Hz), from inference: 5 s of buffer.
-pub const POLICY_COMMAND: Topic<PolicyCommand> = Topic::with_capacity("bilateral/inference/policy_command", 256);
+pub const POLICY_COMMAND: Topic<PolicyCommand> =
+    Topic::with_capacity("bilateral/inference/policy_command", 256);
 /// Health of every service, about 10 Hz each: 5 s of five services' frames.
 pub const HEALTH: Topic<Health> = Topic::with_capacity("bilateral/health", 256);
 /// Loop profiles of the device and control, with their health.
 pub const LOOP_PROFILE: Topic<LoopProfile> = Topic::with_capacity("bilateral/loop_profile", 64);
 /// Model load requests to the inference process (`bilateral model load`).
-pub const MODEL_REQUEST: Topic<ModelRequest> = Topic::with_capacity("bilateral/inference/model_request", 16);
+pub const MODEL_REQUEST: Topic<ModelRequest> =
+    Topic::with_capacity("bilateral/inference/model_request", 16);
 /// The inference process's running model and its answer to the last request.
-pub const MODEL_STATUS: Topic<ModelStatus> = Topic::with_capacity("bilateral/inference/model_status", 16);
+pub const MODEL_STATUS: Topic<ModelStatus> =
+    Topic::with_capacity("bilateral/inference/model_status", 16);
 /// Episode start/stop requests to the logger.
-pub const EPISODE_REQUEST: Topic<EpisodeRequest> = Topic::with_capacity("bilateral/logger/episode_request", 16);
+pub const EPISODE_REQUEST: Topic<EpisodeRequest> =
+    Topic::with_capacity("bilateral/logger/episode_request", 16);
 
 /// Event: the device published a sample.
 pub const SAMPLE_READY: &str = "bilateral/device/sample_ready";

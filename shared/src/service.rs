@@ -4,10 +4,10 @@
 //! service's `main` describes itself in a [`Spec`] and hands its work to [`run`]; the work
 //! gets a [`Context`] and reads as its loop only.
 
+use crate::exit::{EXIT_CONFIG, EXIT_OK, EXIT_RESOURCE};
 use crate::frames::service_id;
 use crate::ipc::{Ipc, IpcError};
 use crate::loop_report::LoopReport;
-use crate::exit::{EXIT_CONFIG, EXIT_OK, EXIT_RESOURCE};
 use crate::realtime::Setup;
 use crate::shutdown::Shutdown;
 use crate::units::{nanos_from_seconds, Nanos};

@@ -13,12 +13,12 @@ use clap::{Args, Subcommand};
 use control::Controller;
 use device::sim::{Driver, Simulator};
 use shared::clock::{Clock, MonotonicClock};
+use shared::config::WaitStrategy;
 use shared::frames::{ControlMode, DeviceSample, FrameHeader, TimingStats, TorqueCommand};
 use shared::ipc::{Ipc, DEVICE_SAMPLE};
 use shared::shutdown::Shutdown;
 use shared::timing::Window;
 use shared::units::nanos_from_seconds;
-use shared::config::WaitStrategy;
 use shared::Config;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
@@ -287,7 +287,10 @@ fn print_timing(m: &Measured) {
         "  period error |T - 1 ms|:          {}",
         f(t.period_error.stats())
     );
-    println!("  wake-up lateness, device:         {}", f(t.lateness.stats()));
+    println!(
+        "  wake-up lateness, device:         {}",
+        f(t.lateness.stats())
+    );
     println!(
         "  wake-up lateness, witness:        {}",
         f(m.witness.lateness())

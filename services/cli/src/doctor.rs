@@ -168,8 +168,8 @@ impl Facts {
                 std::fs::metadata(&dma).is_ok_and(|m| !m.permissions().readonly())
             }
         });
-        let onnxruntime = models::runtime::find_library(config.inference.library())
-            .map_err(|e| e.to_string());
+        let onnxruntime =
+            models::runtime::find_library(config.inference.library()).map_err(|e| e.to_string());
         let touch = (config.device.backend == DeviceBackend::Touch)
             .then(|| find_touch(root, &config.device.touch.library));
         let prefix = &config.runtime.prefix;
@@ -388,7 +388,10 @@ pub fn judge(facts: &Facts, config: &Config, witness: Option<&Record>) -> Vec<Ch
             "/dev/cpu_dma_latency",
             Level::Warn,
             "present but not writable by this user: deep idle states stay allowed".into(),
-            Some("run as the deployment's user under the units (they run as root-granted bilateral)".into()),
+            Some(
+                "run as the deployment's user under the units (they run as root-granted bilateral)"
+                    .into(),
+            ),
         ),
         None => check(
             "/dev/cpu_dma_latency",
@@ -455,7 +458,9 @@ pub fn judge(facts: &Facts, config: &Config, witness: Option<&Record>) -> Vec<Ch
                 "Touch library",
                 Level::Fail,
                 e.clone(),
-                Some("install OpenHaptics (libHD.so) or set device.touch.library to its path".into()),
+                Some(
+                    "install OpenHaptics (libHD.so) or set device.touch.library to its path".into(),
+                ),
             ),
         });
     }
@@ -465,7 +470,10 @@ pub fn judge(facts: &Facts, config: &Config, witness: Option<&Record>) -> Vec<Ch
         Some(n) if n > 0 => check(
             "leftover iceoryx2 files",
             Level::Warn,
-            format!("{n} dead nodes of prefix {prefix} ({} files)", facts.prefix_files),
+            format!(
+                "{n} dead nodes of prefix {prefix} ({} files)",
+                facts.prefix_files
+            ),
             Some(format!(
                 "the next service to start cleans them; with nothing running: rm /dev/shm/{prefix}*"
             )),

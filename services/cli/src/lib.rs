@@ -314,7 +314,8 @@ fn status_command(args: &StatusArgs, prefix: &str) -> anyhow::Result<ExitCode> {
         return Ok(ExitClass::Failed.exit_code());
     }
     print!("{}", status::table(&frames));
-    let profiles = status::collect_profiles(prefix, window.max(std::time::Duration::from_millis(300)))?;
+    let profiles =
+        status::collect_profiles(prefix, window.max(std::time::Duration::from_millis(300)))?;
     if !profiles.is_empty() {
         println!("real-time loops (tick parts: median/p99 over the last health window):");
         print!("{}", status::profile_table(&profiles));

@@ -25,7 +25,11 @@ fn fit(root: &Path) -> shared::Config {
         "proc/version",
         "Linux version 6.1.0-27-rt-amd64 #1 SMP PREEMPT_RT Debian 6.1.115-1\n",
     );
-    write(root, "proc/cmdline", "root=/dev/sda1 isolcpus=1 nohz_full=1\n");
+    write(
+        root,
+        "proc/cmdline",
+        "root=/dev/sda1 isolcpus=1 nohz_full=1\n",
+    );
     write(root, "sys/devices/system/cpu/isolated", "1\n");
     for cpu in ["cpu0", "cpu1"] {
         write(
@@ -75,7 +79,8 @@ fn unfit(root: &Path) -> shared::Config {
     write(root, "proc/self/limits", LIMITS_UNFIT);
     let mut config = shared::Config::default();
     config.runtime.realtime_priority = 80;
-    config.inference.onnxruntime_library = root.join("nowhere/libonnxruntime.so").display().to_string();
+    config.inference.onnxruntime_library =
+        root.join("nowhere/libonnxruntime.so").display().to_string();
     config.device.backend = shared::config::DeviceBackend::Touch;
     config.device.touch.library = "/opt/openhaptics/lib/libHD.so".into();
     config
@@ -146,7 +151,11 @@ fn an_unfit_laptop_fails_on_permissions_and_libraries_and_warns_on_tuning() {
     assert_eq!(level(&checks, "Touch library"), Level::Fail);
     // Every warning and failure says how to fix it.
     for c in checks.iter().filter(|c| c.level != Level::Pass) {
-        assert!(c.fix.is_some() || c.name == "timing witness", "{} has no fix", c.name);
+        assert!(
+            c.fix.is_some() || c.name == "timing witness",
+            "{} has no fix",
+            c.name
+        );
     }
     assert!(report.contains("cpupower frequency-set -g performance"));
     assert!(report.contains("libHD.so"));
@@ -169,7 +178,12 @@ fn the_witness_verdict_follows_the_share_of_late_deadlines() {
     let dir = tempfile::tempdir().unwrap();
     let config = fit(dir.path());
     let facts = Facts::gather(dir.path(), &config, false);
-    let at = |late| level(&judge(&facts, &config, Some(&witness(late))), "timing witness");
+    let at = |late| {
+        level(
+            &judge(&facts, &config, Some(&witness(late))),
+            "timing witness",
+        )
+    };
     assert_eq!(at(0), Level::Pass);
     assert_eq!(at(5), Level::Warn);
     assert_eq!(at(11), Level::Fail);
