@@ -93,8 +93,10 @@ mod tests {
     fn a_full_ring_drops_frames_instead_of_blocking_the_loop() {
         let (mut tx, mut rx) = channel();
         for i in 0..RING_FRAMES as u64 + 10 {
-            let mut h = Health::default();
-            h.ticks = i;
+            let h = Health {
+                ticks: i,
+                ..Health::default()
+            };
             // The loop ignores the refusal: it never waits for the log.
             let _ = tx.push(h);
         }
