@@ -10,9 +10,9 @@ purge=false
 if [[ -z "$root" ]]; then
   [[ $EUID -eq 0 ]] || { echo "error: run as root (or set DESTDIR)" >&2; exit 2; }
   systemctl disable --now bilateral.target 2>/dev/null || true
-  for s in device control inference logger; do systemctl disable --now "bilateral-$s.service" 2>/dev/null || true; done
+  for s in device control inference logger bridge; do systemctl disable --now "bilateral-$s.service" 2>/dev/null || true; done
 fi
-rm -f "$root"/etc/systemd/system/bilateral-{device,control,inference,logger}.service "$root/etc/systemd/system/bilateral.target"
+rm -f "$root"/etc/systemd/system/bilateral-{device,control,inference,logger,bridge}.service "$root/etc/systemd/system/bilateral.target"
 rm -rf "$root/opt/bilateral"
 if $purge; then
   rm -rf "$root/etc/bilateral" "$root/var/lib/bilateral"

@@ -61,6 +61,8 @@ pub struct Config {
     pub inference: InferenceConfig,
     /// Data set and training of the policies (paper, Sec. III and IV-C).
     pub training: TrainingConfig,
+    /// The zenoh bridge to another machine (`bilateral-bridge`).
+    pub bridge: crate::bridge_config::BridgeConfig,
 }
 
 /// Data set and training of the policies.
@@ -918,7 +920,7 @@ impl Config {
                 format!("must be 1..=19, got {}", l.zstd_level),
             );
         }
-        Ok(())
+        self.bridge.validate()
     }
 }
 

@@ -172,7 +172,17 @@ impl ControlMode {
 /// Everything the controller knows about one arm after a tick.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.ArmState.v1")]
 pub struct ArmState {
@@ -202,7 +212,17 @@ pub mod control_flags {
 /// The controller's full state after one tick: what the logger records and the policy reads.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.ControlState.v1")]
 pub struct ControlState {
@@ -233,7 +253,17 @@ pub mod model_kind {
 /// One output of the policy, denormalised to SI units.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.PolicyCommand.v1")]
 pub struct PolicyCommand {
@@ -258,7 +288,17 @@ pub struct PolicyCommand {
 /// pencil is, what touches it, and the true torques. Published by the simulated device only.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.SimTruth.v1")]
 pub struct SimTruth {
@@ -296,12 +336,25 @@ pub mod service_id {
     pub const INFERENCE: u32 = 3;
     /// The logger process.
     pub const LOGGER: u32 = 4;
+    /// The zenoh bridge process (`bilateral-bridge`).
+    pub const BRIDGE: u32 = 5;
 }
 
 /// Order statistics of a timing quantity over a reporting window (ns).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.TimingStats.v1")]
 pub struct TimingStats {
@@ -318,7 +371,17 @@ pub struct TimingStats {
 /// Periodic health report of one service (about 10 per second).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    JsonSchema,
+    Pod,
+    Zeroable,
 )]
 #[type_name("bilateral.Health.v1")]
 pub struct Health {
@@ -355,7 +418,7 @@ pub mod episode_action {
 
 /// Asks the logger to start or stop an episode.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("bilateral.EpisodeRequest.v1")]
 pub struct EpisodeRequest {
     /// Sequence number, timestamp, schema version.

@@ -113,6 +113,9 @@ pub const MODEL_REQUEST: Topic<ModelRequest> = Topic::new("bilateral/inference/m
 pub const MODEL_STATUS: Topic<ModelStatus> = Topic::new("bilateral/inference/model_status");
 /// Episode start/stop requests to the logger.
 pub const EPISODE_REQUEST: Topic<EpisodeRequest> = Topic::new("bilateral/logger/episode_request");
+/// What the zenoh bridge forwarded, with every health frame of the bridge.
+pub const BRIDGE_STATS: Topic<crate::bridge_frames::BridgeStats> =
+    Topic::new("bilateral/bridge/stats");
 
 /// Event: the device published a sample.
 pub const SAMPLE_READY: &str = "bilateral/device/sample_ready";

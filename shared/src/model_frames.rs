@@ -6,6 +6,7 @@
 
 use crate::frames::FrameHeader;
 use crate::units::Nanos;
+use bytemuck::{Pod, Zeroable};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Bytes of a path in a frame.
@@ -25,7 +26,7 @@ pub mod model_result {
 
 /// Asks the inference process to load a model.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("bilateral.ModelRequest.v1")]
 pub struct ModelRequest {
     /// Sequence number, timestamp, schema version.
@@ -54,7 +55,7 @@ impl ModelRequest {
 
 /// The inference process's running model and the outcome of the last request.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("bilateral.ModelStatus.v1")]
 pub struct ModelStatus {
     /// Sequence number, timestamp, schema version.

@@ -78,19 +78,33 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     };
     let shutdown = Shutdown::on_signals()?;
     let prefix = config.runtime.prefix.as_str();
-    let mut running =
-        start_bench(&launches(&plan), prefix, config_path, None).map_err(anyhow::Error::msg)?;
-    tracing::info!(
-        "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
-        model.display()
-    );
     let limit = args
         .seconds
         .map(|s| Instant::now() + Duration::from_secs_f64(s + 15.0));
-    let failed = supervise_until(&mut running, &shutdown, || {
-        path.exists() || limit.is_some_and(|l| Instant::now() >= l)
-    });
-    stop_bench(&mut running);
+    let done = || path.exists() || limit.is_some_and(|l| Instant::now() >= l);
+    let failed = if let Some(link) = crate::remote::link_of(args)? {
+        // The policy on another machine (or a stand-in for one), through the bridges.
+        let scratch = tempfile::tempdir()?;
+        let mut rig = crate::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)
+            .map_err(anyhow::Error::msg)?;
+        tracing::info!(
+            "up: {} drives the slave along the {angle} degree ruler from the far side ({link:?}) under prefix {prefix}",
+            model.display()
+        );
+        let failed = rig.supervise_until(&shutdown, done);
+        drop(rig);
+        failed
+    } else {
+        let mut running = start_bench(&launches(&plan), prefix, config_path, None)
+            .map_err(anyhow::Error::msg)?;
+        tracing::info!(
+            "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
+            model.display()
+        );
+        let failed = supervise_until(&mut running, &shutdown, done);
+        stop_bench(&mut running);
+        failed
+    };
     if let Some(reason) = failed {
         tracing::error!("up: {reason}; stopped the others");
         return Ok(ExitCode::from(crate::EXIT_IO));

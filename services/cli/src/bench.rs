@@ -42,6 +42,9 @@ pub enum BenchCommand {
     /// Policy step time inside the inference process and model swap time, in a real-time
     /// autonomous run.
     Inference(crate::bench_inference::InferenceArgs),
+    /// Age of the policy command control applies, with inference local, over the zenoh
+    /// bridge on loopback, between network namespaces and over a delayed, lossy link.
+    Remote(crate::bench_remote::RemoteArgs),
     /// (internal) The control side of the socket baseline.
     #[command(hide = true)]
     UdsControl {
@@ -98,6 +101,7 @@ pub fn run(
 ) -> anyhow::Result<ExitCode> {
     match cmd {
         BenchCommand::Inference(args) => crate::bench_inference::run(&args, config, config_path),
+        BenchCommand::Remote(args) => crate::bench_remote::run(&args, config),
         BenchCommand::Ipc(args) => {
             if !(args.seconds.is_finite() && args.seconds >= 1.0) {
                 anyhow::bail!("--seconds must be at least 1, got {}", args.seconds);

@@ -8,12 +8,14 @@
 pub mod autonomous;
 pub mod bench;
 pub mod bench_inference;
+pub mod bench_remote;
 pub mod episode;
 pub mod eval;
 pub mod faults;
 pub mod faults_cmd;
 pub mod model;
 pub mod record;
+pub mod remote;
 pub mod sim;
 pub mod status;
 pub mod supervise;

@@ -14,6 +14,7 @@ pub fn service_name(id: u32) -> &'static str {
         service_id::CONTROL => "control",
         service_id::INFERENCE => "inference",
         service_id::LOGGER => "logger",
+        service_id::BRIDGE => "bridge",
         _ => "unknown",
     }
 }
@@ -87,6 +88,7 @@ fn state(h: &Health) -> String {
             }
         }
         service_id::INFERENCE => inference::service::describe_state(h.state),
+        service_id::BRIDGE => bridge::service::describe_state(h.state),
         _ => h.state.to_string(),
     }
 }

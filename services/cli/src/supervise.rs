@@ -20,6 +20,8 @@ pub enum Service {
     Logger,
     /// `bilateral-inference`
     Inference,
+    /// `bilateral-bridge`
+    Bridge,
 }
 
 impl Service {
@@ -30,6 +32,7 @@ impl Service {
             Service::Control => shared::frames::service_id::CONTROL,
             Service::Logger => shared::frames::service_id::LOGGER,
             Service::Inference => shared::frames::service_id::INFERENCE,
+            Service::Bridge => shared::frames::service_id::BRIDGE,
         }
     }
 
@@ -40,6 +43,7 @@ impl Service {
             Service::Control => "bilateral-control",
             Service::Logger => "bilateral-logger",
             Service::Inference => "bilateral-inference",
+            Service::Bridge => "bilateral-bridge",
         }
     }
 }
@@ -142,6 +146,17 @@ pub fn start(
     config: Option<&Path>,
     log: Option<&Path>,
 ) -> Result<Running, String> {
+    spawn(launch.service, command(launch, prefix, config, log)?)
+}
+
+/// The command [`start`] runs, for a caller that adds to it before [`spawn`] (e.g. to start
+/// it inside a network namespace, `bridge::netlab::place`).
+pub fn command(
+    launch: &Launch,
+    prefix: &str,
+    config: Option<&Path>,
+    log: Option<&Path>,
+) -> Result<Command, String> {
     let path = binary_path(launch.service)?;
     let mut cmd = Command::new(&path);
     cmd.arg("--prefix").arg(prefix);
@@ -166,13 +181,15 @@ pub fn start(
             cmd.stdout(Stdio::inherit()).stderr(Stdio::inherit());
         }
     }
+    Ok(cmd)
+}
+
+/// Starts `cmd` (from [`command`]) as `service`.
+pub fn spawn(service: Service, mut cmd: Command) -> Result<Running, String> {
     let child = cmd
         .spawn()
-        .map_err(|e| format!("cannot start {}: {e}", path.display()))?;
-    Ok(Running {
-        service: launch.service,
-        child,
-    })
+        .map_err(|e| format!("cannot start {}: {e}", cmd.get_program().to_string_lossy()))?;
+    Ok(Running { service, child })
 }
 
 /// Makes the child receive SIGTERM if this process dies, so a killed supervisor leaves no

@@ -42,6 +42,24 @@ pub struct UpArgs {
     /// Stop after this many seconds (default: on SIGTERM or Ctrl-C).
     #[arg(long)]
     pub seconds: Option<f64>,
+    /// With --autonomous, the policy on another machine through the zenoh bridge: `peer`
+    /// (this PC's bridge as `[bridge]` says; the other machine runs its bridge and inference),
+    /// or, for a bench on one machine, `loopback` (both sides here, bridges over 127.0.0.1)
+    /// or `netns` (the far side in a network namespace of its own; needs root).
+    #[arg(long, requires = "autonomous")]
+    pub remote: Option<String>,
+    /// With --remote netns: one-way delay of the link (ms), through a user-space wire.
+    #[arg(long, default_value_t = 0.0)]
+    pub remote_delay_ms: f64,
+    /// With --remote netns: jitter of that delay (ms, uniform within ± this).
+    #[arg(long, default_value_t = 0.0)]
+    pub remote_jitter_ms: f64,
+    /// With --remote netns: probability that a packet is lost (0..1).
+    #[arg(long, default_value_t = 0.0)]
+    pub remote_loss: f64,
+    /// With --remote loopback or netns: the far side's clock minus this one's (ms).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub remote_clock_offset_ms: f64,
 }
 
 /// How long to wait for a service to report health after it starts.

@@ -1,0 +1,565 @@
+//! An autonomous run with the policy on another machine, for a bench, the tests and
+//! `bilateral up --autonomous --remote`: the lab's processes (logger, control, device) under
+//! the lab prefix and the lab's bridge; the far side's bridge and inference process under a
+//! prefix of their own, either on this machine over loopback, or in the far network
+//! namespace of a [`NetLab`] (over its veth pair or its delaying wire) with a clock of their
+//! own; or nothing on the far side at all (`peer`: a real second machine runs it).
+
+use crate::status::wait_ready;
+use crate::supervise::{self, Launch, Running, Service};
+use crate::up::{Plan, READY_TIMEOUT};
+use bridge::netlab::{self, NetLab, Side, WireSpec, LAB_ADDR, LAB_WIRE_ADDR};
+use nix::sys::signal::Signal;
+use shared::bridge_config::BridgeConfig;
+use shared::frames::service_id;
+use shared::Config;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// How the far side is reached.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RemoteLink {
+    /// Both sides on this machine, the bridges over 127.0.0.1.
+    Loopback {
+        /// The far side's `CLOCK_MONOTONIC` minus the lab's (ns).
+        clock_offset_ns: i64,
+    },
+    /// The far side in a network namespace of its own, over the veth pair (no `wire`) or the
+    /// user-space wire with delay and loss.
+    Namespaces {
+        /// Delay and loss, if the bridges go through the wire.
+        wire: Option<WireSpec>,
+        /// The far side's `CLOCK_MONOTONIC` minus the lab's (ns).
+        clock_offset_ns: i64,
+    },
+    /// Only the lab side: the far side is another machine, the lab bridge as `[bridge]` says.
+    Peer,
+}
+
+/// Who is who in a rig.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// The lab's logger.
+    Logger,
+    /// The lab's control process.
+    Control,
+    /// The lab's device.
+    Device,
+    /// The lab's bridge.
+    LabBridge,
+    /// The far side's bridge.
+    FarBridge,
+    /// The far side's inference process.
+    Inference,
+}
+
+/// The zenoh port the lab's bridge listens on in the namespaces.
+pub const PORT: u16 = 7447;
+
+struct Member {
+    role: Role,
+    launch: Launch,
+    prefix: String,
+    config: PathBuf,
+    running: Option<Running>,
+}
+
+/// The processes of both sides, stopped on drop (device first).
+pub struct RemoteRig {
+    /// The lab's iceoryx2 prefix.
+    pub lab_prefix: String,
+    /// The far side's iceoryx2 prefix (unused with [`RemoteLink::Peer`]).
+    pub far_prefix: String,
+    /// The namespaces, with [`RemoteLink::Namespaces`].
+    pub netlab: Option<NetLab>,
+    link: RemoteLink,
+    log: Option<PathBuf>,
+    members: Vec<Member>,
+}
+
+impl std::fmt::Debug for RemoteRig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RemoteRig")
+            .field("lab_prefix", &self.lab_prefix)
+            .field("far_prefix", &self.far_prefix)
+            .field("link", &self.link)
+            .finish()
+    }
+}
+
+/// A free TCP port on 127.0.0.1 (the loopback bench's zenoh port).
+fn free_port() -> Result<u16, String> {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| format!("no free port on 127.0.0.1: {e}"))
+}
+
+/// The two sides' `[bridge]` sections for `link` (the lab listens, the far side connects).
+pub fn bridge_sections(
+    link: &RemoteLink,
+    base: &BridgeConfig,
+    key_prefix: &str,
+) -> Result<(BridgeConfig, BridgeConfig), String> {
+    let (listen, connect) = match link {
+        RemoteLink::Peer if base.listen.is_empty() && base.connect.is_empty() => {
+            return Err(
+                "--remote peer: set bridge.listen or bridge.connect in the config (README, \"Policy on a GPU host\")"
+                    .into(),
+            )
+        }
+        RemoteLink::Peer => return Ok((base.clone(), base.clone())),
+        RemoteLink::Loopback { .. } => {
+            let port = free_port()?;
+            (
+                format!("tcp/127.0.0.1:{port}"),
+                format!("tcp/127.0.0.1:{port}"),
+            )
+        }
+        RemoteLink::Namespaces { wire, .. } => {
+            let addr = if wire.is_some() {
+                LAB_WIRE_ADDR
+            } else {
+                LAB_ADDR
+            };
+            (format!("tcp/0.0.0.0:{PORT}"), format!("tcp/{addr}:{PORT}"))
+        }
+    };
+    let lab = BridgeConfig {
+        listen: vec![listen],
+        connect: vec![],
+        key_prefix: key_prefix.into(),
+        ..base.clone()
+    };
+    let far = BridgeConfig {
+        listen: vec![],
+        connect: vec![connect],
+        key_prefix: key_prefix.into(),
+        export: vec![
+            "policy_command".into(),
+            "model_status".into(),
+            "health".into(),
+        ],
+        import: vec!["control_state".into(), "model_request".into()],
+        ..base.clone()
+    };
+    Ok((lab, far))
+}
+
+impl RemoteRig {
+    /// Starts both sides of `plan` (which must name a model) over `link`: the lab's logger,
+    /// control and bridge and the far side's bridge and inference, waits until the far
+    /// inference process's health arrives in the lab through the bridges, then starts the
+    /// device. Config files go to `dir`; the processes' output to `log` (else stderr).
+    pub fn start(
+        base: &Config,
+        plan: &Plan,
+        link: RemoteLink,
+        dir: &Path,
+        log: Option<&Path>,
+    ) -> Result<Self, String> {
+        plan.model.ok_or("a remote run needs a model")?;
+        let lab_prefix = base.runtime.prefix.clone();
+        let far_prefix = format!("{lab_prefix}far_");
+        let netlab = match link {
+            RemoteLink::Namespaces { wire, .. } => {
+                let mut n = NetLab::new().map_err(|e| e.to_string())?;
+                if let Some(w) = wire {
+                    n.start_wire(w).map_err(|e| e.to_string())?;
+                }
+                Some(n)
+            }
+            _ => None,
+        };
+        let key_prefix = format!("bilateral/bench{}", std::process::id());
+        let (lab_bridge, far_bridge) = bridge_sections(&link, &base.bridge, &key_prefix)?;
+        let write = |name: &str, bridge: BridgeConfig, prefix: &str| -> Result<PathBuf, String> {
+            let mut c = base.clone();
+            c.bridge = bridge;
+            c.runtime.prefix = prefix.to_owned();
+            c.validate().map_err(|e| e.to_string())?;
+            let path = dir.join(name);
+            std::fs::write(&path, c.to_toml())
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            Ok(path)
+        };
+        let lab_config = write("lab.toml", lab_bridge, &lab_prefix)?;
+        let far_config = write("far.toml", far_bridge, &far_prefix)?;
+
+        let mut lab_launches = crate::up::launches(plan);
+        // `launches` puts inference before the device; on this rig it runs on the far side.
+        let inference = lab_launches
+            .iter()
+            .position(|l| l.service == Service::Inference)
+            .map(|i| lab_launches.remove(i))
+            .ok_or("the plan has no inference process")?;
+        let device = lab_launches.pop().ok_or("the plan has no device")?;
+        let mut members = Vec::new();
+        let mut add = |role, launch, prefix: &str, config: &Path| {
+            members.push(Member {
+                role,
+                launch,
+                prefix: prefix.to_owned(),
+                config: config.to_path_buf(),
+                running: None,
+            })
+        };
+        for l in lab_launches {
+            let role = match l.service {
+                Service::Logger => Role::Logger,
+                _ => Role::Control,
+            };
+            add(role, l, &lab_prefix, &lab_config);
+        }
+        add(
+            Role::LabBridge,
+            Launch::new(Service::Bridge, &[]),
+            &lab_prefix,
+            &lab_config,
+        );
+        if link != RemoteLink::Peer {
+            add(
+                Role::FarBridge,
+                Launch::new(Service::Bridge, &[]),
+                &far_prefix,
+                &far_config,
+            );
+            add(Role::Inference, inference, &far_prefix, &far_config);
+        }
+        add(Role::Device, device, &lab_prefix, &lab_config);
+
+        let mut rig = Self {
+            lab_prefix,
+            far_prefix,
+            netlab,
+            link,
+            log: log.map(Path::to_path_buf),
+            members,
+        };
+        let n = rig.members.len();
+        for i in 0..n - 1 {
+            rig.start_member(i)?;
+        }
+        let mut lab_ids = vec![service_id::CONTROL, service_id::BRIDGE];
+        if plan.episode.is_some() {
+            lab_ids.push(service_id::LOGGER);
+        }
+        wait_ready(&rig.lab_prefix, &lab_ids, READY_TIMEOUT)?;
+        if link != RemoteLink::Peer {
+            wait_ready(
+                &rig.far_prefix,
+                &[service_id::INFERENCE, service_id::BRIDGE],
+                READY_TIMEOUT,
+            )?;
+        }
+        // Through both bridges: the link is up and the policy answers.
+        wait_ready(
+            &rig.lab_prefix,
+            &[service_id::INFERENCE],
+            Duration::from_secs(30),
+        )
+        .map_err(|e| format!("{e} through the bridge: is the far side running and reachable?"))?;
+        rig.start_member(n - 1)?;
+        wait_ready(&rig.lab_prefix, &[service_id::DEVICE], READY_TIMEOUT)?;
+        Ok(rig)
+    }
+
+    fn far_placement(&self, role: Role) -> (Option<&str>, i64) {
+        let offset = match self.link {
+            RemoteLink::Loopback { clock_offset_ns }
+            | RemoteLink::Namespaces {
+                clock_offset_ns, ..
+            } => clock_offset_ns,
+            RemoteLink::Peer => 0,
+        };
+        let side = match role {
+            Role::LabBridge => Side::Lab,
+            Role::FarBridge | Role::Inference => Side::Far,
+            _ => return (None, 0),
+        };
+        let ns = self.netlab.as_ref().map(|n| n.netns(side));
+        match side {
+            Side::Lab => (ns, 0),
+            Side::Far => (ns, offset),
+        }
+    }
+
+    fn start_member(&mut self, i: usize) -> Result<(), String> {
+        let role = self.members[i].role;
+        let (netns, offset) = self.far_placement(role);
+        let m = &self.members[i];
+        let mut cmd = supervise::command(&m.launch, &m.prefix, Some(&m.config), self.log.as_deref())?;
+        if netns.is_some() || offset != 0 {
+            netlab::place(&mut cmd, netns, offset).map_err(|e| e.to_string())?;
+        }
+        let running = supervise::spawn(m.launch.service, cmd)?;
+        self.members[i].running = Some(running);
+        Ok(())
+    }
+
+    fn member(&mut self, role: Role) -> Result<usize, String> {
+        self.members
+            .iter()
+            .position(|m| m.role == role)
+            .ok_or_else(|| format!("no {role:?} on this rig"))
+    }
+
+    /// The running process of `role`.
+    pub fn running(&mut self, role: Role) -> Option<&mut Running> {
+        let i = self.member(role).ok()?;
+        self.members[i].running.as_mut()
+    }
+
+    /// Sends `signal` to `role`'s process.
+    pub fn signal(&mut self, role: Role, signal: Signal) -> Result<(), String> {
+        let r = self
+            .running(role)
+            .ok_or_else(|| format!("{role:?} is not running"))?;
+        r.signal(signal).map_err(|e| format!("cannot signal {role:?}: {e}"))
+    }
+
+    /// SIGKILLs `role` and waits until it is gone.
+    pub fn kill(&mut self, role: Role) -> Result<(), String> {
+        self.signal(role, Signal::SIGKILL)?;
+        if let Some(r) = self.running(role) {
+            let _ = r.wait_timeout(Duration::from_secs(5));
+        }
+        Ok(())
+    }
+
+    /// Starts `role` again (after it died or was killed).
+    pub fn restart(&mut self, role: Role) -> Result<(), String> {
+        let i = self.member(role)?;
+        if let Some(mut r) = self.members[i].running.take() {
+            r.stop(Duration::from_secs(5));
+        }
+        self.start_member(i)
+    }
+
+    /// Watches the processes until `shutdown` is raised, `done` says so, or one of them exits
+    /// on its own (the reason is returned).
+    pub fn supervise_until(
+        &mut self,
+        shutdown: &shared::shutdown::Shutdown,
+        mut done: impl FnMut() -> bool,
+    ) -> Option<String> {
+        while !shutdown.requested() && !done() {
+            for m in &mut self.members {
+                if let Some(Ok(Some(status))) = m.running.as_mut().map(|r| r.child.try_wait()) {
+                    return Some(format!("{:?} exited on its own ({status})", m.role));
+                }
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+
+    /// Stops everything: the device first, the logger last.
+    pub fn stop(&mut self) {
+        let start = Instant::now();
+        for m in self.members.iter_mut().rev() {
+            if let Some(mut r) = m.running.take() {
+                match r.stop(crate::up::STOP_GRACE) {
+                    Some(s) if s.success() => {}
+                    Some(s) => tracing::warn!("{:?} exited with {s}", m.role),
+                    None => tracing::warn!("{:?} did not report its exit", m.role),
+                }
+            }
+        }
+        tracing::debug!("rig stopped in {:?}", start.elapsed());
+    }
+}
+
+impl Drop for RemoteRig {
+    fn drop(&mut self) {
+        self.stop();
+        shared::ipc::remove_prefix_files(&self.far_prefix);
+    }
+}
+
+/// The age of the policy command control applied at each tick: from the stamp of the control
+/// state the command answers to the stamp of the state of the tick that used it, both the
+/// lab's device-sample times (so in the lab's clock, whatever the far side's).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CommandAges {
+    /// At every tick that used a policy command (ns).
+    pub applied: Vec<u64>,
+    /// At the first tick that used each command: the latency from state to command applied (ns).
+    pub first_use: Vec<u64>,
+    /// Ticks in an autonomous mode without a usable command (held).
+    pub held: usize,
+    /// Ticks whose command, or the state it answers, is not in the record.
+    pub unmatched: usize,
+}
+
+/// How long after a control state's sample stamp control may read a command (its tick
+/// starts after the sample's stamp).
+const TICK_SLACK_NS: u64 = 5_000_000;
+
+/// [`CommandAges`] of one control run: `states` and `commands` as recorded in the lab (the
+/// commands control read, with their arrival stamps). Commands are matched to ticks by their
+/// sequence number, the newest with that number that had arrived by the tick (a restarted
+/// bridge numbers from 0 again).
+pub fn command_ages(
+    states: &[shared::frames::ControlState],
+    commands: &[shared::frames::PolicyCommand],
+) -> CommandAges {
+    use shared::frames::control_flags;
+    use std::collections::{BTreeMap, BTreeSet, HashMap};
+    let stamp_of: HashMap<u64, u64> = states
+        .iter()
+        .map(|s| (s.header.seq, s.header.stamp_ns))
+        .collect();
+    let mut by_seq: BTreeMap<u64, Vec<(u64, u64)>> = BTreeMap::new();
+    for c in commands {
+        by_seq
+            .entry(c.header.seq)
+            .or_default()
+            .push((c.header.stamp_ns, c.state_seq));
+    }
+    for v in by_seq.values_mut() {
+        v.sort_unstable();
+    }
+    let mut out = CommandAges::default();
+    let mut used = BTreeSet::new();
+    for s in states {
+        if s.flags & control_flags::POLICY_STALE != 0 {
+            out.held += 1;
+        }
+        if s.policy_seq == u64::MAX {
+            continue;
+        }
+        let t = s.header.stamp_ns;
+        let cmd = by_seq.get(&s.policy_seq).and_then(|v| {
+            v.iter()
+                .rev()
+                .find(|(arrival, _)| *arrival <= t + TICK_SLACK_NS)
+        });
+        let Some(&(arrival, state_seq)) = cmd else {
+            out.unmatched += 1;
+            continue;
+        };
+        let Some(answered) = stamp_of.get(&state_seq) else {
+            out.unmatched += 1;
+            continue;
+        };
+        let age = t.saturating_sub(*answered);
+        out.applied.push(age);
+        if used.insert((s.policy_seq, arrival)) {
+            out.first_use.push(age);
+        }
+    }
+    out
+}
+
+/// Median, p99 and maximum of `values` (ns), in ms, for tables.
+pub fn summary_ms(values: &[u64]) -> (f64, f64, f64) {
+    if values.is_empty() {
+        return (0.0, 0.0, 0.0);
+    }
+    let mut v = values.to_vec();
+    v.sort_unstable();
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] as f64 / 1e6;
+    (at(0.5), at(0.99), v[v.len() - 1] as f64 / 1e6)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::frames::{control_flags, ControlState, FrameHeader, PolicyCommand};
+
+    fn state(seq: u64, policy_seq: u64) -> ControlState {
+        ControlState {
+            header: FrameHeader::new(seq, 1_000_000_000 + seq * 1_000_000),
+            policy_seq,
+            flags: if policy_seq == u64::MAX {
+                control_flags::POLICY_STALE
+            } else {
+                0
+            },
+            ..ControlState::default()
+        }
+    }
+
+    fn command(seq: u64, state_seq: u64, arrival_tick: u64) -> PolicyCommand {
+        PolicyCommand {
+            header: FrameHeader::new(seq, 1_000_000_000 + arrival_tick * 1_000_000),
+            state_seq,
+            ..PolicyCommand::default()
+        }
+    }
+
+    #[test]
+    fn ages_are_measured_from_the_answered_state_in_the_labs_stamps() {
+        // Command 0 answers state 10 and is used at ticks 22..=41; command 1 answers state 30
+        // and is used from tick 42; tick 60 holds.
+        let mut states: Vec<_> = (0..22).map(|k| state(k, u64::MAX)).collect();
+        states.extend((22..42).map(|k| state(k, 0)));
+        states.extend((42..60).map(|k| state(k, 1)));
+        states.push(state(60, u64::MAX));
+        let commands = [command(0, 10, 21), command(1, 30, 41)];
+        let a = command_ages(&states, &commands);
+        assert_eq!(a.applied.len(), 38);
+        assert_eq!(a.first_use, vec![12_000_000, 12_000_000]);
+        assert_eq!(*a.applied.iter().max().unwrap(), 31_000_000);
+        assert_eq!((a.held, a.unmatched), (23, 0));
+        let (median, _, max) = summary_ms(&a.applied);
+        assert!(median > 12.0 && max == 31.0, "{median} {max}");
+    }
+
+    #[test]
+    fn a_restarted_bridges_numbers_match_the_newest_arrival() {
+        // Sequence number 0 twice: before and after a bridge restart.
+        let states = vec![state(50, 0), state(200, 0)];
+        let commands = [command(0, 45, 49), command(0, 190, 199)];
+        let a = command_ages(&states, &commands);
+        assert_eq!(a.applied, vec![5_000_000, 10_000_000]);
+    }
+}
+
+/// Waits until `path` exists, at most `timeout`.
+pub fn wait_for(path: &Path, timeout: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if path.exists() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+/// The link `bilateral up --autonomous --remote ...` asks for, if any.
+pub fn link_of(args: &crate::up::UpArgs) -> anyhow::Result<Option<RemoteLink>> {
+    let offset = (args.remote_clock_offset_ms * 1e6).round() as i64;
+    let Some(kind) = args.remote.as_deref() else {
+        return Ok(None);
+    };
+    if !(args.remote_delay_ms >= 0.0
+        && args.remote_jitter_ms >= 0.0
+        && (0.0..1.0).contains(&args.remote_loss)
+        && args.remote_clock_offset_ms.abs() <= 3.6e6)
+    {
+        anyhow::bail!(
+            "--remote-delay-ms and --remote-jitter-ms must be at least 0, --remote-loss within 0..1, --remote-clock-offset-ms at most an hour"
+        );
+    }
+    let wired = args.remote_delay_ms > 0.0 || args.remote_jitter_ms > 0.0 || args.remote_loss > 0.0;
+    Ok(Some(match kind {
+        "peer" => RemoteLink::Peer,
+        "loopback" if !wired => RemoteLink::Loopback {
+            clock_offset_ns: offset,
+        },
+        "loopback" => anyhow::bail!("delay and loss need --remote netns"),
+        "netns" => RemoteLink::Namespaces {
+            wire: wired.then(|| WireSpec {
+                delay: Duration::from_secs_f64(args.remote_delay_ms / 1e3),
+                jitter: Duration::from_secs_f64(args.remote_jitter_ms / 1e3),
+                loss: args.remote_loss,
+                seed: 1,
+            }),
+            clock_offset_ns: offset,
+        },
+        other => anyhow::bail!("--remote {other:?}: expected peer, loopback or netns"),
+    }))
+}

@@ -1,0 +1,363 @@
+//! The policy on another machine, two machines on one: the lab's processes (logger, control,
+//! the simulated device with nobody at the master) and its bridge, and the far side's bridge
+//! and inference process in a network namespace of their own joined to the lab's by a veth
+//! pair (or a user-space wire with delay and loss), under prefixes of their own, with a clock
+//! of their own where a test says so (a time namespace).
+//!
+//! Every test judges, from the lab's episode, the age of the command control applied at each
+//! tick (from the lab's stamp of the state it answers to the tick): it is always under
+//! `bridge.command_max_age_s` (60 ms), whatever the network or the far clock did.
+
+mod support;
+
+use bridge::netlab::WireSpec;
+use cli::remote::{command_ages, summary_ms, CommandAges, RemoteLink, RemoteRig, Role};
+use cli::up::Plan;
+use shared::clock::{Clock, MonotonicClock};
+use shared::frames::{control_flags, ControlMode, ControlState, Health};
+use shared::ipc::{Ipc, CONTROL_STATE, HEALTH};
+use shared::Config;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use support::wait_for_file;
+
+const MS: u64 = 1_000_000;
+/// `bridge.command_max_age_s` and `inference.expiry_s` by default.
+const MAX_AGE_NS: u64 = 60 * MS;
+
+fn model2() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2.onnx")
+}
+
+/// A rig of its own: a private lab prefix, a scratch directory, the bench configuration.
+struct Remote {
+    rig: Option<RemoteRig>,
+    dir: tempfile::TempDir,
+    name: &'static str,
+}
+
+impl Remote {
+    /// Starts model 2 on the 15-degree ruler, recording `ticks` device samples as `name`.
+    fn start(name: &'static str, link: RemoteLink, ticks: u64) -> Self {
+        let dir = tempfile::Builder::new()
+            .prefix(&format!("bilateral-remote-{name}-"))
+            .tempdir()
+            .unwrap();
+        let mut config = Config::parse(support::BENCH_CONFIG, None).unwrap();
+        config.runtime.prefix = format!("r{}_{name}_", std::process::id());
+        let episodes = dir.path().join("episodes");
+        let model = model2();
+        let plan = Plan {
+            mode: "model2",
+            seed: Some(1),
+            angle: Some(15.0),
+            out: Some(&episodes),
+            episode: Some((name, ticks)),
+            model: Some(&model),
+        };
+        let log = dir.path().join("services.log");
+        let rig = RemoteRig::start(&config, &plan, link, dir.path(), Some(&log));
+        let rig = rig.unwrap_or_else(|e| {
+            panic!(
+                "{e}\n--- service log ---\n{}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            )
+        });
+        Self {
+            rig: Some(rig),
+            dir,
+            name,
+        }
+    }
+
+    fn rig(&mut self) -> &mut RemoteRig {
+        self.rig.as_mut().expect("running")
+    }
+
+    fn log_text(&self) -> String {
+        std::fs::read_to_string(self.dir.path().join("services.log")).unwrap_or_default()
+    }
+
+    /// Waits for the recorded episode, stops everything and reads it.
+    fn finish(mut self) -> logger::reader::Episode {
+        let path = self
+            .dir
+            .path()
+            .join("episodes")
+            .join(format!("{}.mcap", self.name));
+        let ok = wait_for_file(&path, Duration::from_secs(60));
+        self.rig = None;
+        assert!(ok, "no episode {}\n{}", path.display(), self.log_text());
+        let e = logger::reader::read_episode(&path).unwrap();
+        assert!(e.truncated.is_none(), "{:?}", e.truncated);
+        assert_eq!(e.lost_total(), Some("0"), "the lab's logger lost frames");
+        e
+    }
+}
+
+/// Every device sample was answered by control, in order.
+fn assert_no_control_tick_missed(e: &logger::reader::Episode) {
+    assert!(
+        e.control_states
+            .windows(2)
+            .all(|w| w[1].sample_seq == w[0].sample_seq + 1),
+        "control skipped a device sample"
+    );
+}
+
+/// The ages of the applied commands, with the run's one safety verdict: none as old as the
+/// maximum age.
+fn ages(e: &logger::reader::Episode, what: &str) -> CommandAges {
+    let a = command_ages(&e.control_states, &e.policy_commands);
+    let (median, p99, max) = summary_ms(&a.applied);
+    let (f_median, f_p99, f_max) = summary_ms(&a.first_use);
+    eprintln!(
+        "{what}: command age at control, every tick: median {median:.1} p99 {p99:.1} max {max:.1} ms \
+         ({} ticks); first use: median {f_median:.1} p99 {f_p99:.1} max {f_max:.1} ms; {} ticks held, {} unmatched",
+        a.applied.len(),
+        a.held,
+        a.unmatched
+    );
+    assert_eq!(a.unmatched, 0, "ticks whose command is not in the record");
+    if let Some(worst) = a.applied.iter().max() {
+        assert!(
+            *worst < MAX_AGE_NS,
+            "{what}: a command {:.1} ms old was applied",
+            *worst as f64 / 1e6
+        );
+    }
+    a
+}
+
+fn drawn_mm(e: &logger::reader::Episode) -> f64 {
+    let mut config = Config::default();
+    config.simulator.world.ruler_angle_deg = 15.0;
+    inference::episode_trace::outcome(&config, e, 1).drawn_m * 1e3
+}
+
+/// The far side's clock minus this one's, from its health frames (ns): each frame's stamp
+/// against the local time it was read, the smallest difference of `n` frames.
+fn far_clock_offset_ns(prefix: &str, n: usize) -> i64 {
+    let ipc = Ipc::open(prefix, "offset-probe").unwrap();
+    let sub = ipc.recording(HEALTH).unwrap();
+    let clock = MonotonicClock::new();
+    let start = Instant::now();
+    let mut best = i64::MAX;
+    let mut seen = 0;
+    // Drop what is already waiting: only frames read as they arrive count.
+    while let Ok(Some(_)) = sub.receive() {}
+    while seen < n && start.elapsed() < Duration::from_secs(10) {
+        while let Ok(Some(s)) = sub.receive() {
+            let h: Health = *s.payload();
+            let now = clock.now() as i64;
+            best = best.min(now - h.header.stamp_ns as i64);
+            seen += 1;
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    assert!(seen >= n, "only {seen} health frames from the far side");
+    // `best` is local minus far, plus the frame's delay: the offset is at least -best.
+    -best
+}
+
+/// Watches the lab's control states until one uses a policy command, at most `timeout`.
+fn wait_for_policy(prefix: &str, timeout: Duration) -> bool {
+    let ipc = Ipc::open(prefix, "policy-watch").unwrap();
+    let sub = ipc.recording(CONTROL_STATE).unwrap();
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        while let Ok(Some(s)) = sub.receive() {
+            let s: ControlState = *s.payload();
+            if s.mode == ControlMode::AutonomousModel2 as u32
+                && s.flags & control_flags::POLICY_STALE == 0
+            {
+                return true;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    false
+}
+
+/// States stamped within `[from, to)` (lab clock).
+fn between(e: &logger::reader::Episode, from: u64, to: u64) -> Vec<&ControlState> {
+    e.control_states
+        .iter()
+        .filter(|s| (from..to).contains(&s.header.stamp_ns))
+        .collect()
+}
+
+fn assert_draws(e: &logger::reader::Episode, what: &str) {
+    let mm = drawn_mm(e);
+    eprintln!("{what}: drew {mm:.1} mm");
+    assert!(mm >= 20.0, "{what}: drew {mm:.1} mm");
+}
+
+#[test]
+fn model2_draws_along_a_15_degree_ruler_with_inference_in_the_other_namespace() {
+    let _one = support::exclusive();
+    let r = Remote::start(
+        "e2e",
+        RemoteLink::Namespaces {
+            wire: None,
+            clock_offset_ns: 0,
+        },
+        8000,
+    );
+    let e = r.finish();
+    assert_no_control_tick_missed(&e);
+    let a = ages(&e, "veth");
+    assert!(a.applied.len() > 6000, "{} ticks used the policy", a.applied.len());
+    assert_draws(&e, "veth");
+}
+
+fn offset_run(name: &'static str, offset_ms: i64) {
+    let _one = support::exclusive();
+    let mut r = Remote::start(
+        name,
+        RemoteLink::Namespaces {
+            wire: None,
+            clock_offset_ns: offset_ms * MS as i64,
+        },
+        8000,
+    );
+    // The far clock really is off by the offset (less the frames' few-ms delay).
+    let far = r.rig().far_prefix.clone();
+    let measured = far_clock_offset_ns(&far, 10);
+    eprintln!("{name}: far clock minus lab clock >= {:.2} ms", measured as f64 / 1e6);
+    assert!(
+        (measured - offset_ms * MS as i64).abs() < 10 * MS as i64,
+        "measured offset {measured} ns"
+    );
+    let e = r.finish();
+    assert_no_control_tick_missed(&e);
+    let a = ages(&e, name);
+    assert!(a.applied.len() > 6000, "{} ticks used the policy", a.applied.len());
+    assert_draws(&e, name);
+}
+
+#[test]
+fn a_far_clock_50_ms_ahead_makes_no_stale_command_look_fresh() {
+    offset_run("ahead50", 50);
+}
+
+#[test]
+fn a_far_clock_50_ms_behind_makes_no_fresh_command_look_stale() {
+    offset_run("behind50", -50);
+}
+
+#[test]
+fn a_5_ms_delay_with_2_ms_jitter_and_1_percent_loss_still_draws() {
+    let _one = support::exclusive();
+    let r = Remote::start(
+        "delayed",
+        RemoteLink::Namespaces {
+            wire: Some(WireSpec {
+                delay: Duration::from_millis(5),
+                jitter: Duration::from_millis(2),
+                loss: 0.01,
+                seed: 7,
+            }),
+            clock_offset_ns: 0,
+        },
+        8000,
+    );
+    let counts = r.rig.as_ref().unwrap().netlab.as_ref().unwrap().wire_counts();
+    let e = r.finish();
+    eprintln!("wire so far: {counts:?}");
+    assert!(counts.delivered > 1000, "{counts:?}");
+    assert_no_control_tick_missed(&e);
+    let a = ages(&e, "delayed");
+    // Both legs' 5 ms: no command is used before it could have crossed them.
+    let fastest = a.first_use.iter().min().copied().unwrap_or(0);
+    assert!(fastest >= 6 * MS, "a command was used {fastest} ns after its state");
+    assert_draws(&e, "delayed");
+}
+
+#[test]
+fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
+    let _one = support::exclusive();
+    let mut r = Remote::start(
+        "partition",
+        RemoteLink::Namespaces {
+            wire: None,
+            clock_offset_ns: 0,
+        },
+        14000,
+    );
+    let prefix = r.rig().lab_prefix.clone();
+    assert!(wait_for_policy(&prefix, Duration::from_secs(10)), "{}", r.log_text());
+    std::thread::sleep(Duration::from_secs(2));
+    let clock = MonotonicClock::new();
+    let netlab = r.rig().netlab.as_ref().unwrap();
+    netlab.set_link(false).unwrap();
+    let down = clock.now();
+    std::thread::sleep(Duration::from_secs(2));
+    netlab.set_link(true).unwrap();
+    let up = clock.now();
+    let e = r.finish();
+    assert_no_control_tick_missed(&e);
+    ages(&e, "partition");
+    // After the last command that crossed before the cut expired, control holds.
+    let cut = between(&e, down + MAX_AGE_NS + MS, up);
+    assert!(cut.len() > 1800, "{} ticks in the partition", cut.len());
+    assert!(
+        cut.iter().all(|s| s.policy_seq == u64::MAX && s.flags & control_flags::POLICY_STALE != 0),
+        "a policy command was used during the partition"
+    );
+    // And takes the policy again once the link is back (TCP retransmits within seconds).
+    let resumed = e
+        .control_states
+        .iter()
+        .find(|s| s.header.stamp_ns > up && s.policy_seq != u64::MAX)
+        .map(|s| s.header.stamp_ns - up);
+    let resumed = resumed.unwrap_or_else(|| panic!("the policy never resumed"));
+    eprintln!("partition: policy resumed {:.0} ms after the link came back", resumed as f64 / 1e6);
+}
+
+fn bridge_kill(name: &'static str, victim: Role) {
+    let _one = support::exclusive();
+    let mut r = Remote::start(
+        name,
+        RemoteLink::Namespaces {
+            wire: None,
+            clock_offset_ns: 0,
+        },
+        12000,
+    );
+    let prefix = r.rig().lab_prefix.clone();
+    assert!(wait_for_policy(&prefix, Duration::from_secs(10)), "{}", r.log_text());
+    std::thread::sleep(Duration::from_secs(2));
+    let clock = MonotonicClock::new();
+    r.rig().kill(victim).unwrap();
+    let killed = clock.now();
+    std::thread::sleep(Duration::from_secs(1));
+    r.rig().restart(victim).unwrap();
+    let restarted = clock.now();
+    let e = r.finish();
+    assert_no_control_tick_missed(&e);
+    ages(&e, name);
+    let dead = between(&e, killed + MAX_AGE_NS + MS, restarted);
+    assert!(dead.len() > 800, "{} ticks while the bridge was dead", dead.len());
+    assert!(
+        dead.iter().all(|s| s.policy_seq == u64::MAX),
+        "a policy command was used while the {victim:?} was dead"
+    );
+    let resumed = e
+        .control_states
+        .iter()
+        .find(|s| s.header.stamp_ns > restarted && s.policy_seq != u64::MAX)
+        .map(|s| s.header.stamp_ns - restarted)
+        .unwrap_or_else(|| panic!("the policy never resumed after the {victim:?} restarted"));
+    eprintln!("{name}: policy resumed {:.0} ms after the restart", resumed as f64 / 1e6);
+}
+
+#[test]
+fn the_lab_bridge_sigkilled_holds_within_the_expiry_and_resumes_after_restart() {
+    bridge_kill("labkill", Role::LabBridge);
+}
+
+#[test]
+fn the_far_bridge_sigkilled_holds_within_the_expiry_and_resumes_after_restart() {
+    bridge_kill("farkill", Role::FarBridge);
+}
