@@ -132,7 +132,7 @@ fn ages(e: &logger::reader::Episode, what: &str) -> CommandAges {
 fn drawn_mm(e: &logger::reader::Episode) -> f64 {
     let mut config = Config::default();
     config.simulator.world.ruler_angle_deg = 15.0;
-    inference::episode_trace::outcome(&config, e, 1).drawn_m * 1e3
+    eval::episode_trace::outcome(&config, e, 1).drawn_m * 1e3
 }
 
 /// The far side's clock minus this one's, from its health frames (ns): each frame's stamp

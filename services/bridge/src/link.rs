@@ -5,7 +5,7 @@
 //! so neither side ever waits for the other.
 
 use crate::topics::{self, TopicSpec};
-use shared::bridge_config::BridgeConfig;
+use shared::config::bridge::BridgeConfig;
 use shared::clock::{Clock, MonotonicClock};
 use shared::units::Nanos;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};

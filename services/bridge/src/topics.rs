@@ -1,4 +1,4 @@
-//! The topics a bridge can forward (the names of `shared::bridge_config::BRIDGEABLE_TOPICS`),
+//! The topics a bridge can forward (the names of `shared::config::bridge::BRIDGEABLE_TOPICS`),
 //! their zenoh keys, and type-erased iceoryx2 ports that read and write them as raw frame
 //! bytes: a frame crosses the network exactly as it lies in shared memory (little-endian
 //! `#[repr(C)]`, no re-encoding), and the receiving side checks its size and schema version
@@ -242,7 +242,7 @@ pub fn import_port(ipc: &Ipc, id: TopicId) -> Result<Box<dyn ImportPort>, IpcErr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::bridge_config::BRIDGEABLE_TOPICS;
+    use shared::config::bridge::BRIDGEABLE_TOPICS;
 
     #[test]
     fn the_table_matches_the_config_names() {

@@ -93,7 +93,7 @@ fn run_one(
     }
     let e = logger::reader::read_episode(&path)?;
     let a = command_ages(&e.control_states, &e.policy_commands);
-    let outcome = inference::episode_trace::outcome(&c, &e, 1);
+    let outcome = eval::episode_trace::outcome(&c, &e, 1);
     Ok(Row {
         link: name.into(),
         every: summary_ms(&a.applied),

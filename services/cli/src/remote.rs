@@ -10,7 +10,7 @@ use crate::supervise::{self, Launch, Running, Service};
 use crate::up::{Plan, READY_TIMEOUT};
 use bridge::netlab::{self, NetLab, Side, WireSpec, LAB_ADDR, LAB_WIRE_ADDR};
 use nix::sys::signal::Signal;
-use shared::bridge_config::BridgeConfig;
+use shared::config::bridge::BridgeConfig;
 use shared::frames::service_id;
 use shared::Config;
 use std::path::{Path, PathBuf};

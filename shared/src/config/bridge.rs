@@ -3,7 +3,7 @@
 //! it exports the control states and model requests and imports the policy commands, the
 //! inference process's model status and health. The policy host's bridge swaps the lists.
 
-use crate::config::ConfigError;
+use super::ConfigError;
 use serde::{Deserialize, Serialize};
 
 /// Topics a bridge can forward, by their name in `bridge.export` / `bridge.import`, and
