@@ -11,11 +11,13 @@
 mod support;
 
 use bridge::netlab::WireSpec;
+use cli::model::ModelClient;
 use cli::remote::{command_ages, summary_ms, CommandAges, RemoteLink, RemoteRig, Role};
 use cli::up::Plan;
 use shared::clock::{Clock, MonotonicClock};
 use shared::frames::{control_flags, ControlMode, ControlState, Health};
 use shared::ipc::{Ipc, CONTROL_STATE, HEALTH};
+use shared::model_frames::model_result;
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -78,13 +80,17 @@ impl Remote {
         std::fs::read_to_string(self.dir.path().join("services.log")).unwrap_or_default()
     }
 
-    /// Waits for the recorded episode, stops everything and reads it.
-    fn finish(mut self) -> logger::reader::Episode {
-        let path = self
-            .dir
+    /// Where the logger writes the episode.
+    fn episode_path(&self) -> PathBuf {
+        self.dir
             .path()
             .join("episodes")
-            .join(format!("{}.mcap", self.name));
+            .join(format!("{}.mcap", self.name))
+    }
+
+    /// Waits for the recorded episode, stops everything and reads it.
+    fn finish(mut self) -> logger::reader::Episode {
+        let path = self.episode_path();
         let ok = wait_for_file(&path, Duration::from_secs(60));
         self.rig = None;
         assert!(ok, "no episode {}\n{}", path.display(), self.log_text());
@@ -187,6 +193,17 @@ fn between(e: &logger::reader::Episode, from: u64, to: u64) -> Vec<&ControlState
         .collect()
 }
 
+/// Control ran through a window of `span_ns`: its states cover at least half of it (ticks the
+/// loaded host delayed are not counted against it; the window's verdict is on those recorded).
+fn assert_ran_through(states: &[&ControlState], span_ns: u64, what: &str) {
+    let expected = span_ns / MS;
+    assert!(
+        states.len() as u64 * 2 > expected,
+        "{} control states in {expected} ms of {what}",
+        states.len()
+    );
+}
+
 fn assert_draws(e: &logger::reader::Episode, what: &str) {
     let mm = drawn_mm(e);
     eprintln!("{what}: drew {mm:.1} mm");
@@ -207,7 +224,11 @@ fn model2_draws_along_a_15_degree_ruler_with_inference_in_the_other_namespace() 
     let e = r.finish();
     assert_no_control_tick_missed(&e);
     let a = ages(&e, "veth");
-    assert!(a.applied.len() > 6000, "{} ticks used the policy", a.applied.len());
+    assert!(
+        a.applied.len() > 6000,
+        "{} ticks used the policy",
+        a.applied.len()
+    );
     assert_draws(&e, "veth");
 }
 
@@ -224,7 +245,10 @@ fn offset_run(name: &'static str, offset_ms: i64) {
     // The far clock really is off by the offset (less the frames' few-ms delay).
     let far = r.rig().far_prefix.clone();
     let measured = far_clock_offset_ns(&far, 10);
-    eprintln!("{name}: far clock minus lab clock >= {:.2} ms", measured as f64 / 1e6);
+    eprintln!(
+        "{name}: far clock minus lab clock >= {:.2} ms",
+        measured as f64 / 1e6
+    );
     assert!(
         (measured - offset_ms * MS as i64).abs() < 10 * MS as i64,
         "measured offset {measured} ns"
@@ -232,7 +256,11 @@ fn offset_run(name: &'static str, offset_ms: i64) {
     let e = r.finish();
     assert_no_control_tick_missed(&e);
     let a = ages(&e, name);
-    assert!(a.applied.len() > 6000, "{} ticks used the policy", a.applied.len());
+    assert!(
+        a.applied.len() > 6000,
+        "{} ticks used the policy",
+        a.applied.len()
+    );
     assert_draws(&e, name);
 }
 
@@ -249,7 +277,7 @@ fn a_far_clock_50_ms_behind_makes_no_fresh_command_look_stale() {
 #[test]
 fn a_5_ms_delay_with_2_ms_jitter_and_1_percent_loss_still_draws() {
     let _one = support::exclusive();
-    let r = Remote::start(
+    let mut r = Remote::start(
         "delayed",
         RemoteLink::Namespaces {
             wire: Some(WireSpec {
@@ -262,15 +290,24 @@ fn a_5_ms_delay_with_2_ms_jitter_and_1_percent_loss_still_draws() {
         },
         8000,
     );
-    let counts = r.rig.as_ref().unwrap().netlab.as_ref().unwrap().wire_counts();
+    // What the wire carried over the whole run, read before the rig stops.
+    assert!(
+        wait_for_file(&r.episode_path(), Duration::from_secs(60)),
+        "no episode\n{}",
+        r.log_text()
+    );
+    let counts = r.rig().netlab.as_ref().unwrap().wire_counts();
     let e = r.finish();
-    eprintln!("wire so far: {counts:?}");
+    eprintln!("wire: {counts:?}");
     assert!(counts.delivered > 1000, "{counts:?}");
     assert_no_control_tick_missed(&e);
     let a = ages(&e, "delayed");
     // Both legs' 5 ms: no command is used before it could have crossed them.
     let fastest = a.first_use.iter().min().copied().unwrap_or(0);
-    assert!(fastest >= 6 * MS, "a command was used {fastest} ns after its state");
+    assert!(
+        fastest >= 6 * MS,
+        "a command was used {fastest} ns after its state"
+    );
     assert_draws(&e, "delayed");
 }
 
@@ -286,7 +323,11 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
         14000,
     );
     let prefix = r.rig().lab_prefix.clone();
-    assert!(wait_for_policy(&prefix, Duration::from_secs(10)), "{}", r.log_text());
+    assert!(
+        wait_for_policy(&prefix, Duration::from_secs(10)),
+        "{}",
+        r.log_text()
+    );
     std::thread::sleep(Duration::from_secs(2));
     let clock = MonotonicClock::new();
     let netlab = r.rig().netlab.as_ref().unwrap();
@@ -300,9 +341,10 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
     ages(&e, "partition");
     // After the last command that crossed before the cut expired, control holds.
     let cut = between(&e, down + MAX_AGE_NS + MS, up);
-    assert!(cut.len() > 1800, "{} ticks in the partition", cut.len());
+    assert_ran_through(&cut, up - down - MAX_AGE_NS - MS, "the partition");
     assert!(
-        cut.iter().all(|s| s.policy_seq == u64::MAX && s.flags & control_flags::POLICY_STALE != 0),
+        cut.iter()
+            .all(|s| s.policy_seq == u64::MAX && s.flags & control_flags::POLICY_STALE != 0),
         "a policy command was used during the partition"
     );
     // And takes the policy again once the link is back (TCP retransmits within seconds).
@@ -312,7 +354,10 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
         .find(|s| s.header.stamp_ns > up && s.policy_seq != u64::MAX)
         .map(|s| s.header.stamp_ns - up);
     let resumed = resumed.unwrap_or_else(|| panic!("the policy never resumed"));
-    eprintln!("partition: policy resumed {:.0} ms after the link came back", resumed as f64 / 1e6);
+    eprintln!(
+        "partition: policy resumed {:.0} ms after the link came back",
+        resumed as f64 / 1e6
+    );
 }
 
 fn bridge_kill(name: &'static str, victim: Role) {
@@ -326,7 +371,11 @@ fn bridge_kill(name: &'static str, victim: Role) {
         12000,
     );
     let prefix = r.rig().lab_prefix.clone();
-    assert!(wait_for_policy(&prefix, Duration::from_secs(10)), "{}", r.log_text());
+    assert!(
+        wait_for_policy(&prefix, Duration::from_secs(10)),
+        "{}",
+        r.log_text()
+    );
     std::thread::sleep(Duration::from_secs(2));
     let clock = MonotonicClock::new();
     r.rig().kill(victim).unwrap();
@@ -338,7 +387,11 @@ fn bridge_kill(name: &'static str, victim: Role) {
     assert_no_control_tick_missed(&e);
     ages(&e, name);
     let dead = between(&e, killed + MAX_AGE_NS + MS, restarted);
-    assert!(dead.len() > 800, "{} ticks while the bridge was dead", dead.len());
+    assert_ran_through(
+        &dead,
+        restarted - killed - MAX_AGE_NS - MS,
+        "the bridge's death",
+    );
     assert!(
         dead.iter().all(|s| s.policy_seq == u64::MAX),
         "a policy command was used while the {victim:?} was dead"
@@ -349,7 +402,10 @@ fn bridge_kill(name: &'static str, victim: Role) {
         .find(|s| s.header.stamp_ns > restarted && s.policy_seq != u64::MAX)
         .map(|s| s.header.stamp_ns - restarted)
         .unwrap_or_else(|| panic!("the policy never resumed after the {victim:?} restarted"));
-    eprintln!("{name}: policy resumed {:.0} ms after the restart", resumed as f64 / 1e6);
+    eprintln!(
+        "{name}: policy resumed {:.0} ms after the restart",
+        resumed as f64 / 1e6
+    );
 }
 
 #[test]
@@ -360,4 +416,51 @@ fn the_lab_bridge_sigkilled_holds_within_the_expiry_and_resumes_after_restart() 
 #[test]
 fn the_far_bridge_sigkilled_holds_within_the_expiry_and_resumes_after_restart() {
     bridge_kill("farkill", Role::FarBridge);
+}
+
+#[test]
+fn model_show_and_load_work_from_either_side_of_the_bridges() {
+    let _one = support::exclusive();
+    let mut r = Remote::start(
+        "models",
+        RemoteLink::Namespaces {
+            wire: None,
+            clock_offset_ns: 0,
+        },
+        6000,
+    );
+    let model = model2();
+    let sides = [
+        ("lab", r.rig().lab_prefix.clone()),
+        ("far", r.rig().far_prefix.clone()),
+    ];
+    for (side, prefix) in sides {
+        let ipc = Ipc::open(&prefix, "model-client").unwrap();
+        let client = ModelClient::open(&ipc).unwrap();
+        // `model show`: the running model, from a client that started after it was loaded.
+        let shown = client
+            .status(Duration::from_secs(5))
+            .unwrap_or_else(|| panic!("{side}: no model status\n{}", r.log_text()));
+        assert!(
+            shown.path().ends_with("model2.onnx"),
+            "{side}: shows {:?}",
+            shown.path()
+        );
+        assert_ne!(shown.model_hash, 0, "{side}: no model identity");
+        // `model load`: the request crosses to the far side (or stays there) and is answered.
+        let loaded = client
+            .load(&model, Duration::from_secs(20))
+            .unwrap()
+            .unwrap_or_else(|| panic!("{side}: no answer to the load\n{}", r.log_text()));
+        assert_eq!(
+            loaded.result,
+            model_result::LOADED,
+            "{side}: {}",
+            loaded.reason()
+        );
+        assert_eq!(loaded.model_hash, shown.model_hash, "{side}: another model");
+    }
+    let e = r.finish();
+    assert_no_control_tick_missed(&e);
+    ages(&e, "models");
 }

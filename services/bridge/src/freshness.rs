@@ -265,7 +265,11 @@ mod tests {
             let c = command(1990, stamp(1990) + 3 * MS, offset);
             let a = r.answers(1990);
             let out = restamp_command(&c, a, &r, 60 * MS, stamp(1990) + 12 * MS).unwrap();
-            assert_eq!(out.command.expiry_ns, stamp(1990) + 60 * MS, "offset {offset}");
+            assert_eq!(
+                out.command.expiry_ns,
+                stamp(1990) + 60 * MS,
+                "offset {offset}"
+            );
             assert_eq!(out.command.header.stamp_ns, stamp(1990) + 12 * MS);
             assert_eq!(out.age_ns, 12 * MS);
             assert_eq!(out.command.values, c.values);

@@ -5,8 +5,8 @@
 //! so neither side ever waits for the other.
 
 use crate::topics::{self, TopicSpec};
-use shared::config::bridge::BridgeConfig;
 use shared::clock::{Clock, MonotonicClock};
+use shared::config::bridge::BridgeConfig;
 use shared::units::Nanos;
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};

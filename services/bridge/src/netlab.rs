@@ -183,8 +183,8 @@ impl NetLab {
         ip(&["netns", "add", &lab.lab])?;
         ip(&["netns", "add", &lab.far])?;
         ip(&[
-            "-n", &lab.lab, "link", "add", "vlab", "type", "veth", "peer", "name", "vfar",
-            "netns", &lab.far,
+            "-n", &lab.lab, "link", "add", "vlab", "type", "veth", "peer", "name", "vfar", "netns",
+            &lab.far,
         ])?;
         for (ns, dev, addr) in [(&lab.lab, "vlab", LAB_ADDR), (&lab.far, "vfar", FAR_ADDR)] {
             ip(&["-n", ns, "addr", "add", &format!("{addr}/30"), "dev", dev])?;
@@ -243,8 +243,11 @@ impl NetLab {
         .into_iter()
         .enumerate()
         {
-            let (stop, delivered, dropped) =
-                (Arc::clone(&stop), Arc::clone(&delivered), Arc::clone(&dropped));
+            let (stop, delivered, dropped) = (
+                Arc::clone(&stop),
+                Arc::clone(&delivered),
+                Arc::clone(&dropped),
+            );
             let mut spec = spec;
             spec.seed = spec.seed.wrapping_mul(2).wrapping_add(k as u64);
             threads.push(
@@ -265,10 +268,12 @@ impl NetLab {
 
     /// What the wire did so far (zeros without one).
     pub fn wire_counts(&self) -> WireCounts {
-        self.wire.as_ref().map_or_else(WireCounts::default, |w| WireCounts {
-            delivered: w.delivered.load(Ordering::Relaxed),
-            dropped: w.dropped.load(Ordering::Relaxed),
-        })
+        self.wire
+            .as_ref()
+            .map_or_else(WireCounts::default, |w| WireCounts {
+                delivered: w.delivered.load(Ordering::Relaxed),
+                dropped: w.dropped.load(Ordering::Relaxed),
+            })
     }
 
     /// Makes `cmd` start inside `side`'s namespace with its `CLOCK_MONOTONIC` moved by
@@ -419,7 +424,10 @@ fn open_tun(name: &str) -> std::io::Result<OwnedFd> {
     // SAFETY: open returns a new descriptor we own; TUNSETIFF reads and writes a `struct
     // ifreq`, which `IfReq` lays out (name, flags, padding to its full 40 bytes).
     unsafe {
-        let fd = libc::open(path.as_ptr(), libc::O_RDWR | libc::O_NONBLOCK | libc::O_CLOEXEC);
+        let fd = libc::open(
+            path.as_ptr(),
+            libc::O_RDWR | libc::O_NONBLOCK | libc::O_CLOEXEC,
+        );
         if fd < 0 {
             return Err(std::io::Error::last_os_error());
         }

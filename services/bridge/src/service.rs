@@ -74,6 +74,10 @@ struct Export {
     spec: &'static TopicSpec,
     port: Box<dyn ExportPort>,
     counts: Counts,
+    /// The last frame of a topic whose newest value stands until the next one (the model
+    /// status), sent again every health period: a far side that connected after it was
+    /// published (or lost it) learns the running model all the same.
+    last: Option<Vec<u8>>,
 }
 
 struct Import {
@@ -135,6 +139,7 @@ pub fn run(
             spec,
             port: topics::export_port(&ipc, spec.id)?,
             counts: Counts::default(),
+            last: None,
         });
     }
     let mut imports = Vec::new();
@@ -146,7 +151,14 @@ pub fn run(
             next_seq: Default::default(),
         });
     }
-    let health = ipc.publisher(HEALTH)?;
+    // One publisher on the health topic: when the other machine's health frames are imported,
+    // the bridge's own go out through the same port (a topic has room for few publishers, and
+    // every service on this machine has one).
+    let health_import = imports.iter().position(|i| i.spec.id == TopicId::Health);
+    let health = match health_import {
+        Some(_) => None,
+        None => Some(ipc.publisher(HEALTH)?),
+    };
     let stats_pub = ipc.publisher(BRIDGE_STATS)?;
     let mut link = Link::open(b, &export_specs, &import_specs)?;
     let outgoing = link.outgoing.take().expect("a fresh link has its queue");
@@ -231,6 +243,10 @@ pub fn run(
                             }
                         }
                     }
+                    TopicId::ModelStatus => {
+                        e.last = Some(buf.clone());
+                        None
+                    }
                     _ => None,
                 };
                 let out = Outgoing {
@@ -238,16 +254,29 @@ pub fn run(
                     bytes: buf.clone(),
                     attachment,
                 };
-                match outgoing.try_send(out) {
-                    Ok(()) => e.counts.frames += 1,
-                    Err(TrySendError::Full(_)) => e.counts.drops += 1,
-                    Err(TrySendError::Disconnected(_)) => return Err(publisher_gone()),
-                }
+                hand_over(&outgoing, out, &mut e.counts)?;
             }
         }
 
         let now = clock.now();
         if now >= next_health {
+            for (slot, e) in exports.iter_mut().enumerate() {
+                if let Some(mut bytes) = e.last.clone() {
+                    // Stamped now, in this machine's clock, as the receiver expects of a
+                    // frame just sent (a model status's running time is counted from it).
+                    if let Some(h) = topics::header(&bytes) {
+                        let h = freshness::restamp_header(&h, now);
+                        bytes[..std::mem::size_of::<FrameHeader>()]
+                            .copy_from_slice(bytemuck::bytes_of(&h));
+                    }
+                    let out = Outgoing {
+                        slot,
+                        bytes,
+                        attachment: None,
+                    };
+                    hand_over(&outgoing, out, &mut e.counts)?;
+                }
+            }
             let (stats, totals) = stats(&exports, &imports, &link, &age, health_seq, now);
             let _ = stats_pub.send_copy(stats);
             let frame = Health {
@@ -261,7 +290,15 @@ pub fn run(
                 lateness: lateness.stats(),
                 ..Health::default()
             };
-            let _ = health.send_copy(frame);
+            match (&health, health_import) {
+                (Some(publisher), _) => {
+                    let _ = publisher.send_copy(frame);
+                }
+                (None, Some(k)) => {
+                    imports[k].port.publish(bytemuck::bytes_of(&frame));
+                }
+                (None, None) => {}
+            }
             health_seq += 1;
             next_health = now + health_every;
             age.reset();
@@ -271,6 +308,20 @@ pub fn run(
     }
     let (_, totals) = stats(&exports, &imports, &link, &age, health_seq, clock.now());
     Ok(totals)
+}
+
+/// Hands a frame to the zenoh side without waiting: a full queue drops it and counts.
+fn hand_over(
+    outgoing: &std::sync::mpsc::SyncSender<Outgoing>,
+    out: Outgoing,
+    counts: &mut Counts,
+) -> Result<(), BridgeError> {
+    match outgoing.try_send(out) {
+        Ok(()) => counts.frames += 1,
+        Err(TrySendError::Full(_)) => counts.drops += 1,
+        Err(TrySendError::Disconnected(_)) => return Err(publisher_gone()),
+    }
+    Ok(())
 }
 
 fn publisher_gone() -> BridgeError {

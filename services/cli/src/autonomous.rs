@@ -17,7 +17,12 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
     let model = match (&args.model, config.inference.model.as_str()) {
         (Some(m), _) => m.clone(),
         (None, m) if !m.is_empty() => PathBuf::from(m),
-        _ => anyhow::bail!("--autonomous needs --model FILE (or inference.model in the config)"),
+        _ => {
+            return Err(crate::CliError::bad_input(
+                "--autonomous needs --model FILE (or inference.model in the config)",
+            )
+            .into())
+        }
     };
     model_and_mode_of(&model)
 }
@@ -95,8 +100,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         drop(rig);
         failed
     } else {
-        let mut running = start_bench(&launches(&plan), prefix, config_path, None)
-            .map_err(anyhow::Error::msg)?;
+        let mut running = start_bench(&launches(&plan), prefix, config_path, None)?;
         tracing::info!(
             "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
             model.display()
@@ -107,7 +111,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     };
     if let Some(reason) = failed {
         tracing::error!("up: {reason}; stopped the others");
-        return Ok(ExitCode::from(crate::EXIT_IO));
+        return Ok(ExitCode::from(crate::EXIT_RESOURCE));
     }
     let episode = logger::reader::read_episode(&path)
         .with_context(|| format!("the run was not recorded in {}", path.display()))?;
@@ -136,6 +140,6 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     Ok(if outcome.success {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_UNSUCCESSFUL)
+        ExitCode::from(crate::EXIT_FAILURE)
     })
 }

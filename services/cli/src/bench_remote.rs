@@ -61,7 +61,11 @@ fn run_one(
         model: Some(model),
     };
     let mut c = config.clone();
-    c.runtime.prefix = format!("{}remote{}_{name}_", config.runtime.prefix, std::process::id());
+    c.runtime.prefix = format!(
+        "{}remote{}_{name}_",
+        config.runtime.prefix,
+        std::process::id()
+    );
     c.simulator.world.ruler_angle_deg = 15.0;
     let log = dir.path().join("services.log");
     let path = episodes.join(format!("{name}.mcap"));
@@ -77,8 +81,8 @@ fn run_one(
         None => {
             let cfg = dir.path().join("local.toml");
             std::fs::write(&cfg, c.to_toml())?;
-            let mut running = start_bench(&launches(&plan), &c.runtime.prefix, Some(&cfg), Some(&log))
-                .map_err(anyhow::Error::msg)?;
+            let mut running =
+                start_bench(&launches(&plan), &c.runtime.prefix, Some(&cfg), Some(&log))?;
             let ok = crate::remote::wait_for(&path, wait);
             stop_bench(&mut running);
             shared::ipc::remove_prefix_files(&c.runtime.prefix);
@@ -112,7 +116,10 @@ pub fn run(args: &RemoteArgs, config: &Config) -> anyhow::Result<ExitCode> {
     let root = nix::unistd::geteuid().is_root();
     let mut cases: Vec<(&str, Option<RemoteLink>)> = vec![
         ("local", None),
-        ("loopback", Some(RemoteLink::Loopback { clock_offset_ns: 0 })),
+        (
+            "loopback",
+            Some(RemoteLink::Loopback { clock_offset_ns: 0 }),
+        ),
     ];
     if root {
         cases.push((

@@ -244,13 +244,14 @@ impl RemoteRig {
         if plan.episode.is_some() {
             lab_ids.push(service_id::LOGGER);
         }
-        wait_ready(&rig.lab_prefix, &lab_ids, READY_TIMEOUT)?;
+        wait_ready(&rig.lab_prefix, &lab_ids, READY_TIMEOUT).map_err(|e| e.to_string())?;
         if link != RemoteLink::Peer {
             wait_ready(
                 &rig.far_prefix,
                 &[service_id::INFERENCE, service_id::BRIDGE],
                 READY_TIMEOUT,
-            )?;
+            )
+            .map_err(|e| e.to_string())?;
         }
         // Through both bridges: the link is up and the policy answers.
         wait_ready(
@@ -260,7 +261,8 @@ impl RemoteRig {
         )
         .map_err(|e| format!("{e} through the bridge: is the far side running and reachable?"))?;
         rig.start_member(n - 1)?;
-        wait_ready(&rig.lab_prefix, &[service_id::DEVICE], READY_TIMEOUT)?;
+        wait_ready(&rig.lab_prefix, &[service_id::DEVICE], READY_TIMEOUT)
+            .map_err(|e| e.to_string())?;
         Ok(rig)
     }
 
@@ -288,11 +290,13 @@ impl RemoteRig {
         let role = self.members[i].role;
         let (netns, offset) = self.far_placement(role);
         let m = &self.members[i];
-        let mut cmd = supervise::command(&m.launch, &m.prefix, Some(&m.config), self.log.as_deref())?;
+        let mut cmd =
+            supervise::command(&m.launch, &m.prefix, Some(&m.config), self.log.as_deref())
+                .map_err(|e| e.to_string())?;
         if netns.is_some() || offset != 0 {
             netlab::place(&mut cmd, netns, offset).map_err(|e| e.to_string())?;
         }
-        let running = supervise::spawn(m.launch.service, cmd)?;
+        let running = supervise::spawn(m.launch.service, cmd).map_err(|e| e.to_string())?;
         self.members[i].running = Some(running);
         Ok(())
     }
@@ -315,7 +319,8 @@ impl RemoteRig {
         let r = self
             .running(role)
             .ok_or_else(|| format!("{role:?} is not running"))?;
-        r.signal(signal).map_err(|e| format!("cannot signal {role:?}: {e}"))
+        r.signal(signal)
+            .map_err(|e| format!("cannot signal {role:?}: {e}"))
     }
 
     /// SIGKILLs `role` and waits until it is gone.

@@ -118,10 +118,7 @@ impl BridgeConfig {
                         );
                     }
                     Some((_, false)) if key == "import" => {
-                        return invalid(
-                            key,
-                            format!("{name:?} is never taken from the network"),
-                        );
+                        return invalid(key, format!("{name:?} is never taken from the network"));
                     }
                     _ => {}
                 }
@@ -182,9 +179,7 @@ fn check_endpoint(e: &str) -> Result<(), String> {
     let rest = e
         .strip_prefix("tcp/")
         .ok_or("only tcp/HOST:PORT endpoints are built in")?;
-    let (host, port) = rest
-        .rsplit_once(':')
-        .ok_or("needs a port: tcp/HOST:PORT")?;
+    let (host, port) = rest.rsplit_once(':').ok_or("needs a port: tcp/HOST:PORT")?;
     if host.is_empty() {
         return Err("needs a host: tcp/HOST:PORT".into());
     }
@@ -231,7 +226,12 @@ mod tests {
             },
             "bridge.connect",
         );
-        for bad in ["udp/1.2.3.4:7447", "tcp/1.2.3.4", "tcp/:7447", "tcp/h:99999"] {
+        for bad in [
+            "udp/1.2.3.4:7447",
+            "tcp/1.2.3.4",
+            "tcp/:7447",
+            "tcp/h:99999",
+        ] {
             refused(
                 BridgeConfig {
                     connect: vec![bad.into()],
