@@ -380,13 +380,15 @@ mod tests {
 
     #[test]
     fn model_status_keeps_how_long_the_model_ran() {
+        // Both clocks well past the model's two seconds of running.
+        let sent = remote(stamp(5_000), 50 * MS as i64);
         let s = ModelStatus {
-            header: FrameHeader::new(1, remote(stamp(100), 50 * MS as i64)),
-            since_ns: remote(stamp(100), 50 * MS as i64) - 2_000 * MS,
+            header: FrameHeader::new(1, sent),
+            since_ns: sent - 2_000 * MS,
             ..ModelStatus::default()
         };
-        let out = restamp_model_status(&s, stamp(100) + 3 * MS);
-        assert_eq!(out.header.stamp_ns, stamp(100) + 3 * MS);
+        let out = restamp_model_status(&s, stamp(5_000) + 3 * MS);
+        assert_eq!(out.header.stamp_ns, stamp(5_000) + 3 * MS);
         assert_eq!(out.header.stamp_ns - out.since_ns, 2_000 * MS);
     }
 }

@@ -515,7 +515,12 @@ mod tests {
     #[test]
     fn a_restarted_bridges_numbers_match_the_newest_arrival() {
         // Sequence number 0 twice: before and after a bridge restart.
-        let states = vec![state(50, 0), state(200, 0)];
+        let states = vec![
+            state(45, u64::MAX),
+            state(50, 0),
+            state(190, u64::MAX),
+            state(200, 0),
+        ];
         let commands = [command(0, 45, 49), command(0, 190, 199)];
         let a = command_ages(&states, &commands);
         assert_eq!(a.applied, vec![5_000_000, 10_000_000]);
