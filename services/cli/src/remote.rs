@@ -468,6 +468,53 @@ pub fn summary_ms(values: &[u64]) -> (f64, f64, f64) {
     (at(0.5), at(0.99), v[v.len() - 1] as f64 / 1e6)
 }
 
+/// Waits until `path` exists, at most `timeout`.
+pub fn wait_for(path: &Path, timeout: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if path.exists() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+/// The link `bilateral up --autonomous --remote ...` asks for, if any.
+pub fn link_of(args: &crate::up::UpArgs) -> anyhow::Result<Option<RemoteLink>> {
+    let offset = (args.remote_clock_offset_ms * 1e6).round() as i64;
+    let Some(kind) = args.remote.as_deref() else {
+        return Ok(None);
+    };
+    if !(args.remote_delay_ms >= 0.0
+        && args.remote_jitter_ms >= 0.0
+        && (0.0..1.0).contains(&args.remote_loss)
+        && args.remote_clock_offset_ms.abs() <= 3.6e6)
+    {
+        anyhow::bail!(
+            "--remote-delay-ms and --remote-jitter-ms must be at least 0, --remote-loss within 0..1, --remote-clock-offset-ms at most an hour"
+        );
+    }
+    let wired = args.remote_delay_ms > 0.0 || args.remote_jitter_ms > 0.0 || args.remote_loss > 0.0;
+    Ok(Some(match kind {
+        "peer" => RemoteLink::Peer,
+        "loopback" if !wired => RemoteLink::Loopback {
+            clock_offset_ns: offset,
+        },
+        "loopback" => anyhow::bail!("delay and loss need --remote netns"),
+        "netns" => RemoteLink::Namespaces {
+            wire: wired.then(|| WireSpec {
+                delay: Duration::from_secs_f64(args.remote_delay_ms / 1e3),
+                jitter: Duration::from_secs_f64(args.remote_jitter_ms / 1e3),
+                loss: args.remote_loss,
+                seed: 1,
+            }),
+            clock_offset_ns: offset,
+        },
+        other => anyhow::bail!("--remote {other:?}: expected peer, loopback or netns"),
+    }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -525,51 +572,4 @@ mod tests {
         let a = command_ages(&states, &commands);
         assert_eq!(a.applied, vec![5_000_000, 10_000_000]);
     }
-}
-
-/// Waits until `path` exists, at most `timeout`.
-pub fn wait_for(path: &Path, timeout: Duration) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if path.exists() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    false
-}
-
-/// The link `bilateral up --autonomous --remote ...` asks for, if any.
-pub fn link_of(args: &crate::up::UpArgs) -> anyhow::Result<Option<RemoteLink>> {
-    let offset = (args.remote_clock_offset_ms * 1e6).round() as i64;
-    let Some(kind) = args.remote.as_deref() else {
-        return Ok(None);
-    };
-    if !(args.remote_delay_ms >= 0.0
-        && args.remote_jitter_ms >= 0.0
-        && (0.0..1.0).contains(&args.remote_loss)
-        && args.remote_clock_offset_ms.abs() <= 3.6e6)
-    {
-        anyhow::bail!(
-            "--remote-delay-ms and --remote-jitter-ms must be at least 0, --remote-loss within 0..1, --remote-clock-offset-ms at most an hour"
-        );
-    }
-    let wired = args.remote_delay_ms > 0.0 || args.remote_jitter_ms > 0.0 || args.remote_loss > 0.0;
-    Ok(Some(match kind {
-        "peer" => RemoteLink::Peer,
-        "loopback" if !wired => RemoteLink::Loopback {
-            clock_offset_ns: offset,
-        },
-        "loopback" => anyhow::bail!("delay and loss need --remote netns"),
-        "netns" => RemoteLink::Namespaces {
-            wire: wired.then(|| WireSpec {
-                delay: Duration::from_secs_f64(args.remote_delay_ms / 1e3),
-                jitter: Duration::from_secs_f64(args.remote_jitter_ms / 1e3),
-                loss: args.remote_loss,
-                seed: 1,
-            }),
-            clock_offset_ns: offset,
-        },
-        other => anyhow::bail!("--remote {other:?}: expected peer, loopback or netns"),
-    }))
 }
