@@ -36,6 +36,17 @@ struct Remote {
     rig: Option<RemoteRig>,
     dir: tempfile::TempDir,
     name: &'static str,
+    /// The lab's prefix (the far side's begins with it).
+    prefix: String,
+}
+
+impl Drop for Remote {
+    /// Stops the rig (if still running) and leaves nothing of its prefixes in /dev/shm, however
+    /// the test ended.
+    fn drop(&mut self) {
+        self.rig = None;
+        shared::ipc::remove_prefix_files(&self.prefix);
+    }
 }
 
 impl Remote {
@@ -66,6 +77,7 @@ impl Remote {
             )
         });
         Self {
+            prefix: config.runtime.prefix.clone(),
             rig: Some(rig),
             dir,
             name,

@@ -76,6 +76,7 @@ fn run_one(
                 .map_err(anyhow::Error::msg)?;
             let ok = crate::remote::wait_for(&path, wait);
             drop(rig);
+            shared::ipc::remove_prefix_files(&c.runtime.prefix);
             ok
         }
         None => {
