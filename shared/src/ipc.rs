@@ -131,6 +131,9 @@ pub const MODEL_STATUS: Topic<ModelStatus> =
 /// Episode start/stop requests to the logger.
 pub const EPISODE_REQUEST: Topic<EpisodeRequest> =
     Topic::with_capacity("bilateral/logger/episode_request", 16);
+/// What the zenoh bridge forwarded, with every health frame of the bridge (10 Hz).
+pub const BRIDGE_STATS: Topic<crate::bridge_frames::BridgeStats> =
+    Topic::with_capacity("bilateral/bridge/stats", 64);
 
 /// Event: the device published a sample.
 pub const SAMPLE_READY: &str = "bilateral/device/sample_ready";

@@ -140,6 +140,12 @@ impl Context {
         LoopReport::new(ipc, self.spec.id, every, now, self.log.take())
     }
 
+    /// The loop's end of the health-log ring, for a service that builds its own health
+    /// frames instead of a [`LoopReport`] (the bridge). Call it once.
+    pub fn health_log(&mut self) -> Option<health_log::Sender> {
+        self.log.take()
+    }
+
     /// A context without a process around it, for tests and in-process use.
     pub fn detached(config: Config, spec: Spec) -> Self {
         Self {

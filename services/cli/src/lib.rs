@@ -13,6 +13,7 @@
 pub mod autonomous;
 pub mod bench;
 pub mod bench_inference;
+pub mod bench_remote;
 pub mod doctor;
 pub mod episode;
 pub mod eval;
@@ -20,6 +21,7 @@ pub mod faults;
 pub mod faults_cmd;
 pub mod model;
 pub mod record;
+pub mod remote;
 pub mod sim;
 pub mod status;
 pub mod supervise;
@@ -259,6 +261,7 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             if let Some(name) = &a.episode {
                 episode_name(name)?;
             }
+            remote::link_of(a).map_err(|e| CliError::bad_input(e.to_string()))?;
             Ok(())
         }
         Command::Record(a) => {
@@ -290,6 +293,10 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             seconds("--swap-every", a.swap_every, 0.5, DAY)
         }
         Command::Bench(bench::BenchCommand::UdsControl { .. }) => Ok(()),
+        Command::Bench(bench::BenchCommand::Remote(a)) => {
+            existing("--model", &a.model)?;
+            seconds("--seconds", a.seconds, 2.0, DAY)
+        }
         Command::Faults(a) => existing("--model", &a.model),
         Command::Doctor(a) => {
             if a.witness_seconds != 0.0 {

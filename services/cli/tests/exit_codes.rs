@@ -91,6 +91,11 @@ fn bad_arguments_exit_2_in_every_subcommand_that_takes_them() {
             ],
             "--seconds",
         ),
+        (&["bench", "remote", "--model", nothing], nothing),
+        (
+            &["up", "--autonomous", "--remote", "nowhere"],
+            "expected peer, loopback or netns",
+        ),
         (&["faults", "--model", nothing], nothing),
         (&["no-such-command"], "no-such-command"),
     ];

@@ -12,6 +12,7 @@
 //! section's module, check it in that section's `validate`, and add it to
 //! `tests/config/valid/defaults.toml` (a test compares that file with the defaults).
 
+pub mod bridge;
 mod check;
 mod control;
 mod device;
@@ -23,6 +24,7 @@ mod runtime;
 mod simulator;
 mod training;
 
+pub use bridge::BridgeConfig;
 pub use control::ControlConfig;
 pub use device::{DeviceBackend, DeviceConfig, TouchConfig};
 pub use inference::InferenceConfig;
@@ -158,6 +160,8 @@ pub struct Config {
     pub inference: InferenceConfig,
     /// Data set and training of the policies (paper, Sec. III and IV-C).
     pub training: TrainingConfig,
+    /// The zenoh bridge to another machine (`bilateral-bridge`).
+    pub bridge: BridgeConfig,
 }
 
 impl Config {
@@ -205,7 +209,8 @@ impl Config {
         self.device.validate()?;
         self.logger.validate()?;
         self.inference.validate()?;
-        self.training.validate(self.control.period_s)
+        self.training.validate(self.control.period_s)?;
+        self.bridge.validate()
     }
 }
 
