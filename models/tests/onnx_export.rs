@@ -275,7 +275,12 @@ fn each_bad_file_gives_its_own_error() {
     // An input that names no field of a control state.
     let mut m = meta_for(&w);
     m.inputs[4].name = "slave.acceleration[1]".into();
-    let err = open(&write_model(d, "unknown-input.onnx", &with_metadata(&w, &m))).unwrap_err();
+    let err = open(&write_model(
+        d,
+        "unknown-input.onnx",
+        &with_metadata(&w, &m),
+    ))
+    .unwrap_err();
     assert!(
         matches!(&err, RuntimeError::UnknownInput { source, .. } if source.name == "slave.acceleration[1]"),
         "{err}"
