@@ -3,7 +3,9 @@
 //! model swap in the middle of a run misses no control tick and changes the identity the
 //! commands carry; a stalled inference process (SIGSTOP) leaves control on time and in safe
 //! hold within the command expiry, and control resumes the policy after SIGCONT; every kind of
-//! bad model is refused with its own reason while the running model stays in charge.
+//! bad model is refused with its own reason while the running model stays in charge; a policy
+//! that drives the arm out of the workspace on purpose (a fixture model) is stopped by
+//! control's safety envelope and the arm held at its bounds.
 
 mod support;
 
@@ -242,4 +244,53 @@ fn every_kind_of_bad_model_is_refused_and_the_running_one_stays() {
         println!("{}: {}", b.case, status.reason());
     }
     assert_eq!(bad.len(), 10);
+}
+
+#[test]
+fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes() {
+    let _one = support::exclusive();
+    let mut bench = Bench::new("envelope");
+    // Swings the base 0.8 rad to the left, far beyond the workspace.
+    let runaway = bench.dir.path().join("runaway.onnx");
+    models::fixtures::runaway(&model2(), &runaway, [0.8, 0.25, 0.3]).unwrap();
+    start(&mut bench, &runaway, Some(("envelope", 4000)), "15");
+    let e = read(&bench, "envelope");
+    assert_no_control_tick_missed(&e);
+    let stop = control_flags::ENVELOPE_STOP;
+    let first = e
+        .control_states
+        .iter()
+        .position(|s| s.flags & stop != 0)
+        .unwrap_or_else(|| panic!("control never stopped the runaway policy\n{}", bench.log_text()));
+    let ran = e.control_states[..first]
+        .iter()
+        .any(|s| s.mode == ControlMode::AutonomousModel2 as u32);
+    assert!(ran, "the policy never ran before the stop");
+    for s in &e.control_states[first..] {
+        assert_ne!(s.flags & stop, 0, "the stop is latched");
+        assert_eq!(s.mode, ControlMode::SafeHold as u32);
+        assert!(shared::units::all_finite(&s.slave.motor_torque));
+    }
+    // The tip (simulator's truth) never far past the box, and held still at the end.
+    let envelope = Config::default().control.envelope;
+    let outside = |p: &[f64; 3]| {
+        (0..3)
+            .map(|i| (envelope.tip_min_m[i] - p[i]).max(p[i] - envelope.tip_max_m[i]).max(0.0))
+            .fold(0.0, f64::max)
+    };
+    let worst = e.sim_truth.iter().map(|t| outside(&t.pencil_tip)).fold(0.0, f64::max);
+    assert!(worst < 0.01, "{:.1} mm past the bound", worst * 1e3);
+    let tips: Vec<[f64; 3]> = e.sim_truth.iter().map(|t| t.pencil_tip).collect();
+    let last = tips[tips.len() - 1];
+    let moved = tips[tips.len() - 500..]
+        .iter()
+        .map(|p| (0..3).map(|i| (p[i] - last[i]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    assert!(moved < 0.001, "the arm moved {:.2} mm in the last 0.5 s", moved * 1e3);
+    println!(
+        "stopped at control tick {first} of {}, at most {:.1} mm outside the box, still to {:.3} mm at the end",
+        e.control_states.len(),
+        worst * 1e3,
+        moved * 1e3
+    );
 }

@@ -173,3 +173,38 @@ pub fn heavy(good: &Path, out: &Path, hidden: usize, layers: usize) -> Result<()
     onnx::write(out, &w, &meta)?;
     Ok(())
 }
+
+/// Writes to `out` a model 2 (of `good`'s inputs, outputs and period) that ignores its input
+/// and always commands the master angle `angle` (rad) at rest with no force: a policy that
+/// drives the arm out of the workspace on purpose, for the tests of the safety envelope.
+pub fn runaway(good: &Path, out: &Path, angle: [f64; 3]) -> Result<(), FixtureError> {
+    let (_, _, mut meta) = good_parts(good)?;
+    if meta.model_kind != 2 || meta.outputs.len() != 9 {
+        return Err(FixtureError::Good(
+            good.to_path_buf(),
+            "the runaway fixture is built from a model 2 (9 outputs)".into(),
+        ));
+    }
+    let mut w = PolicyWeights::pseudo_random(meta.inputs.len(), 4, 1, 9, 6);
+    for layer in &mut w.layers {
+        for v in layer
+            .w_ih
+            .iter_mut()
+            .chain(&mut layer.w_hh)
+            .chain(&mut layer.b_ih)
+            .chain(&mut layer.b_hh)
+        {
+            *v = 0.0;
+        }
+    }
+    w.linear_w.fill(0.0);
+    for (o, signal) in meta.outputs.iter().enumerate() {
+        let value = if o < 3 { angle[o] } else { 0.0 };
+        w.linear_b[o] = signal.normalise(value) as f32;
+    }
+    meta.hidden_size = 4;
+    meta.num_layers = 1;
+    meta.data_hash = format!("runaway fixture to {angle:?}");
+    onnx::write(out, &w, &meta)?;
+    Ok(())
+}

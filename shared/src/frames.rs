@@ -197,6 +197,10 @@ pub mod control_flags {
     pub const SATURATED: u32 = 1 << 1;
     /// Autonomous mode without a fresh policy command of the right kind: holding.
     pub const POLICY_STALE: u32 = 1 << 2;
+    /// The slave left the safety envelope in an autonomous mode (tip outside the configured
+    /// box, or a joint faster than its bound): holding in safe hold until a mode is requested
+    /// again. Set on every tick of that hold.
+    pub const ENVELOPE_STOP: u32 = 1 << 3;
 }
 
 /// The controller's full state after one tick: what the logger records and the policy reads.

@@ -11,6 +11,7 @@ pub mod config;
 pub mod frames;
 pub mod health_log;
 pub mod ipc;
+pub mod kinematics;
 pub mod model_frames;
 pub mod process;
 pub mod realtime;

@@ -1,17 +1,19 @@
-//! `bilateral eval --model FILE --angles 15,45 --trials 20`: autonomous trials in virtual time
-//! with ONNX Runtime in the loop. Prints the success table beside the paper's, writes it as
-//! Markdown and JSON, and draws the traces of every trial and one trial's trajectory with its
-//! force vectors. `--edge protractor` runs the trials on the protractor's arc instead.
+//! `bilateral eval --model FILE [--model FILE ...] [--baselines] [--conditions paper|hard]
+//! [--angles 15,45 | --sweep FROM:TO:STEP] [--edge ruler|protractor]`: autonomous trials in
+//! virtual time with ONNX Runtime in the loop (the `bilateral-eval` crate). Model files of one
+//! recipe trained with different seeds (`model2.onnx`, `model2-seed2.onnx`, ...) form one policy,
+//! reported as the mean and spread over its files. Prints the success table beside the paper's,
+//! writes it as Markdown and JSON (every trial with its draws), and draws the traces of every
+//! trial, one trajectory with its force vectors per model, and, with `--sweep`, the
+//! generalisation curve.
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use eval::figures;
-use eval::trial::{run_trial, EvalSettings, TrialOutcome};
-use inference::PolicyRunner;
-use models::runtime::OrtPolicy;
-use serde::Serialize;
+use eval::conditions::Conditions;
+use eval::figures::{self, Curve};
+use eval::suite::{self, FileRow, PolicyKind, Report};
+use eval::trial::{TrialOutcome, TrialSettings};
 use shared::config::EdgeKind;
-use shared::frames::ControlMode;
 use shared::Config;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,30 +30,43 @@ pub enum EdgeArg {
 /// Arguments of `bilateral eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The ONNX policy (model 1 or 2; the kind is read from its metadata).
+    /// ONNX policies (model 1 or 2; the kind is read from each file), repeated or
+    /// comma-separated. Files named `NAME-seedN.onnx` join `NAME.onnx` as one policy.
+    #[arg(long, required = true, value_delimiter = ',')]
+    pub model: Vec<PathBuf>,
+    /// Also run the baselines: each model's open-loop replay (its input frozen at the start)
+    /// and hold.
     #[arg(long)]
-    pub model: PathBuf,
+    pub baselines: bool,
+    /// The conditions: `paper` (the paper's lab) or `hard` (wider placement, friction, mass,
+    /// noise, latency and start spreads).
+    #[arg(long, default_value = "paper", value_parser = parse_conditions)]
+    pub conditions: Conditions,
     /// Ruler inclinations (deg), comma-separated.
-    #[arg(long, value_delimiter = ',', default_value = "15,45")]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, default_value = "15,45")]
     pub angles: Vec<f64>,
+    /// Inclinations FROM:TO:STEP (deg) instead of `--angles`, and the generalisation curve.
+    #[arg(long, value_parser = parse_sweep, allow_hyphen_values = true)]
+    pub sweep: Option<Vec<f64>>,
     /// The edge to draw along.
     #[arg(long, value_enum, default_value_t = EdgeArg::Ruler)]
     pub edge: EdgeArg,
-    /// Trials per angle; trial i uses seed `seed + i`.
+    /// Trials per angle and file; trial i uses seed `seed + i` for every policy.
     #[arg(long, default_value_t = 20)]
     pub trials: u64,
     /// First seed.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
     /// Length of a trial (s).
-    #[arg(long, default_value_t = EvalSettings::default().seconds)]
+    #[arg(long, default_value_t = TrialSettings::default().seconds)]
     pub seconds: f64,
-    /// Emulated policy latency (ms).
-    #[arg(long, default_value_t = 20.0)]
-    pub latency_ms: f64,
-    /// Directory for the table (Markdown, JSON) and the figures.
+    /// Directory for the tables (Markdown, JSON) and the figures.
     #[arg(long, default_value = "eval")]
     pub out: PathBuf,
+    /// Stem of the files written (default: the first policy's name, the edge and the
+    /// conditions).
+    #[arg(long)]
+    pub name: Option<String>,
     /// Print every trial's trace (every 0.25 s) to stderr.
     #[arg(long)]
     pub verbose: bool,
@@ -60,131 +75,86 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-/// The outcome at one edge set-up.
-#[derive(Debug, Clone, Serialize)]
-pub struct Row {
-    /// `ruler` or `protractor`.
-    pub edge: &'static str,
-    /// Ruler inclination (deg); none for the protractor.
-    pub angle_deg: Option<f64>,
-    /// Trials run.
-    pub trials: usize,
-    /// Trials that drew at least the success length.
-    pub successes: usize,
-    /// `successes / trials`.
-    pub success_rate: f64,
-    /// Mean length drawn along the edge (mm).
-    pub mean_drawn_mm: f64,
-    /// Shortest length drawn (mm).
-    pub min_drawn_mm: f64,
-    /// The paper's success rate for this model at this angle (Sec. IV-D), if it reports one.
-    pub paper_success_rate: Option<f64>,
+fn parse_conditions(s: &str) -> Result<Conditions, String> {
+    s.parse()
 }
 
-/// Everything `--json` prints.
-#[derive(Debug, Clone, Serialize)]
-pub struct Report {
-    /// The model file.
-    pub model: String,
-    /// Its identity (first 8 bytes of its SHA-256, hex).
-    pub model_hash: String,
-    /// 1 or 2.
-    pub model_kind: u32,
-    /// Success length (mm).
-    pub success_length_mm: f64,
-    /// Trial length (s), emulated latency (ms), first seed.
-    pub seconds: f64,
-    /// Emulated policy latency (ms).
-    pub latency_ms: f64,
-    /// Seed of the first trial.
-    pub first_seed: u64,
-    /// One row per angle (or the protractor).
-    pub results: Vec<Row>,
-}
-
-/// The paper's success rates (Sec. IV-D, 20 trials each).
-fn paper_rate(kind: u32, angle: f64) -> Option<f64> {
-    let table = [
-        (1, 15.0, 0.90),
-        (1, 45.0, 0.65),
-        (2, 15.0, 0.75),
-        (2, 45.0, 0.70),
-    ];
-    table
-        .iter()
-        .find(|(k, a, _)| *k == kind && *a == angle)
-        .map(|(_, _, rate)| *rate)
+/// `FROM:TO:STEP` as the inclinations it spans.
+fn parse_sweep(s: &str) -> Result<Vec<f64>, String> {
+    let parts: Vec<f64> = s
+        .split(':')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("'{s}' is not FROM:TO:STEP in degrees: {e}"))?;
+    let [from, to, step] = parts[..] else {
+        return Err(format!("'{s}' is not FROM:TO:STEP (three numbers)"));
+    };
+    if !(step > 0.0 && to >= from && ((to - from) / step) < 1000.0) {
+        return Err(format!(
+            "'{s}': STEP must be positive and TO not below FROM (at most 1000 angles)"
+        ));
+    }
+    let n = ((to - from) / step + 1e-9).floor() as usize;
+    Ok((0..=n).map(|i| from + step * i as f64).collect())
 }
 
 /// Runs `bilateral eval`.
 pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
     let library = config.inference.library();
-    let policy = OrtPolicy::open(&args.model, library)
-        .with_context(|| format!("cannot load {}", args.model.display()))?;
-    let kind = policy.metadata().model_kind;
-    let mode = match kind {
-        1 => ControlMode::AutonomousModel1,
-        _ => ControlMode::AutonomousModel2,
-    };
-    let model_hash = format!("{:016x}", policy.identity());
-    let settings = EvalSettings {
-        seconds: args.seconds,
-        latency_s: args.latency_ms * 1e-3,
-        ..EvalSettings::default()
-    };
-    let mut runner = PolicyRunner::new(policy, config.control.period_s, settings.expiry_s);
     let mut base = config.clone();
-    let setups: Vec<Option<f64>> = match args.edge {
-        EdgeArg::Ruler => {
-            base.simulator.world.edge = EdgeKind::Ruler;
-            args.angles.iter().map(|a| Some(*a)).collect()
-        }
-        EdgeArg::Protractor => {
-            base.simulator.world.edge = EdgeKind::Protractor;
-            vec![None]
-        }
+    base.simulator.world.edge = match args.edge {
+        EdgeArg::Ruler => EdgeKind::Ruler,
+        EdgeArg::Protractor => EdgeKind::Protractor,
+    };
+    let angles = match (&args.sweep, args.edge) {
+        (_, EdgeArg::Protractor) => vec![base.simulator.world.ruler_angle_deg],
+        (Some(sweep), _) => sweep.clone(),
+        (None, _) => args.angles.clone(),
+    };
+    let policies = suite::policies(&args.model, args.baselines, library)?;
+    let plan = suite::Plan {
+        policies,
+        angles,
+        trials: args.trials,
+        first_seed: args.seed,
+        settings: TrialSettings {
+            seconds: args.seconds,
+            conditions: args.conditions,
+        },
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let model_stem = args
-        .model
-        .file_stem()
-        .map_or("model".into(), |s| s.to_string_lossy().into_owned());
-    // One table per model and edge, so the protractor's does not replace the ruler's.
-    let stem = match args.edge {
-        EdgeArg::Ruler => model_stem.clone(),
-        EdgeArg::Protractor => format!("{model_stem}-protractor"),
-    };
-    let mut rows = Vec::new();
-    for setup in setups {
-        let angle = setup.unwrap_or(base.simulator.world.ruler_angle_deg);
-        let mut outcomes: Vec<TrialOutcome> = Vec::new();
-        for i in 0..args.trials {
-            let o = run_trial(&base, &mut runner, mode, angle, args.seed + i, &settings)?;
-            if args.verbose {
-                print_trace(&o, setup);
+    let name = args.name.clone().unwrap_or_else(|| {
+        let edge = if args.edge == EdgeArg::Protractor { "-protractor" } else { "" };
+        let what = if args.sweep.is_some() { "-sweep" } else { "" };
+        format!("{}{edge}{what}-{}", plan.policies[0].label, args.conditions.name)
+    });
+    let verbose = args.verbose;
+    let report = suite::run(&base, &plan, library, |label, file, angle, row| {
+        eprintln!(
+            "{label} (file {}) at {}: {}/{} drew >= 2 cm, mean {:.1} mm",
+            file + 1,
+            angle.map_or("protractor".into(), |a| format!("{a} deg")),
+            row.successes,
+            row.trials.len(),
+            row.mean_drawn_mm
+        );
+        if verbose {
+            for o in &row.trials {
+                print_trace(o);
             }
-            outcomes.push(o);
         }
-        let label = setup.map_or("protractor".into(), |a| format!("{a}deg"));
-        draw(args, &base, angle, &model_stem, &label, &outcomes)?;
-        rows.push(row(kind, setup, &outcomes));
+    })?;
+    if args.sweep.is_some() && args.edge == EdgeArg::Ruler {
+        draw_curve(args, &report, &name)?;
+    } else {
+        draw_trials(args, &base, &report, &name)?;
     }
-    let report = Report {
-        model: args.model.display().to_string(),
-        model_hash,
-        model_kind: kind,
-        success_length_mm: config.simulator.world.success_length_m * 1e3,
-        seconds: args.seconds,
-        latency_ms: args.latency_ms,
-        first_seed: args.seed,
-        results: rows,
-    };
     let json = serde_json::to_string_pretty(&report)?;
-    let table = markdown(&report);
+    let table = suite::markdown(&report);
     let (md, js) = (
-        args.out.join(format!("{stem}.md")),
-        args.out.join(format!("{stem}.json")),
+        args.out.join(format!("{name}.md")),
+        args.out.join(format!("{name}.json")),
     );
     std::fs::write(&md, &table).with_context(|| format!("cannot write {}", md.display()))?;
     std::fs::write(&js, &json).with_context(|| format!("cannot write {}", js.display()))?;
@@ -202,106 +172,126 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn row(kind: u32, setup: Option<f64>, outcomes: &[TrialOutcome]) -> Row {
-    let n = outcomes.len();
-    let successes = outcomes.iter().filter(|o| o.success).count();
-    let drawn: Vec<f64> = outcomes.iter().map(|o| o.drawn_m * 1e3).collect();
-    Row {
-        edge: if setup.is_some() {
-            "ruler"
-        } else {
-            "protractor"
-        },
-        angle_deg: setup,
-        trials: n,
-        successes,
-        success_rate: if n > 0 {
-            successes as f64 / n as f64
-        } else {
-            0.0
-        },
-        mean_drawn_mm: drawn.iter().sum::<f64>() / n.max(1) as f64,
-        min_drawn_mm: drawn.iter().copied().fold(f64::INFINITY, f64::min),
-        paper_success_rate: setup.and_then(|a| paper_rate(kind, a)),
-    }
-}
+/// The training inclinations of the paper's demonstrations (deg).
+const TRAINING_DEG: [f64; 3] = [0.0, 30.0, 60.0];
 
-fn draw(
-    args: &EvalArgs,
-    base: &Config,
-    angle: f64,
-    stem: &str,
-    label: &str,
-    outcomes: &[TrialOutcome],
-) -> anyhow::Result<()> {
-    let Some(first) = outcomes.first() else {
-        return Ok(());
-    };
-    let world = eval::trial::trial_config(base, angle, first.seed, &EvalSettings::default())
-        .simulator
-        .world;
-    let all: Vec<&TrialOutcome> = outcomes.iter().collect();
-    let ok = all.iter().filter(|o| o.success).count();
-    figures::traces(
-        &args.out.join(format!("{stem}-{label}-traces.png")),
-        &world,
-        &all,
+fn draw_curve(args: &EvalArgs, report: &Report, name: &str) -> anyhow::Result<()> {
+    let curves: Vec<Curve> = report
+        .policies
+        .iter()
+        .map(|p| Curve {
+            label: if p.files.len() > 1 {
+                format!("{} (mean of {} seeds, bars: range)", p.label, p.files.len())
+            } else {
+                p.label.clone()
+            },
+            baseline: p.kind != PolicyKind::Model,
+            points: p
+                .rows
+                .iter()
+                .map(|r| {
+                    (
+                        r.angle_deg.unwrap_or(0.0),
+                        r.success_rate,
+                        r.success_range,
+                        r.mean_drawn_mm,
+                    )
+                })
+                .collect(),
+        })
+        .collect();
+    let path = args.out.join(format!("{name}-curve.png"));
+    figures::generalisation(
+        &path,
+        &curves,
+        &TRAINING_DEG,
         &format!(
-            "{stem}, {label}: {ok}/{} drew >= {:.0} mm (green: success, red: failure)",
-            all.len(),
-            base.simulator.world.success_length_m * 1e3
-        ),
-    )?;
-    let shown = outcomes.iter().find(|o| o.success).unwrap_or(first);
-    figures::trajectory(
-        &args.out.join(format!("{stem}-{label}-trajectory.png")),
-        &world,
-        shown,
-        &format!(
-            "{stem}, {label}, seed {}: drew {:.1} mm",
-            shown.seed,
-            shown.drawn_m * 1e3
+            "success (>= 2 cm along the ruler) against inclination, {} conditions, {} trials each",
+            report.conditions.name, report.trials
         ),
     )?;
     Ok(())
 }
 
-/// The table in Markdown, with the paper's rates beside.
-pub fn markdown(r: &Report) -> String {
-    let mut s = format!(
-        "Model {} ({}, {}): trials of {} s in virtual time, {} ms policy latency, seeds from {}; success: >= {:.0} mm drawn along the edge.\n\n",
-        r.model_kind, r.model, r.model_hash, r.seconds, r.latency_ms, r.first_seed, r.success_length_mm
-    );
-    s += "| edge | inclination | successes | success rate | paper | mean drawn | shortest |\n";
-    s += "|---|---|---|---|---|---|---|\n";
-    for row in &r.results {
-        s += &format!(
-            "| {} | {} | {}/{} | {:.0} % | {} | {:.1} mm | {:.1} mm |\n",
-            row.edge,
-            row.angle_deg.map_or("-".into(), |a| format!("{a} deg")),
-            row.successes,
-            row.trials,
-            row.success_rate * 100.0,
-            row.paper_success_rate
-                .map_or("-".into(), |p| format!("{:.0} %", p * 100.0)),
-            row.mean_drawn_mm,
-            row.min_drawn_mm
-        );
+/// Traces of every trial of each policy's first file at each angle, and one trajectory with
+/// its force vectors per model policy and angle.
+fn draw_trials(args: &EvalArgs, base: &Config, report: &Report, name: &str) -> anyhow::Result<()> {
+    for p in &report.policies {
+        if p.kind == PolicyKind::Hold {
+            continue;
+        }
+        for row in &p.rows {
+            let Some(first) = row.per_file.first() else {
+                continue;
+            };
+            let angle = row.angle_deg;
+            let label = angle.map_or("protractor".into(), |a| format!("{a}deg"));
+            let slug = p.label.replace(' ', "-");
+            let mut world = base.simulator.world.clone();
+            if let Some(a) = angle {
+                world.ruler_angle_deg = a;
+            }
+            let all: Vec<&TrialOutcome> = first.trials.iter().collect();
+            figures::traces(
+                &args.out.join(format!("{name}-{slug}-{label}-traces.png")),
+                &world,
+                &all,
+                &traces_title(p.label.as_str(), &label, first, report),
+            )?;
+            if p.kind == PolicyKind::Model {
+                let shown = first.trials.iter().find(|o| o.success).unwrap_or(&first.trials[0]);
+                figures::trajectory(
+                    &args.out.join(format!("{name}-{slug}-{label}-trajectory.png")),
+                    &world,
+                    shown,
+                    &format!(
+                        "{}, {label}, seed {}: drew {:.1} mm",
+                        p.label,
+                        shown.seed,
+                        shown.drawn_m * 1e3
+                    ),
+                )?;
+            }
+        }
     }
-    s
+    Ok(())
 }
 
-fn print_trace(o: &TrialOutcome, setup: Option<f64>) {
+fn traces_title(policy: &str, label: &str, row: &FileRow, report: &Report) -> String {
+    let arc = row
+        .trials
+        .iter()
+        .filter_map(|o| o.arc_deg)
+        .map(|d| format!("{d:.0}"))
+        .collect::<Vec<_>>();
+    let arc = if arc.is_empty() {
+        String::new()
+    } else {
+        format!("; arc followed (deg): {}", arc.join(" "))
+    };
+    format!(
+        "{policy}, {label}, {} conditions: {}/{} drew >= {:.0} mm touching the edge{arc}",
+        report.conditions.name,
+        row.successes,
+        row.trials.len(),
+        report.success_length_mm
+    )
+}
+
+fn print_trace(o: &TrialOutcome) {
     eprintln!(
-        "{} seed {}: drew {:.1} mm, {} stale ticks",
-        setup.map_or("protractor".into(), |a| format!("{a} deg")),
+        "  seed {}: drew {:.1} mm, line ended at {}, after it farthest {} and stray marks {}, {} stale ticks, {} safety stops",
         o.seed,
         o.drawn_m * 1e3,
-        o.stale_ticks
+        o.line_end_s.map_or("-".into(), |t| format!("{t:.2} s")),
+        o.after_line_distance_m.map_or("-".into(), |d| format!("{:.1} mm", d * 1e3)),
+        o.after_line_stray_m.map_or("-".into(), |d| format!("{:.1} mm", d * 1e3)),
+        o.stale_ticks,
+        o.safety_stops
     );
     for p in o.trace.iter().step_by(25) {
         eprintln!(
-            "  t {:.2} tip {:7.1} {:7.1} {:7.1} mm mark {} edge {} f_cmd {:6.2} {:6.2} {:6.2} f_resp {:6.2} {:6.2} {:6.2} N",
+            "    t {:.2} tip {:7.1} {:7.1} {:7.1} mm mark {} edge {} f_cmd {:6.2} {:6.2} {:6.2} f_resp {:6.2} {:6.2} {:6.2} N",
             p.time_s,
             p.tip[0] * 1e3,
             p.tip[1] * 1e3,

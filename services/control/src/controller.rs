@@ -15,11 +15,17 @@
 //! finite and within the configured limits. Whenever the mode in effect changes, the torque
 //! references blend from the old mode's to the new one's over `mode_blend_s` (bumpless
 //! transfer); only a non-finite measurement cuts to zero at once.
+//!
+//! The safety envelope (`control.envelope`) bounds autonomous modes whatever the policy outputs:
+//! when the slave's pencil tip leaves the configured box or a slave joint moves faster than its
+//! bound, the controller latches safe hold at the pose of that tick (blended like any change of
+//! mode), flags every tick of that hold `ENVELOPE_STOP` and counts the stop
+//! ([`Controller::safety_stops`]); requesting a mode again ends the latch.
 
 use crate::arm_observer::{ArmEstimate, ArmObserver};
 use crate::bilateral_law::{self, ArmCommand, Gains};
 use crate::nominal_model::NominalModel;
-use shared::config::ControlConfig;
+use shared::config::{ControlConfig, EnvelopeConfig};
 use shared::frames::{
     control_flags, model_kind, ArmState, ControlMode, ControlState, DeviceSample, FrameHeader,
     PolicyCommand, TorqueCommand,
@@ -51,6 +57,9 @@ pub struct Controller {
     effective: Option<ControlMode>,
     last_reference: (Joint3, Joint3),
     blend: Option<Blend>,
+    envelope: EnvelopeConfig,
+    envelope_stopped: bool,
+    safety_stops: u64,
 }
 
 /// A change of mode in progress: the references move from `from` to the new mode's.
@@ -77,12 +86,26 @@ impl Controller {
             effective: None,
             last_reference: ([0.0; 3], [0.0; 3]),
             blend: None,
+            envelope: config.envelope.clone(),
+            envelope_stopped: false,
+            safety_stops: 0,
         }
     }
 
-    /// Requests a mode; it takes effect at the next step.
+    /// Requests a mode; it takes effect at the next step (and ends a safety stop).
     pub fn set_mode(&mut self, mode: ControlMode) {
         self.requested = mode;
+        self.envelope_stopped = false;
+    }
+
+    /// Times the safety envelope stopped an autonomous mode since this controller was made.
+    pub fn safety_stops(&self) -> u64 {
+        self.safety_stops
+    }
+
+    /// Whether a safety stop holds the arms now (until a mode is requested again).
+    pub fn safety_stopped(&self) -> bool {
+        self.envelope_stopped
     }
 
     /// The requested mode (the mode of a step may be safe hold instead, see the module doc).
@@ -125,6 +148,21 @@ impl Controller {
 
         let m = self.master.step(&sample.master_angle);
         let s = self.slave.step(&sample.slave_angle);
+
+        let autonomous = matches!(
+            self.requested,
+            ControlMode::AutonomousModel1 | ControlMode::AutonomousModel2
+        );
+        if autonomous && self.envelope.enabled && !inside(&self.envelope, &s) {
+            self.requested = ControlMode::SafeHold;
+            self.envelope_stopped = true;
+            self.safety_stops += 1;
+            // Hold where the arms are now, not at an older hold pose.
+            self.hold = None;
+        }
+        if self.envelope_stopped {
+            state.flags |= control_flags::ENVELOPE_STOP;
+        }
 
         let usable = match self.requested {
             ControlMode::AutonomousModel1 => fresh(policy, model_kind::TORQUE_REFERENCE, now_ns),
@@ -270,6 +308,16 @@ fn fresh(policy: Option<&PolicyCommand>, kind: u32, now_ns: u64) -> Option<&Poli
             && p.header.schema_version == SCHEMA_VERSION
             && now_ns < p.expiry_ns
             && all_finite(&p.values)
+    })
+}
+
+/// Whether the slave's tip is inside the envelope's box and every joint within its speed.
+fn inside(e: &EnvelopeConfig, slave: &ArmEstimate) -> bool {
+    let tip = shared::kinematics::tip(e.link_lengths_m, &slave.angle);
+    (0..3).all(|i| {
+        tip[i] >= e.tip_min_m[i]
+            && tip[i] <= e.tip_max_m[i]
+            && slave.velocity[i].abs() <= e.joint_velocity_max_rad_s[i]
     })
 }
 
@@ -420,5 +468,143 @@ mod tests {
         // None at all.
         let out = c.step(&sample(4, q, q), None, 5);
         assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+    }
+
+    fn model2_command(seq: u64, angle: Joint3) -> PolicyCommand {
+        PolicyCommand {
+            header: FrameHeader::new(seq, 0),
+            expiry_ns: u64::MAX,
+            model_kind: model_kind::MASTER_COMMAND,
+            values: [angle[0], angle[1], angle[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..PolicyCommand::default()
+        }
+    }
+
+    /// A pose whose tip is inside the default envelope (x 169 mm, z -94 mm).
+    const INSIDE: Joint3 = [0.0, 0.25, 0.3];
+
+    #[test]
+    fn leaving_the_envelopes_box_latches_a_flagged_safe_hold() {
+        let mut c = Controller::new(&ControlConfig::default());
+        c.set_mode(ControlMode::AutonomousModel2);
+        let p = model2_command(1, INSIDE);
+        for k in 0..50 {
+            let out = c.step(&sample(k, INSIDE, INSIDE), Some(&p), k);
+            assert_eq!(out.state.mode, ControlMode::AutonomousModel2 as u32);
+            assert_eq!(out.state.flags & control_flags::ENVELOPE_STOP, 0);
+        }
+        // The slave's tip is 19 mm above the box (z -26 mm), still at rest.
+        let high = [0.0, 0.9, 0.2];
+        let tip = shared::kinematics::tip(ControlConfig::default().envelope.link_lengths_m, &high);
+        assert!(tip[2] > ControlConfig::default().envelope.tip_max_m[2], "{tip:?}");
+        let mut held = 0;
+        for k in 50..300 {
+            let out = c.step(&sample(k, high, high), Some(&p), k);
+            assert_eq!(out.state.mode, ControlMode::SafeHold as u32, "tick {k}");
+            assert_ne!(out.state.flags & control_flags::ENVELOPE_STOP, 0);
+            assert!(all_finite(&out.command.slave_torque));
+            held += 1;
+        }
+        assert_eq!((c.safety_stops(), held), (1, 250));
+        assert!(c.safety_stopped());
+        // Back inside (and at rest again), the latch holds until a mode is requested again.
+        for k in 300..400 {
+            let out = c.step(&sample(k, INSIDE, INSIDE), Some(&p), k);
+            assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+        }
+        c.set_mode(ControlMode::AutonomousModel2);
+        let out = c.step(&sample(400, INSIDE, INSIDE), Some(&p), 400);
+        assert_eq!(out.state.mode, ControlMode::AutonomousModel2 as u32);
+        assert_eq!(out.state.flags & control_flags::ENVELOPE_STOP, 0);
+        assert_eq!(c.safety_stops(), 1);
+    }
+
+    #[test]
+    fn a_joint_faster_than_its_bound_stops_an_autonomous_mode() {
+        let mut c = Controller::new(&ControlConfig::default());
+        c.set_mode(ControlMode::AutonomousModel1);
+        let p = PolicyCommand {
+            header: FrameHeader::new(1, 0),
+            expiry_ns: u64::MAX,
+            model_kind: model_kind::TORQUE_REFERENCE,
+            ..PolicyCommand::default()
+        };
+        let mut stopped_at = None;
+        for k in 0..100u64 {
+            // Joint 1 turns at 2 rad/s within the box (0.2 rad of yaw keeps the tip inside).
+            let q = [-0.1 + 0.002 * k as f64, 0.25, 0.3];
+            let out = c.step(&sample(k, q, q), Some(&p), k);
+            if out.state.flags & control_flags::ENVELOPE_STOP != 0 && stopped_at.is_none() {
+                assert!(out.state.slave.velocity[0] > 1.0, "{:?}", out.state.slave);
+                stopped_at = Some(k);
+            }
+        }
+        let k = stopped_at.expect("the speed bound stopped the policy");
+        assert!(k < 60, "stopped only at tick {k}");
+        assert_eq!(c.safety_stops(), 1);
+    }
+
+    #[test]
+    fn teleoperation_and_a_disabled_envelope_are_never_stopped() {
+        let mut off = ControlConfig::default();
+        off.envelope.enabled = false;
+        let high = [0.0, 0.9, 0.2];
+        for (config, mode) in [
+            (ControlConfig::default(), ControlMode::Teleoperation),
+            (off, ControlMode::AutonomousModel2),
+        ] {
+            let mut c = Controller::new(&config);
+            c.set_mode(mode);
+            let p = model2_command(1, high);
+            for k in 0..100 {
+                let out = c.step(&sample(k, high, high), Some(&p), k);
+                assert_eq!(out.state.mode, mode as u32);
+                assert_eq!(out.state.flags & control_flags::ENVELOPE_STOP, 0);
+            }
+            assert_eq!(c.safety_stops(), 0);
+        }
+    }
+
+    #[test]
+    fn the_safety_stop_blends_into_the_hold() {
+        // Model 1 asks for 20 mN·m on every joint; the tip then steps 1 mm out of the box's top.
+        let (inside, outside) = ([0.0, 0.69, 0.2], [0.0, 0.705, 0.2]);
+        let links = ControlConfig::default().envelope.link_lengths_m;
+        let top = ControlConfig::default().envelope.tip_max_m[2];
+        assert!(shared::kinematics::tip(links, &inside)[2] < top);
+        assert!(shared::kinematics::tip(links, &outside)[2] > top);
+        let push = PolicyCommand {
+            header: FrameHeader::new(1, 0),
+            expiry_ns: u64::MAX,
+            model_kind: model_kind::TORQUE_REFERENCE,
+            values: [0.02, 0.02, 0.02, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ..PolicyCommand::default()
+        };
+        let largest_step = |config: ControlConfig| {
+            let mut c = Controller::new(&config);
+            c.set_mode(ControlMode::AutonomousModel1);
+            let mut last: Option<Joint3> = None;
+            let mut largest = 0.0f64;
+            for k in 0..500u64 {
+                let q = if k < 300 { inside } else { outside };
+                let out = c.step(&sample(k, q, q), Some(&push), k);
+                let r = out.state.slave.torque_reference;
+                if let Some(l) = last.filter(|_| k >= 300) {
+                    for i in 0..3 {
+                        largest = largest.max((r[i] - l[i]).abs());
+                    }
+                }
+                last = Some(r);
+            }
+            assert_eq!(c.safety_stops(), 1);
+            largest
+        };
+        let blended = largest_step(ControlConfig::default());
+        let abrupt = largest_step(ControlConfig {
+            mode_blend_s: 0.0,
+            ..ControlConfig::default()
+        });
+        assert!(abrupt > 0.015, "the stop should ask for a step: {abrupt}");
+        assert!(blended < abrupt / 10.0, "blended {blended} vs abrupt {abrupt}");
     }
 }

@@ -3,8 +3,7 @@
 //! path from the simulator's ground truth, the forces from the control states and the policy
 //! commands in effect.
 
-use crate::trial::{commanded_torque, tip_force, TracePoint, TrialOutcome};
-use device::sim::edge::drawn_length;
+use crate::trial::{commanded_torque, measure, outcome as trial_outcome, tip_force, TracePoint, TrialOutcome};
 use device::sim::kinematics::Kinematics;
 use logger::reader::Episode;
 use shared::config::Config;
@@ -59,24 +58,34 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
             force_response,
         });
     }
-    let drawn_m = drawn_length(
-        world,
-        episode
-            .sim_truth
-            .iter()
-            .map(|t| (t.pencil_tip, t.pencil_on_paper != 0)),
-    );
+    let samples: Vec<([f64; 3], bool)> = episode
+        .sim_truth
+        .iter()
+        .map(|t| (t.pencil_tip, t.pencil_on_paper != 0))
+        .collect();
+    let m = measure(world, &samples);
     let stale_ticks = episode
         .control_states
         .iter()
         .filter(|s| s.flags & shared::frames::control_flags::POLICY_STALE != 0)
         .count() as u64;
-    TrialOutcome {
-        angle_deg: world.ruler_angle_deg,
+    let safety_stops = episode
+        .control_states
+        .windows(2)
+        .filter(|w| {
+            let stop = shared::frames::control_flags::ENVELOPE_STOP;
+            w[1].flags & stop != 0 && w[0].flags & stop == 0
+        })
+        .count() as u64;
+    trial_outcome(
+        world,
+        world.ruler_angle_deg,
         seed,
-        drawn_m,
-        success: drawn_m >= world.success_length_m,
+        None,
+        &m,
+        config.control.period_s,
+        safety_stops,
         stale_ticks,
         trace,
-    }
+    )
 }

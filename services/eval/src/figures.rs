@@ -1,6 +1,8 @@
 //! The evaluation's figures (PNG, plotters): the pencil traces of every trial over the edge,
-//! seen from above, and one trial's tip trajectory with the force the policy commands and the
-//! force the slave exerts, drawn as vectors along the path (as in the paper's last figures).
+//! seen from above (the whole ruler or protractor, each trial's placement of it in grey), one
+//! trial's tip trajectory with the force the policy commands and the force the slave exerts,
+//! drawn as vectors along the path (as in the paper's last figures), and the generalisation
+//! curve (success and line length against the ruler's inclination).
 
 use crate::trial::TrialOutcome;
 use device::sim::edge::Edge;
@@ -8,7 +10,7 @@ use models::plot::{draw_err, ensure_font, legend, PlotError};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use shared::config::WorldConfig;
+use shared::config::{EdgeKind, WorldConfig};
 use std::path::Path;
 
 /// A chart of the top view.
@@ -26,7 +28,8 @@ fn top_view<'a, 'b>(
     world: &WorldConfig,
     points: impl Iterator<Item = (f64, f64)>,
 ) -> Result<TopView<'a, 'b>, PlotError> {
-    let edge = edge_line(world, -0.01, 0.07);
+    let [from, to] = Edge::from_config(world).extent();
+    let edge = edge_line(world, from, to);
     let ((x0, x1), (y0, y1)) = bounds(points.chain(edge.iter().copied()));
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
     let mut chart = ChartBuilder::on(root)
@@ -54,9 +57,9 @@ fn top_view<'a, 'b>(
 /// Edge points (mm) from arc length `from` to `to` (m).
 fn edge_line(world: &WorldConfig, from: f64, to: f64) -> Vec<(f64, f64)> {
     let edge = Edge::from_config(world);
-    (0..=100)
+    (0..=200)
         .map(|i| {
-            let (p, _) = edge.point_at(from + (to - from) * f64::from(i) / 100.0);
+            let (p, _) = edge.point_at(from + (to - from) * f64::from(i) / 200.0);
             (p[1] * 1e3, p[0] * 1e3)
         })
         .collect()
@@ -93,6 +96,22 @@ pub fn traces(
         .flat_map(|t| t.trace.iter().map(|p| (p.tip[1] * 1e3, p.tip[0] * 1e3)));
     let root = BitMapBackend::new(path, (800, 800)).into_drawing_area();
     let mut chart = top_view(&root, path, title, "y, to the left (mm)", world, all)?;
+    // Each trial's own placement of the edge (placed by hand), thin.
+    for t in trials {
+        if let Some(d) = &t.draws {
+            let mut placed = world.clone();
+            placed.ruler_angle_deg = d.ruler_angle_deg;
+            placed.paper_height_m = d.paper_height_m;
+            match placed.edge {
+                EdgeKind::Ruler => placed.ruler_pivot_m = d.edge_position_m,
+                EdgeKind::Protractor => placed.protractor_center_m = d.edge_position_m,
+            }
+            let [from, to] = Edge::from_config(&placed).extent();
+            chart
+                .draw_series(LineSeries::new(edge_line(&placed, from, to), BLACK.mix(0.2)))
+                .map_err(|e| draw_err(path, e))?;
+        }
+    }
     for t in trials {
         let color = if t.success { GREEN } else { RED };
         chart
@@ -173,6 +192,111 @@ pub fn trajectory(
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
     }
     legend(&mut chart, path)?;
+    root.present().map_err(|e| draw_err(path, e))?;
+    Ok(())
+}
+
+/// One policy's points on the generalisation curve.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// Its name in the legend.
+    pub label: String,
+    /// Baselines are drawn dashed.
+    pub baseline: bool,
+    /// (inclination deg, mean success rate 0..1, lowest and highest rate over the files, mean
+    /// drawn mm).
+    pub points: Vec<(f64, f64, [f64; 2], f64)>,
+}
+
+/// The generalisation curve: success rate (mean over the training seeds, bars from the lowest
+/// to the highest) and mean line length against the ruler's inclination, one line per policy,
+/// the training inclinations marked.
+pub fn generalisation(
+    path: &Path,
+    curves: &[Curve],
+    training_deg: &[f64],
+    title: &str,
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let angles = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
+    let (lo, hi) = angles.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+    let (lo, hi) = if lo <= hi { (lo - 2.5, hi + 2.5) } else { (-30.0, 90.0) };
+    let longest = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.3))
+        .fold(10.0f64, f64::max)
+        * 1.1;
+    let root = BitMapBackend::new(path, (1000, 900)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let root = root
+        .titled(title, ("sans-serif", 22))
+        .map_err(|e| draw_err(path, e))?;
+    let (upper, lower) = root.split_vertically(450);
+    let palette = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK, RGBColor(255, 140, 0)];
+    for (area, rate) in [(&upper, true), (&lower, false)] {
+        let (y_max, y_desc) = if rate {
+            (105.0, "success rate (%)")
+        } else {
+            (longest, "mean line drawn along the ruler (mm)")
+        };
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(lo..hi, 0.0..y_max)
+            .map_err(|e| draw_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("ruler inclination (deg)")
+            .y_desc(y_desc)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw_err(path, e))?;
+        for (k, t) in training_deg.iter().enumerate() {
+            let series = chart
+                .draw_series(LineSeries::new(
+                    [(*t, 0.0), (*t, y_max)],
+                    BLACK.mix(0.35).stroke_width(2),
+                ))
+                .map_err(|e| draw_err(path, e))?;
+            if k == 0 && rate {
+                series
+                    .label("training inclinations")
+                    .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.mix(0.35)));
+            }
+        }
+        for (i, c) in curves.iter().enumerate() {
+            let color = palette[i % palette.len()];
+            let style = if c.baseline {
+                color.mix(0.6).stroke_width(1)
+            } else {
+                color.stroke_width(3)
+            };
+            let value = |p: &(f64, f64, [f64; 2], f64)| if rate { p.1 * 100.0 } else { p.3 };
+            let series = chart
+                .draw_series(LineSeries::new(c.points.iter().map(|p| (p.0, value(p))), style))
+                .map_err(|e| draw_err(path, e))?;
+            if rate {
+                series
+                    .label(c.label.as_str())
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style));
+                chart
+                    .draw_series(c.points.iter().filter(|p| p.2[1] > p.2[0]).map(|p| {
+                        PathElement::new(
+                            [(p.0, p.2[0] * 100.0), (p.0, p.2[1] * 100.0)],
+                            color.stroke_width(1),
+                        )
+                    }))
+                    .map_err(|e| draw_err(path, e))?;
+            }
+            chart
+                .draw_series(c.points.iter().map(|p| Circle::new((p.0, value(p)), 3, color.filled())))
+                .map_err(|e| draw_err(path, e))?;
+        }
+        if rate {
+            legend(&mut chart, path)?;
+        }
+    }
     root.present().map_err(|e| draw_err(path, e))?;
     Ok(())
 }

@@ -1,11 +1,20 @@
 //! Autonomous trials in virtual time (the paper's Sec. IV-D): the simulator, the controller in
-//! an autonomous mode and a [`PolicyRunner`] with ONNX Runtime in the loop, the policy's
-//! latency emulated (a command computed from the states up to tick k reaches control
-//! `latency_s` later). Each trial draws, from its seed, the start point (the operator's point 1
-//! distribution), the slave's joint friction and the paper's and edge's friction (each scaled by
-//! up to ±`friction_spread`), and encoder noise. Success is the paper's: a line of
-//! `success_length_m` or more drawn along the edge.
+//! an autonomous mode (its safety envelope on, as deployed) and a [`PolicyRunner`] with ONNX
+//! Runtime in the loop, the policy's latency emulated (a command computed from the states up to
+//! tick k reaches control `latency_s` later, ± its jitter). Each trial's world comes from its
+//! seed under the [`Conditions`] (see [`crate::conditions`]). Beside the policy, the same trial
+//! runs the baselines: [`Pilot::Replay`], the policy with its input frozen at the first state
+//! (an open-loop replay of what it would do from the start pose), and [`Pilot::Hold`], control
+//! in safe hold throughout.
+//!
+//! Measures: the length drawn along the edge with the pencil on the paper and touching the
+//! edge (within `edge_contact_m`); success is the paper's, 2 cm or more. On the protractor the
+//! same length is also given as degrees of arc. After the line (from the last tick the drawn
+//! length grew): the tip's largest distance from the edge's foot, height above the paper
+//! included, and the length of pencil marks farther than `edge_tolerance_m` from the edge.
 
+use crate::conditions::{draw, Conditions, Draws};
+use device::sim::edge::{Edge, EdgeCoverage};
 use device::sim::kinematics::Kinematics;
 use device::sim::Driver;
 use harness::Harness;
@@ -14,36 +23,18 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
-use shared::config::{Config, EdgeKind};
-use shared::frames::{model_kind, ControlMode, PolicyCommand};
+use shared::config::{Config, EdgeKind, WorldConfig};
+use shared::frames::{control_flags, model_kind, ControlMode, PolicyCommand};
 use shared::units::nanos_from_seconds;
-use std::collections::VecDeque;
 
-/// How trials are run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EvalSettings {
-    /// Length of a trial (s).
-    pub seconds: f64,
-    /// Time from the newest state a step read to its command reaching control (s).
-    pub latency_s: f64,
-    /// Policy commands expire this long after their step (s).
-    pub expiry_s: f64,
-    /// Relative spread of friction coefficients across trials (0.2: ×0.8 … ×1.2).
-    pub friction_spread: f64,
-    /// Standard deviation of the encoder noise added to every angle (rad).
-    pub angle_noise_rad: f64,
-}
-
-impl Default for EvalSettings {
-    fn default() -> Self {
-        Self {
-            seconds: 6.0,
-            latency_s: 0.02,
-            expiry_s: 0.06,
-            friction_spread: 0.2,
-            angle_noise_rad: 0.0002,
-        }
-    }
+/// Who drives the slave in a trial.
+pub enum Pilot<'a> {
+    /// The policy, on every control state.
+    Policy(&'a mut PolicyRunner),
+    /// The policy with its input frozen at the first control state: an open-loop replay.
+    Replay(&'a mut PolicyRunner),
+    /// Nobody: control holds the start pose.
+    Hold,
 }
 
 /// One point of a trial's record, every 10 ms.
@@ -67,88 +58,149 @@ pub struct TracePoint {
 /// What one trial did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TrialOutcome {
-    /// Edge inclination (deg).
+    /// Nominal edge inclination (deg).
     pub angle_deg: f64,
     /// The trial's seed.
     pub seed: u64,
-    /// Length drawn along the edge (m).
+    /// What the trial drew (none for a recorded run).
+    pub draws: Option<Draws>,
+    /// Length drawn along the edge, on the paper and touching it (m).
     pub drawn_m: f64,
     /// `drawn_m` reached the success length.
     pub success: bool,
+    /// On the protractor: `drawn_m` as degrees of arc.
+    pub arc_deg: Option<f64>,
+    /// When the drawn length last grew (s); none if nothing was drawn.
+    pub line_end_s: Option<f64>,
+    /// After the line: the tip's largest distance from the edge's foot, height included (m).
+    pub after_line_distance_m: Option<f64>,
+    /// After the line: length of pencil marks farther than `edge_tolerance_m` from the edge (m).
+    pub after_line_stray_m: Option<f64>,
+    /// Times the safety envelope stopped the policy.
+    pub safety_stops: u64,
     /// Ticks control held because no usable command was there.
     pub stale_ticks: u64,
     /// The record, every 10 ms.
+    #[serde(skip)]
     pub trace: Vec<TracePoint>,
 }
 
-/// The trial configuration for `angle_deg` and `seed`: the world's edge at that angle, friction
-/// drawn from the seed.
-pub fn trial_config(base: &Config, angle_deg: f64, seed: u64, settings: &EvalSettings) -> Config {
-    let mut config = base.clone();
-    let w = &mut config.simulator.world;
-    if w.edge == EdgeKind::Ruler {
-        w.ruler_angle_deg = angle_deg;
-    }
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7472_6961_6c73); // "trials"
-    let spread = settings.friction_spread.abs();
-    let mut scale = || {
-        if spread > 0.0 {
-            rng.gen_range(1.0 - spread..=1.0 + spread)
-        } else {
-            1.0
-        }
-    };
-    w.paper_friction *= scale();
-    w.edge_friction *= scale();
-    let slave = &mut config.simulator.slave;
-    for i in 0..3 {
-        slave.viscous_nms_per_rad[i] *= scale();
-        slave.coulomb_nm[i] *= scale();
-    }
-    config
+/// Length of a trial and the conditions it runs under.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialSettings {
+    /// Length of a trial (s).
+    pub seconds: f64,
+    /// The named conditions.
+    pub conditions: Conditions,
 }
 
-/// Runs one trial with `runner` (reset first) in `mode` (model 1 or model 2).
+impl Default for TrialSettings {
+    fn default() -> Self {
+        Self {
+            seconds: 12.0,
+            conditions: Conditions::PAPER,
+        }
+    }
+}
+
+/// What a run's pencil did, measured from its tip every tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measures {
+    /// Length drawn along the edge, on the paper and touching it (m).
+    pub drawn_m: f64,
+    /// Index of the sample at which the drawn length last grew.
+    pub line_end: Option<usize>,
+    /// After the line: the tip's largest distance from the edge's foot, height included, and
+    /// the length of marks farther than `edge_tolerance_m` from the edge (m).
+    pub after_line: Option<(f64, f64)>,
+}
+
+/// Measures the pencil tips `samples` (one per tick, each with whether it marked the paper)
+/// in `world`: the same measure the simulator keeps, computed again, with what followed the
+/// line.
+pub fn measure(world: &WorldConfig, samples: &[([f64; 3], bool)]) -> Measures {
+    let edge = Edge::from_config(world);
+    let mut coverage = EdgeCoverage::new(&edge, world.edge_contact_m);
+    let (mut drawn, mut line_end) = (0.0, None);
+    for (i, (tip, marking)) in samples.iter().enumerate() {
+        coverage.record(&edge.locate([tip[0], tip[1]]), *marking);
+        if coverage.length_m() > drawn {
+            drawn = coverage.length_m();
+            line_end = Some(i);
+        }
+    }
+    Measures {
+        drawn_m: drawn,
+        line_end,
+        after_line: line_end.map(|i| after_line(&edge, world, &samples[i..])),
+    }
+}
+
+/// Runs one trial of `pilot` at nominal inclination `angle_deg` (the ruler) with `seed`.
 pub fn run_trial(
     base: &Config,
-    runner: &mut PolicyRunner,
-    mode: ControlMode,
+    pilot: Pilot<'_>,
     angle_deg: f64,
     seed: u64,
-    settings: &EvalSettings,
+    settings: &TrialSettings,
 ) -> Result<TrialOutcome, StepError> {
-    let config = trial_config(base, angle_deg, seed, settings);
-    let start = device::sim::start_pose(&config.simulator, &config.operator, seed);
+    let c = &settings.conditions;
+    let (config, start, draws) = draw(base, c, angle_deg, seed);
+    let (mode, frozen, mut runner) = match pilot {
+        Pilot::Policy(r) => (mode_of(r), false, Some(r)),
+        Pilot::Replay(r) => (mode_of(r), true, Some(r)),
+        Pilot::Hold => (ControlMode::SafeHold, false, None),
+    };
     let mut harness = Harness::new(&config, Driver::Nobody { start }, mode)
-        .with_angle_noise(settings.angle_noise_rad, seed);
-    runner.reset();
+        .with_angle_noise(draws.encoder_noise_rad, seed);
+    if let Some(r) = runner.as_deref_mut() {
+        r.reset();
+    }
+    // Latency jitter from its own stream ("latency").
+    let mut latency_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6c61_7465_6e63_79);
     let period = config.control.period_s;
     let ticks = (settings.seconds / period).round() as u64;
-    let step_every = ((runner.policy().metadata().policy_period_s / period).round() as u64).max(1);
-    let latency_ns = nanos_from_seconds(settings.latency_s);
+    let step_every = runner.as_ref().map_or(u64::MAX, |r| {
+        ((r.policy().metadata().policy_period_s / period).round() as u64).max(1)
+    });
+    let world = &config.simulator.world;
     let kinematics = Kinematics::from(&config.simulator.kinematics);
-    // Commands in flight, oldest first.
-    let mut pending: VecDeque<PolicyCommand> = VecDeque::new();
+    // Commands in flight with their arrival time, and the newest arrived.
+    let mut pending: Vec<(u64, PolicyCommand)> = Vec::new();
     let mut current: Option<PolicyCommand> = None;
     let mut stale_ticks = 0;
     let mut trace = Vec::with_capacity((settings.seconds * 100.0) as usize + 1);
+    let mut samples = Vec::with_capacity(ticks as usize);
     for k in 0..ticks {
         let now = harness.now_ns();
-        while pending
-            .front()
-            .is_some_and(|p| p.header.stamp_ns + latency_ns <= now)
-        {
-            current = pending.pop_front();
-        }
+        pending.retain(|(arrival, p)| {
+            let arrived = *arrival <= now;
+            if arrived && current.is_none_or(|c| c.header.stamp_ns < p.header.stamp_ns) {
+                current = Some(*p);
+            }
+            !arrived
+        });
         let tick = harness.step(current.as_ref());
-        if tick.state.flags & shared::frames::control_flags::POLICY_STALE != 0 {
+        if tick.state.flags & control_flags::POLICY_STALE != 0 {
             stale_ticks += 1;
         }
-        runner.observe(&tick.state);
-        if (k + 1) % step_every == 0 {
-            // The command is stamped when its input was complete; it arrives `latency_s` later.
-            pending.push_back(runner.step(harness.now_ns())?);
+        if let Some(r) = runner.as_deref_mut() {
+            if !frozen || k == 0 {
+                r.observe(&tick.state);
+            }
+            if (k + 1) % step_every == 0 {
+                // Stamped when its input was complete; it arrives `latency_s` (± jitter) later.
+                let command = r.step(harness.now_ns())?;
+                let jitter = if c.latency_jitter_s > 0.0 {
+                    latency_rng.gen_range(-c.latency_jitter_s..=c.latency_jitter_s)
+                } else {
+                    0.0
+                };
+                let latency = nanos_from_seconds((c.latency_s + jitter).max(0.0));
+                pending.push((command.header.stamp_ns + latency, command));
+            }
         }
+        samples.push((tick.truth.pencil_tip, tick.truth.pencil_on_paper != 0));
         if k % 10 == 9 {
             let q = tick.state.slave.angle;
             let torque_command = current.as_ref().map_or([0.0; 3], commanded_torque);
@@ -162,15 +214,75 @@ pub fn run_trial(
             });
         }
     }
-    let drawn_m = harness.simulator().drawn_length_m();
-    Ok(TrialOutcome {
+    let m = measure(world, &samples);
+    debug_assert!((m.drawn_m - harness.simulator().drawn_length_m()).abs() < 1e-12);
+    Ok(outcome(
+        world,
         angle_deg,
         seed,
-        drawn_m,
-        success: drawn_m >= config.simulator.world.success_length_m,
+        Some(draws),
+        &m,
+        period,
+        harness.controller_mut().safety_stops(),
         stale_ticks,
         trace,
-    })
+    ))
+}
+
+/// The outcome of a run in `world` measured as `m` (samples every `period_s`).
+#[allow(clippy::too_many_arguments)]
+pub fn outcome(
+    world: &WorldConfig,
+    angle_deg: f64,
+    seed: u64,
+    draws: Option<Draws>,
+    m: &Measures,
+    period_s: f64,
+    safety_stops: u64,
+    stale_ticks: u64,
+    trace: Vec<TracePoint>,
+) -> TrialOutcome {
+    TrialOutcome {
+        angle_deg,
+        seed,
+        draws,
+        drawn_m: m.drawn_m,
+        success: m.drawn_m >= world.success_length_m,
+        arc_deg: (world.edge == EdgeKind::Protractor)
+            .then(|| (m.drawn_m / world.protractor_radius_m).to_degrees()),
+        line_end_s: m.line_end.map(|k| (k + 1) as f64 * period_s),
+        after_line_distance_m: m.after_line.map(|a| a.0),
+        after_line_stray_m: m.after_line.map(|a| a.1),
+        safety_stops,
+        stale_ticks,
+        trace,
+    }
+}
+
+/// The control mode that runs `runner`'s model.
+fn mode_of(runner: &PolicyRunner) -> ControlMode {
+    match runner.policy().metadata().model_kind {
+        model_kind::TORQUE_REFERENCE => ControlMode::AutonomousModel1,
+        _ => ControlMode::AutonomousModel2,
+    }
+}
+
+/// Over `samples` (from the line's end on): the tip's largest distance from the edge's foot,
+/// height above the paper included, and the length of marks farther than the tolerance (m).
+fn after_line(edge: &Edge, world: &WorldConfig, samples: &[([f64; 3], bool)]) -> (f64, f64) {
+    let mut farthest = 0.0f64;
+    let mut stray = 0.0;
+    for (i, (tip, marking)) in samples.iter().enumerate() {
+        let beside = edge.distance([tip[0], tip[1]]);
+        let height = (tip[2] - world.paper_height_m).max(0.0);
+        farthest = farthest.max(beside.hypot(height));
+        if let Some((prev, was_marking)) = i.checked_sub(1).map(|j| samples[j]) {
+            if *marking && was_marking && beside > world.edge_tolerance_m {
+                stray += (tip[0] - prev[0]).hypot(tip[1] - prev[1]);
+            }
+        }
+    }
+    (farthest, stray)
 }
 
 /// The joint torque a policy command asks of the slave (N·m): model 1's torque reference,

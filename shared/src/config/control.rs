@@ -1,7 +1,7 @@
 //! `[control]`: the controller's gains and the nominal model of a Touch arm (paper, Table I).
 
 use super::check::{invalid, non_negative, non_negative3, positive, positive3};
-use super::ConfigError;
+use super::{ConfigError, EnvelopeConfig};
 use crate::units::Joint3;
 use serde::{Deserialize, Serialize};
 
@@ -43,6 +43,8 @@ pub struct ControlConfig {
     /// references blend linearly from the old mode's to the new one's over this time, so the
     /// motors see no jump (s); 0 switches at once.
     pub mode_blend_s: f64,
+    /// The safety envelope of autonomous modes.
+    pub envelope: EnvelopeConfig,
 }
 
 impl Default for ControlConfig {
@@ -62,6 +64,7 @@ impl Default for ControlConfig {
             gravity_compensation: true,
             friction_compensation: true,
             mode_blend_s: 0.1,
+            envelope: EnvelopeConfig::default(),
         }
     }
 }
@@ -85,6 +88,7 @@ impl ControlConfig {
                 format!("must be within 0..=2 s, got {}", self.mode_blend_s),
             );
         }
+        self.envelope.validate()?;
         if self.cutoff_rad_s * self.period_s >= 1.0 {
             return invalid(
                 "control.cutoff_rad_s",

@@ -15,6 +15,7 @@
 mod check;
 mod control;
 mod device;
+mod envelope;
 mod inference;
 mod logger;
 mod normalization;
@@ -25,6 +26,7 @@ mod training;
 
 pub use control::ControlConfig;
 pub use device::{DeviceBackend, DeviceConfig, TouchConfig};
+pub use envelope::EnvelopeConfig;
 pub use inference::InferenceConfig;
 pub use logger::LoggerConfig;
 pub use normalization::{JointRange, Model1Ranges, Model2Ranges, NormalizationConfig};

@@ -101,6 +101,11 @@ pub struct WorldConfig {
     pub ruler_angle_deg: f64,
     /// A point of the ruler's edge about which it is inclined, (x, y) in the base frame (m).
     pub ruler_pivot_m: [f64; 2],
+    /// Where the ruler's edge begins and ends, as distances from the pivot along the drawing
+    /// direction (m): a 15 cm ruler reaching 3 cm behind the pivot.
+    pub ruler_extent_m: [f64; 2],
+    /// Depth of the ruler's body behind its edge (m).
+    pub ruler_width_m: f64,
     /// Centre of the protractor's arc, (x, y) (m).
     pub protractor_center_m: [f64; 2],
     /// Radius of the protractor's arc (m).
@@ -123,8 +128,11 @@ pub struct WorldConfig {
     pub edge_height_m: f64,
     /// Normal force above which the pencil leaves a trace (N).
     pub trace_force_n: f64,
-    /// A trace within this distance of the edge counts as drawn along it (m).
+    /// A pencil mark farther than this from the edge is a stray mark, not part of the line (m).
     pub edge_tolerance_m: f64,
+    /// Trace counts as drawn along the edge only where the pencil touches it: at most this far
+    /// outside its face (m).
+    pub edge_contact_m: f64,
     /// Length along the edge that counts as a success (m). The paper: 2 cm.
     pub success_length_m: f64,
 }
@@ -137,6 +145,8 @@ impl Default for WorldConfig {
             edge: EdgeKind::Ruler,
             ruler_angle_deg: 0.0,
             ruler_pivot_m: [0.16, 0.0],
+            ruler_extent_m: [-0.03, 0.12],
+            ruler_width_m: 0.03,
             protractor_center_m: [0.195, -0.02],
             protractor_radius_m: 0.035,
             paper_stiffness_n_per_m: 3000.0,
@@ -149,6 +159,7 @@ impl Default for WorldConfig {
             edge_height_m: 0.004,
             trace_force_n: 0.05,
             edge_tolerance_m: 0.002,
+            edge_contact_m: 0.0005,
             success_length_m: 0.02,
         }
     }
@@ -269,6 +280,15 @@ impl WorldConfig {
         positive(&k("edge_height_m"), self.edge_height_m)?;
         non_negative(&k("trace_force_n"), self.trace_force_n)?;
         positive(&k("edge_tolerance_m"), self.edge_tolerance_m)?;
+        non_negative(&k("edge_contact_m"), self.edge_contact_m)?;
+        positive(&k("ruler_width_m"), self.ruler_width_m)?;
+        let [a0, a1] = self.ruler_extent_m;
+        if !(a0.is_finite() && a1.is_finite() && a0 < a1) {
+            return invalid(
+                &k("ruler_extent_m"),
+                format!("the ruler must begin before it ends, got [{a0}, {a1}]"),
+            );
+        }
         positive(&k("success_length_m"), self.success_length_m)
     }
 }

@@ -1,7 +1,8 @@
-//! The edge the pencil is drawn along, a straight ruler or a protractor's arc, described by an
-//! arc-length coordinate `along` and, at each point, the tangent (drawing direction) and the
-//! normal pointing into the edge's body. The operator plans with it, contact uses it, and the
-//! success measure counts trace along it.
+//! The edge the pencil is drawn along, a straight ruler of finite length or a protractor's arc,
+//! described by an arc-length coordinate `along` and, at each point, the tangent (drawing
+//! direction) and the normal pointing into the edge's body. The operator plans with it, contact
+//! uses it, and the success measure counts trace along it: only trace on the paper with the
+//! pencil touching the edge (within `edge_contact_m`) counts as drawn along it.
 
 use shared::config::{EdgeKind, WorldConfig};
 
@@ -12,7 +13,8 @@ pub type Point2 = [f64; 2];
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Edge {
     /// The edge line passes through `pivot` with drawing direction `tangent`; the ruler's
-    /// body lies on the side of `normal`.
+    /// body lies on the side of `normal`, `width` deep, between `along` = `extent[0]` and
+    /// `extent[1]`.
     Ruler {
         /// A point of the edge (m).
         pivot: Point2,
@@ -20,6 +22,10 @@ pub enum Edge {
         tangent: Point2,
         /// Unit normal into the ruler.
         normal: Point2,
+        /// Where the ruler's edge begins and ends, as `along` (m).
+        extent: [f64; 2],
+        /// Depth of the ruler's body behind the edge (m).
+        width: f64,
     },
     /// A disc of `radius` around `center`; `along` = 0 at the point closest to the base.
     Protractor {
@@ -53,6 +59,8 @@ impl Edge {
                     pivot: w.ruler_pivot_m,
                     tangent: [a.sin(), -a.cos()],
                     normal: [a.cos(), a.sin()],
+                    extent: w.ruler_extent_m,
+                    width: w.ruler_width_m,
                 }
             }
             EdgeKind::Protractor => Edge::Protractor {
@@ -69,6 +77,7 @@ impl Edge {
                 pivot,
                 tangent,
                 normal,
+                ..
             } => {
                 let p = [pivot[0] + along * tangent[0], pivot[1] + along * tangent[1]];
                 (
@@ -105,6 +114,7 @@ impl Edge {
                 pivot,
                 tangent,
                 normal,
+                ..
             } => {
                 let d = [p[0] - pivot[0], p[1] - pivot[1]];
                 EdgeFrame {
@@ -135,35 +145,70 @@ impl Edge {
     }
 }
 
+impl Edge {
+    /// The range of `along` the edge exists over (m): the ruler's extent, the whole circle of
+    /// the protractor (`(-pi r, pi r]`).
+    pub fn extent(&self) -> [f64; 2] {
+        match *self {
+            Edge::Ruler { extent, .. } => extent,
+            Edge::Protractor { radius, .. } => {
+                let half = std::f64::consts::PI * radius;
+                [-half, half]
+            }
+        }
+    }
+
+    /// Horizontal distance from `p` to the edge's foot (the line or arc where it stands on the
+    /// paper), beyond its ends to the nearer end (m).
+    pub fn distance(&self, p: Point2) -> f64 {
+        let f = self.locate(p);
+        let [a0, a1] = self.extent();
+        let past = (a0 - f.along).max(f.along - a1).max(0.0);
+        f.depth.hypot(past)
+    }
+}
+
+/// Deepest the pencil is taken to press into an edge's penalty contact while touching it (m);
+/// 3 mm would take about 9 N.
+const MAX_PENETRATION_M: f64 = 0.003;
+
 /// Length of edge covered by trace, in bins of a fixed size over a fixed span of `along`, so
 /// recording allocates nothing after construction.
 #[derive(Debug, Clone)]
 pub struct EdgeCoverage {
     bins: Vec<bool>,
+    covered: usize,
     bin_m: f64,
     start_m: f64,
-    tolerance_m: f64,
+    contact_m: f64,
+    extent: [f64; 2],
     last: Option<f64>,
 }
 
 impl EdgeCoverage {
-    /// Coverage of `along` in [-0.15, 0.25] m, 0.25 mm bins; trace within `tolerance_m` of the
-    /// edge counts.
-    pub fn new(tolerance_m: f64) -> Self {
+    /// Coverage of `along` in [-0.15, 0.25] m (and within `edge`'s extent), 0.25 mm bins;
+    /// trace counts where the pencil touches the edge: at most `contact_m` outside its face.
+    pub fn new(edge: &Edge, contact_m: f64) -> Self {
         let bin_m = 0.000_25;
         Self {
             bins: vec![false; (0.4 / bin_m) as usize],
+            covered: 0,
             bin_m,
             start_m: -0.15,
-            tolerance_m,
+            contact_m,
+            extent: edge.extent(),
             last: None,
         }
     }
 
     /// Records one sample of the pencil: where it is relative to the edge and whether it
-    /// leaves a trace. Consecutive marking samples near the edge cover the edge between them.
+    /// leaves a trace on the paper. Consecutive marking samples touching the edge cover the
+    /// edge between them.
     pub fn record(&mut self, frame: &EdgeFrame, marking: bool) {
-        if !(marking && frame.depth.abs() <= self.tolerance_m && frame.along.is_finite()) {
+        let [a0, a1] = self.extent;
+        // Pressed into the penalty contact the pencil sits a little inside the face.
+        let touching = frame.depth >= -self.contact_m && frame.depth <= MAX_PENETRATION_M;
+        if !(marking && touching && frame.along >= a0 && frame.along <= a1) {
             self.last = None;
             return;
         }
@@ -178,14 +223,16 @@ impl EdgeCoverage {
         let first = (((lo - self.start_m) / self.bin_m).floor() as i64).clamp(0, n);
         let last = (((hi - self.start_m) / self.bin_m).floor() as i64).clamp(-1, n - 1);
         for i in first..=last {
-            self.bins[i as usize] = true;
+            let bin = &mut self.bins[i as usize];
+            self.covered += usize::from(!*bin);
+            *bin = true;
         }
         self.last = Some(here);
     }
 
     /// Length of the edge covered so far (m).
     pub fn length_m(&self) -> f64 {
-        self.bins.iter().filter(|b| **b).count() as f64 * self.bin_m
+        self.covered as f64 * self.bin_m
     }
 }
 
@@ -194,7 +241,7 @@ impl EdgeCoverage {
 /// again from an episode's ground truth.
 pub fn drawn_length(world: &WorldConfig, trace: impl IntoIterator<Item = ([f64; 3], bool)>) -> f64 {
     let edge = Edge::from_config(world);
-    let mut coverage = EdgeCoverage::new(world.edge_tolerance_m);
+    let mut coverage = EdgeCoverage::new(&edge, world.edge_contact_m);
     for (tip, marking) in trace {
         coverage.record(&edge.locate([tip[0], tip[1]]), marking);
     }
@@ -233,7 +280,7 @@ mod tests {
 
     #[test]
     fn coverage_counts_each_part_of_the_edge_once() {
-        let mut c = EdgeCoverage::new(0.002);
+        let mut c = EdgeCoverage::new(&Edge::from_config(&WorldConfig::default()), 0.0005);
         let at = |along: f64, depth: f64| EdgeFrame {
             along,
             depth,
@@ -252,5 +299,30 @@ mod tests {
         c.record(&at(0.06, 0.0), false);
         c.record(&at(0.07, 0.0), false);
         assert!((c.length_m() - 0.030).abs() < 0.0006);
+        // A line 1 mm beside the edge, not touching it: nothing.
+        for i in 0..=50 {
+            c.record(&at(0.035 + i as f64 * 0.0003, -0.001), true);
+        }
+        assert!((c.length_m() - 0.030).abs() < 0.0006);
+        // Touching, but past the ruler's end: nothing.
+        let end = WorldConfig::default().ruler_extent_m[1];
+        for i in 0..=50 {
+            c.record(&at(end + 0.001 + i as f64 * 0.0003, 0.0), true);
+        }
+        assert!((c.length_m() - 0.030).abs() < 0.0006);
+    }
+
+    #[test]
+    fn distance_to_a_finite_ruler_goes_round_its_ends() {
+        let w = WorldConfig::default();
+        let e = Edge::from_config(&w);
+        let [_, end] = w.ruler_extent_m;
+        let (p, f) = e.point_at(end + 0.003);
+        let q = [p[0] - 0.004 * f.normal[0], p[1] - 0.004 * f.normal[1]];
+        assert!((e.distance(q) - 0.005).abs() < 1e-12);
+        let (p, _) = e.point_at(0.01);
+        assert!(e.distance(p).abs() < 1e-12);
+        let c = Edge::Protractor { center: [0.2, 0.0], radius: 0.04 };
+        assert!((c.distance([0.2, 0.05]) - 0.01).abs() < 1e-12);
     }
 }

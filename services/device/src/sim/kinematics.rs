@@ -28,17 +28,17 @@ impl From<&KinematicsConfig> for Kinematics {
 impl Kinematics {
     /// Horizontal distance of the gimbal from the base axis (m).
     pub fn reach(&self, q: &Joint3) -> f64 {
-        self.upper_arm * q[1].cos() + self.forearm * q[2].sin()
+        shared::kinematics::reach(self.links(), q)
+    }
+
+    /// `[upper arm, forearm]` (m).
+    pub fn links(&self) -> [f64; 2] {
+        [self.upper_arm, self.forearm]
     }
 
     /// Position of the gimbal point (the pencil tip on the slave) (m).
     pub fn tip(&self, q: &Joint3) -> Vector3<f64> {
-        let rho = self.reach(q);
-        Vector3::new(
-            rho * q[0].cos(),
-            rho * q[0].sin(),
-            self.upper_arm * q[1].sin() - self.forearm * q[2].cos(),
-        )
+        Vector3::from(shared::kinematics::tip(self.links(), q))
     }
 
     /// Jacobian d tip / d q; column j is the tip's velocity per unit velocity of joint j.

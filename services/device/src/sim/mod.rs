@@ -90,6 +90,7 @@ impl Simulator {
             }
             Driver::Nobody { start } => (None, start, start),
         };
+        let coverage = EdgeCoverage::new(world.edge(), config.world.edge_contact_m);
         Self {
             master: Arm::new(&config.master, kinematics, master_q),
             slave: Arm::new(&config.slave, kinematics, slave_q),
@@ -103,7 +104,7 @@ impl Simulator {
             hand_force: Vector3::zeros(),
             slave_external: Vector3::zeros(),
             master_external: Vector3::zeros(),
-            coverage: EdgeCoverage::new(config.world.edge_tolerance_m),
+            coverage,
         }
     }
 

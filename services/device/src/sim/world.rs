@@ -1,6 +1,8 @@
-//! The slave's world: a sheet of paper on a pedestal and a ruler or protractor standing on it,
-//! touched by the pencil tip through penalty contact (spring and damper on the penetration)
-//! with smoothed Coulomb friction.
+//! The slave's world: a sheet of paper on a pedestal and a ruler (a block of finite length and
+//! width) or a protractor (a disc) standing on it, touched by the pencil tip through penalty
+//! contact (spring and damper on the penetration) with smoothed Coulomb friction. A pencil
+//! inside the block's footprint is pushed out through the nearest face: the edge, the back, an
+//! end, or up onto the top (where it marks the ruler, not the paper).
 
 use crate::sim::edge::{Edge, EdgeFrame};
 use nalgebra::Vector3;
@@ -13,8 +15,11 @@ pub struct Contact {
     pub force: Vector3<f64>,
     /// Normal force of the paper (N), 0 when not touching.
     pub paper_normal: f64,
-    /// Normal force of the edge (N), 0 when not touching.
+    /// Normal force of the edge (N), 0 when not touching: the drawing face only, not the
+    /// ruler's back or ends.
     pub edge_normal: f64,
+    /// Normal force of the other faces of the ruler or protractor, its top included (N).
+    pub body_normal: f64,
 }
 
 /// Paper, pedestal and edge.
@@ -48,6 +53,30 @@ impl World {
         self.edge.locate([tip.x, tip.y])
     }
 
+    /// The face of the edge's body a pencil at `frame`, `below_top` under its top, is pushed
+    /// out through: its outward normal, the penetration, and whether it is the drawing face.
+    /// `None` outside the body.
+    fn nearest_face(&self, frame: &EdgeFrame, below_top: f64) -> Option<(Vector3<f64>, f64, bool)> {
+        if frame.depth <= 0.0 {
+            return None;
+        }
+        let n = Vector3::new(frame.normal[0], frame.normal[1], 0.0);
+        let t = Vector3::new(frame.tangent[0], frame.tangent[1], 0.0);
+        let mut faces = [(-n, frame.depth, true), (Vector3::z(), below_top, false), (n, f64::INFINITY, false), (-t, f64::INFINITY, false), (t, f64::INFINITY, false)];
+        if let Edge::Ruler { extent, width, .. } = *self.edge() {
+            let inside = frame.depth < width && frame.along > extent[0] && frame.along < extent[1];
+            if !inside {
+                return None;
+            }
+            faces[2].1 = width - frame.depth;
+            faces[3].1 = frame.along - extent[0];
+            faces[4].1 = extent[1] - frame.along;
+        }
+        faces
+            .into_iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
     /// Force of the world on a pencil tip at `p` moving at `v`.
     pub fn contact(&self, p: &Vector3<f64>, v: &Vector3<f64>) -> Contact {
         let w = &self.config;
@@ -70,31 +99,21 @@ impl World {
         }
 
         // Edge: a block of height `edge_height_m`. Inside its footprint the pencil is pushed out
-        // through the nearer face: sideways out of the edge, or up onto its top.
+        // through the nearest face.
         let top = w.paper_height_m + w.edge_height_m;
         if p.z < top {
             let frame = self.locate(p);
-            if frame.depth > 0.0 {
-                let n = Vector3::new(frame.normal[0], frame.normal[1], 0.0);
-                let (stiffness, damping, friction) = (
-                    w.edge_stiffness_n_per_m,
-                    w.edge_damping_n_s_per_m,
-                    w.edge_friction,
-                );
-                let (face, depth) = if frame.depth <= top - p.z {
-                    (-n, frame.depth)
-                } else {
-                    (Vector3::z(), top - p.z)
-                };
+            if let Some((face, depth, drawing)) = self.nearest_face(&frame, top - p.z) {
                 let into = -v.dot(&face);
-                let normal = (stiffness * depth + damping * into).max(0.0);
+                let normal = (w.edge_stiffness_n_per_m * depth + w.edge_damping_n_s_per_m * into)
+                    .max(0.0);
                 let slide = v + face * into;
                 let speed = (slide.norm_squared() + smooth * smooth).sqrt();
-                out.force += face * normal - slide * (friction * normal / speed);
-                if face.z == 0.0 {
+                out.force += face * normal - slide * (w.edge_friction * normal / speed);
+                if drawing {
                     out.edge_normal = normal;
                 } else {
-                    out.paper_normal += normal;
+                    out.body_normal = normal;
                 }
             }
         }
@@ -143,6 +162,28 @@ mod tests {
         let on_top = pivot + Vector3::new(0.0, 0.0, cfg.edge_height_m - 0.0012) + n * 0.01;
         let c = w.contact(&on_top, &Vector3::zeros());
         assert!(c.edge_normal == 0.0 && c.force.z > 0.5, "{c:?}");
+        assert!(c.body_normal > 0.5 && c.paper_normal == 0.0, "the top is not paper: {c:?}");
+    }
+
+    #[test]
+    fn the_ruler_has_ends_and_a_back() {
+        let cfg = WorldConfig::default();
+        let w = World::new(&cfg);
+        let z = cfg.paper_height_m + 0.001;
+        let at = |along: f64, depth: f64| {
+            let (p, f) = w.edge().point_at(along);
+            Vector3::new(p[0] + depth * f.normal[0], p[1] + depth * f.normal[1], z)
+        };
+        let [a0, a1] = cfg.ruler_extent_m;
+        // Beyond either end, or behind its back, nothing is there.
+        for p in [at(a1 + 0.001, 0.0005), at(a0 - 0.001, 0.0005), at(0.02, cfg.ruler_width_m + 0.001)] {
+            assert_eq!(w.contact(&p, &Vector3::zeros()), Contact::default());
+        }
+        // Just inside the far end, deep in the body: pushed out along the ruler, past its end.
+        let c = w.contact(&at(a1 - 0.0003, 0.01), &Vector3::zeros());
+        let (_, f) = w.edge().point_at(a1);
+        let along = c.force.x * f.tangent[0] + c.force.y * f.tangent[1];
+        assert!(along > 0.5 && c.edge_normal == 0.0 && c.body_normal > 0.5, "{c:?}");
     }
 
     #[test]
