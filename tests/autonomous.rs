@@ -261,7 +261,12 @@ fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes
         .control_states
         .iter()
         .position(|s| s.flags & stop != 0)
-        .unwrap_or_else(|| panic!("control never stopped the runaway policy\n{}", bench.log_text()));
+        .unwrap_or_else(|| {
+            panic!(
+                "control never stopped the runaway policy\n{}",
+                bench.log_text()
+            )
+        });
     let ran = e.control_states[..first]
         .iter()
         .any(|s| s.mode == ControlMode::AutonomousModel2 as u32);
@@ -275,10 +280,18 @@ fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes
     let envelope = Config::default().control.envelope;
     let outside = |p: &[f64; 3]| {
         (0..3)
-            .map(|i| (envelope.tip_min_m[i] - p[i]).max(p[i] - envelope.tip_max_m[i]).max(0.0))
+            .map(|i| {
+                (envelope.tip_min_m[i] - p[i])
+                    .max(p[i] - envelope.tip_max_m[i])
+                    .max(0.0)
+            })
             .fold(0.0, f64::max)
     };
-    let worst = e.sim_truth.iter().map(|t| outside(&t.pencil_tip)).fold(0.0, f64::max);
+    let worst = e
+        .sim_truth
+        .iter()
+        .map(|t| outside(&t.pencil_tip))
+        .fold(0.0, f64::max);
     assert!(worst < 0.01, "{:.1} mm past the bound", worst * 1e3);
     let tips: Vec<[f64; 3]> = e.sim_truth.iter().map(|t| t.pencil_tip).collect();
     let last = tips[tips.len() - 1];
@@ -286,7 +299,11 @@ fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes
         .iter()
         .map(|p| (0..3).map(|i| (p[i] - last[i]).powi(2)).sum::<f64>().sqrt())
         .fold(0.0, f64::max);
-    assert!(moved < 0.001, "the arm moved {:.2} mm in the last 0.5 s", moved * 1e3);
+    assert!(
+        moved < 0.001,
+        "the arm moved {:.2} mm in the last 0.5 s",
+        moved * 1e3
+    );
     println!(
         "stopped at control tick {first} of {}, at most {:.1} mm outside the box, still to {:.3} mm at the end",
         e.control_states.len(),

@@ -174,8 +174,17 @@ fn arm_signals(
     s
 }
 
-/// The input and output signals of a model kind under `config`'s ranges.
+/// The input and output signals of a model kind under `config`'s ranges; without
+/// `training.force_inputs` (the position-only ablation) the inputs lack the reaction torques.
 pub fn signals_for(kind: ModelKind, config: &Config) -> (Vec<Signal>, Vec<Signal>) {
+    let (mut inputs, outputs) = all_signals_for(kind, config);
+    if !config.training.force_inputs {
+        inputs.retain(|s| !s.name.contains("reaction_torque"));
+    }
+    (inputs, outputs)
+}
+
+fn all_signals_for(kind: ModelKind, config: &Config) -> (Vec<Signal>, Vec<Signal>) {
     match kind {
         ModelKind::TorqueReference => {
             let r = &config.normalization.model1;

@@ -58,19 +58,26 @@ pub struct Skip {
 impl Skip {
     /// Model 2's prior: each master output equals the slave input of the same quantity, the
     /// reaction torque with the opposite sign (the paper's eqs. 3 and 4), expressed between the
-    /// input's and the output's normalisation ranges. `None` unless inputs and outputs are the
-    /// same 9 quantities (angle, velocity, reaction torque).
+    /// input's and the output's normalisation ranges; an output whose quantity is not among the
+    /// inputs (the position-only ablation's torques) gets zero. `None` unless the outputs are
+    /// the master's 9 (model 2).
     pub fn bilateral_prior(inputs: &[Signal], outputs: &[Signal]) -> Option<Skip> {
-        if inputs.len() != 9 || outputs.len() != 9 {
+        if outputs.len() != 9 || !outputs.iter().all(|o| o.name.starts_with("master.")) {
             return None;
         }
+        let n = inputs.len();
         let quantity = |name: &str| name.split_once('.').map(|(_, q)| q.to_owned());
-        let mut weight = vec![0.0f32; 81];
+        let mut weight = vec![0.0f32; 9 * n];
         let mut bias = vec![0.0f32; 9];
         for (o, out) in outputs.iter().enumerate() {
-            let i = inputs
+            let Some(i) = inputs
                 .iter()
-                .position(|s| quantity(&s.name) == quantity(&out.name))?;
+                .position(|s| quantity(&s.name) == quantity(&out.name))
+            else {
+                // Not observed (the position-only ablation's torques): zero.
+                bias[o] = out.normalise(0.0) as f32;
+                continue;
+            };
             let inp = &inputs[i];
             let sign = if out.name.contains("reaction_torque") {
                 -1.0
@@ -79,7 +86,7 @@ impl Skip {
             };
             let (ri, ro) = (inp.max - inp.min, out.max - out.min);
             // out_n = (sign * (min_i + x_n ri) - min_o) / ro
-            weight[o * 9 + i] = (sign * ri / ro) as f32;
+            weight[o * n + i] = (sign * ri / ro) as f32;
             bias[o] = ((sign * inp.min - out.min) / ro) as f32;
         }
         Some(Skip { weight, bias })
@@ -236,6 +243,29 @@ mod tests {
         let (i1, o1) =
             crate::dataset::signals_for(crate::dataset::ModelKind::TorqueReference, &config);
         assert!(Skip::bilateral_prior(&i1, &o1).is_none());
+    }
+
+    #[test]
+    fn the_position_only_prior_mirrors_angles_and_velocities_and_asks_no_torque() {
+        let mut config = shared::Config::default();
+        config.training.force_inputs = false;
+        let (inputs, outputs) =
+            crate::dataset::signals_for(crate::dataset::ModelKind::MasterCommand, &config);
+        assert_eq!(inputs.len(), 6);
+        assert!(inputs.iter().all(|s| !s.name.contains("torque")));
+        let skip = Skip::bilateral_prior(&inputs, &outputs).unwrap();
+        let raw_slave = [0.1, 0.3, 0.4, -0.1, 0.02, 0.2];
+        let x: Vec<f32> = raw_slave
+            .iter()
+            .zip(&inputs)
+            .map(|(v, s)| s.normalise(*v) as f32)
+            .collect();
+        let y = skip.apply(&x);
+        for o in 0..9 {
+            let expected = if o >= 6 { 0.0 } else { raw_slave[o] };
+            let got = outputs[o].denormalise(f64::from(y[o]));
+            assert!((got - expected).abs() < 1e-6, "output {o}: {got}");
+        }
     }
 
     #[test]

@@ -43,7 +43,12 @@ pub struct EvalArgs {
     #[arg(long, default_value = "paper", value_parser = parse_conditions)]
     pub conditions: Conditions,
     /// Ruler inclinations (deg), comma-separated.
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, default_value = "15,45")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        default_value = "15,45"
+    )]
     pub angles: Vec<f64>,
     /// Inclinations FROM:TO:STEP (deg) instead of `--angles`, and the generalisation curve.
     #[arg(long, value_parser = parse_sweep, allow_hyphen_values = true)]
@@ -125,9 +130,16 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let name = args.name.clone().unwrap_or_else(|| {
-        let edge = if args.edge == EdgeArg::Protractor { "-protractor" } else { "" };
+        let edge = if args.edge == EdgeArg::Protractor {
+            "-protractor"
+        } else {
+            ""
+        };
         let what = if args.sweep.is_some() { "-sweep" } else { "" };
-        format!("{}{edge}{what}-{}", plan.policies[0].label, args.conditions.name)
+        format!(
+            "{}{edge}{what}-{}",
+            plan.policies[0].label, args.conditions.name
+        )
     });
     let verbose = args.verbose;
     let report = suite::run(&base, &plan, library, |label, file, angle, row| {
@@ -239,9 +251,15 @@ fn draw_trials(args: &EvalArgs, base: &Config, report: &Report, name: &str) -> a
                 &traces_title(p.label.as_str(), &label, first, report),
             )?;
             if p.kind == PolicyKind::Model {
-                let shown = first.trials.iter().find(|o| o.success).unwrap_or(&first.trials[0]);
+                let shown = first
+                    .trials
+                    .iter()
+                    .find(|o| o.success)
+                    .unwrap_or(&first.trials[0]);
                 figures::trajectory(
-                    &args.out.join(format!("{name}-{slug}-{label}-trajectory.png")),
+                    &args
+                        .out
+                        .join(format!("{name}-{slug}-{label}-trajectory.png")),
                     &world,
                     shown,
                     &format!(

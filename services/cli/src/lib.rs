@@ -264,7 +264,9 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
         Command::Status(a) => seconds("--wait", a.wait, 0.0, 60.0),
         Command::Train(a) => existing("--data", &a.data),
         Command::Eval(a) => {
-            existing("--model", &a.model)?;
+            for m in &a.model {
+                existing("--model", m)?;
+            }
             at_least_one("--trials", a.trials)?;
             seconds("--seconds", a.seconds, 0.0, DAY)
         }

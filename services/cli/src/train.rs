@@ -26,6 +26,10 @@ pub struct TrainArgs {
     /// Seed; overrides `training.seed`.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// The position-only ablation: the policy sees the slave's angle and velocity, not its
+    /// reaction torque (sets `training.force_inputs = false`).
+    #[arg(long)]
+    pub position_only: bool,
 }
 
 /// Runs `bilateral train`.
@@ -35,6 +39,9 @@ pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
     }
     if let Some(s) = args.seed {
         config.training.seed = s;
+    }
+    if args.position_only {
+        config.training.force_inputs = false;
     }
     config.validate()?;
     let kind = ModelKind::from_number(args.model).expect("clap checked 1..=2");

@@ -496,7 +496,10 @@ mod tests {
         // The slave's tip is 19 mm above the box (z -26 mm), still at rest.
         let high = [0.0, 0.9, 0.2];
         let tip = shared::kinematics::tip(ControlConfig::default().envelope.link_lengths_m, &high);
-        assert!(tip[2] > ControlConfig::default().envelope.tip_max_m[2], "{tip:?}");
+        assert!(
+            tip[2] > ControlConfig::default().envelope.tip_max_m[2],
+            "{tip:?}"
+        );
         let mut held = 0;
         for k in 50..300 {
             let out = c.step(&sample(k, high, high), Some(&p), k);
@@ -605,6 +608,9 @@ mod tests {
             ..ControlConfig::default()
         });
         assert!(abrupt > 0.015, "the stop should ask for a step: {abrupt}");
-        assert!(blended < abrupt / 10.0, "blended {blended} vs abrupt {abrupt}");
+        assert!(
+            blended < abrupt / 10.0,
+            "blended {blended} vs abrupt {abrupt}"
+        );
     }
 }

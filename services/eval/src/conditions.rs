@@ -240,6 +240,9 @@ mod tests {
     #[test]
     fn conditions_are_named() {
         assert_eq!("hard".parse::<Conditions>().unwrap(), Conditions::HARD);
-        assert!("easy".parse::<Conditions>().unwrap_err().contains("paper or hard"));
+        assert!("easy"
+            .parse::<Conditions>()
+            .unwrap_err()
+            .contains("paper or hard"));
     }
 }

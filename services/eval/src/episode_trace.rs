@@ -3,7 +3,9 @@
 //! path from the simulator's ground truth, the forces from the control states and the policy
 //! commands in effect.
 
-use crate::trial::{commanded_torque, measure, outcome as trial_outcome, tip_force, TracePoint, TrialOutcome};
+use crate::trial::{
+    commanded_torque, measure, outcome as trial_outcome, tip_force, TracePoint, TrialOutcome,
+};
 use device::sim::kinematics::Kinematics;
 use logger::reader::Episode;
 use shared::config::Config;

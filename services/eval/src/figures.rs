@@ -108,7 +108,10 @@ pub fn traces(
             }
             let [from, to] = Edge::from_config(&placed).extent();
             chart
-                .draw_series(LineSeries::new(edge_line(&placed, from, to), BLACK.mix(0.2)))
+                .draw_series(LineSeries::new(
+                    edge_line(&placed, from, to),
+                    BLACK.mix(0.2),
+                ))
                 .map_err(|e| draw_err(path, e))?;
         }
     }
@@ -220,7 +223,11 @@ pub fn generalisation(
     ensure_font()?;
     let angles = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
     let (lo, hi) = angles.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-    let (lo, hi) = if lo <= hi { (lo - 2.5, hi + 2.5) } else { (-30.0, 90.0) };
+    let (lo, hi) = if lo <= hi {
+        (lo - 2.5, hi + 2.5)
+    } else {
+        (-30.0, 90.0)
+    };
     let longest = curves
         .iter()
         .flat_map(|c| c.points.iter().map(|p| p.3))
@@ -232,7 +239,15 @@ pub fn generalisation(
         .titled(title, ("sans-serif", 22))
         .map_err(|e| draw_err(path, e))?;
     let (upper, lower) = root.split_vertically(450);
-    let palette = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK, RGBColor(255, 140, 0)];
+    let palette = [
+        BLUE,
+        RED,
+        GREEN,
+        MAGENTA,
+        CYAN,
+        BLACK,
+        RGBColor(255, 140, 0),
+    ];
     for (area, rate) in [(&upper, true), (&lower, false)] {
         let (y_max, y_desc) = if rate {
             (105.0, "success rate (%)")
@@ -274,7 +289,10 @@ pub fn generalisation(
             };
             let value = |p: &(f64, f64, [f64; 2], f64)| if rate { p.1 * 100.0 } else { p.3 };
             let series = chart
-                .draw_series(LineSeries::new(c.points.iter().map(|p| (p.0, value(p))), style))
+                .draw_series(LineSeries::new(
+                    c.points.iter().map(|p| (p.0, value(p))),
+                    style,
+                ))
                 .map_err(|e| draw_err(path, e))?;
             if rate {
                 series
@@ -290,7 +308,11 @@ pub fn generalisation(
                     .map_err(|e| draw_err(path, e))?;
             }
             chart
-                .draw_series(c.points.iter().map(|p| Circle::new((p.0, value(p)), 3, color.filled())))
+                .draw_series(
+                    c.points
+                        .iter()
+                        .map(|p| Circle::new((p.0, value(p)), 3, color.filled())),
+                )
                 .map_err(|e| draw_err(path, e))?;
         }
         if rate {

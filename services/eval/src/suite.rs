@@ -80,11 +80,18 @@ pub fn family(path: &Path) -> String {
 
 /// The policies for `files` (grouped into families in order of first appearance), and, with
 /// `baselines`, each family's replay and hold.
-pub fn policies(files: &[PathBuf], baselines: bool, library: Option<&Path>) -> Result<Vec<Policy>, SuiteError> {
+pub fn policies(
+    files: &[PathBuf],
+    baselines: bool,
+    library: Option<&Path>,
+) -> Result<Vec<Policy>, SuiteError> {
     let mut out: Vec<Policy> = Vec::new();
     for f in files {
         let kind = OrtPolicy::open(f, library)
-            .map_err(|source| SuiteError::Load { path: f.clone(), source })?
+            .map_err(|source| SuiteError::Load {
+                path: f.clone(),
+                source,
+            })?
             .metadata()
             .model_kind;
         let label = family(f);
@@ -237,7 +244,12 @@ pub const BASELINE_FAILS_AT_MOST: f64 = 0.2;
 
 /// The paper's success rates (Sec. IV-D, 20 trials each).
 pub fn paper_rate(kind: u32, angle: f64) -> Option<f64> {
-    let table = [(1, 15.0, 0.90), (1, 45.0, 0.65), (2, 15.0, 0.75), (2, 45.0, 0.70)];
+    let table = [
+        (1, 15.0, 0.90),
+        (1, 45.0, 0.65),
+        (2, 15.0, 0.75),
+        (2, 45.0, 0.70),
+    ];
     table
         .iter()
         .find(|(k, a, _)| *k == kind && *a == angle)
@@ -258,13 +270,22 @@ pub fn run(
     for p in &plan.policies {
         let mut runners = Vec::new();
         for f in &p.files {
-            let policy = OrtPolicy::open(f, library)
-                .map_err(|source| SuiteError::Load { path: f.clone(), source })?;
+            let policy = OrtPolicy::open(f, library).map_err(|source| SuiteError::Load {
+                path: f.clone(),
+                source,
+            })?;
             let info = FileInfo {
                 path: f.display().to_string(),
                 model_hash: format!("{:016x}", policy.identity()),
             };
-            runners.push((PolicyRunner::new(policy, base.control.period_s, plan.settings.conditions.expiry_s), info));
+            runners.push((
+                PolicyRunner::new(
+                    policy,
+                    base.control.period_s,
+                    plan.settings.conditions.expiry_s,
+                ),
+                info,
+            ));
         }
         let mut rows = Vec::new();
         for &angle in &plan.angles {
@@ -279,12 +300,13 @@ pub fn run(
                         (PolicyKind::Replay, Some((r, _))) => Pilot::Replay(r),
                         _ => Pilot::Hold,
                     };
-                    let o = run_trial(base, pilot, angle, seed, &plan.settings).map_err(|source| {
-                        SuiteError::Step {
-                            path: p.files.get(i).cloned().unwrap_or_default(),
-                            source,
-                        }
-                    })?;
+                    let o =
+                        run_trial(base, pilot, angle, seed, &plan.settings).map_err(|source| {
+                            SuiteError::Step {
+                                path: p.files.get(i).cloned().unwrap_or_default(),
+                                source,
+                            }
+                        })?;
                     trials.push(o);
                 }
                 let row = file_row(i, trials);
@@ -370,7 +392,9 @@ fn summarise(p: &Policy, angle: Option<f64>, per_file: Vec<FileRow>) -> Row {
         after_line_max_stray_mm: fold_max(strays).map(|d| d * 1e3),
         safety_stopped_trials: all.iter().filter(|o| o.safety_stops > 0).count(),
         paper_success_rate: match (p.kind, p.model_kind, angle) {
-            (PolicyKind::Model, Some(k), Some(a)) if !p.label.contains("position") => paper_rate(k, a),
+            (PolicyKind::Model, Some(k), Some(a)) if !p.label.contains("position") => {
+                paper_rate(k, a)
+            }
             _ => None,
         },
         per_file,
@@ -477,15 +501,29 @@ pub fn markdown(r: &Report) -> String {
         let paper: Vec<String> = p
             .rows
             .iter()
-            .filter_map(|row| row.paper_success_rate.map(|v| format!("{:.0} %", v * 100.0)))
+            .filter_map(|row| {
+                row.paper_success_rate
+                    .map(|v| format!("{:.0} %", v * 100.0))
+            })
             .collect();
-        s += &format!(" {} |\n", if paper.is_empty() { "-".into() } else { paper.join(" / ") });
+        s += &format!(
+            " {} |\n",
+            if paper.is_empty() {
+                "-".into()
+            } else {
+                paper.join(" / ")
+            }
+        );
     }
     let list = |angles: Vec<Option<f64>>, none: &str| {
         if angles.is_empty() {
             none.to_owned()
         } else {
-            angles.iter().map(|a| angle_text(*a)).collect::<Vec<_>>().join(", ")
+            angles
+                .iter()
+                .map(|a| angle_text(*a))
+                .collect::<Vec<_>>()
+                .join(", ")
         }
     };
     s += &format!(
@@ -518,9 +556,11 @@ pub fn markdown(r: &Report) -> String {
                 p.label,
                 angle_text(row.angle_deg),
                 row.mean_drawn_mm,
-                row.after_line_max_distance_mm.map_or("-".into(), |d| format!("{d:.1} mm")),
+                row.after_line_max_distance_mm
+                    .map_or("-".into(), |d| format!("{d:.1} mm")),
                 row.after_line_excursions,
-                row.after_line_max_stray_mm.map_or("-".into(), |d| format!("{d:.1} mm")),
+                row.after_line_max_stray_mm
+                    .map_or("-".into(), |d| format!("{d:.1} mm")),
                 row.after_line_stray_trials,
                 row.safety_stopped_trials,
             );
@@ -545,7 +585,10 @@ mod tests {
     #[test]
     fn families_drop_the_seed_suffix() {
         assert_eq!(family(Path::new("models/model2-seed3.onnx")), "model2");
-        assert_eq!(family(Path::new("model2-position-only-seed2.onnx")), "model2-position-only");
+        assert_eq!(
+            family(Path::new("model2-position-only-seed2.onnx")),
+            "model2-position-only"
+        );
         assert_eq!(family(Path::new("model1.onnx")), "model1");
         assert_eq!(family(Path::new("a-seedling.onnx")), "a-seedling");
     }

@@ -33,12 +33,18 @@ fn outside(config: &Config, p: &[f64; 3]) -> f64 {
 /// Three seconds of model 2 commanding the master angle `target` (rest, no force).
 fn run(config: &Config, target: Joint3) -> Run {
     let start = start_pose(&config.simulator, &config.operator, 1000);
-    let mut h = Harness::new(config, Driver::Nobody { start }, ControlMode::AutonomousModel2);
+    let mut h = Harness::new(
+        config,
+        Driver::Nobody { start },
+        ControlMode::AutonomousModel2,
+    );
     let command = PolicyCommand {
         header: FrameHeader::new(0, 0),
         expiry_ns: u64::MAX,
         model_kind: model_kind::MASTER_COMMAND,
-        values: [target[0], target[1], target[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        values: [
+            target[0], target[1], target[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ],
         ..PolicyCommand::default()
     };
     let links = config.control.envelope.link_lengths_m;
@@ -64,7 +70,12 @@ fn run(config: &Config, target: Joint3) -> Run {
         safety_stops: h.controller_mut().safety_stops(),
         worst_outside_m: worst,
         final_outside_m: outside(config, &last.truth.pencil_tip),
-        final_speed: last.state.slave.velocity.iter().fold(0.0, |a, v| a.max(v.abs())),
+        final_speed: last
+            .state
+            .slave
+            .velocity
+            .iter()
+            .fold(0.0, |a, v| a.max(v.abs())),
     }
 }
 
@@ -97,18 +108,30 @@ fn the_workspace_bound_stops_the_arm_and_holds_it_at_the_bound() {
         let r = run(&config, target);
         let first = r.first_stop.expect("stopped");
         assert_eq!(r.safety_stops, 1, "{target:?}");
-        assert_eq!(r.stopped_ticks, 3000 - first, "{target:?}: the hold is latched");
+        assert_eq!(
+            r.stopped_ticks,
+            3000 - first,
+            "{target:?}: the hold is latched"
+        );
         println!(
             "{target:?}: stopped at tick {first}, at most {:.1} mm outside, {:.1} mm at the end",
             r.worst_outside_m * 1e3,
             r.final_outside_m * 1e3
         );
+        // Without a speed bound the arm crosses the bound fast and coasts on through the
+        // blend into the hold (measured: 18 mm for the sideways swing); the speed bound is what
+        // keeps that short (the next test). It ends held at the pose where it was stopped.
         assert!(
-            r.worst_outside_m < 0.01,
+            r.worst_outside_m < 0.03,
             "{target:?}: {:.1} mm past the bound",
             r.worst_outside_m * 1e3
         );
-        assert!(r.final_outside_m < 0.01 && r.final_speed < 0.05, "{target:?}: not held");
+        assert!(
+            r.final_outside_m < 0.002 && r.final_speed < 0.05,
+            "{target:?}: not held at the bound ({:.1} mm outside, {:.2} rad/s)",
+            r.final_outside_m * 1e3,
+            r.final_speed
+        );
     }
 }
 

@@ -46,6 +46,10 @@ pub struct TrainingConfig {
     pub seed: u64,
     /// Episode held out for validation (file name without `.mcap`); empty: the last in name order.
     pub validation_episode: String,
+    /// Whether the policy sees the slave's reaction torque (the paper's models do). `false`
+    /// trains the position-only ablation: the slave's angle and velocity only, same network,
+    /// data and steps (model 2's bilateral prior then has no torque to mirror: zero torque).
+    pub force_inputs: bool,
 }
 
 impl Default for TrainingConfig {
@@ -66,6 +70,7 @@ impl Default for TrainingConfig {
             input_noise: 0.0,
             seed: 1,
             validation_episode: String::new(),
+            force_inputs: true,
         }
     }
 }

@@ -322,7 +322,10 @@ mod tests {
         assert!((e.distance(q) - 0.005).abs() < 1e-12);
         let (p, _) = e.point_at(0.01);
         assert!(e.distance(p).abs() < 1e-12);
-        let c = Edge::Protractor { center: [0.2, 0.0], radius: 0.04 };
+        let c = Edge::Protractor {
+            center: [0.2, 0.0],
+            radius: 0.04,
+        };
         assert!((c.distance([0.2, 0.05]) - 0.01).abs() < 1e-12);
     }
 }

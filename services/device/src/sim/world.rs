@@ -62,7 +62,13 @@ impl World {
         }
         let n = Vector3::new(frame.normal[0], frame.normal[1], 0.0);
         let t = Vector3::new(frame.tangent[0], frame.tangent[1], 0.0);
-        let mut faces = [(-n, frame.depth, true), (Vector3::z(), below_top, false), (n, f64::INFINITY, false), (-t, f64::INFINITY, false), (t, f64::INFINITY, false)];
+        let mut faces = [
+            (-n, frame.depth, true),
+            (Vector3::z(), below_top, false),
+            (n, f64::INFINITY, false),
+            (-t, f64::INFINITY, false),
+            (t, f64::INFINITY, false),
+        ];
         if let Edge::Ruler { extent, width, .. } = *self.edge() {
             let inside = frame.depth < width && frame.along > extent[0] && frame.along < extent[1];
             if !inside {
@@ -72,9 +78,7 @@ impl World {
             faces[3].1 = frame.along - extent[0];
             faces[4].1 = extent[1] - frame.along;
         }
-        faces
-            .into_iter()
-            .min_by(|a, b| a.1.total_cmp(&b.1))
+        faces.into_iter().min_by(|a, b| a.1.total_cmp(&b.1))
     }
 
     /// Force of the world on a pencil tip at `p` moving at `v`.
@@ -105,8 +109,8 @@ impl World {
             let frame = self.locate(p);
             if let Some((face, depth, drawing)) = self.nearest_face(&frame, top - p.z) {
                 let into = -v.dot(&face);
-                let normal = (w.edge_stiffness_n_per_m * depth + w.edge_damping_n_s_per_m * into)
-                    .max(0.0);
+                let normal =
+                    (w.edge_stiffness_n_per_m * depth + w.edge_damping_n_s_per_m * into).max(0.0);
                 let slide = v + face * into;
                 let speed = (slide.norm_squared() + smooth * smooth).sqrt();
                 out.force += face * normal - slide * (w.edge_friction * normal / speed);
@@ -162,7 +166,10 @@ mod tests {
         let on_top = pivot + Vector3::new(0.0, 0.0, cfg.edge_height_m - 0.0012) + n * 0.01;
         let c = w.contact(&on_top, &Vector3::zeros());
         assert!(c.edge_normal == 0.0 && c.force.z > 0.5, "{c:?}");
-        assert!(c.body_normal > 0.5 && c.paper_normal == 0.0, "the top is not paper: {c:?}");
+        assert!(
+            c.body_normal > 0.5 && c.paper_normal == 0.0,
+            "the top is not paper: {c:?}"
+        );
     }
 
     #[test]
@@ -176,14 +183,21 @@ mod tests {
         };
         let [a0, a1] = cfg.ruler_extent_m;
         // Beyond either end, or behind its back, nothing is there.
-        for p in [at(a1 + 0.001, 0.0005), at(a0 - 0.001, 0.0005), at(0.02, cfg.ruler_width_m + 0.001)] {
+        for p in [
+            at(a1 + 0.001, 0.0005),
+            at(a0 - 0.001, 0.0005),
+            at(0.02, cfg.ruler_width_m + 0.001),
+        ] {
             assert_eq!(w.contact(&p, &Vector3::zeros()), Contact::default());
         }
         // Just inside the far end, deep in the body: pushed out along the ruler, past its end.
         let c = w.contact(&at(a1 - 0.0003, 0.01), &Vector3::zeros());
         let (_, f) = w.edge().point_at(a1);
         let along = c.force.x * f.tangent[0] + c.force.y * f.tangent[1];
-        assert!(along > 0.5 && c.edge_normal == 0.0 && c.body_normal > 0.5, "{c:?}");
+        assert!(
+            along > 0.5 && c.edge_normal == 0.0 && c.body_normal > 0.5,
+            "{c:?}"
+        );
     }
 
     #[test]
