@@ -15,6 +15,9 @@ use models::train::mse;
 use shared::Config;
 use std::path::Path;
 
+/// Length of each demonstration (s): the line and several seconds of holding at its end.
+const DEMONSTRATION_S: f64 = 18.0;
+
 fn fifteen_demonstrations(dir: &Path) {
     let mut seed = 1;
     for angle in [0.0, 30.0, 60.0] {
@@ -22,7 +25,7 @@ fn fifteen_demonstrations(dir: &Path) {
         c.simulator.world.ruler_angle_deg = angle;
         for _ in 0..5 {
             let name = format!("demo_{angle:.0}deg_seed{seed}");
-            harness::record::record_episode(&c, seed, 10.0, dir, &name).unwrap();
+            harness::record::record_episode(&c, seed, DEMONSTRATION_S, dir, &name).unwrap();
             seed += 1;
         }
     }

@@ -114,9 +114,25 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         ),
     )?;
     let lost = episode.lost_total().unwrap_or("?");
+    let after = match (outcome.after_line_distance_m, outcome.after_line_stray_m) {
+        (Some(d), Some(s)) => format!(
+            "; after the line the tip stayed within {:.1} mm of the ruler, {:.1} mm of stray marks",
+            d * 1e3,
+            s * 1e3
+        ),
+        _ => String::new(),
+    };
+    let stops = if outcome.safety_stops > 0 {
+        format!(
+            "; the safety envelope stopped it {} time(s)",
+            outcome.safety_stops
+        )
+    } else {
+        String::new()
+    };
     println!(
         "{mode} drew {:.1} mm along the {angle} degree ruler through the real processes \
-         ({} device samples, {} without a usable policy command, {lost} frames lost) -> {}",
+         ({} device samples, {} without a usable policy command, {lost} frames lost){after}{stops} -> {}",
         outcome.drawn_m * 1e3,
         episode.device_samples.len(),
         outcome.stale_ticks,

@@ -25,8 +25,10 @@ pub struct RecordArgs {
         default_value = "30"
     )]
     pub angles: Vec<f64>,
-    /// Length of each demonstration (s).
-    #[arg(long, default_value_t = 10.0)]
+    /// Length of each demonstration (s). 18 s: after the 5 s of synchronisation the approach
+    /// and the line take 3-6 s, and the hand then holds still at the line's end, pressing, for
+    /// the rest (a policy learns from it to stop there).
+    #[arg(long, default_value_t = 18.0)]
     pub seconds: f64,
     /// Directory for the episodes.
     #[arg(long)]
