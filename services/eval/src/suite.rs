@@ -21,7 +21,7 @@ pub enum SuiteError {
         /// The file.
         path: PathBuf,
         /// Why.
-        source: RuntimeError,
+        source: Box<RuntimeError>,
     },
     /// A policy step failed.
     #[error("{}: {source}", path.display())]
@@ -29,7 +29,7 @@ pub enum SuiteError {
         /// The file.
         path: PathBuf,
         /// Why.
-        source: StepError,
+        source: Box<StepError>,
     },
 }
 
@@ -90,7 +90,7 @@ pub fn policies(
         let kind = OrtPolicy::open(f, library)
             .map_err(|source| SuiteError::Load {
                 path: f.clone(),
-                source,
+                source: Box::new(source),
             })?
             .metadata()
             .model_kind;
@@ -272,7 +272,7 @@ pub fn run(
         for f in &p.files {
             let policy = OrtPolicy::open(f, library).map_err(|source| SuiteError::Load {
                 path: f.clone(),
-                source,
+                source: Box::new(source),
             })?;
             let info = FileInfo {
                 path: f.display().to_string(),
@@ -304,7 +304,7 @@ pub fn run(
                         run_trial(base, pilot, angle, seed, &plan.settings).map_err(|source| {
                             SuiteError::Step {
                                 path: p.files.get(i).cloned().unwrap_or_default(),
-                                source,
+                                source: Box::new(source),
                             }
                         })?;
                     trials.push(o);

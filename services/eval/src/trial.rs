@@ -157,7 +157,7 @@ pub fn run_trial(
         r.reset();
     }
     // Latency jitter from its own stream ("latency").
-    let mut latency_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6c61_7465_6e63_79);
+    let mut latency_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x006c_6174_656e_6379);
     let period = config.control.period_s;
     let ticks = (settings.seconds / period).round() as u64;
     let step_every = runner.as_ref().map_or(u64::MAX, |r| {
