@@ -52,7 +52,7 @@ pub struct EvalArgs {
     pub angles: Vec<f64>,
     /// Inclinations FROM:TO:STEP (deg) instead of `--angles`, and the generalisation curve.
     #[arg(long, value_parser = parse_sweep, allow_hyphen_values = true)]
-    pub sweep: Option<Vec<f64>>,
+    pub sweep: Option<Sweep>,
     /// The edge to draw along.
     #[arg(long, value_enum, default_value_t = EdgeArg::Ruler)]
     pub edge: EdgeArg,
@@ -84,8 +84,12 @@ fn parse_conditions(s: &str) -> Result<Conditions, String> {
     s.parse()
 }
 
+/// The inclinations of `--sweep FROM:TO:STEP` (deg).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sweep(pub Vec<f64>);
+
 /// `FROM:TO:STEP` as the inclinations it spans.
-fn parse_sweep(s: &str) -> Result<Vec<f64>, String> {
+fn parse_sweep(s: &str) -> Result<Sweep, String> {
     let parts: Vec<f64> = s
         .split(':')
         .map(|p| p.trim().parse::<f64>())
@@ -100,7 +104,7 @@ fn parse_sweep(s: &str) -> Result<Vec<f64>, String> {
         ));
     }
     let n = ((to - from) / step + 1e-9).floor() as usize;
-    Ok((0..=n).map(|i| from + step * i as f64).collect())
+    Ok(Sweep((0..=n).map(|i| from + step * i as f64).collect()))
 }
 
 /// Runs `bilateral eval`.
@@ -113,7 +117,7 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
     };
     let angles = match (&args.sweep, args.edge) {
         (_, EdgeArg::Protractor) => vec![base.simulator.world.ruler_angle_deg],
-        (Some(sweep), _) => sweep.clone(),
+        (Some(sweep), _) => sweep.0.clone(),
         (None, _) => args.angles.clone(),
     };
     let policies = suite::policies(&args.model, args.baselines, library)?;
