@@ -13,12 +13,14 @@
 pub mod autonomous;
 pub mod bench;
 pub mod bench_inference;
+pub mod bench_remote;
 pub mod episode;
 pub mod eval;
 pub mod faults;
 pub mod faults_cmd;
 pub mod model;
 pub mod record;
+pub mod remote;
 pub mod sim;
 pub mod status;
 pub mod supervise;
@@ -255,6 +257,7 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             if let Some(name) = &a.episode {
                 episode_name(name)?;
             }
+            remote::link_of(a).map_err(|e| CliError::bad_input(e.to_string()))?;
             Ok(())
         }
         Command::Record(a) => {
@@ -288,6 +291,10 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             seconds("--swap-every", a.swap_every, 0.5, DAY)
         }
         Command::Bench(bench::BenchCommand::UdsControl { .. }) => Ok(()),
+        Command::Bench(bench::BenchCommand::Remote(a)) => {
+            existing("--model", &a.model)?;
+            seconds("--seconds", a.seconds, 2.0, DAY)
+        }
         Command::Faults(a) => existing("--model", &a.model),
     }
 }

@@ -77,6 +77,8 @@ pub enum Service {
     Logger,
     /// `bilateral-inference`
     Inference,
+    /// `bilateral-bridge`
+    Bridge,
 }
 
 impl Service {
@@ -87,6 +89,7 @@ impl Service {
             Service::Control => shared::frames::service_id::CONTROL,
             Service::Logger => shared::frames::service_id::LOGGER,
             Service::Inference => shared::frames::service_id::INFERENCE,
+            Service::Bridge => shared::frames::service_id::BRIDGE,
         }
     }
 
@@ -97,6 +100,7 @@ impl Service {
             Service::Control => "bilateral-control",
             Service::Logger => "bilateral-logger",
             Service::Inference => "bilateral-inference",
+            Service::Bridge => "bilateral-bridge",
         }
     }
 }
@@ -197,6 +201,17 @@ pub fn start(
     config: Option<&Path>,
     log: Option<&Path>,
 ) -> Result<Running, SuperviseError> {
+    spawn(launch.service, command(launch, prefix, config, log)?)
+}
+
+/// The command [`start`] runs, for a caller that adds to it before [`spawn`] (e.g. to start
+/// it inside a network namespace, `bridge::netlab::place`).
+pub fn command(
+    launch: &Launch,
+    prefix: &str,
+    config: Option<&Path>,
+    log: Option<&Path>,
+) -> Result<Command, SuperviseError> {
     let path = binary_path(launch.service)?;
     let mut cmd = Command::new(&path);
     cmd.arg("--prefix").arg(prefix);
@@ -225,14 +240,16 @@ pub fn start(
             cmd.stdout(Stdio::inherit()).stderr(Stdio::inherit());
         }
     }
+    Ok(cmd)
+}
+
+/// Starts `cmd` (from [`command`]) as `service`.
+pub fn spawn(service: Service, mut cmd: Command) -> Result<Running, SuperviseError> {
     let child = cmd.spawn().map_err(|source| SuperviseError::Spawn {
-        path: path.display().to_string(),
+        path: cmd.get_program().to_string_lossy().into_owned(),
         source,
     })?;
-    Ok(Running {
-        service: launch.service,
-        child,
-    })
+    Ok(Running { service, child })
 }
 
 /// Makes the child receive SIGTERM if this process dies, so a killed supervisor leaves no
