@@ -13,6 +13,7 @@ pub mod exit;
 pub mod frames;
 pub mod health_log;
 pub mod ipc;
+pub mod kinematics;
 pub mod loop_report;
 pub mod model_frames;
 pub mod process;
