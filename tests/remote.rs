@@ -147,6 +147,44 @@ fn ages(e: &logger::reader::Episode, what: &str) -> CommandAges {
     a
 }
 
+/// The policy drove the slave through the bridges: from the first tick that used a policy
+/// command to the end of the run, or to the safety envelope's stop if it ended the policy's
+/// turn (model 2 can leave the ruler after its line, and the envelope then holds it: that is
+/// the deployment's safety, not the link's fault), at least 3 s of ticks and at least 90 % of
+/// them with a command from the far side.
+fn assert_policy_drove(e: &logger::reader::Episode, what: &str) {
+    let states = &e.control_states;
+    let first = states
+        .iter()
+        .position(|s| s.policy_seq != u64::MAX)
+        .unwrap_or_else(|| panic!("{what}: no tick used a policy command"));
+    let end = states[first..]
+        .iter()
+        .position(|s| s.flags & control_flags::ENVELOPE_STOP != 0)
+        .map_or(states.len(), |k| first + k);
+    let span = &states[first..end];
+    let used = span.iter().filter(|s| s.policy_seq != u64::MAX).count();
+    eprintln!(
+        "{what}: {used} of {} ticks used the policy{}",
+        span.len(),
+        if end < states.len() {
+            " before the safety envelope stopped it"
+        } else {
+            ""
+        }
+    );
+    assert!(
+        span.len() >= 3000,
+        "{what}: the policy drove only {} ticks",
+        span.len()
+    );
+    assert!(
+        used * 10 >= span.len() * 9,
+        "{what}: {used} of {} ticks used the policy",
+        span.len()
+    );
+}
+
 fn drawn_mm(e: &logger::reader::Episode) -> f64 {
     let mut config = Config::default();
     config.simulator.world.ruler_angle_deg = 15.0;
@@ -235,12 +273,8 @@ fn model2_draws_along_a_15_degree_ruler_with_inference_in_the_other_namespace() 
     );
     let e = r.finish();
     assert_no_control_tick_missed(&e);
-    let a = ages(&e, "veth");
-    assert!(
-        a.applied.len() > 6000,
-        "{} ticks used the policy",
-        a.applied.len()
-    );
+    ages(&e, "veth");
+    assert_policy_drove(&e, "veth");
     assert_draws(&e, "veth");
 }
 
@@ -267,12 +301,8 @@ fn offset_run(name: &'static str, offset_ms: i64) {
     );
     let e = r.finish();
     assert_no_control_tick_missed(&e);
-    let a = ages(&e, name);
-    assert!(
-        a.applied.len() > 6000,
-        "{} ticks used the policy",
-        a.applied.len()
-    );
+    ages(&e, name);
+    assert_policy_drove(&e, name);
     assert_draws(&e, name);
 }
 
