@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # What a fresh machine needs besides the Rust toolchain, all pinned:
 # - ONNX Runtime's shared library from the PyPI wheel (checksums checked), for inference;
-# - Python's onnx package, whose checker the tests run on exported models;
+# - Python's onnx package, whose checker the tests run on exported models, and Python's MCAP
+#   reader with its protobuf support, with which a test reads an episode as docs/processes.md
+#   shows;
 # - systemd-analyze (Debian's systemd package), with which the tests verify deploy/systemd/, and
 #   debootstrap and systemd-nspawn (systemd-container), with which they boot the deployment.
 # Idempotent: a second run only checks.
@@ -10,6 +12,10 @@ cd "$(dirname "$0")/.."
 bash deploy/fetch-onnxruntime.sh
 if ! python3 -c 'import onnx, sys; sys.exit(0 if onnx.__version__ == "1.17.0" else 1)' 2>/dev/null; then
     python3 -m pip install --quiet --disable-pip-version-check onnx==1.17.0
+fi
+if ! python3 -c 'import mcap, mcap_protobuf, sys; from importlib.metadata import version as v; sys.exit(0 if (v("mcap"), v("mcap-protobuf-support")) == ("1.6.0", "0.6.0") else 1)' 2>/dev/null; then
+    python3 -m pip install --quiet --disable-pip-version-check \
+        mcap==1.6.0 mcap-protobuf-support==0.6.0 zstandard==0.26.0 lz4==4.4.5
 fi
 # Debian packages the tests need: systemd-analyze verifies the units (tests/systemd.rs);
 # debootstrap and systemd-nspawn build and boot the Debian root file system in which
@@ -33,4 +39,4 @@ if ((${#missing[@]})); then
         exit 0
     fi
 fi
-echo "setup: ONNX Runtime, onnx 1.17.0, systemd-analyze, debootstrap and systemd-nspawn ready"
+echo "setup: ONNX Runtime, onnx 1.17.0, Python mcap 1.6.0, systemd-analyze, debootstrap and systemd-nspawn ready"

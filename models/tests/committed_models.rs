@@ -23,6 +23,9 @@ fn fifteen_demonstrations(dir: &Path) {
     for angle in [0.0, 30.0, 60.0] {
         let mut c = Config::default();
         c.simulator.world.ruler_angle_deg = angle;
+        // The committed models were trained on JSON episodes; their data hash covers the
+        // files' bytes.
+        c.logger.encoding = shared::config::EpisodeEncoding::Json;
         for _ in 0..5 {
             let name = format!("demo_{angle:.0}deg_seed{seed}");
             harness::record::record_episode(&c, seed, DEMONSTRATION_S, dir, &name).unwrap();

@@ -10,6 +10,7 @@ use std::path::Path;
 const SETTINGS: WriterSettings = WriterSettings {
     chunk_size_bytes: 65536,
     zstd_level: 3,
+    encoding: logger::episode::Encoding::Protobuf,
 };
 
 fn record(dir: &Path, angle: f64, seed: u64, seconds: f64) {

@@ -400,13 +400,20 @@ mod tests {
             Settings::new(1_000_000, 0, None, 1.0),
             Duration::from_millis(200),
         );
-        // A lower bound only: a loaded host may take ticks away, never add them.
+        // A lower bound only: a loaded host may take ticks away, never add them. (The stop
+        // comes from a thread of normal priority, which a loaded host may run late, so the
+        // run can outlast 200 ms: the upper bound is on the span its deadlines cover.)
         assert!(r.ticks.len() >= 20, "{} ticks in 200 ms", r.ticks.len());
-        assert!(r.ticks.len() <= 201);
-        assert!(r
-            .ticks
-            .windows(2)
-            .all(|w| w[1].deadline_ns > w[0].deadline_ns));
+        let (first, last) = (
+            r.ticks[0].deadline_ns,
+            r.ticks[r.ticks.len() - 1].deadline_ns,
+        );
+        assert!(r.ticks.len() as u64 <= (last - first) / 1_000_000 + 1);
+        // Deadlines on the period's grid, each later than the one before.
+        assert!(r.ticks.windows(2).all(|w| {
+            let step = w[1].deadline_ns - w[0].deadline_ns;
+            step > 0 && step % 1_000_000 == 0
+        }));
         assert!(r.ticks.iter().all(|t| t.wake_ns >= t.deadline_ns));
     }
 }

@@ -46,6 +46,8 @@ pub enum BenchCommand {
     /// Policy step time inside the inference process and model swap time, in a real-time
     /// autonomous run.
     Inference(crate::bench_inference::InferenceArgs),
+    /// Size, write and read cost of an episode as protobuf and as JSON.
+    Episode(crate::bench_episode::EpisodeArgs),
     /// Age of the policy command control applies, with inference local, over the zenoh
     /// bridge on loopback, between network namespaces and over a delayed, lossy link.
     Remote(crate::bench_remote::RemoteArgs),
@@ -133,6 +135,10 @@ pub fn run(
     match cmd {
         BenchCommand::Inference(args) => crate::bench_inference::run(&args, config, config_path),
         BenchCommand::Remote(args) => crate::bench_remote::run(&args, config),
+        BenchCommand::Episode(args) => {
+            crate::bench_episode::run(&args, config)?;
+            Ok(ExitCode::SUCCESS)
+        }
         BenchCommand::Ipc(args) => {
             if !(args.seconds.is_finite() && args.seconds >= 1.0) {
                 anyhow::bail!("--seconds must be at least 1, got {}", args.seconds);

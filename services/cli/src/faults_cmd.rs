@@ -26,8 +26,12 @@ pub struct FaultsArgs {
 }
 
 /// Config of every process in the matrix when none is given: the defaults, with device and
-/// control asking for SCHED_FIFO at 40 and locked memory.
-pub const MATRIX_CONFIG: &str = "[runtime]\nrealtime_priority = 40\n";
+/// control asking for SCHED_FIFO at 40 and locked memory, each pinned
+/// to its own CPU as the deployment pins them, so that each loop's witness runs on its CPU
+/// (an unpinned loop has no CPU to be judged beside: a stall of one CPU then looked like the
+/// loop's own lateness whenever the witness ran on the other).
+pub const MATRIX_CONFIG: &str =
+    "[runtime]\nrealtime_priority = 40\ndevice_cpu = 1\ncontrol_cpu = 0\n";
 
 /// The set-up of the matrix in `work_dir`: the heavy model written there, the config file.
 pub fn setup(

@@ -12,6 +12,7 @@
 
 pub mod autonomous;
 pub mod bench;
+pub mod bench_episode;
 pub mod bench_inference;
 pub mod bench_remote;
 pub mod doctor;
@@ -295,6 +296,9 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             seconds("--swap-every", a.swap_every, 0.5, DAY)
         }
         Command::Bench(bench::BenchCommand::UdsControl { .. }) => Ok(()),
+        Command::Bench(bench::BenchCommand::Episode(a)) => {
+            seconds("--seconds", a.seconds, 1.0, 600.0)
+        }
         Command::Bench(bench::BenchCommand::Remote(a)) => {
             existing("--model", &a.model)?;
             seconds("--seconds", a.seconds, 2.0, DAY)

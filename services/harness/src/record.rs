@@ -18,10 +18,7 @@ pub fn record_episode(
     dir: &Path,
     name: &str,
 ) -> Result<(PathBuf, Report), EpisodeError> {
-    let settings = WriterSettings {
-        chunk_size_bytes: config.logger.chunk_size_bytes,
-        zstd_level: config.logger.zstd_level,
-    };
+    let settings = WriterSettings::from_config(&config.logger);
     let mut file = EpisodeFile::create(dir, name, settings)?;
     let mut failure = None;
     let report = teleop::run(config, seed, seconds, |tick| {

@@ -1,8 +1,12 @@
 //! Writing one episode: an MCAP file with one channel per topic. Messages are the frames as
-//! JSON; each channel's schema is the frame's JSON schema (derived from the frame types, with
-//! the units in the field descriptions). The file is written as `NAME.mcap.part` and renamed to
-//! `NAME.mcap` when it is finished, so a `.mcap` file is always complete.
+//! protobuf (`proto/episode.proto`, its FileDescriptorSet stored as each channel's schema, so
+//! Foxglove and Python's MCAP libraries decode them without this code); [`Encoding::Json`]
+//! writes them as JSON with the frames' JSON schemas instead (the format of earlier episodes,
+//! kept for comparison and for tools that want text). The file is written as
+//! `NAME.mcap.part` and renamed to `NAME.mcap` when it is finished, so a `.mcap` file is always
+//! complete.
 
+use crate::frame_encoding::{ProtoFrame, DESCRIPTOR_SET, PACKAGE};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions, Writer};
 use schemars::JsonSchema;
@@ -83,7 +87,19 @@ impl Channel {
         Channel::ALL.into_iter().find(|c| c.topic() == topic)
     }
 
-    fn schema(self) -> (&'static str, String) {
+    /// The protobuf message name of the channel's frames (in [`PACKAGE`]).
+    pub fn message_name(self) -> &'static str {
+        match self {
+            Channel::DeviceSample => DeviceSample::NAME,
+            Channel::SimTruth => SimTruth::NAME,
+            Channel::TorqueCommand => TorqueCommand::NAME,
+            Channel::ControlState => ControlState::NAME,
+            Channel::PolicyCommand => PolicyCommand::NAME,
+            Channel::Health => Health::NAME,
+        }
+    }
+
+    fn json_schema(self) -> (&'static str, String) {
         fn of<T: JsonSchema>(_: Topic<T>) -> String {
             serde_json::to_string(&schemars::schema_for!(T)).expect("schemas serialise")
         }
@@ -99,7 +115,7 @@ impl Channel {
 }
 
 /// A frame the episode writer can record.
-pub trait Recordable: Serialize {
+pub trait Recordable: Serialize + ProtoFrame {
     /// Its channel.
     const CHANNEL: Channel;
     /// Its sequence number on its topic.
@@ -200,13 +216,29 @@ pub fn summary_metadata(
     meta
 }
 
-/// Chunking and compression of an episode file.
+/// How the messages of an episode are encoded (`logger.encoding`).
+pub use shared::config::EpisodeEncoding as Encoding;
+
+/// Chunking, compression and encoding of an episode file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WriterSettings {
     /// Uncompressed chunk size at which a chunk is written (bytes).
     pub chunk_size_bytes: u64,
     /// zstd level.
     pub zstd_level: u32,
+    /// Message encoding.
+    pub encoding: Encoding,
+}
+
+impl WriterSettings {
+    /// The settings of `[logger]`.
+    pub fn from_config(logger: &shared::config::LoggerConfig) -> Self {
+        Self {
+            chunk_size_bytes: logger.chunk_size_bytes,
+            zstd_level: logger.zstd_level,
+            encoding: logger.encoding,
+        }
+    }
 }
 
 /// Writes frames into an MCAP stream.
@@ -215,6 +247,8 @@ pub struct EpisodeWriter<W: Write + Seek> {
     channel_ids: [u16; 6],
     counts: [u64; 6],
     label: String,
+    encoding: Encoding,
+    buf: Vec<u8>,
 }
 
 impl<W: Write + Seek> std::fmt::Debug for EpisodeWriter<W> {
@@ -243,12 +277,25 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         let mut writer = Writer::with_options(out, options).map_err(mcap_err)?;
         let mut channel_ids = [0u16; 6];
         for channel in Channel::ALL {
-            let (schema_name, schema) = channel.schema();
-            let schema_id = writer
-                .add_schema(schema_name, "jsonschema", schema.as_bytes())
-                .map_err(mcap_err)?;
+            let schema_id = match settings.encoding {
+                Encoding::Protobuf => writer.add_schema(
+                    &format!("{PACKAGE}.{}", channel.message_name()),
+                    "protobuf",
+                    DESCRIPTOR_SET,
+                ),
+                Encoding::Json => {
+                    let (schema_name, schema) = channel.json_schema();
+                    writer.add_schema(schema_name, "jsonschema", schema.as_bytes())
+                }
+            }
+            .map_err(mcap_err)?;
             channel_ids[channel as usize] = writer
-                .add_channel(schema_id, channel.topic(), "json", &BTreeMap::new())
+                .add_channel(
+                    schema_id,
+                    channel.topic(),
+                    settings.encoding.message_encoding(),
+                    &BTreeMap::new(),
+                )
                 .map_err(mcap_err)?;
         }
         Ok(Self {
@@ -256,6 +303,8 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             channel_ids,
             counts: [0; 6],
             label: label.to_owned(),
+            encoding: settings.encoding,
+            buf: Vec::with_capacity(1024),
         })
     }
 
@@ -265,7 +314,13 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         frame: &T,
         log_time_ns: u64,
     ) -> Result<(), EpisodeError> {
-        let data = serde_json::to_vec(frame).expect("frames serialise");
+        self.buf.clear();
+        match self.encoding {
+            Encoding::Protobuf => frame.encode_into(&mut self.buf),
+            Encoding::Json => {
+                serde_json::to_writer(&mut self.buf, frame).expect("frames serialise")
+            }
+        }
         let header = MessageHeader {
             channel_id: self.channel_ids[T::CHANNEL as usize],
             sequence: frame.seq() as u32,
@@ -273,7 +328,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             publish_time: frame.stamp_ns(),
         };
         self.writer
-            .write_to_known_channel(&header, &data)
+            .write_to_known_channel(&header, &self.buf)
             .map_err(|source| EpisodeError::Mcap {
                 path: self.label.clone(),
                 source,

@@ -5,6 +5,7 @@
 
 pub mod app;
 pub mod episode;
+pub mod frame_encoding;
 pub mod reader;
 pub mod service;
 

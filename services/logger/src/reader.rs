@@ -1,8 +1,10 @@
 //! Reading an episode back into frames. A complete file reads whole; a file cut short (the
 //! logger killed with SIGKILL, a full disk) reads up to its last complete chunk, and the reader
-//! says where and why it stopped instead of failing.
+//! says where and why it stopped instead of failing. Messages decode by their channel's
+//! encoding: protobuf (what the logger writes) or JSON (episodes of earlier versions).
 
-use crate::episode::{Channel, SUMMARY_METADATA};
+use crate::episode::{Channel, Encoding, SUMMARY_METADATA};
+use crate::frame_encoding::ProtoFrame;
 use mcap::read::ChunkFlattener;
 use mcap::records::Record;
 use shared::frames::{ControlState, DeviceSample, Health, PolicyCommand, SimTruth, TorqueCommand};
@@ -98,7 +100,7 @@ pub fn read_episode_bytes(bytes: &[u8], label: &str) -> Result<Episode, ReadErro
         });
     }
     let mut episode = Episode::default();
-    let mut channels: HashMap<u16, Channel> = HashMap::new();
+    let mut channels: HashMap<u16, (Channel, Encoding)> = HashMap::new();
     let mut index = 0usize;
     for record in records {
         let record = match record {
@@ -112,16 +114,32 @@ pub fn read_episode_bytes(bytes: &[u8], label: &str) -> Result<Episode, ReadErro
             Record::Channel(c) => {
                 episode.topics.push(c.topic.clone());
                 if let Some(channel) = Channel::from_topic(&c.topic) {
-                    channels.insert(c.id, channel);
+                    let encoding = match c.message_encoding.as_str() {
+                        "protobuf" => Encoding::Protobuf,
+                        "json" => Encoding::Json,
+                        other => {
+                            return Err(ReadError::BadMessage {
+                                path: label.to_owned(),
+                                topic: c.topic.clone(),
+                                index,
+                                reason: format!(
+                                    "message encoding {other:?}: only protobuf and json are read"
+                                ),
+                            })
+                        }
+                    };
+                    channels.insert(c.id, (channel, encoding));
                 }
             }
             Record::Message { header, data } => {
-                if let Some(channel) = channels.get(&header.channel_id) {
-                    decode(&mut episode, *channel, &data).map_err(|e| ReadError::BadMessage {
-                        path: label.to_owned(),
-                        topic: channel.topic().to_owned(),
-                        index,
-                        reason: e.to_string(),
+                if let Some(&(channel, encoding)) = channels.get(&header.channel_id) {
+                    decode(&mut episode, channel, encoding, &data).map_err(|e| {
+                        ReadError::BadMessage {
+                            path: label.to_owned(),
+                            topic: channel.topic().to_owned(),
+                            index,
+                            reason: e,
+                        }
                     })?;
                 }
                 index += 1;
@@ -133,17 +151,28 @@ pub fn read_episode_bytes(bytes: &[u8], label: &str) -> Result<Episode, ReadErro
     Ok(episode)
 }
 
-fn decode(e: &mut Episode, channel: Channel, data: &[u8]) -> Result<(), serde_json::Error> {
-    fn parse<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, serde_json::Error> {
-        serde_json::from_slice(data)
+fn decode(
+    e: &mut Episode,
+    channel: Channel,
+    encoding: Encoding,
+    data: &[u8],
+) -> Result<(), String> {
+    fn parse<T: serde::de::DeserializeOwned + ProtoFrame>(
+        encoding: Encoding,
+        data: &[u8],
+    ) -> Result<T, String> {
+        match encoding {
+            Encoding::Protobuf => T::decode(data).map_err(|e| e.to_string()),
+            Encoding::Json => serde_json::from_slice(data).map_err(|e| e.to_string()),
+        }
     }
     match channel {
-        Channel::DeviceSample => e.device_samples.push(parse(data)?),
-        Channel::SimTruth => e.sim_truth.push(parse(data)?),
-        Channel::TorqueCommand => e.torque_commands.push(parse(data)?),
-        Channel::ControlState => e.control_states.push(parse(data)?),
-        Channel::PolicyCommand => e.policy_commands.push(parse(data)?),
-        Channel::Health => e.health.push(parse(data)?),
+        Channel::DeviceSample => e.device_samples.push(parse(encoding, data)?),
+        Channel::SimTruth => e.sim_truth.push(parse(encoding, data)?),
+        Channel::TorqueCommand => e.torque_commands.push(parse(encoding, data)?),
+        Channel::ControlState => e.control_states.push(parse(encoding, data)?),
+        Channel::PolicyCommand => e.policy_commands.push(parse(encoding, data)?),
+        Channel::Health => e.health.push(parse(encoding, data)?),
     }
     Ok(())
 }
@@ -155,10 +184,13 @@ mod tests {
     use shared::frames::FrameHeader;
     use std::io::Cursor;
 
-    const SETTINGS: WriterSettings = WriterSettings {
-        chunk_size_bytes: 4096,
-        zstd_level: 3,
-    };
+    fn settings(encoding: Encoding) -> WriterSettings {
+        WriterSettings {
+            chunk_size_bytes: 4096,
+            zstd_level: 3,
+            encoding,
+        }
+    }
 
     fn state(seq: u64) -> ControlState {
         let mut s = ControlState {
@@ -170,8 +202,9 @@ mod tests {
         s
     }
 
-    fn written(n: u64) -> Vec<u8> {
-        let mut w = EpisodeWriter::new(Cursor::new(Vec::new()), SETTINGS, "test").unwrap();
+    fn written(n: u64, encoding: Encoding) -> Vec<u8> {
+        let mut w =
+            EpisodeWriter::new(Cursor::new(Vec::new()), settings(encoding), "test").unwrap();
         for seq in 0..n {
             w.write(&state(seq), seq).unwrap();
             w.write(
@@ -189,8 +222,8 @@ mod tests {
     }
 
     #[test]
-    fn frames_round_trip_exactly() {
-        let bytes = written(500);
+    fn json_frames_round_trip_exactly() {
+        let bytes = written(500, Encoding::Json);
         let e = read_episode_bytes(&bytes, "mem").unwrap();
         assert!(e.truncated.is_none());
         assert_eq!(e.control_states.len(), 500);
@@ -203,17 +236,45 @@ mod tests {
     }
 
     #[test]
-    fn a_file_cut_short_reads_up_to_its_last_complete_chunk() {
-        let bytes = written(2000);
-        let cut = &bytes[..bytes.len() * 2 / 3];
-        let e = read_episode_bytes(cut, "cut").unwrap();
-        assert!(e.truncated.is_some());
-        assert!(e.summary.is_none());
-        let n = e.control_states.len();
-        assert!(n > 500 && n < 2000, "{n} states");
-        // What it has is a prefix of what was written, in order.
+    fn protobuf_frames_keep_integers_exactly_and_floats_as_32_bit_floats() {
+        let bytes = written(500, Encoding::Protobuf);
+        let e = read_episode_bytes(&bytes, "mem").unwrap();
+        assert!(e.truncated.is_none());
+        assert_eq!(e.control_states.len(), 500);
+        assert_eq!(e.device_samples.len(), 500);
         for (i, s) in e.control_states.iter().enumerate() {
-            assert_eq!(s.header.seq, i as u64);
+            let mut want = state(i as u64);
+            for v in &mut want.slave.angle {
+                *v = f64::from(*v as f32);
+            }
+            assert_eq!(*s, want);
+        }
+        assert_eq!(e.summary.unwrap()["frames"], "1000");
+        // Smaller than the same frames as JSON even when they are mostly zeros, which JSON
+        // compresses best (`bilateral bench episode` measures a real demonstration).
+        let json = written(500, Encoding::Json);
+        assert!(
+            bytes.len() < json.len(),
+            "{} vs {}",
+            bytes.len(),
+            json.len()
+        );
+    }
+
+    #[test]
+    fn a_file_cut_short_reads_up_to_its_last_complete_chunk() {
+        for encoding in [Encoding::Protobuf, Encoding::Json] {
+            let bytes = written(20_000, encoding);
+            let cut = &bytes[..bytes.len() * 2 / 3];
+            let e = read_episode_bytes(cut, "cut").unwrap();
+            assert!(e.truncated.is_some());
+            assert!(e.summary.is_none());
+            let n = e.control_states.len();
+            assert!(n > 5000 && n < 20_000, "{encoding:?}: {n} states");
+            // What it has is a prefix of what was written, in order.
+            for (i, s) in e.control_states.iter().enumerate() {
+                assert_eq!(s.header.seq, i as u64);
+            }
         }
     }
 

@@ -247,10 +247,7 @@ pub fn run(
 
     let mut logger = Logger {
         dir,
-        settings: WriterSettings {
-            chunk_size_bytes: config.logger.chunk_size_bytes,
-            zstd_level: config.logger.zstd_level,
-        },
+        settings: WriterSettings::from_config(&config.logger),
         gaps: Gaps::default(),
         open: None,
         summary: Summary::default(),

@@ -4,6 +4,29 @@ use super::check::{invalid, not_empty, positive};
 use super::ConfigError;
 use serde::{Deserialize, Serialize};
 
+/// How the messages of an episode file are encoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EpisodeEncoding {
+    /// Protobuf with physical values as 32-bit floats, the schema (a FileDescriptorSet) in the
+    /// file: about a fifth of the JSON's size.
+    #[default]
+    Protobuf,
+    /// JSON at full precision with JSON schemas: the format of episodes before protobuf (the
+    /// committed models were trained on it; recording with it reproduces their data exactly).
+    Json,
+}
+
+impl EpisodeEncoding {
+    /// The MCAP message encoding.
+    pub fn message_encoding(self) -> &'static str {
+        match self {
+            Self::Protobuf => "protobuf",
+            Self::Json => "json",
+        }
+    }
+}
+
 /// The logger process.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -16,6 +39,8 @@ pub struct LoggerConfig {
     pub flush_period_s: f64,
     /// zstd compression level of the chunks.
     pub zstd_level: u32,
+    /// Message encoding of the episodes written (`protobuf` or `json`); both are read.
+    pub encoding: EpisodeEncoding,
 }
 
 impl Default for LoggerConfig {
@@ -25,6 +50,7 @@ impl Default for LoggerConfig {
             chunk_size_bytes: 256 * 1024,
             flush_period_s: 0.25,
             zstd_level: 3,
+            encoding: EpisodeEncoding::Protobuf,
         }
     }
 }

@@ -30,7 +30,7 @@ pub use control::ControlConfig;
 pub use device::{DeviceBackend, DeviceConfig, TouchConfig};
 pub use envelope::EnvelopeConfig;
 pub use inference::InferenceConfig;
-pub use logger::LoggerConfig;
+pub use logger::{EpisodeEncoding, LoggerConfig};
 pub use normalization::{JointRange, Model1Ranges, Model2Ranges, NormalizationConfig};
 pub use operator::OperatorConfig;
 pub use runtime::{RuntimeConfig, WaitStrategy};

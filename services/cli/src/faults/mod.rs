@@ -162,14 +162,11 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
     let clock = MonotonicClock::new();
     let period = shared::units::nanos_from_seconds(setup.limits.control.period_s);
     let seconds = (BEFORE + AFTER).as_secs_f64() + 15.0;
+    let rt = &setup.limits.runtime;
     let recorder = observe::Recorder::start(
         &prefix,
-        shared::witness::Settings::new(
-            period,
-            setup.limits.runtime.realtime_priority,
-            None,
-            seconds,
-        ),
+        shared::witness::Settings::new(period, rt.realtime_priority, rt.device_cpu, seconds),
+        shared::witness::Settings::new(period, rt.realtime_priority, rt.control_cpu, seconds),
     );
     let config = setup.config.as_deref();
     let started_ns = clock.now();

@@ -23,8 +23,10 @@ pub struct Seen {
     pub health: Vec<Health>,
     /// Loop profiles of device and control.
     pub profiles: Vec<LoopProfile>,
-    /// The timing witness of the same run.
+    /// The timing witness of the same run beside the device (its CPU and priority).
     pub witness: shared::witness::Record,
+    /// The timing witness beside control (its CPU and priority).
+    pub control_witness: shared::witness::Record,
 }
 
 /// A running recorder, with its timing witness.
@@ -33,12 +35,17 @@ pub struct Recorder {
     stop: Arc<AtomicBool>,
     thread: JoinHandle<Result<Seen, String>>,
     witness: Option<shared::witness::Witness>,
+    control_witness: Option<shared::witness::Witness>,
 }
 
 impl Recorder {
-    /// Starts recording under `prefix`, and a timing witness with `witness` settings (the
-    /// device's period, priority and CPU).
-    pub fn start(prefix: &str, witness: shared::witness::Settings) -> Self {
+    /// Starts recording under `prefix`, and two timing witnesses: `witness` beside the device
+    /// (its period, priority and CPU) and `control_witness` beside control.
+    pub fn start(
+        prefix: &str,
+        witness: shared::witness::Settings,
+        control_witness: shared::witness::Settings,
+    ) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let prefix = prefix.to_owned();
@@ -75,6 +82,7 @@ impl Recorder {
             stop,
             thread,
             witness: shared::witness::Witness::start(witness).ok(),
+            control_witness: shared::witness::Witness::start(control_witness).ok(),
         }
     }
 
@@ -83,13 +91,18 @@ impl Recorder {
         self.stop.store(true, Ordering::Relaxed);
         let witness = self
             .witness
-            .ok_or("the timing witness did not start")?
+            .ok_or("the device's timing witness did not start")?
+            .finish();
+        let control_witness = self
+            .control_witness
+            .ok_or("control's timing witness did not start")?
             .finish();
         let mut seen = self
             .thread
             .join()
             .map_err(|_| "the recorder thread panicked".to_owned())??;
         seen.witness = witness;
+        seen.control_witness = control_witness;
         Ok(seen)
     }
 }

@@ -285,7 +285,7 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
                 if next.round_trip_ns == 0 {
                     let from = tick.header.stamp_ns;
                     if seen
-                        .witness
+                        .control_witness
                         .late_during(from, from + wait, shared::witness::LATE_NS)
                     {
                         host += 1;
