@@ -370,7 +370,9 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
         "{}",
         r.log_text()
     );
-    std::thread::sleep(Duration::from_secs(2));
+    // Cut the link while the policy is drawing (model 2 reaches the envelope's side bound
+    // after about 5 s of drawing, and the envelope's hold does not end by itself).
+    std::thread::sleep(Duration::from_secs(1));
     let clock = MonotonicClock::new();
     let netlab = r.rig().netlab.as_ref().unwrap();
     netlab.set_link(false).unwrap();
@@ -384,11 +386,21 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
     // After the last command that crossed before the cut expired, control holds.
     let cut = between(&e, down + MAX_AGE_NS + MS, up);
     assert_ran_through(&cut, up - down - MAX_AGE_NS - MS, "the partition");
-    assert!(
-        cut.iter()
-            .all(|s| s.policy_seq == u64::MAX && s.flags & control_flags::POLICY_STALE != 0),
-        "a policy command was used during the partition"
-    );
+    // No policy command used, and control holding (for want of a fresh command, or because
+    // the safety envelope stopped the slave).
+    let holding = control_flags::POLICY_STALE | control_flags::ENVELOPE_STOP;
+    if let Some(s) = cut
+        .iter()
+        .find(|s| s.policy_seq != u64::MAX || s.flags & holding == 0)
+    {
+        panic!(
+            "a state {:.1} ms after the cut (link back after {:.1} ms) used policy command {} with flags {:#x}",
+            (s.header.stamp_ns - down) as f64 / 1e6,
+            (up - down) as f64 / 1e6,
+            s.policy_seq as i64,
+            s.flags
+        );
+    }
     // And takes the policy again once the link is back (TCP retransmits within seconds).
     let resumed = e
         .control_states

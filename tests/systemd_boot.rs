@@ -236,7 +236,10 @@ fn enable_now_starts_all_four_ready_real_time_locked_answering_and_sandboxed() {
     let c = up("enable");
 
     // READY=1 comes from the first health frame, which a loop publishes one health period
-    // after it starts: no unit can be active sooner after its process started.
+    // after it starts: no unit can be active sooner after its process started. systemd stamps
+    // the start when it records the forked PID, which a loaded host delays by milliseconds
+    // after the child began (98.7 ms was seen with three busy processes on two cores), so
+    // 20 ms of that are allowed; a READY sent at start-up would be active within a few ms.
     let config = shared::Config::load(&c.root().join("etc/bilateral/bilateral.toml")).unwrap();
     let health_us = (config.runtime.health_period_s * 1e6) as u64;
     for s in SERVICES {
@@ -249,7 +252,7 @@ fn enable_now_starts_all_four_ready_real_time_locked_answering_and_sandboxed() {
             .parse()
             .unwrap();
         assert!(
-            active >= started + health_us,
+            active + 20_000 >= started + health_us,
             "{s} was active {} us after its process started, before its first health frame",
             active.saturating_sub(started)
         );

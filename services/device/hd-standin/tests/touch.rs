@@ -49,6 +49,8 @@ impl Hooks {
         }
     }
     fn reset_nobody(&self, q: [f64; 3]) {
+        // A test that failed while the arms were frozen must not leave them frozen.
+        self.freeze(false);
         // SAFETY: the hooks' signatures as the stand-in defines them.
         unsafe {
             let f = self
@@ -59,6 +61,7 @@ impl Hooks {
         }
     }
     fn reset_operator(&self, seed: u64, angle: f64) {
+        self.freeze(false);
         // SAFETY: as above.
         unsafe {
             let f = self
@@ -125,6 +128,27 @@ fn config() -> TouchConfig {
 }
 
 /// Keeps writing `torque` to both arms every millisecond for `d` (a live command stream).
+/// Writes `torque` every millisecond until the stand-in's servo loop has applied `applied` to
+/// device 1 (at least `d`, at most 2 s: on a loaded host this thread may not run for tens of
+/// milliseconds, so a fixed time proves nothing); returns whether it was applied.
+fn drive_until_applied(
+    b: &mut TouchBackend,
+    hooks: &Hooks,
+    torque: [f64; 3],
+    applied: [f64; 3],
+    d: Duration,
+) -> bool {
+    let start = Instant::now();
+    loop {
+        let _ = b.write(torque, torque);
+        std::thread::sleep(Duration::from_millis(1));
+        let done = hooks.last_torque(1) == applied;
+        if (done && start.elapsed() >= d) || start.elapsed() > Duration::from_secs(2) {
+            return done;
+        }
+    }
+}
+
 fn drive(b: &mut TouchBackend, torque: [f64; 3], d: Duration) {
     let end = Instant::now() + d;
     while Instant::now() < end {
@@ -220,11 +244,16 @@ fn each_injected_error_ends_in_zero_torque_and_a_named_health_state() {
         hooks.reset_nobody([0.0, 0.3, 0.3]);
         hooks.freeze(true);
         let mut b = TouchBackend::open(&config()).unwrap();
-        drive(&mut b, [0.05; 3], Duration::from_millis(20));
-        assert_eq!(
-            hooks.last_torque(1),
-            [50.0; 3],
-            "{name}: torque before the error"
+        assert!(
+            drive_until_applied(
+                &mut b,
+                &hooks,
+                [0.05; 3],
+                [50.0; 3],
+                Duration::from_millis(20)
+            ),
+            "{name}: torque before the error: {:?}",
+            hooks.last_torque(1)
         );
         hooks.inject(code);
         drive(&mut b, [0.05; 3], Duration::from_millis(20));
