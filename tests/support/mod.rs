@@ -6,7 +6,7 @@
 
 use cli::supervise::{self, Launch, Running, Service};
 use shared::ipc::{Ipc, Topic};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -211,16 +211,8 @@ where
     out
 }
 
-/// Waits until `path` exists, at most `timeout`.
-pub fn wait_for_file(path: &Path, timeout: Duration) -> bool {
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if path.exists() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    false
-}
+/// Waits until a path exists, at most a timeout: the bench's own wait.
+#[allow(unused_imports)] // not every test file waits for one
+pub use cli::remote::wait_for as wait_for_file;
 
 pub mod nspawn;
