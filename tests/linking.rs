@@ -99,3 +99,72 @@ fn the_trainer_shares_the_lean_runtime_crate() {
         assert!(names.contains(needed), "bilateral-models lacks {needed}");
     }
 }
+
+/// `cargo test --workspace` builds a package's binaries only for that package's own
+/// integration tests; the end-to-end tests here start them from the target directory. So
+/// every service binary needs an integration test of its package that runs it (a clean CI
+/// clone once failed every remote test because `bilateral-bridge` had none).
+#[test]
+fn every_service_binary_is_built_by_the_test_command() {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+    let out = Command::new(env!("CARGO"))
+        .args([
+            "metadata",
+            "--offline",
+            "--locked",
+            "--no-deps",
+            "--format-version",
+            "1",
+        ])
+        .arg("--manifest-path")
+        .arg(&manifest)
+        .output()
+        .expect("running cargo metadata");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut binaries = 0;
+    let mut missing = Vec::new();
+    for package in meta["packages"].as_array().unwrap() {
+        let dir = Path::new(package["manifest_path"].as_str().unwrap())
+            .parent()
+            .unwrap()
+            .to_path_buf();
+        for target in package["targets"].as_array().unwrap() {
+            if !target["kind"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|k| k == "bin")
+            {
+                continue;
+            }
+            binaries += 1;
+            let name = target["name"].as_str().unwrap();
+            let needle = format!("CARGO_BIN_EXE_{name}\"");
+            let runs_it = std::fs::read_dir(dir.join("tests"))
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter(|e| e.path().extension().is_some_and(|x| x == "rs"))
+                .any(|e| {
+                    std::fs::read_to_string(e.path()).is_ok_and(|text| text.contains(&needle))
+                });
+            if !runs_it {
+                missing.push(format!("{name} (in {})", dir.display()));
+            }
+        }
+    }
+    assert!(
+        binaries >= 6,
+        "found only {binaries} binaries in the workspace"
+    );
+    assert!(
+        missing.is_empty(),
+        "no integration test runs these binaries, so the test command does not build them: {}",
+        missing.join(", ")
+    );
+}
