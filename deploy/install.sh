@@ -16,7 +16,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root="${DESTDIR:-}"
 bin=target/release
-services=(device control inference logger bridge)
+services=(device control inference logger bridge view)
 for b in bilateral "${services[@]/#/bilateral-}"; do
   [[ -x "$bin/$b" ]] || { echo "error: $bin/$b missing: run 'cargo build --release' first" >&2; exit 2; }
 done

@@ -33,7 +33,7 @@ fn every_fault_case_passes() {
     }
     let table = cli::faults::table(&outcomes);
     println!("{table}");
-    assert_eq!(outcomes.len(), 17);
+    assert_eq!(outcomes.len(), 19);
     let failed: Vec<_> = outcomes.iter().filter(|o| !o.passed()).collect();
     assert!(failed.is_empty(), "failed cases:\n{table}");
 }

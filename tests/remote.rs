@@ -67,6 +67,7 @@ impl Remote {
             out: Some(&episodes),
             episode: Some((name, ticks)),
             model: Some(&model),
+            view: false,
         };
         let log = dir.path().join("services.log");
         let rig = RemoteRig::start(&config, &plan, link, dir.path(), Some(&log));

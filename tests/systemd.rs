@@ -46,7 +46,7 @@ fn installed_units_pass_systemd_analyze_verify() {
         .unwrap();
         files.push(path);
     }
-    assert_eq!(files.len(), 6, "five services and the target");
+    assert_eq!(files.len(), 7, "six services and the target");
     let verify = Command::new("systemd-analyze")
         .arg("verify")
         .args(&files)

@@ -342,6 +342,8 @@ pub mod service_id {
     pub const LOGGER: u32 = 4;
     /// The zenoh bridge process (`bilateral-bridge`).
     pub const BRIDGE: u32 = 5;
+    /// The live viewer (`bilateral-view`).
+    pub const VIEW: u32 = 6;
 }
 
 /// Order statistics of a timing quantity over a reporting window (ns).

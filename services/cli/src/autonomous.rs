@@ -80,6 +80,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         out: Some(&out),
         episode: Some((&name, ticks)),
         model: Some(&model),
+        view: args.view,
     };
     let shutdown = Shutdown::on_signals()?;
     let prefix = config.runtime.prefix.as_str();

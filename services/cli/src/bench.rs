@@ -51,6 +51,8 @@ pub enum BenchCommand {
     /// Age of the policy command control applies, with inference local, over the zenoh
     /// bridge on loopback, between network namespaces and over a delayed, lossy link.
     Remote(crate::bench_remote::RemoteArgs),
+    /// Control's timing without and with the live viewer, and the viewer's CPU time.
+    View(crate::bench_view::ViewBenchArgs),
     /// (internal) The control side of the socket baseline.
     #[command(hide = true)]
     UdsControl {
@@ -135,6 +137,7 @@ pub fn run(
     match cmd {
         BenchCommand::Inference(args) => crate::bench_inference::run(&args, config, config_path),
         BenchCommand::Remote(args) => crate::bench_remote::run(&args, config),
+        BenchCommand::View(args) => crate::bench_view::run(&args, config, config_path),
         BenchCommand::Episode(args) => {
             crate::bench_episode::run(&args, config)?;
             Ok(ExitCode::SUCCESS)

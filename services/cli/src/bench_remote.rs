@@ -59,6 +59,7 @@ fn run_one(
         out: Some(&episodes),
         episode: Some((name, ticks)),
         model: Some(model),
+        view: false,
     };
     let mut c = config.clone();
     c.runtime.prefix = format!(

@@ -15,6 +15,7 @@ pub mod bench;
 pub mod bench_episode;
 pub mod bench_inference;
 pub mod bench_remote;
+pub mod bench_view;
 pub mod doctor;
 pub mod episode;
 pub mod eval;
@@ -28,6 +29,7 @@ pub mod status;
 pub mod supervise;
 pub mod train;
 pub mod up;
+pub mod view;
 
 use clap::{Parser, Subcommand};
 pub use shared::exit::{ExitClass, EXIT_CONFIG, EXIT_FAILURE, EXIT_RESOURCE};
@@ -140,6 +142,8 @@ pub enum Command {
     Faults(faults_cmd::FaultsArgs),
     /// Checks this PC for running the 1 kHz loops: pass / warn / fail with the fix.
     Doctor(doctor::DoctorArgs),
+    /// Shows a recorded episode in Foxglove with the 3D scene (served, or exported to MCAP).
+    View(view::ViewArgs),
     /// Prints the effective configuration (defaults plus the file) as TOML.
     Config,
 }
@@ -199,6 +203,7 @@ fn run_command(
         Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Faults(args) => faults_cmd::run(&args, &config, config_path),
         Command::Doctor(args) => doctor::run(&args, &config),
+        Command::View(args) => view::run(&args, &config),
         Command::Config => {
             print!("{}", config.to_toml());
             Ok(ExitCode::SUCCESS)
@@ -303,7 +308,18 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             existing("--model", &a.model)?;
             seconds("--seconds", a.seconds, 2.0, DAY)
         }
+        Command::Bench(bench::BenchCommand::View(a)) => seconds("--seconds", a.seconds, 2.0, DAY),
         Command::Faults(a) => existing("--model", &a.model),
+        Command::View(a) => {
+            existing("EPISODE", &a.episode)?;
+            if !(a.speed.is_finite() && a.speed > 0.0 && a.speed <= 100.0) {
+                return Err(CliError::bad_input(format!(
+                    "--speed must be above 0 and at most 100, got {}",
+                    a.speed
+                )));
+            }
+            Ok(())
+        }
         Command::Doctor(a) => {
             if a.witness_seconds != 0.0 {
                 seconds("--witness-seconds", a.witness_seconds, 0.0, 600.0)?;

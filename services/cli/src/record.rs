@@ -97,6 +97,7 @@ pub fn run(
                     out: Some(&args.out),
                     episode: Some((&name, ticks)),
                     model: None,
+                    view: false,
                 });
                 let mut running = start_bench(&l, prefix, config_path, None)?;
                 let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);

@@ -19,6 +19,7 @@ pub fn service_name(id: u32) -> &'static str {
         service_id::INFERENCE => "inference",
         service_id::LOGGER => "logger",
         service_id::BRIDGE => "bridge",
+        service_id::VIEW => "view",
         _ => "unknown",
     }
 }
@@ -92,6 +93,7 @@ fn state(h: &Health) -> String {
         }
         service_id::INFERENCE => inference::service::describe_state(h.state),
         service_id::BRIDGE => bridge::service::describe_state(h.state),
+        service_id::VIEW => view::service::describe_state(h.state),
         _ => h.state.to_string(),
     }
 }

@@ -79,6 +79,8 @@ pub enum Service {
     Inference,
     /// `bilateral-bridge`
     Bridge,
+    /// `bilateral-view`
+    View,
 }
 
 impl Service {
@@ -90,6 +92,7 @@ impl Service {
             Service::Logger => shared::frames::service_id::LOGGER,
             Service::Inference => shared::frames::service_id::INFERENCE,
             Service::Bridge => shared::frames::service_id::BRIDGE,
+            Service::View => shared::frames::service_id::VIEW,
         }
     }
 
@@ -101,6 +104,7 @@ impl Service {
             Service::Logger => "bilateral-logger",
             Service::Inference => "bilateral-inference",
             Service::Bridge => "bilateral-bridge",
+            Service::View => "bilateral-view",
         }
     }
 }

@@ -85,6 +85,10 @@ pub struct UpArgs {
     /// With --remote loopback or netns: the far side's clock minus this one's (ms).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub remote_clock_offset_ms: f64,
+    /// Also start the live viewer: every topic and a 3D scene served to Foxglove on
+    /// `[view] address` (default ws://127.0.0.1:8765).
+    #[arg(long)]
+    pub view: bool,
 }
 
 /// How long to wait for a service to report health after it starts: a bound on a hung start,
@@ -109,9 +113,12 @@ pub struct Plan<'a> {
     pub episode: Option<(&'a str, u64)>,
     /// Policy for an autonomous run: adds the inference process, and nobody holds the master.
     pub model: Option<&'a Path>,
+    /// Adds the live viewer (`bilateral-view`).
+    pub view: bool,
 }
 
-/// The launches of a bench in start order: logger, control, inference (with a model), device.
+/// The launches of a bench in start order: logger, control, inference (with a model), the
+/// viewer (if asked for), device.
 pub fn launches(plan: &Plan) -> Vec<Launch> {
     let mut logger = Launch::new(Service::Logger, &[]);
     if let Some(out) = plan.out {
@@ -140,6 +147,13 @@ pub fn launches(plan: &Plan) -> Vec<Launch> {
         let model = model.display().to_string();
         out.push(Launch::new(Service::Inference, &["--model", &model]));
         device.args.push("--nobody".into());
+    }
+    if plan.view {
+        let mut view = Launch::new(Service::View, &[]);
+        if let Some(angle) = plan.angle {
+            view.args.extend(["--angle".into(), angle.to_string()]);
+        }
+        out.push(view);
     }
     out.push(device);
     out
@@ -226,6 +240,7 @@ pub fn run(
         out: args.out.as_deref(),
         episode: args.episode.as_deref().map(|e| (e, args.ticks)),
         model: None,
+        view: args.view,
     };
     let l = launches(&plan);
     let mut running = start_bench(&l, prefix, config, None)?;

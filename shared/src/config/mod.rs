@@ -24,6 +24,7 @@ mod operator;
 mod runtime;
 mod simulator;
 mod training;
+mod view;
 
 pub use bridge::BridgeConfig;
 pub use control::ControlConfig;
@@ -36,6 +37,7 @@ pub use operator::OperatorConfig;
 pub use runtime::{RuntimeConfig, WaitStrategy};
 pub use simulator::{EdgeKind, KinematicsConfig, PlantConfig, SimulatorConfig, WorldConfig};
 pub use training::TrainingConfig;
+pub use view::{ViewConfig, ViewRates};
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -164,6 +166,8 @@ pub struct Config {
     pub training: TrainingConfig,
     /// The zenoh bridge to another machine (`bilateral-bridge`).
     pub bridge: BridgeConfig,
+    /// The live viewer (`bilateral-view`).
+    pub view: ViewConfig,
 }
 
 impl Config {
@@ -212,7 +216,8 @@ impl Config {
         self.logger.validate()?;
         self.inference.validate()?;
         self.training.validate(self.control.period_s)?;
-        self.bridge.validate()
+        self.bridge.validate()?;
+        self.view.validate()
     }
 }
 

@@ -1,7 +1,8 @@
 //! The process-level fault matrix (`bilateral faults`, and `tests/faults.rs`): the real
 //! processes in an autonomous run (model 2 on a 15-degree ruler, the simulated device with
 //! nobody at the master), and for each service one fault: SIGKILL, SIGSTOP for 2 s then
-//! SIGCONT, SIGTERM, or a crash loop (killed again right after each of three restarts); a dead
+//! SIGCONT, SIGTERM, or a crash loop (killed again right after each of three restarts), and the
+//! live viewer (in its own cases) SIGKILLed and SIGSTOPped; a dead
 //! service is started again after 0.5 s, as the units' `Restart=` and `RestartSec=` do. One more
 //! case runs a model far too heavy for the policy period. A [`observe::Recorder`] records every
 //! frame meanwhile, a timing witness the platform's own lateness beside the device, and
@@ -81,6 +82,13 @@ pub fn matrix() -> Vec<Case> {
             out.push(Case::Inject { victim, fault });
         }
     }
+    // The live viewer (started for its own cases only): killed, and stopped.
+    for fault in [Fault::Kill, Fault::Stop] {
+        out.push(Case::Inject {
+            victim: Service::View,
+            fault,
+        });
+    }
     out.push(Case::SlowInference);
     out
 }
@@ -151,6 +159,13 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
         out: Some(&episodes),
         episode: Some(("case", 0)),
         model: Some(model),
+        view: matches!(
+            case,
+            Case::Inject {
+                victim: Service::View,
+                ..
+            }
+        ),
     };
     let l = launches(&plan);
     // How a dead service is started again: as before, but a restarted logger starts idle (the

@@ -269,38 +269,41 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     }
     // Control answers in time while a slower peer is the victim: sample k+1 says whether the
     // command for tick k came within the device's wait.
-    let control_late =
-        matches!(victim, Some(Service::Inference | Service::Logger) | None).then(|| {
-            let wait = (period as f64 * config.device.command_wait_fraction) as u64;
-            let (mut own, mut host, mut ticks) = (0u64, 0u64, 0u64);
-            for w in seen.samples.windows(2) {
-                let (tick, next) = (&w[0], &w[1]);
-                if next.header.seq != tick.header.seq + 1
-                    || tick.header.stamp_ns < window.0
-                    || tick.header.stamp_ns >= window.1
+    let control_late = matches!(
+        victim,
+        Some(Service::Inference | Service::Logger | Service::View) | None
+    )
+    .then(|| {
+        let wait = (period as f64 * config.device.command_wait_fraction) as u64;
+        let (mut own, mut host, mut ticks) = (0u64, 0u64, 0u64);
+        for w in seen.samples.windows(2) {
+            let (tick, next) = (&w[0], &w[1]);
+            if next.header.seq != tick.header.seq + 1
+                || tick.header.stamp_ns < window.0
+                || tick.header.stamp_ns >= window.1
+            {
+                continue;
+            }
+            ticks += 1;
+            if next.round_trip_ns == 0 {
+                let from = tick.header.stamp_ns;
+                if seen
+                    .control_witness
+                    .late_during(from, from + wait, shared::witness::LATE_NS)
                 {
-                    continue;
-                }
-                ticks += 1;
-                if next.round_trip_ns == 0 {
-                    let from = tick.header.stamp_ns;
-                    if seen
-                        .control_witness
-                        .late_during(from, from + wait, shared::witness::LATE_NS)
-                    {
-                        host += 1;
-                    } else {
-                        own += 1;
-                    }
+                    host += 1;
+                } else {
+                    own += 1;
                 }
             }
-            if own * 1000 > ticks * CONTROL_LATE_PER_MILLE {
-                failures.push(format!(
-                    "control answered {own} of {ticks} device ticks too late with the host on time"
-                ));
-            }
-            (own, host)
-        });
+        }
+        if own * 1000 > ticks * CONTROL_LATE_PER_MILLE {
+            failures.push(format!(
+                "control answered {own} of {ticks} device ticks too late with the host on time"
+            ));
+        }
+        (own, host)
+    });
 
     let frames_lost = episode_checks(victim, fault, t, &mut failures);
     Outcome {
@@ -385,7 +388,11 @@ fn episode_checks(
             ));
         }
     }
-    if matches!(victim, Some(Service::Control | Service::Inference) | None) && lost != "0" {
+    if matches!(
+        victim,
+        Some(Service::Control | Service::Inference | Service::View) | None
+    ) && lost != "0"
+    {
         failures.push(format!("the logger lost {lost} frames"));
     }
     lost
