@@ -34,10 +34,12 @@ pub const DEFAULT_PREFIX: &str = "bilateral_";
 /// Frames a recording subscriber can hold: 4 s of a 1 kHz topic.
 pub const RECORDING_BUFFER: usize = 4096;
 
-/// Most subscribers per topic (control, inference, logger, status, tests, a spare).
-const MAX_SUBSCRIBERS: usize = 8;
-/// Most publishers per topic: one live plus dead ones awaiting cleanup after restarts.
-const MAX_PUBLISHERS: usize = 4;
+/// Most subscribers per topic (control, inference, logger, the viewer, the bridge, status,
+/// the fault matrix's recorder, tests, spares).
+const MAX_SUBSCRIBERS: usize = 12;
+/// Most publishers per topic: the health topic has one per service (device, control,
+/// inference, logger, bridge, viewer), and a restarted service's dead one awaits cleanup.
+const MAX_PUBLISHERS: usize = 8;
 /// Most nodes per service.
 const MAX_NODES: usize = 16;
 
