@@ -311,3 +311,66 @@ fn every_path_of_the_committed_layout_is_a_field_the_viewer_sends() {
         }
     }
 }
+
+#[test]
+fn a_recorded_episode_is_served_at_its_pace_to_a_client() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = shared::Config::default();
+    config.simulator.world.ruler_angle_deg = 30.0;
+    let (episode, _) =
+        harness::record::record_episode(&config, 2, 2.0, dir.path(), "served").unwrap();
+    let recorded = logger::reader::read_episode(&episode).unwrap();
+    let port = free_port();
+    config.view.address = format!("127.0.0.1:{port}");
+    let shutdown = shared::shutdown::Shutdown::new();
+    let stop = shutdown.clone();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let server = std::thread::spawn(move || {
+        // Four times the recorded pace: 0.5 s of playing.
+        view::replay::serve(
+            &config,
+            &episode,
+            config.view.socket_address().unwrap(),
+            4.0,
+            &stop,
+            |a| tx.send(a).unwrap(),
+        )
+    });
+    let addr = rx
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the server listens");
+    let mut client = Client::connect(addr, Duration::from_secs(10)).unwrap();
+    client
+        .wait_for_channels(
+            &[ipc::DEVICE_SAMPLE.name, SCENE_TOPIC],
+            Duration::from_secs(10),
+        )
+        .unwrap();
+    client
+        .subscribe(&[ipc::DEVICE_SAMPLE.name, SCENE_TOPIC])
+        .unwrap();
+    let got = client.collect_for(Duration::from_secs(4)).unwrap();
+    // Bounded: the player stops on its own once the episode is played, or here.
+    shutdown.request();
+    let played = server.join().unwrap().unwrap();
+    let frames = recorded.device_samples.len()
+        + recorded.sim_truth.len()
+        + recorded.torque_commands.len()
+        + recorded.control_states.len()
+        + recorded.policy_commands.len()
+        + recorded.health.len();
+    assert_eq!(played as usize, frames, "every recorded frame was played");
+    let samples: Vec<&Received> = got
+        .iter()
+        .filter(|m| m.topic == ipc::DEVICE_SAMPLE.name)
+        .collect();
+    // The recorded stamps are the messages' log times, thinned to the configured rate.
+    let n = assert_spacing(&samples, 10_000_000, ipc::DEVICE_SAMPLE.name);
+    assert!(n >= 150, "{n} device samples of a 2 s episode at 100 Hz");
+    let first = shared::frames::DeviceSample::decode(&samples[0].data).unwrap();
+    assert!(recorded
+        .device_samples
+        .iter()
+        .any(|s| s.header.seq == first.header.seq));
+    assert!(got.iter().any(|m| m.topic == SCENE_TOPIC));
+}

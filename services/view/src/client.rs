@@ -77,6 +77,8 @@ pub struct Client {
     pub channels: BTreeMap<u64, Advertised>,
     subscriptions: BTreeMap<u32, String>,
     next_subscription: u32,
+    /// Whether the server closed the connection.
+    pub closed: bool,
 }
 
 impl std::fmt::Debug for Client {
@@ -154,13 +156,28 @@ impl Client {
             channels: BTreeMap::new(),
             subscriptions: BTreeMap::new(),
             next_subscription: 1,
+            closed: false,
         })
     }
 
-    /// Reads one frame; `None` when nothing arrived within the socket's read timeout.
+    /// Reads one frame; `None` when nothing arrived within the socket's read timeout, or the
+    /// server has closed the connection ([`Client::closed`]).
     fn read(&mut self) -> Result<Option<Received>, ClientError> {
+        if self.closed {
+            return Ok(None);
+        }
         let msg = match self.ws.read() {
             Ok(m) => m,
+            Err(
+                tungstenite::Error::ConnectionClosed
+                | tungstenite::Error::AlreadyClosed
+                | tungstenite::Error::Protocol(
+                    tungstenite::error::ProtocolError::ResetWithoutClosingHandshake,
+                ),
+            ) => {
+                self.closed = true;
+                return Ok(None);
+            }
             Err(tungstenite::Error::Io(e))
                 if matches!(
                     e.kind(),
@@ -177,6 +194,10 @@ impl Client {
                 Ok(None)
             }
             Message::Binary(data) => self.binary(&data),
+            Message::Close(_) => {
+                self.closed = true;
+                Ok(None)
+            }
             _ => Ok(None),
         }
     }
@@ -267,7 +288,7 @@ impl Client {
     ) -> Result<(), ClientError> {
         let deadline = Instant::now() + within;
         while self.server_info.is_none() || topics.iter().any(|t| self.channel(t).is_none()) {
-            if Instant::now() >= deadline {
+            if Instant::now() >= deadline || self.closed {
                 let missing: Vec<_> = topics
                     .iter()
                     .filter(|t| self.channel(t).is_none())
@@ -301,7 +322,7 @@ impl Client {
 
     /// The next message on a subscription, or `None` at `deadline`.
     pub fn next_message(&mut self, deadline: Instant) -> Result<Option<Received>, ClientError> {
-        while Instant::now() < deadline {
+        while Instant::now() < deadline && !self.closed {
             if let Some(m) = self.read()? {
                 return Ok(Some(m));
             }

@@ -93,10 +93,13 @@ impl Server {
         })
     }
 
-    /// Stops the server and its runtime.
+    /// Stops the server, closing its clients' connections (at most 1 s), and its runtime.
     pub fn stop(mut self) {
-        let _ = self.handle.stop();
+        let tasks = self.handle.stop();
         if let Some(rt) = self.runtime.take() {
+            let _ = rt.block_on(async {
+                tokio::time::timeout(Duration::from_secs(1), tasks.wait()).await
+            });
             rt.shutdown_timeout(Duration::from_secs(1));
         }
     }
