@@ -288,30 +288,31 @@ impl SceneBuilder {
     /// The parts that do not move: the pedestal's paper, the ruler or protractor, both bases.
     pub fn fixed(&self, ns: u64) -> SceneUpdate {
         let w = &self.world;
-        let mut table = entity("lab/table", SLAVE_FRAME, ns);
-        let base = |table: &mut SceneEntity, frame: &str, c: (f64, f64, f64)| {
-            let _ = frame;
-            table.cylinders.push(CylinderPrimitive {
+        // Each arm's base: a short cylinder under the shoulder.
+        let base = |id: &str, frame: &str, c: (f64, f64, f64)| {
+            let mut e = entity(id, frame, ns);
+            e.cylinders.push(CylinderPrimitive {
                 pose: pose([0.0, 0.0, -0.03], 0.0),
                 size: Some(v3([0.05, 0.05, 0.06])),
                 bottom_scale: 1.0,
                 top_scale: 1.0,
                 color: color(c.0, c.1, c.2, 0.6),
             });
+            e
         };
-        base(&mut table, SLAVE_FRAME, SLAVE_COLOR);
-        let mut master = entity("lab/master_base", MASTER_FRAME, ns);
-        base(&mut master, MASTER_FRAME, MASTER_COLOR);
-        let mut entities = vec![table, master];
+        let mut entities = vec![
+            base("lab/slave_base", SLAVE_FRAME, SLAVE_COLOR),
+            base("lab/master_base", MASTER_FRAME, MASTER_COLOR),
+        ];
         if w.pedestal {
             let mut paper = entity("lab/paper", SLAVE_FRAME, ns);
-            let (center, yaw) = match w.edge {
-                EdgeKind::Ruler => (w.ruler_pivot_m, 0.0),
-                EdgeKind::Protractor => (w.protractor_center_m, 0.0),
+            let center = match w.edge {
+                EdgeKind::Ruler => w.ruler_pivot_m,
+                EdgeKind::Protractor => w.protractor_center_m,
             };
-            // A4 in landscape, its surface at the paper height.
+            // An A4 sheet centred on the edge, its surface at the paper height.
             paper.cubes.push(CubePrimitive {
-                pose: pose([center[0], center[1], w.paper_height_m - 0.0005], yaw),
+                pose: pose([center[0], center[1], w.paper_height_m - 0.0005], 0.0),
                 size: Some(v3([0.21, 0.297, 0.001])),
                 color: color(0.97, 0.97, 0.94, 1.0),
             });
