@@ -197,9 +197,14 @@ impl Feed {
                     .log_with_meta(&self.scene.fixed(ns), PartialMetadata::with_log_time(ns));
             }
         }
-        if !self.scene_thinning.admit(ns) {
-            return;
+        if self.scene_thinning.admit(ns) {
+            self.send_moving(ns);
         }
+    }
+
+    /// Sends the moving parts of the scene and the transforms at `ns` (built only for a
+    /// channel somebody listens to).
+    fn send_moving(&mut self, ns: u64) {
         let meta = PartialMetadata::with_log_time(ns);
         if self.scene_channel.has_sinks() {
             self.scene_channel
@@ -215,12 +220,7 @@ impl Feed {
     /// Sends the scene as it is at `ns`, due or not (the end of a recorded episode: the whole
     /// line drawn).
     pub fn final_scene(&mut self, ns: u64) {
-        let meta = PartialMetadata::with_log_time(ns);
-        self.scene_channel
-            .log_with_meta(&self.scene.moving(&self.moment, ns), meta);
-        self.transforms_channel
-            .log_with_meta(&self.scene.transforms(&self.moment, ns), meta);
-        self.sent.scenes += 1;
+        self.send_moving(ns);
     }
 
     /// The scene's builder (its trace).

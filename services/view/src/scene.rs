@@ -123,6 +123,26 @@ fn pointing(at: [f64; 3], dir: V3<f64>) -> Option<Pose> {
     })
 }
 
+/// A line through `points` in its entity's frame; `thickness` in metres, or in pixels when
+/// `scale_invariant`.
+fn line_strip(
+    points: &[[f64; 3]],
+    thickness: f64,
+    scale_invariant: bool,
+    color: Option<Color>,
+) -> LinePrimitive {
+    LinePrimitive {
+        r#type: line_primitive::Type::LineStrip as i32,
+        pose: pose([0.0; 3], 0.0),
+        thickness,
+        scale_invariant,
+        points: points.iter().copied().map(p3).collect(),
+        color,
+        colors: Vec::new(),
+        indices: Vec::new(),
+    }
+}
+
 /// A stamp in Foxglove's form.
 pub fn timestamp(ns: u64) -> Option<Timestamp> {
     Some(Timestamp::new(
@@ -364,16 +384,8 @@ impl SceneBuilder {
     fn arm(&self, id: &str, frame: &str, q: &Joint3, c: (f64, f64, f64), ns: u64) -> SceneEntity {
         let points = arm_points(self.links, q);
         let mut e = entity(id, frame, ns);
-        e.lines.push(LinePrimitive {
-            r#type: line_primitive::Type::LineStrip as i32,
-            pose: pose([0.0; 3], 0.0),
-            thickness: 0.012,
-            scale_invariant: false,
-            points: points.iter().copied().map(p3).collect(),
-            color: color(c.0, c.1, c.2, 1.0),
-            colors: Vec::new(),
-            indices: Vec::new(),
-        });
+        e.lines
+            .push(line_strip(&points, 0.012, false, color(c.0, c.1, c.2, 1.0)));
         for (i, p) in points.iter().enumerate() {
             let d = if i == 2 { 0.008 } else { 0.02 };
             e.spheres.push(SpherePrimitive {
@@ -426,16 +438,9 @@ impl SceneBuilder {
         }
         let mut trace = entity("trace", SLAVE_FRAME, ns);
         for strip in self.trace.strips().filter(|s| s.len() >= 2) {
-            trace.lines.push(LinePrimitive {
-                r#type: line_primitive::Type::LineStrip as i32,
-                pose: pose([0.0; 3], 0.0),
-                thickness: 2.0,
-                scale_invariant: true,
-                points: strip.iter().copied().map(p3).collect(),
-                color: color(0.1, 0.1, 0.1, 1.0),
-                colors: Vec::new(),
-                indices: Vec::new(),
-            });
+            trace
+                .lines
+                .push(line_strip(strip, 2.0, true, color(0.1, 0.1, 0.1, 1.0)));
         }
         entities.push(trace);
         SceneUpdate {
