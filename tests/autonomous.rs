@@ -12,10 +12,10 @@
 
 mod support;
 
-use cli::model::ModelClient;
-use cli::supervise::Service;
 use inference::PolicyRunner;
 use nix::sys::signal::Signal;
+use rig::model_client::ModelClient;
+use rig::process::Service;
 use shared::frames::{control_flags, service_id, ControlMode};
 use shared::model_frames::{model_result, ModelStatus};
 use shared::Config;

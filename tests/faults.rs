@@ -1,7 +1,7 @@
 //! The process-level fault matrix (`bilateral faults` runs the same cases): every service of an
 //! autonomous run killed, stopped for 2 s, terminated and crash-looped, and an inference
 //! process far too slow for its period; each case must pass every check of
-//! `cli::faults::verdict` (torques in range, control on time unless it is the victim, zero
+//! `rig::faults::verdict` (torques in range, control on time unless it is the victim, zero
 //! torque within 3 ticks when it is, restarts back within 1 s with no dead node left, episodes
 //! complete or readably cut short).
 
@@ -28,10 +28,10 @@ fn every_fault_case_passes() {
     )
     .unwrap();
     let mut outcomes = Vec::new();
-    for (i, case) in cli::faults::matrix().iter().enumerate() {
-        outcomes.push(cli::faults::run_case(case, &setup, i));
+    for (i, case) in rig::faults::matrix().iter().enumerate() {
+        outcomes.push(rig::faults::run_case(case, &setup, i));
     }
-    let table = cli::faults::table(&outcomes);
+    let table = rig::faults::table(&outcomes);
     println!("{table}");
     assert_eq!(outcomes.len(), 19);
     let failed: Vec<_> = outcomes.iter().filter(|o| !o.passed()).collect();

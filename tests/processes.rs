@@ -5,8 +5,8 @@
 
 mod support;
 
-use cli::supervise::Service;
 use nix::sys::signal::Signal;
+use rig::process::Service;
 use shared::frames::{device_status, service_id, DeviceSample, LoopProfile, TorqueCommand};
 use shared::ipc::{CONTROL_STATE, DEVICE_SAMPLE, LOOP_PROFILE, TORQUE_COMMAND};
 use shared::Config;

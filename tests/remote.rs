@@ -11,9 +11,9 @@
 mod support;
 
 use bridge::netlab::WireSpec;
-use cli::model::ModelClient;
-use cli::remote::{command_ages, summary_ms, CommandAges, RemoteLink, RemoteRig, Role};
-use cli::up::Plan;
+use rig::bench::Plan;
+use rig::model_client::ModelClient;
+use rig::remote::{command_ages, summary_ms, CommandAges, RemoteLink, RemoteRig, Role};
 use shared::clock::{Clock, MonotonicClock};
 use shared::frames::{control_flags, ControlMode, ControlState, Health};
 use shared::ipc::{Ipc, CONTROL_STATE, HEALTH};

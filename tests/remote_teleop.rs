@@ -9,9 +9,9 @@
 mod support;
 
 use bridge::netlab::WireSpec;
-use cli::remote::{RemoteLink, RemoteRig, Role};
-use cli::up::Plan;
 use models::dataset::{checked_states, sequence, ModelKind};
+use rig::bench::Plan;
+use rig::remote::{RemoteLink, RemoteRig, Role};
 use shared::frames::{control_flags, ControlMode, ControlState};
 use shared::Config;
 use std::time::Duration;

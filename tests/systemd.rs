@@ -5,8 +5,8 @@
 
 mod support;
 
-use cli::supervise::Service;
 use nix::sys::signal::Signal;
+use rig::process::Service;
 use std::os::unix::net::UnixDatagram;
 use std::path::Path;
 use std::process::Command;

@@ -6,10 +6,10 @@
 
 mod support;
 
-use cli::supervise::Service;
 use foxglove::messages::{FrameTransforms, SceneUpdate};
 use logger::frame_encoding::{ProtoFrame, DESCRIPTOR_SET};
 use prost::Message as _;
+use rig::process::Service;
 use shared::frames::{service_id, ControlState};
 use shared::ipc;
 use std::collections::BTreeMap;

@@ -4,7 +4,7 @@
 //! cores at once.
 #![allow(dead_code)]
 
-use cli::supervise::{self, Launch, Running, Service};
+use ::rig::process::{self as supervise, Launch, Running, Service};
 use shared::ipc::{Ipc, Topic};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -156,7 +156,7 @@ impl Bench {
 
     /// Waits until the services with these health ids report, or panics with the log.
     pub fn wait_ready(&self, ids: &[u32]) {
-        if let Err(e) = cli::status::wait_ready(&self.prefix, ids, Duration::from_secs(15)) {
+        if let Err(e) = ::rig::health::wait_ready(&self.prefix, ids, Duration::from_secs(15)) {
             panic!("{e}\n--- service log ---\n{}", self.log_text());
         }
     }
@@ -213,7 +213,7 @@ where
 
 /// Waits until a path exists, at most a timeout: the bench's own wait.
 #[allow(unused_imports)] // not every test file waits for one
-pub use cli::remote::wait_for as wait_for_file;
+pub use ::rig::remote::wait_for as wait_for_file;
 
 pub mod nspawn;
 pub mod rig;

@@ -2,7 +2,7 @@
 //! on two): a private lab prefix and scratch directory, the services' log, the episode the lab
 //! records, and nothing of either prefix left in /dev/shm however the test ends.
 
-use cli::remote::RemoteRig;
+use ::rig::remote::RemoteRig;
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -3,9 +3,11 @@
 //! the master), the run is recorded as an episode, and at the end the length drawn along the
 //! edge is printed and the trajectory drawn beside the episode.
 
-use crate::up::{launches, restart_launches, start_bench, Plan, Supervisor, UpArgs};
+use crate::up::UpArgs;
 use anyhow::Context;
 use models::onnx::{policy_metadata, read_model};
+use rig::bench::{launches, restart_launches, start_bench, Plan};
+use rig::supervisor::Supervisor;
 use shared::shutdown::Shutdown;
 use shared::Config;
 use std::path::{Path, PathBuf};
@@ -89,10 +91,10 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         .map(|s| Instant::now() + Duration::from_secs_f64(s + 15.0));
     let done = || path.exists() || limit.is_some_and(|l| Instant::now() >= l);
     let mut restarts = String::new();
-    let failed = if let Some(link) = crate::remote::link_of(args)? {
+    let failed = if let Some(link) = crate::up::link_of(args)? {
         // The policy on another machine (or a stand-in for one), through the bridges.
         let scratch = tempfile::tempdir()?;
-        let mut rig = crate::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)
+        let mut rig = rig::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)
             .map_err(anyhow::Error::msg)?;
         tracing::info!(
             "up: {} drives the slave along the {angle} degree ruler from the far side ({link:?}) under prefix {prefix}",

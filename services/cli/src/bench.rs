@@ -6,21 +6,17 @@
 //! jitter, so the runtime's missed deadlines read as a ratio to the host's. Prints median / p99
 //! / p99.9 / max of each.
 
-use crate::supervise::{Launch, Service};
-use crate::up::{start_bench, stop_bench};
 use anyhow::Context;
+use benchmarks::loop_timing::{LoopTiming, WARM_UP};
 use clap::{Args, Subcommand};
-use control::Controller;
-use device::sim::{Driver, Simulator};
-use shared::clock::{Clock, MonotonicClock};
+use rig::bench::{start_bench, stop_bench};
+use rig::process::{Launch, Service};
 use shared::config::WaitStrategy;
-use shared::frames::{ControlMode, DeviceSample, FrameHeader, TimingStats, TorqueCommand};
+use shared::frames::{DeviceSample, TimingStats};
 use shared::ipc::{Ipc, DEVICE_SAMPLE};
-use shared::shutdown::Shutdown;
 use shared::timing::Window;
 use shared::units::nanos_from_seconds;
 use shared::Config;
-use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -77,42 +73,6 @@ pub struct IpcArgs {
     /// Seconds to measure each transport.
     #[arg(long, default_value_t = 20.0)]
     pub seconds: f64,
-}
-
-/// Time each transport runs before it is measured (page faults, first connections).
-const WARM_UP: Duration = Duration::from_secs(1);
-
-/// Timing of one transport.
-#[derive(Debug, Clone, Default)]
-pub struct LoopTiming {
-    /// Sensor read to command received (ns).
-    pub round_trip: Window,
-    /// |period - nominal| (ns).
-    pub period_error: Window,
-    /// Wake-up after the deadline (ns).
-    pub lateness: Window,
-    /// Ticks measured.
-    pub ticks: u64,
-    /// Deadlines missed: woken more than [`shared::witness::LATE_NS`] late, or skipped.
-    pub missed: u64,
-    /// Ticks whose command did not arrive in time.
-    pub unanswered: u64,
-}
-
-impl LoopTiming {
-    fn add_tick(&mut self, previous_deadline: Option<u64>, deadline: u64, wake: u64, period: u64) {
-        let late = wake.saturating_sub(deadline);
-        self.lateness.record(late);
-        if late > shared::witness::LATE_NS {
-            self.missed += 1;
-        }
-        if let Some(p) = previous_deadline {
-            self.missed += shared::witness::skipped_between(p, deadline, period);
-            self.period_error
-                .record((deadline - p + late).abs_diff(period));
-        }
-        self.ticks += 1;
-    }
 }
 
 /// The witness's deadlines missed the same way as [`LoopTiming::missed`].
@@ -187,7 +147,7 @@ pub fn run(
             priority,
             cpu,
         } => {
-            uds_control(config, &socket, &reply, priority, cpu)?;
+            benchmarks::socket_baseline::control_side(config, &socket, &reply, priority, cpu)?;
             Ok(ExitCode::SUCCESS)
         }
     }
@@ -237,7 +197,17 @@ fn bench_ipc(config: &Config, prefix: &str, seconds: f64) -> anyhow::Result<Exit
         Some(device_cpu),
         seconds + WARM_UP.as_secs_f64() + 30.0,
     ))?;
-    let uds = uds_loop(config, seconds, priority, device_cpu, control_cpu);
+    let mut control = std::process::Command::new(std::env::current_exe()?);
+    control.args([
+        "bench",
+        "uds-control",
+        "--priority",
+        &priority.to_string(),
+        "--cpu",
+        &control_cpu.to_string(),
+    ]);
+    let uds =
+        benchmarks::socket_baseline::device_side(config, seconds, priority, device_cpu, control);
     runs.push(Measured {
         name: "unix datagram socket (ppoll wake-ups)".into(),
         timing: uds?,
@@ -360,140 +330,3 @@ fn iceoryx2_loop(prefix: &str, seconds: f64, config: &Path) -> anyhow::Result<Lo
 
 /// The device's period the benches assume (the paper's 1 kHz).
 const PERIOD_NS: u64 = 1_000_000;
-
-/// The same loop over Unix datagram sockets: this process is the device, a child the control.
-fn uds_loop(
-    config: &Config,
-    seconds: f64,
-    priority: u8,
-    device_cpu: usize,
-    control_cpu: usize,
-) -> anyhow::Result<LoopTiming> {
-    let dir = tempfile::tempdir().context("cannot create a socket directory")?;
-    let device_path = dir.path().join("device.sock");
-    let control_path = dir.path().join("control.sock");
-    let socket = UnixDatagram::bind(&device_path).context("cannot bind the device socket")?;
-    // Waits are ppoll(2) with the rest of the answer window, as the device's on iceoryx2.
-    socket.set_nonblocking(true)?;
-    let exe = std::env::current_exe()?;
-    let mut child = std::process::Command::new(exe)
-        .args(["bench", "uds-control", "--socket"])
-        .arg(&control_path)
-        .arg("--reply")
-        .arg(&device_path)
-        .arg("--priority")
-        .arg(priority.to_string())
-        .arg("--cpu")
-        .arg(control_cpu.to_string())
-        .spawn()
-        .context("cannot start the socket baseline's control process")?;
-    let ready = Instant::now();
-    while !control_path.exists() && ready.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let period = nanos_from_seconds(config.control.period_s);
-    let wait = (period as f64 * config.device.command_wait_fraction) as u64;
-    // This thread is the socket baseline's device: the device's priority and CPU.
-    let granted = shared::realtime::pin_this_thread(priority, Some(device_cpu));
-    tracing::debug!("socket baseline device thread: {granted}");
-    let clock = MonotonicClock::new();
-    let driver = Driver::Operator {
-        config: config.operator.clone(),
-        seed: config.device.seed,
-    };
-    let mut sim = Simulator::new(&config.simulator, config.control.period_s, driver);
-    let mut t = LoopTiming::default();
-    let mut buf = [0u8; std::mem::size_of::<TorqueCommand>()];
-    let mut deadline = clock.now() + period;
-    let mut last_deadline = None;
-    let warm_up = (WARM_UP.as_secs_f64() / config.control.period_s) as u64;
-    let ticks = warm_up + (seconds / config.control.period_s) as u64;
-    let mut command = TorqueCommand::default();
-    for seq in 0..ticks {
-        if seq == warm_up {
-            t = LoopTiming::default();
-        }
-        clock.sleep_until(deadline);
-        let wake = clock.now();
-        t.add_tick(last_deadline, deadline, wake, period);
-        last_deadline = Some(deadline);
-        let r = sim.read();
-        let sample = DeviceSample {
-            header: FrameHeader::new(seq, wake),
-            master_angle: r.master_angle,
-            slave_angle: r.slave_angle,
-            ..DeviceSample::default()
-        };
-        match socket.send_to(bytemuck::bytes_of(&sample), &control_path) {
-            // A full queue at a late control loses this sample, as a full iceoryx2 buffer would.
-            Err(e) if e.kind() != std::io::ErrorKind::WouldBlock => {
-                return Err(e).context("socket send")
-            }
-            _ => {}
-        }
-        let answer_by = deadline + wait;
-        let mut answered = false;
-        loop {
-            let now = clock.now();
-            if now >= answer_by {
-                break;
-            }
-            if !shared::ipc::wait_readable(&socket, Duration::from_nanos(answer_by - now)) {
-                continue;
-            }
-            match socket.recv(&mut buf) {
-                Ok(n) if n == buf.len() => {
-                    command = bytemuck::pod_read_unaligned(&buf);
-                    if command.sample_seq == seq {
-                        t.round_trip.record(clock.now() - wake);
-                        answered = true;
-                        break;
-                    }
-                }
-                _ => {}
-            }
-        }
-        if !answered {
-            t.unanswered += 1;
-        }
-        sim.write(command.master_torque, command.slave_torque);
-        deadline += period;
-        let late = clock.now().saturating_sub(deadline);
-        if late >= period {
-            deadline += (late / period) * period;
-        }
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    let _ = shared::realtime::pin_this_thread(0, None);
-    Ok(t)
-}
-
-/// The control side of the socket baseline: blocking receive, one controller step, reply.
-fn uds_control(
-    config: &Config,
-    socket: &Path,
-    reply: &Path,
-    priority: u8,
-    cpu: Option<usize>,
-) -> anyhow::Result<()> {
-    let _ = shared::realtime::pin_this_thread(priority, cpu);
-    let s = UnixDatagram::bind(socket).context("cannot bind the control socket")?;
-    let shutdown = Shutdown::on_signals()?;
-    s.set_read_timeout(Some(Duration::from_millis(100)))?;
-    let clock = MonotonicClock::new();
-    let mut controller = Controller::new(&config.control);
-    controller.set_mode(ControlMode::Teleoperation);
-    let mut buf = [0u8; std::mem::size_of::<DeviceSample>()];
-    while !shutdown.requested() {
-        match s.recv(&mut buf) {
-            Ok(n) if n == buf.len() => {
-                let sample: DeviceSample = bytemuck::pod_read_unaligned(&buf);
-                let out = controller.step(&sample, None, clock.now());
-                let _ = s.send_to(bytemuck::bytes_of(&out.command), reply);
-            }
-            _ => {}
-        }
-    }
-    Ok(())
-}

@@ -5,12 +5,12 @@
 //! to the answer that the new model runs, with the control ticks that went without a usable
 //! command meanwhile.
 
-use crate::model::ModelClient;
-use crate::status::collect;
-use crate::up::{launches, start_bench, stop_bench, Plan};
 use anyhow::Context;
 use clap::Args;
 use inference::app::RunStats;
+use rig::bench::{launches, start_bench, stop_bench, Plan};
+use rig::health::collect;
+use rig::model_client::ModelClient;
 use shared::frames::service_id;
 use shared::ipc::Ipc;
 use shared::model_frames::model_result;
@@ -64,7 +64,7 @@ pub fn run(
     let mut l = launches(&plan);
     for launch in l
         .iter_mut()
-        .filter(|l| l.service == crate::supervise::Service::Inference)
+        .filter(|l| l.service == rig::process::Service::Inference)
     {
         launch
             .args
@@ -72,7 +72,7 @@ pub fn run(
     }
     let l: Vec<_> = l
         .into_iter()
-        .filter(|l| l.service != crate::supervise::Service::Logger)
+        .filter(|l| l.service != rig::process::Service::Logger)
         .collect();
     let prefix = format!("{}bench_inference_", config.runtime.prefix);
     let mut running = start_bench(&l, &prefix, config_path, None).map_err(anyhow::Error::msg)?;

@@ -6,10 +6,10 @@
 //! p99 / max per link, at every tick and at each command's first use (the latency).
 //! The namespace rows need root.
 
-use crate::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
-use crate::up::{launches, start_bench, stop_bench, Plan};
 use bridge::netlab::WireSpec;
 use clap::Args;
+use rig::bench::{launches, start_bench, stop_bench, Plan};
+use rig::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -75,7 +75,7 @@ fn run_one(
         Some(link) => {
             let rig = RemoteRig::start(&c, &plan, link, dir.path(), Some(&log))
                 .map_err(anyhow::Error::msg)?;
-            let ok = crate::remote::wait_for(&path, wait);
+            let ok = rig::remote::wait_for(&path, wait);
             drop(rig);
             shared::ipc::remove_prefix_files(&c.runtime.prefix);
             ok
@@ -85,7 +85,7 @@ fn run_one(
             std::fs::write(&cfg, c.to_toml())?;
             let mut running =
                 start_bench(&launches(&plan), &c.runtime.prefix, Some(&cfg), Some(&log))?;
-            let ok = crate::remote::wait_for(&path, wait);
+            let ok = rig::remote::wait_for(&path, wait);
             stop_bench(&mut running);
             shared::ipc::remove_prefix_files(&c.runtime.prefix);
             ok

@@ -5,10 +5,10 @@
 //! ticks without a fresh command) and control's own compute time from its health, and for the
 //! second the viewer's CPU time and the messages the client received.
 
-use crate::status::wait_ready;
-use crate::supervise::Service;
-use crate::up::{launches, start_bench, stop_bench, Plan, READY_TIMEOUT};
 use clap::Args;
+use rig::bench::{launches, start_bench, stop_bench, Plan, READY_TIMEOUT};
+use rig::health::wait_ready;
+use rig::process::Service;
 use shared::frames::{device_status, service_id, DeviceSample, Health};
 use shared::ipc::{self, Ipc};
 use shared::timing::{format_us, Window};

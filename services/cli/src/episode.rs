@@ -1,8 +1,8 @@
 //! `bilateral episode start NAME` / `bilateral episode stop`: asks the running logger to open or
 //! close an episode, and waits until its health confirms it.
 
-use crate::status::collect;
 use clap::Subcommand;
+use rig::health::collect;
 use shared::clock::{Clock, MonotonicClock};
 use shared::frames::{service_id, EpisodeRequest};
 use shared::ipc::{Ipc, EPISODE_REQUEST};

@@ -1,9 +1,9 @@
 //! `bilateral faults`: runs the process-level fault matrix ([`crate::faults`]) and prints it as
 //! a table (Markdown, for the README) or JSON.
 
-use crate::faults::{self, Setup};
 use anyhow::Context;
 use clap::Args;
+use rig::faults::{self, Setup};
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

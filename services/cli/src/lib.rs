@@ -19,15 +19,11 @@ pub mod bench_view;
 pub mod doctor;
 pub mod episode;
 pub mod eval;
-pub mod faults;
 pub mod faults_cmd;
 pub mod model;
 pub mod record;
-pub mod remote;
-pub mod restart;
 pub mod sim;
 pub mod status;
-pub mod supervise;
 pub mod train;
 pub mod up;
 pub mod view;
@@ -72,7 +68,7 @@ impl CliError {
 /// of none of these kinds ran and failed (1).
 pub fn exit_class(error: &anyhow::Error) -> ExitClass {
     // Errors wrapped with `anyhow::Error::msg` are only reachable through the top level.
-    if let Some(e) = error.downcast_ref::<supervise::SuperviseError>() {
+    if let Some(e) = error.downcast_ref::<rig::process::SuperviseError>() {
         return e.exit_class();
     }
     if error.downcast_ref::<shared::ipc::IpcError>().is_some() {
@@ -92,7 +88,7 @@ pub fn exit_class(error: &anyhow::Error) -> ExitClass {
         {
             return ExitClass::Resource;
         }
-        if let Some(e) = cause.downcast_ref::<supervise::SuperviseError>() {
+        if let Some(e) = cause.downcast_ref::<rig::process::SuperviseError>() {
             return e.exit_class();
         }
     }
@@ -194,6 +190,7 @@ fn run_command(
     let prefix = config.runtime.prefix.clone();
     match command {
         Command::Sim(cmd) => sim::run(cmd, config),
+        Command::Up(args) if args.autonomous => autonomous::run(&args, &config, config_path),
         Command::Up(args) => up::run(&args, &config, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
@@ -284,14 +281,14 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             if let Some(name) = &a.episode {
                 episode_name(name)?;
             }
-            let link = remote::link_of(a).map_err(|e| CliError::bad_input(e.to_string()))?;
+            let link = up::link_of(a).map_err(|e| CliError::bad_input(e.to_string()))?;
             if link.is_some() && !a.autonomous {
                 if a.mode != up::ModeArg::Teleop {
                     return Err(CliError::bad_input(
                         "--remote needs --autonomous, or --mode teleop for master and slave as two machines",
                     ));
                 }
-                if link == Some(remote::RemoteLink::Peer) {
+                if link == Some(rig::remote::RemoteLink::Peer) {
                     return Err(CliError::bad_input(
                         "--remote peer with --mode teleop: run `bilateral up --mode teleop` on each PC with control.remote.side = \"master\" or \"slave\" and its [bridge] (docs/remote-teleoperation.md)",
                     ));
@@ -366,7 +363,7 @@ fn episode_name(name: &str) -> Result<(), CliError> {
 
 fn status_command(args: &StatusArgs, prefix: &str) -> anyhow::Result<ExitCode> {
     let window = std::time::Duration::from_secs_f64(args.wait.clamp(0.05, 60.0));
-    let frames = status::collect(prefix, window, &[])?;
+    let frames = rig::health::collect(prefix, window, &[])?;
     if frames.is_empty() {
         println!("no service reports health under prefix {prefix}");
         return Ok(ExitClass::Failed.exit_code());

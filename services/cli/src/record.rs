@@ -5,10 +5,11 @@
 //! One `.mcap` file per demonstration. With `--fast` the same demonstrations run in virtual
 //! time on the in-process harness and are written in exactly the same episode format.
 
-use crate::up::{launches, restart_launches, start_bench, Plan, Supervisor};
 use anyhow::Context;
 use clap::Args;
 use device::sim::edge::drawn_length;
+use rig::bench::{launches, restart_launches, start_bench, Plan};
+use rig::supervisor::Supervisor;
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

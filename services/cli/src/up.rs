@@ -1,16 +1,15 @@
 //! `bilateral up`: starts the services as child processes under one prefix (logger, control,
 //! then the device once both report health), and stops them all (device first, logger last) on
 //! SIGTERM or Ctrl-C; in between it restarts a service that fails, as the systemd units do
-//! ([`crate::restart`]), and stops them all when it gives up on one.
+//! ([`rig::restart`]), and stops them all when it gives up on one.
 
-use crate::restart::{Decision, ExitKind, RestartBudget};
-use crate::status::wait_ready;
-use crate::supervise::{self, Launch, Running, Service, SuperviseError};
 use clap::Args;
+use rig::bench::{launches, restart_launches, start_bench, Plan};
+use rig::supervisor::Supervisor;
 use shared::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The control modes `up --mode` takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -95,320 +94,17 @@ pub struct UpArgs {
     pub view: bool,
 }
 
-/// How long to wait for a service to report health after it starts: a bound on a hung start,
-/// generous because a loaded machine can take seconds to open a large model (the fault
-/// matrix's 3x2048 LSTM took more than 10 s with both cores busy).
-pub const READY_TIMEOUT: Duration = Duration::from_secs(30);
-/// How long a service may take to exit after SIGTERM before it is killed.
-pub const STOP_GRACE: Duration = Duration::from_secs(5);
-
-/// What a bench runs.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Plan<'a> {
-    /// Control mode: teleop, model1, model2 or hold.
-    pub mode: &'a str,
-    /// Seed of the simulated operator's demonstration (or of the start point).
-    pub seed: Option<u64>,
-    /// Ruler inclination (degrees).
-    pub angle: Option<f64>,
-    /// Directory of the logger's episodes.
-    pub out: Option<&'a Path>,
-    /// Episode to record at once, with its length in device samples (0: until stopped).
-    pub episode: Option<(&'a str, u64)>,
-    /// Policy for an autonomous run: adds the inference process, and nobody holds the master.
-    pub model: Option<&'a Path>,
-    /// Adds the live viewer (`bilateral-view`).
-    pub view: bool,
-}
-
-/// The launches of a bench in start order: logger, control, inference (with a model), the
-/// viewer (if asked for), device.
-pub fn launches(plan: &Plan) -> Vec<Launch> {
-    let mut logger = Launch::new(Service::Logger, &[]);
-    if let Some(out) = plan.out {
-        logger
-            .args
-            .extend(["--out".into(), out.display().to_string()]);
-    }
-    if let Some((name, ticks)) = plan.episode {
-        logger.args.extend([
-            "--episode".into(),
-            name.into(),
-            "--ticks".into(),
-            ticks.to_string(),
-        ]);
-    }
-    let control = Launch::new(Service::Control, &["--mode", plan.mode]);
-    let mut device = Launch::new(Service::Device, &[]);
-    if let Some(seed) = plan.seed {
-        device.args.extend(["--seed".into(), seed.to_string()]);
-    }
-    if let Some(angle) = plan.angle {
-        device.args.extend(["--angle".into(), angle.to_string()]);
-    }
-    let mut out = vec![logger, control];
-    if let Some(model) = plan.model {
-        let model = model.display().to_string();
-        out.push(Launch::new(Service::Inference, &["--model", &model]));
-        device.args.push("--nobody".into());
-    }
-    if plan.view {
-        let mut view = Launch::new(Service::View, &[]);
-        if let Some(angle) = plan.angle {
-            view.args.extend(["--angle".into(), angle.to_string()]);
-        }
-        out.push(view);
-    }
-    out.push(device);
-    out
-}
-
-/// The launches a failed service of the bench is started again with: as [`launches`], but the
-/// logger idle (the episode it was recording is not restarted over).
-pub fn restart_launches(plan: &Plan) -> Vec<Launch> {
-    launches(&Plan {
-        episode: None,
-        ..*plan
-    })
-}
-
-/// Starts a bench: every launch but the last, waits for their health, then the last (the
-/// device, which starts the clock) and waits for its health. On failure everything started is
-/// stopped again.
-pub fn start_bench(
-    launches: &[Launch],
-    prefix: &str,
-    config: Option<&Path>,
-    log: Option<&Path>,
-) -> Result<Vec<Running>, SuperviseError> {
-    let mut running = Vec::new();
-    let result = (|| {
-        let (last, first) = launches.split_last().ok_or(SuperviseError::Nothing)?;
-        for l in first {
-            running.push(supervise::start(l, prefix, config, log)?);
-        }
-        let ids: Vec<u32> = first.iter().map(|l| l.service.health_id()).collect();
-        wait_ready(prefix, &ids, READY_TIMEOUT)?;
-        running.push(supervise::start(last, prefix, config, log)?);
-        wait_ready(prefix, &[last.service.health_id()], READY_TIMEOUT)
-    })();
-    match result {
-        Ok(()) => Ok(running),
-        Err(e) => {
-            stop_bench(&mut running);
-            Err(e)
-        }
-    }
-}
-
-/// Stops the bench: device first, logger last.
-pub fn stop_bench(running: &mut [Running]) {
-    running.reverse();
-    for (service, status) in supervise::stop_all(running, STOP_GRACE) {
-        match status {
-            Some(s) if s.success() => {}
-            Some(s) => tracing::warn!("{} exited with {s}", service.binary()),
-            None => tracing::warn!("{} did not report its exit", service.binary()),
-        }
-    }
-}
-
-/// The services of a running bench under supervision, as the systemd units supervise them
-/// ([`crate::restart`]): one that fails is started again 0.5 s later (a logger idle, without the
-/// episode it was recording), at most 5 starts within 60 s; one that exits cleanly, with a
-/// config error, too often, or cannot be started again makes it give up.
-pub struct Supervisor {
-    slots: Vec<Slot>,
-    prefix: String,
-    config: Option<PathBuf>,
-    log: Option<PathBuf>,
-    origin: Instant,
-}
-
-struct Slot {
-    service: Service,
-    restart: Launch,
-    running: Option<Running>,
-    budget: RestartBudget,
-    restart_at: Option<Duration>,
-    restarts: u32,
-}
-
-/// One restart a [`Supervisor`] made.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Restart {
-    /// Which service.
-    pub service: Service,
-    /// How it had exited.
-    pub exit: String,
-}
-
-impl Supervisor {
-    /// Supervises `running` (as [`start_bench`] returned them, in start order); a failed one
-    /// is started again as the launch of the same service in `restarts` says.
-    pub fn new(
-        running: Vec<Running>,
-        restarts: &[Launch],
-        prefix: &str,
-        config: Option<&Path>,
-        log: Option<&Path>,
-    ) -> Self {
-        let origin = Instant::now();
-        let slots = running
-            .into_iter()
-            .map(|r| {
-                let mut budget = RestartBudget::new();
-                budget.started(Duration::ZERO);
-                Slot {
-                    service: r.service,
-                    restart: restarts
-                        .iter()
-                        .find(|l| l.service == r.service)
-                        .cloned()
-                        .unwrap_or_else(|| Launch::new(r.service, &[])),
-                    running: Some(r),
-                    budget,
-                    restart_at: None,
-                    restarts: 0,
-                }
-            })
-            .collect();
-        Self {
-            slots,
-            prefix: prefix.to_owned(),
-            config: config.map(Path::to_path_buf),
-            log: log.map(Path::to_path_buf),
-            origin,
-        }
-    }
-
-    /// Watches the services until `shutdown` is raised or `done` says so (`None`), restarting
-    /// those that fail, or until it gives up on one (the reason is returned; the others are
-    /// still running: [`Supervisor::stop`] stops them).
-    pub fn supervise_until(
-        &mut self,
-        shutdown: &Shutdown,
-        mut done: impl FnMut() -> bool,
-    ) -> Option<String> {
-        while !shutdown.requested() && !done() {
-            if let Some(reason) = self.step() {
-                return Some(reason);
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        None
-    }
-
-    /// One look at every service: notes exits, starts those whose restart is due.
-    fn step(&mut self) -> Option<String> {
-        let now = self.origin.elapsed();
-        for slot in &mut self.slots {
-            if let Some(r) = slot.running.as_mut() {
-                let Ok(Some(status)) = r.child.try_wait() else {
-                    continue;
-                };
-                slot.running = None;
-                let name = slot.service.binary();
-                match ExitKind::of_status(status) {
-                    ExitKind::Clean => {
-                        return Some(format!("{name} exited on its own ({status}), not restarted"))
-                    }
-                    ExitKind::Config => {
-                        return Some(format!(
-                            "{name} exited with a configuration error ({status}), not restarted"
-                        ))
-                    }
-                    ExitKind::Failure => match slot.budget.on_failure(now) {
-                        Decision::RestartAt(at) => {
-                            tracing::warn!(
-                                "up: {name} failed ({status}); starting it again in {:.1} s",
-                                (at - now).as_secs_f64()
-                            );
-                            slot.restart_at = Some(at);
-                        }
-                        Decision::GiveUp { starts } => {
-                            return Some(format!(
-                                "{name} failed ({status}) after {starts} starts within {} s; gave up restarting it",
-                                crate::restart::START_LIMIT_INTERVAL.as_secs()
-                            ))
-                        }
-                    },
-                }
-            } else if slot.restart_at.is_some_and(|at| now >= at) {
-                slot.restart_at = None;
-                let name = slot.service.binary();
-                match supervise::start(
-                    &slot.restart,
-                    &self.prefix,
-                    self.config.as_deref(),
-                    self.log.as_deref(),
-                ) {
-                    Ok(r) => {
-                        slot.budget.started(now);
-                        slot.restarts += 1;
-                        tracing::warn!(
-                            "up: {name} started again (restart {}, pid {})",
-                            slot.restarts,
-                            r.child.id()
-                        );
-                        slot.running = Some(r);
-                    }
-                    Err(e) => return Some(format!("{name} could not be started again: {e}")),
-                }
-            }
-        }
-        None
-    }
-
-    /// How many times each service was started again, of those that were.
-    pub fn restarts(&self) -> Vec<(Service, u32)> {
-        self.slots
-            .iter()
-            .filter(|s| s.restarts > 0)
-            .map(|s| (s.service, s.restarts))
-            .collect()
-    }
-
-    /// The restarts in words (`bilateral-inference restarted 1 time(s)`), empty if none.
-    pub fn restarts_text(&self) -> String {
-        self.restarts()
-            .iter()
-            .map(|(s, n)| format!("{} restarted {n} time(s)", s.binary()))
-            .collect::<Vec<_>>()
-            .join(", ")
-    }
-
-    /// Stops the services still running: device first, logger last.
-    pub fn stop(&mut self) {
-        let mut running: Vec<Running> = self
-            .slots
-            .iter_mut()
-            .filter_map(|s| {
-                s.restart_at = None;
-                s.running.take()
-            })
-            .collect();
-        stop_bench(&mut running);
-    }
-}
-
-impl Drop for Supervisor {
-    fn drop(&mut self) {
-        self.stop();
-    }
-}
-
 /// `bilateral up --mode teleop --remote loopback|netns`: master and slave as two machines on
-/// this one ([`crate::remote::RemoteRig::start_teleop`]).
+/// this one ([`rig::remote::RemoteRig::start_teleop`]).
 fn split_teleop(
     args: &UpArgs,
     config: &shared::Config,
     plan: &Plan,
-    link: crate::remote::RemoteLink,
+    link: rig::remote::RemoteLink,
     shutdown: &Shutdown,
 ) -> anyhow::Result<ExitCode> {
     let scratch = tempfile::tempdir()?;
-    let mut rig = crate::remote::RemoteRig::start_teleop(config, plan, link, scratch.path(), None)
+    let mut rig = rig::remote::RemoteRig::start_teleop(config, plan, link, scratch.path(), None)
         .map_err(anyhow::Error::msg)?;
     tracing::info!(
         "up: the master on the far side ({link:?}, prefix {}), the slave here (prefix {}); SIGTERM or Ctrl-C stops them",
@@ -439,9 +135,6 @@ pub fn run(
     config: &shared::Config,
     config_path: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
-    if args.autonomous {
-        return crate::autonomous::run(args, config, config_path);
-    }
     let prefix = config.runtime.prefix.as_str();
     let full_config = config;
     let config = config_path;
@@ -455,7 +148,7 @@ pub fn run(
         model: None,
         view: args.view,
     };
-    if let Some(link) = crate::remote::link_of(args)? {
+    if let Some(link) = crate::up::link_of(args)? {
         return split_teleop(args, full_config, &plan, link, &shutdown);
     }
     let l = launches(&plan);
@@ -480,4 +173,39 @@ pub fn run(
         }
         None => Ok(ExitCode::SUCCESS),
     }
+}
+
+/// The link `bilateral up --autonomous --remote ...` asks for, if any.
+pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<rig::remote::RemoteLink>> {
+    let offset = (args.remote_clock_offset_ms * 1e6).round() as i64;
+    let Some(kind) = args.remote.as_deref() else {
+        return Ok(None);
+    };
+    if !(args.remote_delay_ms >= 0.0
+        && args.remote_jitter_ms >= 0.0
+        && (0.0..1.0).contains(&args.remote_loss)
+        && args.remote_clock_offset_ms.abs() <= 3.6e6)
+    {
+        anyhow::bail!(
+            "--remote-delay-ms and --remote-jitter-ms must be at least 0, --remote-loss within 0..1, --remote-clock-offset-ms at most an hour"
+        );
+    }
+    let wired = args.remote_delay_ms > 0.0 || args.remote_jitter_ms > 0.0 || args.remote_loss > 0.0;
+    Ok(Some(match kind {
+        "peer" => rig::remote::RemoteLink::Peer,
+        "loopback" if !wired => rig::remote::RemoteLink::Loopback {
+            clock_offset_ns: offset,
+        },
+        "loopback" => anyhow::bail!("delay and loss need --remote netns"),
+        "netns" => rig::remote::RemoteLink::Namespaces {
+            wire: wired.then(|| bridge::netlab::WireSpec {
+                delay: Duration::from_secs_f64(args.remote_delay_ms / 1e3),
+                jitter: Duration::from_secs_f64(args.remote_jitter_ms / 1e3),
+                loss: args.remote_loss,
+                seed: 1,
+            }),
+            clock_offset_ns: offset,
+        },
+        other => anyhow::bail!("--remote {other:?}: expected peer, loopback or netns"),
+    }))
 }

@@ -10,7 +10,7 @@
 
 use super::observe::Seen;
 use super::{Case, Fault, Timeline};
-use crate::supervise::Service;
+use crate::process::Service;
 use shared::frames::{device_status, service_id};
 use shared::Config;
 use std::collections::HashSet;

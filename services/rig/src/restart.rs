@@ -22,7 +22,7 @@ pub enum ExitKind {
     /// Exit code 0, or a signal systemd counts as clean (SIGTERM, SIGINT, SIGHUP, SIGPIPE):
     /// it meant to stop, and is not restarted.
     Clean,
-    /// Exit code 2 ([`crate::EXIT_CONFIG`]): its configuration or arguments are wrong, which a
+    /// Exit code 2 ([`shared::exit::EXIT_CONFIG`]): its configuration or arguments are wrong, which a
     /// restart cannot fix, so it is not restarted.
     Config,
     /// Any other exit code or signal (SIGKILL, SIGSEGV, an abort, exit code 1 or 3): restarted.
@@ -35,7 +35,7 @@ impl ExitKind {
         use nix::sys::signal::Signal::{SIGHUP, SIGINT, SIGPIPE, SIGTERM};
         match (code, signal) {
             (Some(0), _) => ExitKind::Clean,
-            (Some(c), _) if c == i32::from(crate::EXIT_CONFIG) => ExitKind::Config,
+            (Some(c), _) if c == i32::from(shared::exit::EXIT_CONFIG) => ExitKind::Config,
             (None, Some(s))
                 if [SIGTERM, SIGINT, SIGHUP, SIGPIPE]
                     .iter()

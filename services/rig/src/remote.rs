@@ -9,9 +9,9 @@
 //! master on the far side (its device and the master's half of the law) and the slave in the
 //! lab (its device, the slave's half, the logger), joined by the same bridges.
 
-use crate::status::wait_ready;
-use crate::supervise::{self, Launch, Running, Service};
-use crate::up::{Plan, READY_TIMEOUT};
+use crate::bench::{Plan, READY_TIMEOUT};
+use crate::health::wait_ready;
+use crate::process::{self, Launch, Running, Service};
 use bridge::netlab::{self, NetLab, Side, WireSpec, LAB_ADDR, LAB_WIRE_ADDR};
 use nix::sys::signal::Signal;
 use shared::config::bridge::BridgeConfig;
@@ -209,7 +209,7 @@ impl RemoteRig {
         let lab_config = write_config(base, &dir.join("lab.toml"), lab_bridge, &lab_prefix, None)?;
         let far_config = write_config(base, &dir.join("far.toml"), far_bridge, &far_prefix, None)?;
 
-        let mut lab_launches = crate::up::launches(plan);
+        let mut lab_launches = crate::bench::launches(plan);
         // `launches` puts inference before the device; on this rig it runs on the far side.
         let inference = lab_launches
             .iter()
@@ -339,7 +339,7 @@ impl RemoteRig {
             master,
         )?;
 
-        let launches = crate::up::launches(plan);
+        let launches = crate::bench::launches(plan);
         let find = |s: Service| {
             launches
                 .iter()
@@ -438,13 +438,12 @@ impl RemoteRig {
         let role = self.members[i].role;
         let (netns, offset) = self.far_placement(role);
         let m = &self.members[i];
-        let mut cmd =
-            supervise::command(&m.launch, &m.prefix, Some(&m.config), self.log.as_deref())
-                .map_err(|e| e.to_string())?;
+        let mut cmd = process::command(&m.launch, &m.prefix, Some(&m.config), self.log.as_deref())
+            .map_err(|e| e.to_string())?;
         if netns.is_some() || offset != 0 {
             netlab::place(&mut cmd, netns, offset).map_err(|e| e.to_string())?;
         }
-        let running = supervise::spawn(m.launch.service, cmd).map_err(|e| e.to_string())?;
+        let running = process::spawn(m.launch.service, cmd).map_err(|e| e.to_string())?;
         self.members[i].running = Some(running);
         Ok(())
     }
@@ -512,7 +511,7 @@ impl RemoteRig {
         let start = Instant::now();
         for m in self.members.iter_mut().rev() {
             if let Some(mut r) = m.running.take() {
-                match r.stop(crate::up::STOP_GRACE) {
+                match r.stop(crate::bench::STOP_GRACE) {
                     Some(s) if s.success() => {}
                     Some(s) => tracing::warn!("{:?} exited with {s}", m.role),
                     None => tracing::warn!("{:?} did not report its exit", m.role),
@@ -647,41 +646,6 @@ pub fn wait_for(path: &Path, timeout: Duration) -> bool {
         std::thread::sleep(Duration::from_millis(20));
     }
     false
-}
-
-/// The link `bilateral up --autonomous --remote ...` asks for, if any.
-pub fn link_of(args: &crate::up::UpArgs) -> anyhow::Result<Option<RemoteLink>> {
-    let offset = (args.remote_clock_offset_ms * 1e6).round() as i64;
-    let Some(kind) = args.remote.as_deref() else {
-        return Ok(None);
-    };
-    if !(args.remote_delay_ms >= 0.0
-        && args.remote_jitter_ms >= 0.0
-        && (0.0..1.0).contains(&args.remote_loss)
-        && args.remote_clock_offset_ms.abs() <= 3.6e6)
-    {
-        anyhow::bail!(
-            "--remote-delay-ms and --remote-jitter-ms must be at least 0, --remote-loss within 0..1, --remote-clock-offset-ms at most an hour"
-        );
-    }
-    let wired = args.remote_delay_ms > 0.0 || args.remote_jitter_ms > 0.0 || args.remote_loss > 0.0;
-    Ok(Some(match kind {
-        "peer" => RemoteLink::Peer,
-        "loopback" if !wired => RemoteLink::Loopback {
-            clock_offset_ns: offset,
-        },
-        "loopback" => anyhow::bail!("delay and loss need --remote netns"),
-        "netns" => RemoteLink::Namespaces {
-            wire: wired.then(|| WireSpec {
-                delay: Duration::from_secs_f64(args.remote_delay_ms / 1e3),
-                jitter: Duration::from_secs_f64(args.remote_jitter_ms / 1e3),
-                loss: args.remote_loss,
-                seed: 1,
-            }),
-            clock_offset_ns: offset,
-        },
-        other => anyhow::bail!("--remote {other:?}: expected peer, loopback or netns"),
-    }))
 }
 
 #[cfg(test)]

@@ -11,8 +11,8 @@
 pub mod observe;
 pub mod verdict;
 
-use crate::supervise::{self, Launch, Running, Service};
-use crate::up::{launches, start_bench, stop_bench, Plan};
+use crate::bench::{launches, start_bench, stop_bench, Plan};
+use crate::process::{self, Launch, Running, Service};
 use nix::sys::signal::Signal;
 use shared::clock::{Clock, MonotonicClock};
 use std::path::{Path, PathBuf};
@@ -242,7 +242,7 @@ fn inject(
         std::thread::sleep(RESTART_AFTER);
         timeline.restarted_ns = Some(clock.now());
         running[i] =
-            supervise::start(&launch, prefix, config, Some(log)).map_err(anyhow::Error::msg)?;
+            process::start(&launch, prefix, config, Some(log)).map_err(anyhow::Error::msg)?;
         Ok(())
     };
     let kill = |r: &mut Running| -> anyhow::Result<()> {
