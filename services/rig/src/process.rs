@@ -67,7 +67,8 @@ impl SuperviseError {
 }
 
 /// The service binaries.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Service {
     /// `bilateral-device`
     Device,

@@ -4,20 +4,67 @@
 use crate::bench::stop_bench;
 use crate::process::{self, Launch, Running, Service};
 use crate::restart::{Decision, ExitKind, RestartBudget};
+use nix::sys::signal::Signal;
+use shared::clock::{Clock, MonotonicClock};
 use shared::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+/// Which exits a [`Supervisor`] restarts, as the units' `Restart=` says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RestartPolicy {
+    /// `Restart=on-failure` (the units', and `up`'s): a failure is restarted; a clean exit
+    /// (code 0, SIGTERM) makes the supervisor give up, since nobody asked for it.
+    #[default]
+    OnFailure,
+    /// `Restart=always` but for configuration errors: a clean exit is restarted too (the fault
+    /// matrix and the chaos runs, whose SIGTERM is a fault, not a request to stop).
+    Always,
+}
+
+/// What happened to a supervised service, and when (`CLOCK_MONOTONIC` ns, the clock the
+/// frames are stamped with).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Event {
+    /// When the supervisor saw it.
+    pub at_ns: u64,
+    /// Which service.
+    pub service: Service,
+    /// What.
+    pub kind: EventKind,
+}
+
+/// The kinds of [`Event`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    /// It exited: its exit code, or the signal that ended it.
+    Exited {
+        /// Exit code, if it exited.
+        code: Option<i32>,
+        /// The signal that ended it, if one did.
+        signal: Option<i32>,
+    },
+    /// It was started again, with this pid.
+    Restarted {
+        /// The new process's id.
+        pid: u32,
+    },
+}
+
 /// The services of a running bench under supervision, as the systemd units supervise them
 /// ([`crate::restart`]): one that fails is started again 0.5 s later (a logger idle, without the
-/// episode it was recording), at most 5 starts within 60 s; one that exits cleanly, with a
-/// config error, too often, or cannot be started again makes it give up.
+/// episode it was recording), at most 5 starts within 60 s; one that exits cleanly (under
+/// [`RestartPolicy::OnFailure`]), with a config error, too often, or cannot be started again
+/// makes it give up. Every exit and restart is kept as an [`Event`].
 pub struct Supervisor {
     slots: Vec<Slot>,
     prefix: String,
     config: Option<PathBuf>,
     log: Option<PathBuf>,
     origin: Instant,
+    policy: RestartPolicy,
+    clock: MonotonicClock,
+    events: Vec<Event>,
 }
 
 struct Slot {
@@ -29,18 +76,9 @@ struct Slot {
     restarts: u32,
 }
 
-/// One restart a [`Supervisor`] made.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Restart {
-    /// Which service.
-    pub service: Service,
-    /// How it had exited.
-    pub exit: String,
-}
-
 impl Supervisor {
-    /// Supervises `running` (as [`start_bench`] returned them, in start order); a failed one
-    /// is started again as the launch of the same service in `restarts` says.
+    /// Supervises `running` (as [`crate::bench::start_bench`] returned them, in start order);
+    /// a failed one is started again as the launch of the same service in `restarts` says.
     pub fn new(
         running: Vec<Running>,
         restarts: &[Launch],
@@ -74,7 +112,72 @@ impl Supervisor {
             config: config.map(Path::to_path_buf),
             log: log.map(Path::to_path_buf),
             origin,
+            policy: RestartPolicy::OnFailure,
+            clock: MonotonicClock::new(),
+            events: Vec::new(),
         }
+    }
+
+    /// The same supervisor with another restart policy.
+    pub fn with_policy(mut self, policy: RestartPolicy) -> Self {
+        self.policy = policy;
+        self
+    }
+
+    /// Every exit and restart so far, in order.
+    pub fn events(&self) -> &[Event] {
+        &self.events
+    }
+
+    /// Sends `signal` to `service`'s running process; an error if it is not running (dead and
+    /// waiting for its restart, or not supervised here).
+    pub fn signal(&self, service: Service, signal: Signal) -> Result<(), String> {
+        let r = self
+            .slots
+            .iter()
+            .find(|s| s.service == service)
+            .and_then(|s| s.running.as_ref())
+            .ok_or_else(|| format!("{} is not running", service.binary()))?;
+        r.signal(signal)
+            .map_err(|e| format!("cannot signal {}: {e}", service.binary()))
+    }
+
+    /// Whether `service`'s process is running (it may be stopped by SIGSTOP).
+    pub fn is_running(&self, service: Service) -> bool {
+        self.slots
+            .iter()
+            .any(|s| s.service == service && s.running.is_some())
+    }
+
+    /// Supervises for `duration` (restarting what fails), or until it gives up on a service
+    /// (the reason is returned).
+    pub fn supervise_for(&mut self, duration: Duration) -> Option<String> {
+        let until = Instant::now() + duration;
+        self.supervise_until(&Shutdown::new(), || Instant::now() >= until)
+    }
+
+    /// Supervises until an event that `wanted` accepts is kept (`Ok` with it), it gives up
+    /// on a service, or `timeout` passes (`Err` saying which).
+    pub fn wait_for_event(
+        &mut self,
+        timeout: Duration,
+        wanted: impl Fn(&Event) -> bool,
+    ) -> Result<Event, String> {
+        let seen = self.events.len();
+        let until = Instant::now() + timeout;
+        while Instant::now() < until {
+            if let Some(reason) = self.step() {
+                return Err(reason);
+            }
+            if let Some(e) = self.events[seen..].iter().find(|e| wanted(e)) {
+                return Ok(*e);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        Err(format!(
+            "nothing happened within {:.1} s",
+            timeout.as_secs_f64()
+        ))
     }
 
     /// Watches the services until `shutdown` is raised or `done` says so (`None`), restarting
@@ -104,7 +207,22 @@ impl Supervisor {
                 };
                 slot.running = None;
                 let name = slot.service.binary();
-                match ExitKind::of_status(status) {
+                {
+                    use std::os::unix::process::ExitStatusExt;
+                    self.events.push(Event {
+                        at_ns: self.clock.now(),
+                        service: slot.service,
+                        kind: EventKind::Exited {
+                            code: status.code(),
+                            signal: status.signal(),
+                        },
+                    });
+                }
+                let kind = match (ExitKind::of_status(status), self.policy) {
+                    (ExitKind::Clean, RestartPolicy::Always) => ExitKind::Failure,
+                    (k, _) => k,
+                };
+                match kind {
                     ExitKind::Clean => {
                         return Some(format!("{name} exited on its own ({status}), not restarted"))
                     }
@@ -116,7 +234,7 @@ impl Supervisor {
                     ExitKind::Failure => match slot.budget.on_failure(now) {
                         Decision::RestartAt(at) => {
                             tracing::warn!(
-                                "up: {name} failed ({status}); starting it again in {:.1} s",
+                                "up: {name} exited ({status}); starting it again in {:.1} s",
                                 (at - now).as_secs_f64()
                             );
                             slot.restart_at = Some(at);
@@ -141,6 +259,11 @@ impl Supervisor {
                     Ok(r) => {
                         slot.budget.started(now);
                         slot.restarts += 1;
+                        self.events.push(Event {
+                            at_ns: self.clock.now(),
+                            service: slot.service,
+                            kind: EventKind::Restarted { pid: r.child.id() },
+                        });
                         tracing::warn!(
                             "up: {name} started again (restart {}, pid {})",
                             slot.restarts,

@@ -8,14 +8,16 @@
 //! frame meanwhile, a timing witness the platform's own lateness beside the device, and
 //! [`verdict`] checks what the design promises.
 
+pub mod chaos;
 pub mod observe;
 pub mod verdict;
 
-use crate::bench::{launches, start_bench, stop_bench, Plan};
-use crate::process::{self, Launch, Running, Service};
+use crate::bench::{launches, restart_launches, start_bench, Plan};
+use crate::process::Service;
+use crate::supervisor::{EventKind, RestartPolicy, Supervisor};
 use nix::sys::signal::Signal;
 use shared::clock::{Clock, MonotonicClock};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 pub use verdict::Outcome;
 
@@ -110,8 +112,6 @@ pub struct Setup {
     pub limits: shared::Config,
 }
 
-/// Time a dead service stays dead before it is started again (the units' `RestartSec`).
-pub const RESTART_AFTER: Duration = Duration::from_millis(500);
 /// Run time before the fault.
 const BEFORE: Duration = Duration::from_millis(1500);
 /// Run time after the last restart (or SIGCONT).
@@ -134,6 +134,9 @@ pub struct Timeline {
     pub dead_nodes: usize,
     /// The logger's episode file and the case's scratch directory.
     pub episodes: PathBuf,
+    /// Services other than the victim that exited during the case (the supervisor restarted
+    /// them), by binary name.
+    pub unexpected_exits: Vec<String>,
 }
 
 /// Runs one case; a case that could not be run (a service that did not start, a signal that
@@ -170,10 +173,7 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
     let l = launches(&plan);
     // How a dead service is started again: as before, but a restarted logger starts idle (the
     // episode of the first one is what is judged).
-    let restarts = launches(&Plan {
-        episode: None,
-        ..plan
-    });
+    let restarts = restart_launches(&plan);
     let clock = MonotonicClock::new();
     let period = shared::units::nanos_from_seconds(setup.limits.control.period_s);
     let seconds = (BEFORE + AFTER).as_secs_f64() + 15.0;
@@ -185,100 +185,113 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
     );
     let config = setup.config.as_deref();
     let started_ns = clock.now();
-    let mut running = start_bench(&l, &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
-    std::thread::sleep(BEFORE);
+    let running = start_bench(&l, &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
+    // The services run under the supervisor `up` uses, restarting on any exit: the matrix's
+    // restarts are the supervisor's.
+    let mut bench = Supervisor::new(running, &restarts, &prefix, config, Some(&log))
+        .with_policy(RestartPolicy::Always);
+    let mut injected = bench
+        .supervise_for(BEFORE)
+        .map_or(Ok(()), |r| Err(anyhow::anyhow!("before the fault: {r}")));
     let mut timeline = Timeline {
         started_ns,
         fault_ns: clock.now(),
         episodes: episodes.clone(),
         ..Timeline::default()
     };
-    let injected = match case {
-        Case::Inject { victim, fault } => inject(
-            &mut running,
-            &restarts,
-            *victim,
-            *fault,
-            &prefix,
-            config,
-            &log,
-            &clock,
-            &mut timeline,
-        ),
-        Case::SlowInference => Ok(()),
-    };
+    if injected.is_ok() {
+        injected = match case {
+            Case::Inject { victim, fault } => inject(&mut bench, *victim, *fault, &mut timeline),
+            Case::SlowInference => Ok(()),
+        };
+    }
     timeline.fault_end_ns = clock.now();
-    std::thread::sleep(AFTER);
+    if let Some(reason) = bench.supervise_for(AFTER) {
+        injected = injected.and(Err(anyhow::anyhow!("after the fault: {reason}")));
+    }
     timeline.dead_nodes = shared::ipc::dead_nodes(&prefix).unwrap_or(usize::MAX);
+    timeline.unexpected_exits = bench
+        .events()
+        .iter()
+        .filter(|e| {
+            matches!(e.kind, EventKind::Exited { .. })
+                && !matches!(case, Case::Inject { victim, .. } if *victim == e.service)
+        })
+        .map(|e| e.service.binary().to_owned())
+        .collect();
     let seen = recorder.finish().map_err(anyhow::Error::msg);
-    stop_bench(&mut running);
+    bench.stop();
     shared::ipc::remove_prefix_files(&prefix);
     injected?;
     Ok(verdict::judge(case, &seen?, &timeline, &setup.limits))
 }
 
-#[allow(clippy::too_many_arguments)]
+/// How long a restarted service may take to be started again by the supervisor (its 0.5 s
+/// delay, and the exit noticed first).
+const RESTART_WAIT: Duration = Duration::from_secs(5);
+
+/// Does `fault` to `victim` through the supervisor, which restarts what dies.
 fn inject(
-    running: &mut [Running],
-    restarts: &[Launch],
+    bench: &mut Supervisor,
     victim: Service,
     fault: Fault,
-    prefix: &str,
-    config: Option<&Path>,
-    log: &Path,
-    clock: &MonotonicClock,
     timeline: &mut Timeline,
 ) -> anyhow::Result<()> {
-    let i = running
-        .iter()
-        .position(|r| r.service == victim)
-        .ok_or_else(|| anyhow::anyhow!("{} is not running", victim.binary()))?;
-    let launch = restarts
-        .iter()
-        .find(|l| l.service == victim)
-        .cloned()
-        .expect("every running service has its launch");
-    let mut restart = |running: &mut [Running]| -> anyhow::Result<()> {
-        std::thread::sleep(RESTART_AFTER);
-        timeline.restarted_ns = Some(clock.now());
-        running[i] =
-            process::start(&launch, prefix, config, Some(log)).map_err(anyhow::Error::msg)?;
-        Ok(())
-    };
-    let kill = |r: &mut Running| -> anyhow::Result<()> {
-        r.signal(Signal::SIGKILL)?;
-        r.wait_timeout(Duration::from_secs(5))
-            .ok_or_else(|| anyhow::anyhow!("{} survived SIGKILL", r.service.binary()))?;
-        Ok(())
+    let err = anyhow::Error::msg;
+    // Kills the victim and waits for the supervisor to start it again.
+    let kill_and_restart = |bench: &mut Supervisor, timeline: &mut Timeline| {
+        bench.signal(victim, Signal::SIGKILL).map_err(err)?;
+        bench
+            .wait_for_event(RESTART_WAIT, |e| {
+                e.service == victim && matches!(e.kind, EventKind::Exited { .. })
+            })
+            .map_err(|e| anyhow::anyhow!("{} did not exit after SIGKILL: {e}", victim.binary()))?;
+        restarted(bench, victim, timeline)
     };
     match fault {
-        Fault::Kill => {
-            kill(&mut running[i])?;
-            restart(running)?;
-        }
+        Fault::Kill => kill_and_restart(bench, timeline)?,
         Fault::Stop => {
-            running[i].signal(Signal::SIGSTOP)?;
-            std::thread::sleep(Duration::from_secs(2));
-            running[i].signal(Signal::SIGCONT)?;
+            bench.signal(victim, Signal::SIGSTOP).map_err(err)?;
+            if let Some(reason) = bench.supervise_for(Duration::from_secs(2)) {
+                anyhow::bail!("while {} was stopped: {reason}", victim.binary());
+            }
+            bench.signal(victim, Signal::SIGCONT).map_err(err)?;
         }
         Fault::Term => {
-            running[i].signal(Signal::SIGTERM)?;
-            let status = running[i].wait_timeout(Duration::from_secs(5));
-            timeline.term_exit = status.and_then(|s| s.code());
-            if status.is_none() {
-                kill(&mut running[i])?;
+            bench.signal(victim, Signal::SIGTERM).map_err(err)?;
+            let exited = bench
+                .wait_for_event(Duration::from_secs(5), |e| {
+                    e.service == victim && matches!(e.kind, EventKind::Exited { .. })
+                })
+                .map_err(|e| {
+                    anyhow::anyhow!("{} did not exit after SIGTERM: {e}", victim.binary())
+                })?;
+            if let EventKind::Exited { code, .. } = exited.kind {
+                timeline.term_exit = code;
             }
-            restart(running)?;
+            restarted(bench, victim, timeline)?;
         }
         Fault::CrashLoop => {
-            kill(&mut running[i])?;
-            for _ in 0..3 {
-                restart(running)?;
-                kill(&mut running[i])?;
+            for _ in 0..4 {
+                kill_and_restart(bench, timeline)?;
             }
-            restart(running)?;
         }
     }
+    Ok(())
+}
+
+/// Waits for the supervisor to start `victim` again and notes when it did.
+fn restarted(
+    bench: &mut Supervisor,
+    victim: Service,
+    timeline: &mut Timeline,
+) -> anyhow::Result<()> {
+    let e = bench
+        .wait_for_event(RESTART_WAIT, |e| {
+            e.service == victim && matches!(e.kind, EventKind::Restarted { .. })
+        })
+        .map_err(|e| anyhow::anyhow!("{} was not started again: {e}", victim.binary()))?;
+    timeline.restarted_ns = Some(e.at_ns);
     Ok(())
 }
 

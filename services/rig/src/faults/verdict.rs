@@ -233,6 +233,12 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
             None => failures.push(format!("{} did not come back", v.binary())),
         }
     }
+    if !t.unexpected_exits.is_empty() {
+        failures.push(format!(
+            "{} exited although not the victim (the supervisor restarted it)",
+            t.unexpected_exits.join(", ")
+        ));
+    }
     if t.dead_nodes != 0 {
         failures.push(format!("{} dead iceoryx2 nodes left", t.dead_nodes));
     }

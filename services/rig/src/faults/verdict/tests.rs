@@ -75,6 +75,7 @@ fn timeline(case: &Case, episodes: &Path) -> Timeline {
         term_exit: (fault == Some(Fault::Term)).then_some(0),
         dead_nodes: 0,
         episodes: episodes.to_path_buf(),
+        unexpected_exits: Vec::new(),
     }
 }
 
@@ -457,6 +458,16 @@ fn a_victim_that_never_comes_back_fails() {
             assert_eq!(o.rejoin_ms, None);
         }
     }
+}
+
+#[test]
+fn a_service_that_died_besides_the_victim_fails() {
+    // The supervisor restarted control while inference was the victim: the run went on, but
+    // the fault took down a service it should not have.
+    let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+    r.timeline.unexpected_exits = vec!["bilateral-control".into()];
+    let o = r.judge();
+    fails_only_for(&o, &["bilateral-control exited although not the victim"]);
 }
 
 #[test]

@@ -1,0 +1,932 @@
+//! Seeded compound chaos (`bilateral faults --chaos --seed N --faults K --seconds S`, and
+//! `tests/faults.rs`): one autonomous run of the real processes under the [`Supervisor`] `up`
+//! uses, and K faults drawn from the seed (SIGKILL, SIGSTOP of a random length, SIGTERM) on
+//! random services at random times, some of them overlapping on different services, as a bad
+//! day in a lab has them. The schedule is pure ([`Schedule::draw`]) and printed before the run,
+//! so a failing seed can be rerun; [`judge`] checks, on the recorder's frames and the
+//! supervisor's events, every invariant the matrix checks of one fault: no torque out of range
+//! or NaN, zero torque within 3 ticks of control's last command whenever control is a victim
+//! (and zero until it sends again), control answering every device sample unless it is a
+//! victim, every restarted or continued service reporting health within 1 s, every fault
+//! taking effect, no service exiting that was not a victim, no dead iceoryx2 node left, and the
+//! episode complete or cut short and readable.
+
+use super::observe::{Recorder, Seen};
+use super::verdict::REJOIN_MS;
+use super::Setup;
+use crate::bench::{launches, restart_launches, start_bench, Plan};
+use crate::process::Service;
+use crate::supervisor::{Event, EventKind, RestartPolicy, Supervisor};
+use nix::sys::signal::Signal;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use shared::clock::{Clock, MonotonicClock};
+use shared::frames::device_status;
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// A fault of a chaos run.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum ChaosFault {
+    /// SIGKILL; the supervisor restarts it.
+    Kill,
+    /// SIGSTOP, then SIGCONT this long after.
+    Stop(Duration),
+    /// SIGTERM (a clean exit); the supervisor restarts it.
+    Term,
+}
+
+impl ChaosFault {
+    /// Its name in the table, e.g. `SIGSTOP 1.24 s`.
+    pub fn name(&self) -> String {
+        match self {
+            ChaosFault::Kill => "SIGKILL".into(),
+            ChaosFault::Stop(d) => format!("SIGSTOP {:.2} s", d.as_secs_f64()),
+            ChaosFault::Term => "SIGTERM".into(),
+        }
+    }
+
+    fn restarts(&self) -> bool {
+        !matches!(self, ChaosFault::Stop(_))
+    }
+}
+
+/// One fault of a schedule.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Planned {
+    /// When, after the bench has started.
+    pub at: Duration,
+    /// On which service.
+    pub victim: Service,
+    /// What.
+    pub fault: ChaosFault,
+}
+
+impl Planned {
+    /// Until when its victim is taken by it: the SIGCONT and 1 s more for a stop; the exit,
+    /// the supervisor's 0.5 s and a start for a kill or a SIGTERM.
+    fn busy_until(&self) -> Duration {
+        self.at
+            + match self.fault {
+                ChaosFault::Stop(d) => d + Duration::from_secs(1),
+                _ => BUSY_AFTER_RESTART,
+            }
+    }
+}
+
+/// How long a killed or terminated service is left alone before its next fault: its restart
+/// 0.5 s later and a start (loading the policy and ONNX Runtime takes the inference process
+/// most of a second on a loaded host).
+const BUSY_AFTER_RESTART: Duration = Duration::from_secs(3);
+/// The run before the first fault, and after the last one's end.
+const WARM_UP: Duration = Duration::from_secs(2);
+const COOL_DOWN: Duration = Duration::from_secs(3);
+/// The restarting faults one service may take within 60 s: with its first start, the 5 starts
+/// the supervisor allows (`StartLimitBurst=5`).
+const RESTARTS_PER_MINUTE: usize = crate::restart::START_LIMIT_BURST - 1;
+/// The services a chaos run picks from: those of the autonomous run.
+pub const VICTIMS: [Service; 4] = [
+    Service::Device,
+    Service::Control,
+    Service::Inference,
+    Service::Logger,
+];
+
+/// The faults of a chaos run, drawn from a seed.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Schedule {
+    /// The seed it was drawn from.
+    pub seed: u64,
+    /// The run's length (s).
+    pub seconds: f64,
+    /// The faults, in time order.
+    pub faults: Vec<Planned>,
+}
+
+/// Why a schedule could not be drawn.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ScheduleError {
+    /// The run is too short for its warm-up and cool-down.
+    #[error("a chaos run needs at least {min:.0} s (--seconds {seconds})")]
+    TooShort {
+        /// What was asked for.
+        seconds: f64,
+        /// The least.
+        min: f64,
+    },
+    /// The faults do not fit.
+    #[error(
+        "cannot place {faults} faults in {seconds} s: each service takes one fault at a time \
+         (a kill or SIGTERM holds it {busy} s, a stop its length and 1 s) and at most \
+         {per_minute} restarts a minute; ask for fewer faults or more seconds"
+    )]
+    DoesNotFit {
+        /// Faults asked for.
+        faults: usize,
+        /// Seconds asked for.
+        seconds: f64,
+        /// See [`BUSY_AFTER_RESTART`].
+        busy: u64,
+        /// See [`RESTARTS_PER_MINUTE`].
+        per_minute: usize,
+    },
+}
+
+impl Schedule {
+    /// Draws `count` faults on [`VICTIMS`] within a run of `seconds`: times uniform between
+    /// the warm-up and the cool-down, a third of them close behind an earlier fault on another
+    /// service (within 0.8 s, so faults overlap); kinds SIGKILL 40 %, SIGSTOP 35 % (0.2-2.5 s),
+    /// SIGTERM 25 %. A service takes one fault at a time and at most 4 restarting faults a
+    /// minute (so the supervisor never gives up on a schedule); a draw that does not fit is
+    /// drawn again, and a schedule that cannot be placed is an error. Deterministic in `seed`.
+    pub fn draw(seed: u64, count: usize, seconds: f64) -> Result<Schedule, ScheduleError> {
+        let min = (WARM_UP + COOL_DOWN + Duration::from_secs(5)).as_secs_f64();
+        if !(seconds >= min) || !seconds.is_finite() {
+            return Err(ScheduleError::TooShort { seconds, min });
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let first = WARM_UP.as_secs_f64();
+        let last = seconds - COOL_DOWN.as_secs_f64();
+        let mut faults: Vec<Planned> = Vec::with_capacity(count);
+        let mut attempts = 0;
+        while faults.len() < count {
+            attempts += 1;
+            if attempts > 20_000 {
+                return Err(ScheduleError::DoesNotFit {
+                    faults: count,
+                    seconds,
+                    busy: BUSY_AFTER_RESTART.as_secs(),
+                    per_minute: RESTARTS_PER_MINUTE,
+                });
+            }
+            let victim = VICTIMS[rng.gen_range(0..VICTIMS.len())];
+            let fault = match rng.gen_range(0..100) {
+                0..40 => ChaosFault::Kill,
+                40..75 => ChaosFault::Stop(Duration::from_millis(rng.gen_range(200..=2500))),
+                _ => ChaosFault::Term,
+            };
+            let near: Vec<&Planned> = faults.iter().filter(|p| p.victim != victim).collect();
+            let at = if !near.is_empty() && rng.gen_bool(1.0 / 3.0) {
+                near[rng.gen_range(0..near.len())].at.as_secs_f64() + rng.gen_range(0.0..0.8)
+            } else {
+                rng.gen_range(first..last)
+            };
+            let candidate = Planned {
+                at: Duration::from_secs_f64(at),
+                victim,
+                fault,
+            };
+            if at < first || candidate.busy_until().as_secs_f64() > seconds - 1.0 {
+                continue;
+            }
+            let mine: Vec<&Planned> = faults.iter().filter(|p| p.victim == victim).collect();
+            let overlaps = mine
+                .iter()
+                .any(|p| candidate.at < p.busy_until() && p.at < candidate.busy_until());
+            let restarts_near = mine
+                .iter()
+                .filter(|p| {
+                    p.fault.restarts() && p.at.abs_diff(candidate.at) < Duration::from_secs(60)
+                })
+                .count();
+            if overlaps || (fault.restarts() && restarts_near >= RESTARTS_PER_MINUTE) {
+                continue;
+            }
+            faults.push(candidate);
+        }
+        faults.sort_by_key(|p| p.at);
+        Ok(Schedule {
+            seed,
+            seconds,
+            faults,
+        })
+    }
+
+    /// Pairs of faults (by index) whose victims are taken at the same time.
+    pub fn overlapping(&self) -> Vec<(usize, usize)> {
+        let mut out = Vec::new();
+        for (i, a) in self.faults.iter().enumerate() {
+            for (j, b) in self.faults.iter().enumerate().skip(i + 1) {
+                if b.at < a.busy_until() && a.at < b.busy_until() {
+                    out.push((i, j));
+                }
+            }
+        }
+        out
+    }
+
+    /// The schedule in words, a line per fault, to rerun a failing seed by.
+    pub fn describe(&self) -> String {
+        let mut s = format!(
+            "chaos seed {}: {} faults in {:.0} s (rerun: bilateral faults --chaos --seed {} --faults {} --seconds {})\n",
+            self.seed,
+            self.faults.len(),
+            self.seconds,
+            self.seed,
+            self.faults.len(),
+            self.seconds
+        );
+        for (i, p) in self.faults.iter().enumerate() {
+            s.push_str(&format!(
+                "  #{:<2} {:>6.2} s  {:<20} {}\n",
+                i + 1,
+                p.at.as_secs_f64(),
+                p.victim.binary(),
+                p.fault.name()
+            ));
+        }
+        s
+    }
+}
+
+/// What was done for one planned fault, in `CLOCK_MONOTONIC` ns.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Done {
+    /// When its signal was sent; `None` if it could not be (the reason is in `error`).
+    pub sent_ns: Option<u64>,
+    /// The SIGCONT of a stop.
+    pub continued_ns: Option<u64>,
+    /// Why its signal could not be sent.
+    pub error: Option<String>,
+}
+
+/// The outcome of one fault.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FaultOutcome {
+    /// The fault.
+    pub planned: Planned,
+    /// Other faults (1-based) its victim's time overlaps.
+    pub overlaps: Vec<usize>,
+    /// What it did: the exit seen, or how long the victim was quiet.
+    pub effect: String,
+    /// From the restart or the SIGCONT to the victim's first health (ms).
+    pub back_ms: Option<f64>,
+    /// For control: device ticks from its last command to zero torque.
+    pub safe_torque_ticks: Option<u64>,
+    /// What failed for this fault.
+    pub failures: Vec<String>,
+}
+
+/// The outcome of a chaos run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ChaosOutcome {
+    /// The schedule run.
+    pub schedule: Schedule,
+    /// Per fault.
+    pub faults: Vec<FaultOutcome>,
+    /// Failures of the run as a whole (torque, answers, dead nodes, the episode, exits).
+    pub failures: Vec<String>,
+    /// Device samples seen, and those control did not answer outside its victims' windows.
+    pub samples: usize,
+    /// Device samples control did not answer while it was not a victim.
+    pub unanswered: u64,
+    /// Largest motor torque applied, as a fraction of its limit.
+    pub max_torque_fraction: f64,
+    /// Restarts the supervisor made, per service.
+    pub restarts: Vec<(String, u32)>,
+    /// How the episode ended: complete, or cut short, with its samples and lost frames.
+    pub episode: String,
+}
+
+impl ChaosOutcome {
+    /// Nothing failed.
+    pub fn passed(&self) -> bool {
+        self.failures.is_empty() && self.faults.iter().all(|f| f.failures.is_empty())
+    }
+
+    /// Every failure, the fault's number first where it is one fault's.
+    pub fn all_failures(&self) -> Vec<String> {
+        let mut out = self.failures.clone();
+        for (i, f) in self.faults.iter().enumerate() {
+            out.extend(f.failures.iter().map(|r| format!("#{}: {r}", i + 1)));
+        }
+        out
+    }
+
+    /// The table of what each fault did (Markdown), then the run's line.
+    pub fn table(&self) -> String {
+        let mut s = String::from(
+            "| # | at | victim | fault | overlaps | effect | back after | outcome |\n|---|---|---|---|---|---|---|---|\n",
+        );
+        for (i, f) in self.faults.iter().enumerate() {
+            let back = match (f.back_ms, f.safe_torque_ticks) {
+                (Some(ms), Some(t)) => format!("{ms:.0} ms (zero torque after {t} ticks)"),
+                (Some(ms), None) => format!("{ms:.0} ms"),
+                (None, _) => "-".into(),
+            };
+            let overlaps = if f.overlaps.is_empty() {
+                "-".into()
+            } else {
+                f.overlaps
+                    .iter()
+                    .map(|o| format!("#{o}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            s.push_str(&format!(
+                "| {} | {:.2} s | {} | {} | {overlaps} | {} | {back} | {} |\n",
+                i + 1,
+                f.planned.at.as_secs_f64(),
+                f.planned.victim.binary().trim_start_matches("bilateral-"),
+                f.planned.fault.name(),
+                f.effect,
+                if f.failures.is_empty() {
+                    "pass".to_owned()
+                } else {
+                    format!("FAIL: {}", f.failures.join("; "))
+                }
+            ));
+        }
+        let restarts = self
+            .restarts
+            .iter()
+            .map(|(s, n)| format!("{s} {n}"))
+            .collect::<Vec<_>>()
+            .join(", ");
+        s.push_str(&format!(
+            "\nrun: {} device samples, {} unanswered by control outside its faults, largest torque {:.0} % of its limit, restarts: {}; episode {}; {}\n",
+            self.samples,
+            self.unanswered,
+            self.max_torque_fraction * 100.0,
+            if restarts.is_empty() { "none".into() } else { restarts },
+            self.episode,
+            if self.passed() {
+                "every invariant held".to_owned()
+            } else {
+                format!("FAILED: {}", self.failures.join("; "))
+            }
+        ));
+        s
+    }
+}
+
+/// The episode a chaos run records.
+pub const EPISODE: &str = "chaos";
+
+/// Runs `schedule` on the bench `setup` describes (model 2 on a 15-degree ruler, as the
+/// matrix), in `dir` (its episode and the services' log). A run that could not be set up is an
+/// error; everything after the bench is up is judged.
+pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<ChaosOutcome> {
+    let prefix = format!("{}c{}_{}_", setup.prefix, std::process::id(), schedule.seed);
+    let episodes = dir.join("episodes");
+    std::fs::create_dir_all(&episodes)?;
+    let log = dir.join("services.log");
+    let plan = Plan {
+        mode: "model2",
+        seed: Some(1),
+        angle: Some(15.0),
+        out: Some(&episodes),
+        episode: Some((EPISODE, 0)),
+        model: Some(&setup.model),
+        view: false,
+    };
+    let clock = MonotonicClock::new();
+    let period = shared::units::nanos_from_seconds(setup.limits.control.period_s);
+    let rt = &setup.limits.runtime;
+    let seconds = schedule.seconds + 30.0;
+    let recorder = Recorder::start(
+        &prefix,
+        shared::witness::Settings::new(period, rt.realtime_priority, rt.device_cpu, seconds),
+        shared::witness::Settings::new(period, rt.realtime_priority, rt.control_cpu, seconds),
+    );
+    let config = setup.config.as_deref();
+    let started_ns = clock.now();
+    let running =
+        start_bench(&launches(&plan), &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
+    let mut bench = Supervisor::new(
+        running,
+        &restart_launches(&plan),
+        &prefix,
+        config,
+        Some(&log),
+    )
+    .with_policy(RestartPolicy::Always);
+    let origin = std::time::Instant::now();
+    let origin_ns = clock.now();
+
+    // Every signal in time order: a stop is a SIGSTOP and, later, its SIGCONT.
+    let mut actions: Vec<(Duration, usize, Signal)> = Vec::new();
+    for (i, p) in schedule.faults.iter().enumerate() {
+        match p.fault {
+            ChaosFault::Kill => actions.push((p.at, i, Signal::SIGKILL)),
+            ChaosFault::Term => actions.push((p.at, i, Signal::SIGTERM)),
+            ChaosFault::Stop(d) => {
+                actions.push((p.at, i, Signal::SIGSTOP));
+                actions.push((p.at + d, i, Signal::SIGCONT));
+            }
+        }
+    }
+    actions.sort_by_key(|a| a.0);
+    let mut done = vec![Done::default(); schedule.faults.len()];
+    let mut gave_up = None;
+    for (at, i, signal) in actions {
+        if gave_up.is_none() {
+            gave_up = bench.supervise_until(&shared::shutdown::Shutdown::new(), || {
+                origin.elapsed() >= at
+            });
+        }
+        let victim = schedule.faults[i].victim;
+        if signal == Signal::SIGCONT {
+            if done[i].sent_ns.is_some() {
+                // A stopped process is always there to continue: nothing else is done to
+                // its victim meanwhile.
+                let _ = bench.signal(victim, signal);
+                done[i].continued_ns = Some(clock.now());
+            }
+            continue;
+        }
+        match bench.signal(victim, signal) {
+            Ok(()) => done[i].sent_ns = Some(clock.now()),
+            Err(e) => done[i].error = Some(e),
+        }
+    }
+    if gave_up.is_none() {
+        let end = Duration::from_secs_f64(schedule.seconds);
+        gave_up = bench.supervise_until(&shared::shutdown::Shutdown::new(), || {
+            origin.elapsed() >= end
+        });
+    }
+    let down_at_end: Vec<Service> = VICTIMS
+        .iter()
+        .copied()
+        .filter(|s| !bench.is_running(*s))
+        .collect();
+    let dead_nodes = shared::ipc::dead_nodes(&prefix).unwrap_or(usize::MAX);
+    let seen = recorder.finish().map_err(anyhow::Error::msg);
+    let events = bench.events().to_vec();
+    let restarts = bench
+        .restarts()
+        .into_iter()
+        .map(|(s, n)| (s.binary().to_owned(), n))
+        .collect();
+    bench.stop();
+    shared::ipc::remove_prefix_files(&prefix);
+    let run = Run {
+        schedule,
+        done: &done,
+        events: &events,
+        started_ns,
+        origin_ns,
+        gave_up,
+        down_at_end,
+        dead_nodes,
+        episodes,
+        restarts,
+    };
+    Ok(judge(&run, &seen?, &setup.limits))
+}
+
+/// Everything [`judge`] needs besides the recorder's frames.
+#[derive(Debug, Clone)]
+pub struct Run<'a> {
+    /// The schedule.
+    pub schedule: &'a Schedule,
+    /// What was done, per fault.
+    pub done: &'a [Done],
+    /// The supervisor's events.
+    pub events: &'a [Event],
+    /// When the services were first started.
+    pub started_ns: u64,
+    /// When the schedule's clock started (its `at` are after this).
+    pub origin_ns: u64,
+    /// The supervisor's reason, if it gave up on a service.
+    pub gave_up: Option<String>,
+    /// Services not running at the end.
+    pub down_at_end: Vec<Service>,
+    /// Dead iceoryx2 nodes under the prefix at the end.
+    pub dead_nodes: usize,
+    /// The directory of the episode.
+    pub episodes: PathBuf,
+    /// The supervisor's restarts per service.
+    pub restarts: Vec<(String, u32)>,
+}
+
+/// The window a victim was taken by its fault, ns: from the signal to its first health after
+/// the restart or the SIGCONT (to the end of the run if none came).
+fn taken_window(seen: &Seen, id: u32, sent: u64, back_from: Option<u64>) -> (u64, u64) {
+    let back = back_from
+        .and_then(|from| first_health(seen, id, from))
+        .unwrap_or(u64::MAX);
+    (sent, back)
+}
+
+fn first_health(seen: &Seen, id: u32, from: u64) -> Option<u64> {
+    seen.health
+        .iter()
+        .filter(|h| h.service == id && h.header.stamp_ns >= from)
+        .map(|h| h.header.stamp_ns)
+        .min()
+}
+
+/// Judges a chaos run.
+pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
+    let schedule = run.schedule;
+    let mut failures = Vec::new();
+    if let Some(reason) = &run.gave_up {
+        failures.push(format!("the supervisor gave up: {reason}"));
+    }
+    for s in &run.down_at_end {
+        failures.push(format!("{} was not running at the end", s.binary()));
+    }
+    if run.dead_nodes != 0 {
+        failures.push(format!("{} dead iceoryx2 nodes left", run.dead_nodes));
+    }
+    if seen.samples.len() < 1000 {
+        failures.push(format!("only {} device samples seen", seen.samples.len()));
+    }
+
+    // No torque out of range or NaN, ever.
+    let limit = config.control.torque_limit_nm;
+    let mut max_fraction = 0.0f64;
+    let mut bad_torque = 0;
+    for s in &seen.samples {
+        for tau in [&s.applied_master_torque, &s.applied_slave_torque] {
+            for i in 0..3 {
+                if !tau[i].is_finite() || tau[i].abs() > limit[i] + 1e-12 {
+                    bad_torque += 1;
+                    if bad_torque <= 3 {
+                        failures.push(format!(
+                            "torque {} on joint {} at sample {}",
+                            tau[i],
+                            i + 1,
+                            s.header.seq
+                        ));
+                    }
+                }
+                max_fraction = max_fraction.max(tau[i].abs() / limit[i]);
+            }
+        }
+    }
+
+    // Each first start's time to health: a restart may take twice as long on a loaded host.
+    let first_start_ms =
+        |id: u32| first_health(seen, id, run.started_ns).map(|f| (f - run.started_ns) as f64 / 1e6);
+    let overlaps = schedule.overlapping();
+    let mut outcomes = Vec::new();
+    let mut control_windows = Vec::new();
+    for (i, (p, d)) in schedule.faults.iter().zip(run.done).enumerate() {
+        let id = p.victim.health_id();
+        let mut f = FaultOutcome {
+            planned: *p,
+            overlaps: overlaps
+                .iter()
+                .filter_map(|&(a, b)| {
+                    (a == i)
+                        .then_some(b + 1)
+                        .or_else(|| (b == i).then_some(a + 1))
+                })
+                .collect(),
+            effect: String::new(),
+            back_ms: None,
+            safe_torque_ticks: None,
+            failures: Vec::new(),
+        };
+        let Some(sent) = d.sent_ns else {
+            f.effect = "not sent".into();
+            f.failures.push(format!(
+                "the signal could not be sent: {}",
+                d.error.as_deref().unwrap_or("?")
+            ));
+            outcomes.push(f);
+            continue;
+        };
+        // The fault took effect, and its victim came back.
+        let back_from = match p.fault {
+            ChaosFault::Kill | ChaosFault::Term => {
+                let exited = run.events.iter().find(|e| {
+                    e.service == p.victim
+                        && e.at_ns >= sent
+                        && matches!(e.kind, EventKind::Exited { .. })
+                });
+                let restarted = exited.and_then(|x| {
+                    run.events.iter().find(|e| {
+                        e.service == p.victim
+                            && e.at_ns >= x.at_ns
+                            && matches!(e.kind, EventKind::Restarted { .. })
+                    })
+                });
+                match exited.map(|e| e.kind) {
+                    Some(EventKind::Exited { code, signal }) => {
+                        f.effect = match (code, signal) {
+                            (Some(c), _) => format!("exited with code {c}"),
+                            (_, Some(s)) => format!("killed by signal {s}"),
+                            _ => "exited".into(),
+                        };
+                        if p.fault == ChaosFault::Term && code != Some(0) {
+                            f.failures
+                                .push(format!("exit code {code:?} after SIGTERM, not 0"));
+                        }
+                    }
+                    _ => {
+                        f.effect = "did not exit".into();
+                        f.failures.push("it did not exit".into());
+                    }
+                }
+                if exited.is_some() && restarted.is_none() {
+                    f.failures
+                        .push("the supervisor did not start it again".into());
+                }
+                restarted.map(|e| e.at_ns)
+            }
+            ChaosFault::Stop(_) => {
+                let cont = d.continued_ns.unwrap_or(u64::MAX);
+                let inside = seen.health.iter().any(|h| {
+                    h.service == id
+                        && h.header.stamp_ns > sent + 20_000_000
+                        && h.header.stamp_ns + 20_000_000 < cont
+                });
+                f.effect = if inside {
+                    f.failures
+                        .push("it published health while stopped: the stop did nothing".into());
+                    "kept running".into()
+                } else {
+                    "quiet while stopped".into()
+                };
+                d.continued_ns
+            }
+        };
+        let window = taken_window(seen, id, sent, back_from);
+        if let Some(from) = back_from {
+            match first_health(seen, id, from) {
+                Some(h) => {
+                    let ms = (h - from) as f64 / 1e6;
+                    f.back_ms = Some(ms);
+                    let bound = match p.fault {
+                        ChaosFault::Stop(_) => REJOIN_MS,
+                        _ => first_start_ms(id).map_or(REJOIN_MS, |s| REJOIN_MS.max(2.0 * s)),
+                    };
+                    if ms > bound {
+                        f.failures
+                            .push(format!("back only after {ms:.0} ms (bound {bound:.0} ms)"));
+                    }
+                }
+                None => f.failures.push("never reported health again".into()),
+            }
+        }
+        if p.victim == Service::Control {
+            control_windows.push(window);
+            if let Some(reason) = safe_torque(seen, sent, window, run, &mut f) {
+                f.failures.push(reason);
+            }
+        }
+        outcomes.push(f);
+    }
+
+    // A service exited with no fault of its own to explain it.
+    for e in run.events {
+        let EventKind::Exited { .. } = e.kind else {
+            continue;
+        };
+        let explained = schedule.faults.iter().zip(run.done).any(|(p, d)| {
+            p.victim == e.service
+                && p.fault.restarts()
+                && d.sent_ns
+                    .is_some_and(|s| s <= e.at_ns && e.at_ns < s + 10_000_000_000)
+        });
+        if !explained {
+            failures.push(format!(
+                "{} exited with no fault of its own",
+                e.service.binary()
+            ));
+        }
+    }
+
+    // Control answers every device sample unless it is a victim (the last 20 ms may still be
+    // in flight; a sample stamped within 5 ms before a control fault may be the one it died on).
+    let answered: HashSet<u64> = seen.states.iter().map(|s| s.header.stamp_ns).collect();
+    let end = seen
+        .states
+        .iter()
+        .map(|s| s.header.stamp_ns)
+        .max()
+        .unwrap_or(0);
+    let unanswered = seen
+        .samples
+        .iter()
+        .filter(|s| {
+            let t = s.header.stamp_ns;
+            t + 20_000_000 < end
+                && !answered.contains(&t)
+                && !control_windows
+                    .iter()
+                    .any(|&(from, to)| t + 5_000_000 >= from && t <= to.saturating_add(100_000_000))
+        })
+        .count() as u64;
+    if unanswered > 0 {
+        failures.push(format!(
+            "control left {unanswered} device samples unanswered while it was not a victim"
+        ));
+    }
+
+    let episode = episode_check(&run.episodes, &mut failures);
+    ChaosOutcome {
+        schedule: schedule.clone(),
+        faults: outcomes,
+        failures,
+        samples: seen.samples.len(),
+        unanswered,
+        max_torque_fraction: max_fraction,
+        restarts: run.restarts.clone(),
+        episode,
+    }
+}
+
+/// When control is taken at `sent`: the device applies zero torque within 3 ticks of control's
+/// last command and keeps it zero until control sends again. Not judged while the device
+/// itself is not running (killed, or stopped, at that time). Returns the failure, if any.
+fn safe_torque(
+    seen: &Seen,
+    sent: u64,
+    window: (u64, u64),
+    run: &Run,
+    f: &mut FaultOutcome,
+) -> Option<String> {
+    // The device's own faults around this one: its samples then say nothing of control.
+    let device_taken = run
+        .schedule
+        .faults
+        .iter()
+        .zip(run.done)
+        .filter(|(p, _)| p.victim == Service::Device)
+        .filter_map(|(p, d)| {
+            d.sent_ns
+                .map(|s| (s, s + p.busy_until().saturating_sub(p.at).as_nanos() as u64))
+        })
+        .any(|(from, to)| from < window.1 && sent < to);
+    if device_taken {
+        f.effect.push_str("; the device was taken too");
+        return None;
+    }
+    let first_zero = seen.samples.iter().find(|s| {
+        s.header.stamp_ns > sent
+            && s.status & device_status::COMMAND_STALE != 0
+            && s.applied_slave_torque == [0.0; 3]
+            && s.applied_master_torque == [0.0; 3]
+    })?;
+    let last = seen
+        .commands
+        .iter()
+        .filter(|c| c.header.stamp_ns < first_zero.header.stamp_ns)
+        .max_by_key(|c| c.header.stamp_ns)?;
+    let ticks = first_zero.header.seq.saturating_sub(last.sample_seq);
+    f.safe_torque_ticks = Some(ticks);
+    if ticks > 4 {
+        return Some(format!(
+            "zero torque {} ticks after control's last command",
+            ticks - 1
+        ));
+    }
+    let next_command = seen
+        .commands
+        .iter()
+        .map(|c| c.header.stamp_ns)
+        .filter(|&s| s > first_zero.header.stamp_ns)
+        .min()
+        .unwrap_or(u64::MAX);
+    seen.samples
+        .iter()
+        .find(|s| {
+            s.header.stamp_ns > first_zero.header.stamp_ns
+                && s.header.stamp_ns <= next_command
+                && (s.applied_slave_torque != [0.0; 3] || s.applied_master_torque != [0.0; 3])
+        })
+        .map(|s| {
+            format!(
+                "the device applied a stale command again at sample {} with no new command",
+                s.header.seq
+            )
+        })
+}
+
+/// The run's episode: complete, or cut short (a killed logger) and readable.
+fn episode_check(dir: &Path, failures: &mut Vec<String>) -> String {
+    let complete = dir.join(format!("{EPISODE}.mcap"));
+    let partial = dir.join(format!("{EPISODE}.mcap.part"));
+    let (path, cut) = if complete.exists() {
+        (complete, false)
+    } else {
+        (partial, true)
+    };
+    match logger::reader::read_episode(&path) {
+        Ok(e) => {
+            if !cut && (e.truncated.is_some() || e.summary.is_none()) {
+                failures.push("the finished episode is not complete".into());
+            }
+            if cut && e.truncated.is_none() {
+                failures.push("the cut-short episode is not marked truncated".into());
+            }
+            if e.device_samples.is_empty() {
+                failures.push("the episode holds no device sample".into());
+            }
+            format!(
+                "{}, {} device samples, lost {}",
+                if cut {
+                    "cut short and readable"
+                } else {
+                    "complete"
+                },
+                e.device_samples.len(),
+                e.lost_total().unwrap_or("? (no summary)")
+            )
+        }
+        Err(e) => {
+            failures.push(format!("the episode does not read: {e}"));
+            "unreadable".into()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_schedule_is_the_same_for_the_same_seed_and_differs_for_another() {
+        let a = Schedule::draw(7, 20, 60.0).unwrap();
+        assert_eq!(a, Schedule::draw(7, 20, 60.0).unwrap());
+        assert_ne!(a.faults, Schedule::draw(8, 20, 60.0).unwrap().faults);
+        assert_eq!(a.faults.len(), 20);
+    }
+
+    #[test]
+    fn a_schedule_keeps_its_rules() {
+        for seed in 0..200 {
+            let s = Schedule::draw(seed, 20, 60.0).unwrap();
+            assert!(
+                s.faults.windows(2).all(|w| w[0].at <= w[1].at),
+                "seed {seed}: sorted"
+            );
+            for p in &s.faults {
+                assert!(p.at >= WARM_UP, "seed {seed}: {p:?} in the warm-up");
+                assert!(
+                    p.busy_until().as_secs_f64() <= 59.0,
+                    "seed {seed}: {p:?} too late"
+                );
+                if let ChaosFault::Stop(d) = p.fault {
+                    assert!((200..=2500).contains(&(d.as_millis() as u64)));
+                }
+            }
+            for v in VICTIMS {
+                let mine: Vec<&Planned> = s.faults.iter().filter(|p| p.victim == v).collect();
+                // One fault at a time per service.
+                for w in mine.windows(2) {
+                    assert!(
+                        w[1].at >= w[0].busy_until(),
+                        "seed {seed}: {:?} overlaps {:?}",
+                        w[1],
+                        w[0]
+                    );
+                }
+                // The supervisor's budget holds: at most 4 restarts in any minute.
+                let restarting = mine.iter().filter(|p| p.fault.restarts()).count();
+                assert!(
+                    restarting <= RESTARTS_PER_MINUTE,
+                    "seed {seed}: {v:?} {restarting}"
+                );
+            }
+            // Faults overlap on different services (the point of the run).
+            assert!(!s.overlapping().is_empty(), "seed {seed}: no overlap");
+        }
+    }
+
+    #[test]
+    fn every_kind_of_fault_is_drawn() {
+        let s = Schedule::draw(3, 20, 60.0).unwrap();
+        assert!(s.faults.iter().any(|p| p.fault == ChaosFault::Kill));
+        assert!(s.faults.iter().any(|p| p.fault == ChaosFault::Term));
+        assert!(s
+            .faults
+            .iter()
+            .any(|p| matches!(p.fault, ChaosFault::Stop(_))));
+        for v in VICTIMS {
+            assert!(
+                s.faults.iter().any(|p| p.victim == v),
+                "{v:?} never a victim"
+            );
+        }
+    }
+
+    #[test]
+    fn a_schedule_that_cannot_fit_is_refused_with_the_reason() {
+        let e = Schedule::draw(1, 200, 30.0).unwrap_err();
+        assert!(
+            e.to_string().contains("cannot place 200 faults in 30 s"),
+            "{e}"
+        );
+        let e = Schedule::draw(1, 5, 4.0).unwrap_err();
+        assert!(e.to_string().contains("at least 10 s"), "{e}");
+        assert!(Schedule::draw(1, 5, f64::NAN).is_err());
+    }
+
+    #[test]
+    fn the_description_names_how_to_rerun() {
+        let s = Schedule::draw(11, 3, 20.0).unwrap();
+        let d = s.describe();
+        assert!(
+            d.contains("--chaos --seed 11 --faults 3 --seconds 20"),
+            "{d}"
+        );
+        assert_eq!(d.lines().count(), 4);
+    }
+}
