@@ -1,7 +1,7 @@
-//! `bilateral faults`: runs the process-level fault matrix ([`crate::faults`]) and prints it as
-//! a table (Markdown, for the README) or JSON.
+//! `bilateral faults`: runs the process-level fault matrix ([`rig::faults`]) and prints it as
+//! a table (Markdown, for the README) or JSON; `--chaos` runs a seeded compound chaos run
+//! ([`rig::faults::chaos`]) instead.
 
-use anyhow::Context;
 use clap::Args;
 use rig::faults::{self, Setup};
 use shared::Config;
@@ -23,46 +23,45 @@ pub struct FaultsArgs {
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// Instead of the matrix, one autonomous run with `--faults` faults drawn from `--seed`
+    /// (SIGKILL, SIGSTOP of a random length, SIGTERM on random services at random times, some
+    /// overlapping); prints the schedule first, then what each fault did.
+    #[arg(long)]
+    pub chaos: bool,
+    /// With --chaos: the seed the schedule is drawn from.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// With --chaos: how many faults.
+    #[arg(long, default_value_t = 20)]
+    pub faults: usize,
+    /// With --chaos: the run's length (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
 }
 
-/// Config of every process in the matrix when none is given: the defaults, with device and
-/// control asking for SCHED_FIFO at 40 and locked memory, each pinned
-/// to its own CPU as the deployment pins them, so that each loop's witness runs on its CPU
-/// (an unpinned loop has no CPU to be judged beside: a stall of one CPU then looked like the
-/// loop's own lateness whenever the witness ran on the other).
-pub const MATRIX_CONFIG: &str =
-    "[runtime]\nrealtime_priority = 40\ndevice_cpu = 1\ncontrol_cpu = 0\n";
+/// The schedule of `bilateral faults --chaos`, or the argument error naming what is wrong.
+pub fn chaos_schedule(args: &FaultsArgs) -> Result<faults::chaos::Schedule, crate::CliError> {
+    if args.faults == 0 {
+        return Err(crate::CliError::bad_input("--faults must be at least 1"));
+    }
+    faults::chaos::Schedule::draw(args.seed, args.faults, args.seconds)
+        .map_err(|e| crate::CliError::bad_input(format!("--chaos: {e}")))
+}
 
-/// The set-up of the matrix in `work_dir`: the heavy model written there, the config file.
-pub fn setup(
-    model: &Path,
-    config_path: Option<&Path>,
-    config: &Config,
-    work_dir: &Path,
-) -> anyhow::Result<Setup> {
-    std::fs::create_dir_all(work_dir)?;
-    let heavy_model = work_dir.join("heavy.onnx");
-    // 8 layers of 2048 units: about 900 MB of weights read per step. 3 layers (340 MB) took
-    // 16-18 ms a step on a quiet 2-core VM, inside the 20 ms period: the case then tested
-    // nothing. 8 layers keep it more than twice the period on that machine.
-    models::fixtures::heavy(model, &heavy_model, 2048, 8)
-        .context("cannot write the heavy model")?;
-    let config = match config_path {
-        Some(p) => (p.to_path_buf(), config.clone()),
-        None => {
-            let p = work_dir.join("matrix.toml");
-            std::fs::write(&p, MATRIX_CONFIG)?;
-            let c = Config::load(&p)?;
-            (p, c)
-        }
-    };
-    Ok(Setup {
-        model: std::path::absolute(model)?,
-        heavy_model,
-        config: Some(config.0),
-        work_dir: work_dir.to_path_buf(),
-        prefix: format!("{}faults_", config.1.runtime.prefix),
-        limits: config.1,
+fn run_chaos(args: &FaultsArgs, s: &Setup, work: &Path) -> anyhow::Result<ExitCode> {
+    let schedule = chaos_schedule(args)?;
+    // Printed first, so that a run that fails or hangs can be rerun from its seed.
+    eprint!("{}", schedule.describe());
+    let outcome = faults::chaos::run(&schedule, s, &work.join(format!("chaos-{}", args.seed)))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&outcome)?);
+    } else {
+        print!("{}", outcome.table());
+    }
+    Ok(if outcome.passed() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(crate::EXIT_FAILURE)
     })
 }
 
@@ -77,7 +76,10 @@ pub fn run(
         .out
         .clone()
         .unwrap_or_else(|| scratch.path().to_path_buf());
-    let s = setup(&args.model, config_path, config, &work)?;
+    let s = Setup::prepare(&args.model, config_path, config, &work, !args.chaos)?;
+    if args.chaos {
+        return run_chaos(args, &s, &work);
+    }
     let mut outcomes = Vec::new();
     for (i, case) in faults::matrix().iter().enumerate() {
         if args

@@ -335,7 +335,13 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             seconds("--seconds", a.seconds, 2.0, DAY)
         }
         Command::Bench(bench::BenchCommand::View(a)) => seconds("--seconds", a.seconds, 2.0, DAY),
-        Command::Faults(a) => existing("--model", &a.model),
+        Command::Faults(a) => {
+            existing("--model", &a.model)?;
+            if a.chaos {
+                faults_cmd::chaos_schedule(a)?;
+            }
+            Ok(())
+        }
         Command::View(a) => {
             existing("EPISODE", &a.episode)?;
             if !(a.speed.is_finite() && a.speed > 0.0 && a.speed <= 100.0) {

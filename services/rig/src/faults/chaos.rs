@@ -21,7 +21,7 @@ use nix::sys::signal::Signal;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::clock::{Clock, MonotonicClock};
-use shared::frames::device_status;
+use shared::frames::{device_status, service_id};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -142,7 +142,7 @@ impl Schedule {
     /// drawn again, and a schedule that cannot be placed is an error. Deterministic in `seed`.
     pub fn draw(seed: u64, count: usize, seconds: f64) -> Result<Schedule, ScheduleError> {
         let min = (WARM_UP + COOL_DOWN + Duration::from_secs(5)).as_secs_f64();
-        if !(seconds >= min) || !seconds.is_finite() {
+        if !seconds.is_finite() || seconds < min {
             return Err(ScheduleError::TooShort { seconds, min });
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -563,6 +563,28 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
     let first_start_ms =
         |id: u32| first_health(seen, id, run.started_ns).map(|f| (f - run.started_ns) as f64 / 1e6);
     let overlaps = schedule.overlapping();
+    let device_windows: Vec<(u64, u64)> = schedule
+        .faults
+        .iter()
+        .zip(run.done)
+        .filter(|(p, _)| p.victim == Service::Device)
+        .filter_map(|(p, d)| {
+            let sent = d.sent_ns?;
+            let from = match p.fault {
+                ChaosFault::Stop(_) => d.continued_ns,
+                _ => run
+                    .events
+                    .iter()
+                    .find(|e| {
+                        e.service == Service::Device
+                            && e.at_ns >= sent
+                            && matches!(e.kind, EventKind::Restarted { .. })
+                    })
+                    .map(|e| e.at_ns),
+            };
+            Some(taken_window(seen, service_id::DEVICE, sent, from))
+        })
+        .collect();
     let mut outcomes = Vec::new();
     let mut control_windows = Vec::new();
     for (i, (p, d)) in schedule.faults.iter().zip(run.done).enumerate() {
@@ -666,7 +688,7 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         }
         if p.victim == Service::Control {
             control_windows.push(window);
-            if let Some(reason) = safe_torque(seen, sent, window, run, &mut f) {
+            if let Some(reason) = safe_torque(seen, sent, &device_windows, &mut f) {
                 f.failures.push(reason);
             }
         }
@@ -738,22 +760,14 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
 fn safe_torque(
     seen: &Seen,
     sent: u64,
-    window: (u64, u64),
-    run: &Run,
+    device_windows: &[(u64, u64)],
     f: &mut FaultOutcome,
 ) -> Option<String> {
-    // The device's own faults around this one: its samples then say nothing of control.
-    let device_taken = run
-        .schedule
-        .faults
+    // The device's own fault at the same moment (its signal to its first health after
+    // overlapping the 50 ms the zero torque is due in): its samples then say nothing of control.
+    let device_taken = device_windows
         .iter()
-        .zip(run.done)
-        .filter(|(p, _)| p.victim == Service::Device)
-        .filter_map(|(p, d)| {
-            d.sent_ns
-                .map(|s| (s, s + p.busy_until().saturating_sub(p.at).as_nanos() as u64))
-        })
-        .any(|(from, to)| from < window.1 && sent < to);
+        .any(|&(from, to)| from < sent + 50_000_000 && sent < to);
     if device_taken {
         f.effect.push_str("; the device was taken too");
         return None;
@@ -819,15 +833,20 @@ fn episode_check(dir: &Path, failures: &mut Vec<String>) -> String {
             if e.device_samples.is_empty() {
                 failures.push("the episode holds no device sample".into());
             }
+            // A cut-short file has no summary to count its losses: its sequence numbers do.
+            let lost = if cut {
+                super::verdict::sequence_gaps(&e).to_string()
+            } else {
+                e.lost_total().unwrap_or("?").to_owned()
+            };
+            let how = if cut {
+                "cut short and readable"
+            } else {
+                "complete"
+            };
             format!(
-                "{}, {} device samples, lost {}",
-                if cut {
-                    "cut short and readable"
-                } else {
-                    "complete"
-                },
-                e.device_samples.len(),
-                e.lost_total().unwrap_or("? (no summary)")
+                "{how}, {} device samples, {lost} frames lost",
+                e.device_samples.len()
             )
         }
         Err(e) => {

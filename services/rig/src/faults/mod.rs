@@ -15,9 +15,10 @@ pub mod verdict;
 use crate::bench::{launches, restart_launches, start_bench, Plan};
 use crate::process::Service;
 use crate::supervisor::{EventKind, RestartPolicy, Supervisor};
+use anyhow::Context;
 use nix::sys::signal::Signal;
 use shared::clock::{Clock, MonotonicClock};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 pub use verdict::Outcome;
 
@@ -100,7 +101,7 @@ pub fn matrix() -> Vec<Case> {
 pub struct Setup {
     /// The policy the run uses (model 2).
     pub model: PathBuf,
-    /// The heavy model of [`Case::SlowInference`].
+    /// The heavy model of [`Case::SlowInference`] (not written for a chaos run).
     pub heavy_model: PathBuf,
     /// Config file for every process (`None`: defaults).
     pub config: Option<PathBuf>,
@@ -110,6 +111,53 @@ pub struct Setup {
     pub prefix: String,
     /// The configuration (torque limits, period).
     pub limits: shared::Config,
+}
+
+/// Config of every process in the matrix when none is given: the defaults, with device and
+/// control asking for SCHED_FIFO at 40 and locked memory, each pinned
+/// to its own CPU as the deployment pins them, so that each loop's witness runs on its CPU
+/// (an unpinned loop has no CPU to be judged beside: a stall of one CPU then looked like the
+/// loop's own lateness whenever the witness ran on the other).
+pub const MATRIX_CONFIG: &str =
+    "[runtime]\nrealtime_priority = 40\ndevice_cpu = 1\ncontrol_cpu = 0\n";
+
+impl Setup {
+    /// The set-up of the matrix in `work_dir`: the config file, and the heavy model of
+    /// [`Case::SlowInference`] written there if `heavy` (a chaos run does not need it).
+    pub fn prepare(
+        model: &Path,
+        config_path: Option<&Path>,
+        config: &shared::Config,
+        work_dir: &Path,
+        heavy: bool,
+    ) -> anyhow::Result<Setup> {
+        std::fs::create_dir_all(work_dir)?;
+        let heavy_model = work_dir.join("heavy.onnx");
+        if heavy {
+            // 8 layers of 2048 units: about 900 MB of weights read per step. 3 layers (340 MB) took
+            // 16-18 ms a step on a quiet 2-core VM, inside the 20 ms period: the case then tested
+            // nothing. 8 layers keep it more than twice the period on that machine.
+            models::fixtures::heavy(model, &heavy_model, 2048, 8)
+                .context("cannot write the heavy model")?;
+        }
+        let config = match config_path {
+            Some(p) => (p.to_path_buf(), config.clone()),
+            None => {
+                let p = work_dir.join("matrix.toml");
+                std::fs::write(&p, MATRIX_CONFIG)?;
+                let c = shared::Config::load(&p)?;
+                (p, c)
+            }
+        };
+        Ok(Setup {
+            model: std::path::absolute(model)?,
+            heavy_model,
+            config: Some(config.0),
+            work_dir: work_dir.to_path_buf(),
+            prefix: format!("{}faults_", config.1.runtime.prefix),
+            limits: config.1,
+        })
+    }
 }
 
 /// Run time before the fault.

@@ -459,7 +459,7 @@ fn episode_checks(
 
 /// Frames missing from an episode by its sequence numbers: forward jumps of each channel's
 /// `seq` (per service for health); a jump back is a publisher that restarted, not a loss.
-fn sequence_gaps(e: &logger::reader::Episode) -> u64 {
+pub(crate) fn sequence_gaps(e: &logger::reader::Episode) -> u64 {
     fn gaps(seqs: impl Iterator<Item = u64>) -> u64 {
         let mut last: Option<u64> = None;
         let mut lost = 0;
