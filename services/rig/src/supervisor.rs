@@ -94,6 +94,24 @@ impl Supervisor {
         None
     }
 
+    /// [`Supervisor::supervise_until`], calling `each` with the supervisor after every look at
+    /// the services (every 20 ms): for a caller that shows them as they run (`up`'s console).
+    pub fn supervise_until_each(
+        &mut self,
+        shutdown: &Shutdown,
+        mut done: impl FnMut() -> bool,
+        mut each: impl FnMut(&Supervisor),
+    ) -> Option<String> {
+        while !shutdown.requested() && !done() {
+            if let Some(reason) = self.step() {
+                return Some(reason);
+            }
+            each(self);
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
     /// One look at every service: notes exits, starts those whose restart is due.
     fn step(&mut self) -> Option<String> {
         let now = self.origin.elapsed();
