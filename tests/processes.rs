@@ -537,6 +537,7 @@ fn record_writes_one_complete_episode_per_demonstration() {
         seed: 7,
         count: 2,
         fast: false,
+        verbose: false,
     };
     let code = cli::record::run(&args, &Config::default(), &bench.prefix, None).unwrap();
     // 1.5 s is still step 1 of the demonstration: nothing drawn, so record reports failure.
@@ -550,6 +551,9 @@ fn record_writes_one_complete_episode_per_demonstration() {
             "the episode starts with the demonstration"
         );
         assert!(e.control_states.len() >= 1498);
+        // The services' logs beside it.
+        let log = std::fs::read_to_string(path.with_extension("log")).unwrap();
+        assert!(log.contains("device: ticks "), "{log}");
     }
     // A second run into the same directory refuses to overwrite.
     assert!(cli::record::run(&args, &Config::default(), &bench.prefix, None).is_err());

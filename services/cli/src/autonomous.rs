@@ -3,6 +3,7 @@
 //! the master), the run is recorded as an episode, and at the end the length drawn along the
 //! edge is printed and the trajectory drawn beside the episode.
 
+use crate::console::{pointing_to_log, Console, Output};
 use crate::up::UpArgs;
 use anyhow::Context;
 use models::onnx::{policy_metadata, read_model};
@@ -104,14 +105,35 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         drop(rig);
         failed
     } else {
-        let running = start_bench(&launches(&plan), prefix, config_path, None)?;
+        let output = Output::choose(args.verbose);
+        let log = output.log_file(
+            &out,
+            &format!("{name}.log"),
+            &format!("bilateral up --autonomous, episode {name}, prefix {prefix}"),
+        )?;
+        if let Some(log) = &log {
+            println!("up: service logs in {}", log.display());
+        }
+        let l = launches(&plan);
+        let running = pointing_to_log(
+            start_bench(&l, prefix, config_path, log.as_deref()),
+            log.as_deref(),
+        )?;
         tracing::info!(
             "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
             model.display()
         );
-        let mut bench =
-            Supervisor::new(running, &restart_launches(&plan), prefix, config_path, None);
-        let failed = bench.supervise_until(&shutdown, done);
+        let mut bench = Supervisor::new(
+            running,
+            &restart_launches(&plan),
+            prefix,
+            config_path,
+            log.as_deref(),
+        );
+        let services: Vec<_> = l.iter().map(|l| l.service).collect();
+        let mut console = Console::start(output, "up", prefix, &services)?;
+        let failed = bench.supervise_until_each(&shutdown, done, |s| console.update(s));
+        console.finish(&bench);
         bench.stop();
         restarts = bench.restarts_text();
         failed

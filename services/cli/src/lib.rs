@@ -16,6 +16,7 @@ pub mod bench_episode;
 pub mod bench_inference;
 pub mod bench_remote;
 pub mod bench_view;
+pub mod console;
 pub mod doctor;
 pub mod episode;
 pub mod eval;

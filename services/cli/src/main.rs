@@ -3,6 +3,6 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    let _log = shared::process::init_logging();
+    cli::console::init_logging();
     cli::main(cli::Cli::parse())
 }

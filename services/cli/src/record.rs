@@ -5,6 +5,7 @@
 //! One `.mcap` file per demonstration. With `--fast` the same demonstrations run in virtual
 //! time on the in-process harness and are written in exactly the same episode format.
 
+use crate::console::{pointing_to_log, Console, Output};
 use anyhow::Context;
 use clap::Args;
 use device::sim::edge::drawn_length;
@@ -43,6 +44,10 @@ pub struct RecordArgs {
     /// Record in virtual time on the in-process harness instead of through the processes.
     #[arg(long)]
     pub fast: bool,
+    /// The services' own logs on the terminal, as they print them, instead of one live line
+    /// per service and the logs in a file beside each episode (`DIR/NAME.log`).
+    #[arg(long)]
+    pub verbose: bool,
 }
 
 /// The episode name of a demonstration.
@@ -72,6 +77,7 @@ pub fn run(
     let ticks = (args.seconds / config.control.period_s).round() as u64;
     // As before, a signal ends `record` itself (its children follow it, PR_SET_PDEATHSIG).
     let shutdown = shared::shutdown::Shutdown::new();
+    let output = Output::choose(args.verbose);
     let mut all_ok = true;
     let mut seed = args.seed;
     for &angle in &args.angles {
@@ -103,12 +109,35 @@ pub fn run(
                     model: None,
                     view: false,
                 };
-                let running = start_bench(&launches(&plan), prefix, config_path, None)?;
-                let mut bench =
-                    Supervisor::new(running, &restart_launches(&plan), prefix, config_path, None);
+                let log = output.log_file(
+                    &args.out,
+                    &format!("{name}.log"),
+                    &format!("bilateral record, episode {name}, prefix {prefix}"),
+                )?;
+                if let Some(log) = &log {
+                    println!("record: service logs of {name} in {}", log.display());
+                }
+                let l = launches(&plan);
+                let running = pointing_to_log(
+                    start_bench(&l, prefix, config_path, log.as_deref()),
+                    log.as_deref(),
+                )?;
+                let mut bench = Supervisor::new(
+                    running,
+                    &restart_launches(&plan),
+                    prefix,
+                    config_path,
+                    log.as_deref(),
+                );
+                let services: Vec<_> = l.iter().map(|l| l.service).collect();
+                let mut console = Console::start(output, "record", prefix, &services)?;
                 let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);
-                let failed = bench
-                    .supervise_until(&shutdown, || path.exists() || Instant::now() >= deadline);
+                let failed = bench.supervise_until_each(
+                    &shutdown,
+                    || path.exists() || Instant::now() >= deadline,
+                    |s| console.update(s),
+                );
+                console.finish(&bench);
                 bench.stop();
                 restarts = bench.restarts_text();
                 if let Some(reason) = failed {

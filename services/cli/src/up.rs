@@ -3,6 +3,7 @@
 //! SIGTERM or Ctrl-C; in between it restarts a service that fails, as the systemd units do
 //! ([`rig::restart`]), and stops them all when it gives up on one.
 
+use crate::console::{free_log_name, pointing_to_log, Console, Output};
 use clap::Args;
 use rig::bench::{launches, restart_launches, start_bench, Plan};
 use rig::supervisor::Supervisor;
@@ -92,6 +93,11 @@ pub struct UpArgs {
     /// `[view] address` (default ws://127.0.0.1:8765).
     #[arg(long)]
     pub view: bool,
+    /// The services' own logs on the terminal, as they print them, instead of one live line
+    /// per service and the logs in a file (`up-<unix time>.log` in --out, or beside the
+    /// episode with --autonomous).
+    #[arg(long)]
+    pub verbose: bool,
 }
 
 /// `bilateral up --mode teleop --remote loopback|netns`: master and slave as two machines on
@@ -151,16 +157,46 @@ pub fn run(
     if let Some(link) = crate::up::link_of(args)? {
         return split_teleop(args, full_config, &plan, link, &shutdown);
     }
+    let output = Output::choose(args.verbose);
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(&full_config.logger.episode_dir));
+    let unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let log = output.log_file(
+        &dir,
+        &free_log_name(&dir, &format!("up-{unix}")),
+        &format!("bilateral up --mode {}, prefix {prefix}", plan.mode),
+    )?;
+    if let Some(log) = &log {
+        println!("up: service logs in {}", log.display());
+    }
     let l = launches(&plan);
-    let running = start_bench(&l, prefix, config, None)?;
+    let running = pointing_to_log(
+        start_bench(&l, prefix, config, log.as_deref()),
+        log.as_deref(),
+    )?;
     tracing::info!("up: device, control and logger running under prefix {prefix}; SIGTERM or Ctrl-C stops them");
     let deadline = args
         .seconds
         .map(|s| std::time::Instant::now() + Duration::from_secs_f64(s.max(0.0)));
-    let mut bench = Supervisor::new(running, &restart_launches(&plan), prefix, config, None);
-    let failed = bench.supervise_until(&shutdown, || {
-        deadline.is_some_and(|d| std::time::Instant::now() >= d)
-    });
+    let mut bench = Supervisor::new(
+        running,
+        &restart_launches(&plan),
+        prefix,
+        config,
+        log.as_deref(),
+    );
+    let services: Vec<_> = l.iter().map(|l| l.service).collect();
+    let mut console = Console::start(output, "up", prefix, &services)?;
+    let failed = bench.supervise_until_each(
+        &shutdown,
+        || deadline.is_some_and(|d| std::time::Instant::now() >= d),
+        |s| console.update(s),
+    );
+    console.finish(&bench);
     bench.stop();
     let restarts = bench.restarts_text();
     if !restarts.is_empty() {
