@@ -186,15 +186,9 @@ impl Supervisor {
     pub fn supervise_until(
         &mut self,
         shutdown: &Shutdown,
-        mut done: impl FnMut() -> bool,
+        done: impl FnMut() -> bool,
     ) -> Option<String> {
-        while !shutdown.requested() && !done() {
-            if let Some(reason) = self.step() {
-                return Some(reason);
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        None
+        self.supervise_until_each(shutdown, done, |_| {})
     }
 
     /// [`Supervisor::supervise_until`], calling `each` with the supervisor after every look at
