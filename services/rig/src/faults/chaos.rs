@@ -857,6 +857,9 @@ fn episode_check(dir: &Path, failures: &mut Vec<String>) -> String {
 }
 
 #[cfg(test)]
+mod judge_tests;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 

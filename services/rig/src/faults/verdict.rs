@@ -495,4 +495,4 @@ pub(crate) fn sequence_gaps(e: &logger::reader::Episode) -> u64 {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -298,12 +298,23 @@ fn run(case: Case, broken: Broken) -> Run {
 /// Writes `samples` as `dir/case.mcap`, or, when `cut`, as the part file of a logger killed
 /// while writing it: the same bytes cut short in the middle of a chunk.
 fn write_episode(dir: &Path, samples: &[DeviceSample], facts: &SummaryFacts, cut: bool) {
+    write_named_episode(dir, "case", samples, facts, cut);
+}
+
+/// [`write_episode`] as `dir/NAME.mcap` (or its part file).
+pub(crate) fn write_named_episode(
+    dir: &Path,
+    name: &str,
+    samples: &[DeviceSample],
+    facts: &SummaryFacts,
+    cut: bool,
+) {
     let settings = logger::episode::WriterSettings {
         chunk_size_bytes: 4096,
         zstd_level: 1,
         encoding: Encoding::Protobuf,
     };
-    let mut w = EpisodeWriter::new(std::io::Cursor::new(Vec::new()), settings, "case").unwrap();
+    let mut w = EpisodeWriter::new(std::io::Cursor::new(Vec::new()), settings, name).unwrap();
     for s in samples {
         w.write(s, s.header.stamp_ns).unwrap();
     }
@@ -321,12 +332,12 @@ fn write_episode(dir: &Path, samples: &[DeviceSample], facts: &SummaryFacts, cut
     let bytes = w.finish(summary).unwrap().into_inner();
     if cut {
         std::fs::write(
-            dir.join("case.mcap.part"),
+            dir.join(format!("{name}.mcap.part")),
             &bytes[..bytes.len() * 4 / 5 + 7],
         )
         .unwrap();
     } else {
-        std::fs::write(dir.join("case.mcap"), bytes).unwrap();
+        std::fs::write(dir.join(format!("{name}.mcap")), bytes).unwrap();
     }
 }
 
