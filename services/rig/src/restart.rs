@@ -1,6 +1,7 @@
 //! The restart policy `bilateral up` and `bilateral record` apply to their child services, the
 //! same as the systemd units' (`deploy/systemd/*.service`: `Restart=on-failure`,
-//! `RestartSec=0.5`, `StartLimitIntervalSec=60`, `StartLimitBurst=5`): a service that fails is
+//! `RestartSec=0.5`, `StartLimitIntervalSec=60`, `StartLimitBurst=5`,
+//! `RestartPreventExitStatus=2`): a service that fails is
 //! started again 0.5 s later, unless that start would be its 6th within 60 s, in which case the
 //! supervisor gives up. Pure: times are durations since any fixed origin, so it is tested in
 //! virtual time.
@@ -191,5 +192,36 @@ mod tests {
             ExitKind::of(None, Some(Signal::SIGABRT as i32)),
             ExitKind::Failure
         );
+    }
+
+    #[test]
+    fn every_unit_restarts_as_this_policy_does() {
+        let units = [
+            include_str!("../../../deploy/systemd/bilateral-device.service"),
+            include_str!("../../../deploy/systemd/bilateral-control.service"),
+            include_str!("../../../deploy/systemd/bilateral-inference.service"),
+            include_str!("../../../deploy/systemd/bilateral-logger.service"),
+            include_str!("../../../deploy/systemd/bilateral-bridge.service"),
+            include_str!("../../../deploy/systemd/bilateral-view.service"),
+        ];
+        let expected = [
+            "Restart=on-failure".to_owned(),
+            format!("RestartSec={}", RESTART_DELAY.as_secs_f64()),
+            format!("StartLimitIntervalSec={}", START_LIMIT_INTERVAL.as_secs()),
+            format!("StartLimitBurst={START_LIMIT_BURST}"),
+            format!("RestartPreventExitStatus={}", shared::exit::EXIT_CONFIG),
+        ];
+        for unit in units {
+            let name = unit
+                .lines()
+                .find(|l| l.starts_with("Description="))
+                .unwrap_or("?");
+            for line in &expected {
+                assert!(
+                    unit.lines().any(|l| l.trim() == line),
+                    "{name}: no `{line}`"
+                );
+            }
+        }
     }
 }

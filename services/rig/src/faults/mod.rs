@@ -3,7 +3,7 @@
 //! nobody at the master), and for each service one fault: SIGKILL, SIGSTOP for 2 s then
 //! SIGCONT, SIGTERM, or a crash loop (killed again right after each of three restarts), and the
 //! live viewer (in its own cases) SIGKILLed and SIGSTOPped; a dead
-//! service is started again after 0.5 s, as the units' `Restart=` and `RestartSec=` do. One more
+//! service is started again after 0.5 s by the supervisor `up` uses, as the units do. One more
 //! case runs a model far too heavy for the policy period. A [`observe::Recorder`] records every
 //! frame meanwhile, a timing witness the platform's own lateness beside the device, and
 //! [`verdict`] checks what the design promises.
