@@ -3,12 +3,11 @@
 //! the master), the run is recorded as an episode, and at the end the length drawn along the
 //! edge is printed and the trajectory drawn beside the episode.
 
-use crate::console::{pointing_to_log, Console, Output};
+use crate::console::{LogPlace, Output, SupervisedRun};
 use crate::up::UpArgs;
 use anyhow::Context;
 use models::onnx::{policy_metadata, read_model};
-use rig::bench::{launches, restart_launches, start_bench, Plan};
-use rig::supervisor::Supervisor;
+use rig::bench::Plan;
 use shared::shutdown::Shutdown;
 use shared::Config;
 use std::path::{Path, PathBuf};
@@ -105,37 +104,24 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         drop(rig);
         failed
     } else {
-        let output = Output::choose(args.verbose);
-        let log = output.log_file(
-            &out,
-            &format!("{name}.log"),
-            &format!("bilateral up --autonomous, episode {name}, prefix {prefix}"),
-        )?;
-        if let Some(log) = &log {
-            println!("up: service logs in {}", log.display());
-        }
-        let l = launches(&plan);
-        let running = pointing_to_log(
-            start_bench(&l, prefix, config_path, log.as_deref()),
-            log.as_deref(),
+        let run = SupervisedRun::start(
+            &plan,
+            prefix,
+            config_path,
+            Output::choose(args.verbose),
+            LogPlace {
+                dir: &out,
+                name: &format!("{name}.log"),
+                header: &format!("bilateral up --autonomous, episode {name}, prefix {prefix}"),
+                who: "up",
+            },
         )?;
         tracing::info!(
             "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
             model.display()
         );
-        let mut bench = Supervisor::new(
-            running,
-            &restart_launches(&plan),
-            prefix,
-            config_path,
-            log.as_deref(),
-        );
-        let services: Vec<_> = l.iter().map(|l| l.service).collect();
-        let mut console = Console::start(output, "up", prefix, &services)?;
-        let failed = bench.supervise_until_each(&shutdown, done, |s| console.update(s));
-        console.finish(&bench);
-        bench.stop();
-        restarts = bench.restarts_text();
+        let (failed, text) = run.run_until(&shutdown, done);
+        restarts = text;
         failed
     };
     if let Some(reason) = failed {

@@ -244,6 +244,85 @@ pub fn free_log_name(dir: &Path, base: &str) -> String {
         .unwrap_or_else(|| format!("{base}.log"))
 }
 
+/// A bench started for a command with a console: its services under the supervisor, the
+/// console showing them, and the file their logs go to.
+pub struct SupervisedRun {
+    /// The services.
+    pub bench: Supervisor,
+    /// Their live lines.
+    pub console: Console,
+    /// The services' log file (`None` with `--verbose`).
+    pub log: Option<PathBuf>,
+}
+
+/// How [`SupervisedRun::start`] names a run's log: `dir/name`, with `header` as its first line;
+/// `who` (`up`, `record`) prints its path.
+#[derive(Debug, Clone, Copy)]
+pub struct LogPlace<'a> {
+    /// The directory.
+    pub dir: &'a Path,
+    /// The file's name.
+    pub name: &'a str,
+    /// Its first line, saying which run's logs follow.
+    pub header: &'a str,
+    /// The command, for the line that prints the path.
+    pub who: &'static str,
+}
+
+impl SupervisedRun {
+    /// Opens the run's log (as `output` says), starts `plan`'s services under `prefix`, and
+    /// supervises them with the console of `output`; a bench that did not start is an error
+    /// that says where its logs are.
+    pub fn start(
+        plan: &rig::bench::Plan,
+        prefix: &str,
+        config: Option<&Path>,
+        output: Output,
+        place: LogPlace,
+    ) -> anyhow::Result<Self> {
+        let log = output.log_file(place.dir, place.name, place.header)?;
+        if let Some(log) = &log {
+            println!("{}: service logs in {}", place.who, log.display());
+        }
+        let launches = rig::bench::launches(plan);
+        let running = pointing_to_log(
+            rig::bench::start_bench(&launches, prefix, config, log.as_deref()),
+            log.as_deref(),
+        )?;
+        let bench = Supervisor::new(
+            running,
+            &rig::bench::restart_launches(plan),
+            prefix,
+            config,
+            log.as_deref(),
+        );
+        let services: Vec<Service> = launches.iter().map(|l| l.service).collect();
+        let console = Console::start(output, place.who, prefix, &services)?;
+        Ok(Self {
+            bench,
+            console,
+            log,
+        })
+    }
+
+    /// Supervises until `done` says so or `shutdown` is raised, the console updated as it
+    /// goes; then its last lines, and every service stopped (device first). Returns the
+    /// supervisor's reason if it gave up, and its restarts in words.
+    pub fn run_until(
+        mut self,
+        shutdown: &shared::shutdown::Shutdown,
+        done: impl FnMut() -> bool,
+    ) -> (Option<String>, String) {
+        let console = &mut self.console;
+        let failed = self
+            .bench
+            .supervise_until_each(shutdown, done, |s| console.update(s));
+        self.console.finish(&self.bench);
+        self.bench.stop();
+        (failed, self.bench.restarts_text())
+    }
+}
+
 /// The console of one bench: its services' newest health and restarts, shown as
 /// [`Output`] says.
 pub struct Console {

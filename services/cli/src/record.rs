@@ -5,12 +5,11 @@
 //! One `.mcap` file per demonstration. With `--fast` the same demonstrations run in virtual
 //! time on the in-process harness and are written in exactly the same episode format.
 
-use crate::console::{pointing_to_log, Console, Output};
+use crate::console::{LogPlace, Output, SupervisedRun};
 use anyhow::Context;
 use clap::Args;
 use device::sim::edge::drawn_length;
-use rig::bench::{launches, restart_launches, start_bench, Plan};
-use rig::supervisor::Supervisor;
+use rig::bench::Plan;
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -109,37 +108,22 @@ pub fn run(
                     model: None,
                     view: false,
                 };
-                let log = output.log_file(
-                    &args.out,
-                    &format!("{name}.log"),
-                    &format!("bilateral record, episode {name}, prefix {prefix}"),
-                )?;
-                if let Some(log) = &log {
-                    println!("record: service logs of {name} in {}", log.display());
-                }
-                let l = launches(&plan);
-                let running = pointing_to_log(
-                    start_bench(&l, prefix, config_path, log.as_deref()),
-                    log.as_deref(),
-                )?;
-                let mut bench = Supervisor::new(
-                    running,
-                    &restart_launches(&plan),
+                let run = SupervisedRun::start(
+                    &plan,
                     prefix,
                     config_path,
-                    log.as_deref(),
-                );
-                let services: Vec<_> = l.iter().map(|l| l.service).collect();
-                let mut console = Console::start(output, "record", prefix, &services)?;
+                    output,
+                    LogPlace {
+                        dir: &args.out,
+                        name: &format!("{name}.log"),
+                        header: &format!("bilateral record, episode {name}, prefix {prefix}"),
+                        who: "record",
+                    },
+                )?;
                 let deadline = Instant::now() + Duration::from_secs_f64(args.seconds + 15.0);
-                let failed = bench.supervise_until_each(
-                    &shutdown,
-                    || path.exists() || Instant::now() >= deadline,
-                    |s| console.update(s),
-                );
-                console.finish(&bench);
-                bench.stop();
-                restarts = bench.restarts_text();
+                let (failed, text) =
+                    run.run_until(&shutdown, || path.exists() || Instant::now() >= deadline);
+                restarts = text;
                 if let Some(reason) = failed {
                     eprintln!("record: {reason}; stopped the others (device first)");
                     return Ok(ExitCode::from(crate::EXIT_RESOURCE));

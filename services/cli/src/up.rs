@@ -3,10 +3,9 @@
 //! SIGTERM or Ctrl-C; in between it restarts a service that fails, as the systemd units do
 //! ([`rig::restart`]), and stops them all when it gives up on one.
 
-use crate::console::{free_log_name, pointing_to_log, Console, Output};
+use crate::console::{free_log_name, LogPlace, Output, SupervisedRun};
 use clap::Args;
-use rig::bench::{launches, restart_launches, start_bench, Plan};
-use rig::supervisor::Supervisor;
+use rig::bench::Plan;
 use shared::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -165,40 +164,25 @@ pub fn run(
     let unix = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let log = output.log_file(
-        &dir,
-        &free_log_name(&dir, &format!("up-{unix}")),
-        &format!("bilateral up --mode {}, prefix {prefix}", plan.mode),
-    )?;
-    if let Some(log) = &log {
-        println!("up: service logs in {}", log.display());
-    }
-    let l = launches(&plan);
-    let running = pointing_to_log(
-        start_bench(&l, prefix, config, log.as_deref()),
-        log.as_deref(),
+    let run = SupervisedRun::start(
+        &plan,
+        prefix,
+        config,
+        output,
+        LogPlace {
+            dir: &dir,
+            name: &free_log_name(&dir, &format!("up-{unix}")),
+            header: &format!("bilateral up --mode {}, prefix {prefix}", plan.mode),
+            who: "up",
+        },
     )?;
     tracing::info!("up: device, control and logger running under prefix {prefix}; SIGTERM or Ctrl-C stops them");
     let deadline = args
         .seconds
         .map(|s| std::time::Instant::now() + Duration::from_secs_f64(s.max(0.0)));
-    let mut bench = Supervisor::new(
-        running,
-        &restart_launches(&plan),
-        prefix,
-        config,
-        log.as_deref(),
-    );
-    let services: Vec<_> = l.iter().map(|l| l.service).collect();
-    let mut console = Console::start(output, "up", prefix, &services)?;
-    let failed = bench.supervise_until_each(
-        &shutdown,
-        || deadline.is_some_and(|d| std::time::Instant::now() >= d),
-        |s| console.update(s),
-    );
-    console.finish(&bench);
-    bench.stop();
-    let restarts = bench.restarts_text();
+    let (failed, restarts) = run.run_until(&shutdown, || {
+        deadline.is_some_and(|d| std::time::Instant::now() >= d)
+    });
     if !restarts.is_empty() {
         println!("up: {restarts}");
     }

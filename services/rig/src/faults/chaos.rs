@@ -21,7 +21,7 @@ use nix::sys::signal::Signal;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::clock::{Clock, MonotonicClock};
-use shared::frames::{device_status, service_id};
+use shared::frames::service_id;
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -772,45 +772,9 @@ fn safe_torque(
         f.effect.push_str("; the device was taken too");
         return None;
     }
-    let first_zero = seen.samples.iter().find(|s| {
-        s.header.stamp_ns > sent
-            && s.status & device_status::COMMAND_STALE != 0
-            && s.applied_slave_torque == [0.0; 3]
-            && s.applied_master_torque == [0.0; 3]
-    })?;
-    let last = seen
-        .commands
-        .iter()
-        .filter(|c| c.header.stamp_ns < first_zero.header.stamp_ns)
-        .max_by_key(|c| c.header.stamp_ns)?;
-    let ticks = first_zero.header.seq.saturating_sub(last.sample_seq);
-    f.safe_torque_ticks = Some(ticks);
-    if ticks > 4 {
-        return Some(format!(
-            "zero torque {} ticks after control's last command",
-            ticks - 1
-        ));
-    }
-    let next_command = seen
-        .commands
-        .iter()
-        .map(|c| c.header.stamp_ns)
-        .filter(|&s| s > first_zero.header.stamp_ns)
-        .min()
-        .unwrap_or(u64::MAX);
-    seen.samples
-        .iter()
-        .find(|s| {
-            s.header.stamp_ns > first_zero.header.stamp_ns
-                && s.header.stamp_ns <= next_command
-                && (s.applied_slave_torque != [0.0; 3] || s.applied_master_torque != [0.0; 3])
-        })
-        .map(|s| {
-            format!(
-                "the device applied a stale command again at sample {} with no new command",
-                s.header.seq
-            )
-        })
+    let mut failures = Vec::new();
+    f.safe_torque_ticks = super::verdict::check_zero_torque(seen, sent, &mut failures).map(|z| z.0);
+    (!failures.is_empty()).then(|| failures.join("; "))
 }
 
 /// The run's episode: complete, or cut short (a killed logger) and readable.

@@ -149,55 +149,7 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     // Control gone: zero torque within 3 ticks of its last command.
     let mut safe_torque = None;
     if control_victim {
-        let first_zero = seen.samples.iter().find(|s| {
-            s.header.stamp_ns > t.fault_ns
-                && s.status & device_status::COMMAND_STALE != 0
-                && s.applied_slave_torque == [0.0; 3]
-                && s.applied_master_torque == [0.0; 3]
-        });
-        match first_zero {
-            None => failures.push("the device never applied zero torque".into()),
-            Some(z) => {
-                let last = seen
-                    .commands
-                    .iter()
-                    .filter(|c| c.header.stamp_ns < z.header.stamp_ns)
-                    .max_by_key(|c| c.header.stamp_ns);
-                if let Some(c) = last {
-                    let ticks = z.header.seq.saturating_sub(c.sample_seq);
-                    let ms = (z.header.stamp_ns - c.header.stamp_ns) as f64 / 1e6;
-                    safe_torque = Some((ticks, ms));
-                    if ticks > 4 {
-                        failures.push(format!(
-                            "zero torque {} ticks after the last command",
-                            ticks - 1
-                        ));
-                    }
-                }
-                // And zero it stays until control sends again: a sample stamped before the
-                // next command reports a tick that had no newer command than the stale one.
-                let next_command = seen
-                    .commands
-                    .iter()
-                    .map(|c| c.header.stamp_ns)
-                    .filter(|&s| s > z.header.stamp_ns)
-                    .min()
-                    .unwrap_or(u64::MAX);
-                if let Some(s) = seen.samples.iter().find(|s| {
-                    s.header.stamp_ns > z.header.stamp_ns
-                        && s.header.stamp_ns <= next_command
-                        && (s.applied_slave_torque != [0.0; 3]
-                            || s.applied_master_torque != [0.0; 3])
-                }) {
-                    failures.push(format!(
-                        "the device applied a stale command again at sample {}, {} ticks after \
-                         zero torque, with no new command",
-                        s.header.seq,
-                        s.header.seq.saturating_sub(z.header.seq)
-                    ));
-                }
-            }
-        }
+        safe_torque = check_zero_torque(seen, t.fault_ns, &mut failures);
     }
 
     // The restarted victim rejoins within 1 s, or within twice its own first start of this
@@ -371,6 +323,87 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         device_ticks,
         control_late,
     }
+}
+
+/// What the device did once control was taken at `from`: its first sample at zero torque with
+/// the command stale, and the ticks and ms from control's last command before it; and the first
+/// later sample, before control's next command, that applied torque again.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ZeroTorque {
+    /// (device ticks, ms) from control's last command to the first zero-torque sample.
+    pub after_last_command: Option<(u64, f64)>,
+    /// (sample seq, ticks after the zero) of a stale command applied again.
+    pub reapplied: Option<(u64, u64)>,
+}
+
+/// [`ZeroTorque`] after `from`, `None` if the device never applied zero torque.
+pub(crate) fn zero_torque_after(seen: &Seen, from: u64) -> Option<ZeroTorque> {
+    let z = seen.samples.iter().find(|s| {
+        s.header.stamp_ns > from
+            && s.status & device_status::COMMAND_STALE != 0
+            && s.applied_slave_torque == [0.0; 3]
+            && s.applied_master_torque == [0.0; 3]
+    })?;
+    let after_last_command = seen
+        .commands
+        .iter()
+        .filter(|c| c.header.stamp_ns < z.header.stamp_ns)
+        .max_by_key(|c| c.header.stamp_ns)
+        .map(|c| {
+            (
+                z.header.seq.saturating_sub(c.sample_seq),
+                (z.header.stamp_ns - c.header.stamp_ns) as f64 / 1e6,
+            )
+        });
+    // Zero it stays until control sends again: a sample stamped before the next command
+    // reports a tick that had no newer command than the stale one.
+    let next_command = seen
+        .commands
+        .iter()
+        .map(|c| c.header.stamp_ns)
+        .filter(|&s| s > z.header.stamp_ns)
+        .min()
+        .unwrap_or(u64::MAX);
+    let reapplied = seen
+        .samples
+        .iter()
+        .find(|s| {
+            s.header.stamp_ns > z.header.stamp_ns
+                && s.header.stamp_ns <= next_command
+                && (s.applied_slave_torque != [0.0; 3] || s.applied_master_torque != [0.0; 3])
+        })
+        .map(|s| (s.header.seq, s.header.seq.saturating_sub(z.header.seq)));
+    Some(ZeroTorque {
+        after_last_command,
+        reapplied,
+    })
+}
+
+/// Checks that the device applied zero torque within 3 ticks of control's last command after
+/// `from` and kept it zero until control sent again, pushing what failed; returns the (ticks,
+/// ms) to zero.
+pub(crate) fn check_zero_torque(
+    seen: &Seen,
+    from: u64,
+    failures: &mut Vec<String>,
+) -> Option<(u64, f64)> {
+    let Some(z) = zero_torque_after(seen, from) else {
+        failures.push("the device never applied zero torque".into());
+        return None;
+    };
+    if let Some((ticks, _)) = z.after_last_command.filter(|(ticks, _)| *ticks > 4) {
+        failures.push(format!(
+            "zero torque {} ticks after the last command",
+            ticks - 1
+        ));
+    }
+    if let Some((seq, after)) = z.reapplied {
+        failures.push(format!(
+            "the device applied a stale command again at sample {seq}, {after} ticks after \
+             zero torque, with no new command"
+        ));
+    }
+    z.after_last_command
 }
 
 /// The part of `service`'s tick with the largest maximum over the run, from its loop profiles.

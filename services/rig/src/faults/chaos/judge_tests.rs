@@ -1,14 +1,16 @@
 //! The chaos verdict on synthetic runs, so that its passes mean something: a good run of three
 //! faults (control killed, the device stopped for 1 s, inference terminated) passes, and runs
-//! broken in one way each (a NaN torque, a device holding control's stale command, control
-//! skipping a sample while it is not a victim, a service exiting with no fault, a victim that
-//! never comes back, a stop that did nothing, a supervisor that gave up) fail with that reason.
+//! broken in one way each (a NaN torque, a device holding control's stale command too long or
+//! for ever, control skipping a sample while it is not a victim, a service exiting with no
+//! fault, a victim that never comes back, a stop that did nothing, a supervisor that gave up)
+//! fail with that reason.
 //! Built tick by tick in virtual time as the matrix's verdict tests are (1 kHz device, control
 //! answering 0.2 ms after each sample, health every 100 ms); the episode is a real MCAP file.
 
 use super::*;
 use crate::faults::verdict::tests::write_named_episode;
 use logger::episode::SummaryFacts;
+use shared::frames::device_status;
 use shared::frames::{ControlState, DeviceSample, FrameHeader, Health, TorqueCommand};
 use shared::Config;
 
@@ -268,7 +270,18 @@ fn a_device_holding_the_dead_controls_command_fails() {
             device_holds_stale_for: Some(12),
             ..Broken::default()
         },
-        &["#1: zero torque 12 ticks after control's last command"],
+        &["#1: zero torque 12 ticks after the last command"],
+    );
+}
+
+#[test]
+fn a_device_that_never_zeroes_after_control_dies_fails() {
+    fails_for(
+        Broken {
+            device_holds_stale_for: Some(u64::MAX),
+            ..Broken::default()
+        },
+        &["#1: the device never applied zero torque"],
     );
 }
 
