@@ -47,7 +47,7 @@ pub struct Outcome {
     pub device_ticks: Option<shared::witness::LoopVerdict>,
     /// Device ticks whose command from control came too late (after the device's wait),
     /// while inference or the logger is the victim or the model is too slow: (control's own,
-    /// excused because the witness was late too).
+    /// excused because a witness, control's or the device's, was late too).
     pub control_late: Option<(u64, u64)>,
 }
 
@@ -289,10 +289,13 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
             }
             ticks += 1;
             if next.round_trip_ns == 0 {
+                // The answer crosses both CPUs (control's step and notify on its own, the
+                // device woken on the other): a tick either CPU's witness saw late is the
+                // host's.
                 let from = tick.header.stamp_ns;
-                if seen
-                    .control_witness
-                    .late_during(from, from + wait, shared::witness::LATE_NS)
+                if [&seen.control_witness, &seen.witness]
+                    .iter()
+                    .any(|w| w.late_during(from, from + wait, shared::witness::LATE_NS))
                 {
                     host += 1;
                 } else {

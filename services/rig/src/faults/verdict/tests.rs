@@ -50,7 +50,15 @@ struct Broken {
     /// One device sample missing from the logger's episode (and counted lost in its summary
     /// when it has one).
     logger_loses_a_frame: bool,
+    /// Control answers this many samples from 0.3 s after the fault after the device's wait
+    /// (the next sample says no command came in time).
+    control_late_ticks: u64,
+    /// During those ticks, this witness (0: the device's, 1: control's) wakes 0.5 ms late.
+    host_late: Option<usize>,
 }
+
+/// The first tick [`Broken::control_late_ticks`] makes late.
+const LATE_FROM: u64 = FAULT + 300 * MS;
 
 /// The timeline of `case`, as `run_case` lays it out: restarts 0.5 s after each kill, a
 /// SIGCONT 2 s after the SIGSTOP, 2 s more after the fault's end.
@@ -174,7 +182,8 @@ fn run(case: Case, broken: Broken) -> Run {
             });
             control_seq += 1;
             newest = Some(command);
-            round_trip = ANSWER_AFTER;
+            let late = wake >= LATE_FROM && wake < LATE_FROM + broken.control_late_ticks * PERIOD;
+            round_trip = if late { 0 } else { ANSWER_AFTER };
         }
         // What the device applies this tick (reported in the next sample).
         let fresh = newest.filter(|c| {
@@ -252,8 +261,23 @@ fn run(case: Case, broken: Broken) -> Run {
             .collect(),
         granted: "synthetic".into(),
     };
-    seen.witness = witness.clone();
-    seen.control_witness = witness;
+    let mut late_witness = witness.clone();
+    for t in &mut late_witness.ticks {
+        if t.deadline_ns >= LATE_FROM - PERIOD
+            && t.deadline_ns < LATE_FROM + broken.control_late_ticks * PERIOD
+        {
+            t.wake_ns = t.deadline_ns + 500_000;
+        }
+    }
+    let pick = |which| {
+        if broken.host_late == Some(which) {
+            late_witness.clone()
+        } else {
+            witness.clone()
+        }
+    };
+    seen.witness = pick(0);
+    seen.control_witness = pick(1);
 
     // The logger's episode: what it recorded until it was stopped by the fault (a SIGTERM
     // closes it, a SIGKILL cuts it short) or the end of the run.
@@ -468,6 +492,28 @@ fn a_victim_that_never_comes_back_fails() {
             fails_only_for(&o, &[&reason]);
             assert_eq!(o.rejoin_ms, None);
         }
+    }
+}
+
+#[test]
+fn control_late_with_the_host_on_time_fails_and_is_excused_by_either_witness() {
+    let case = inject(Service::Inference, Fault::Kill);
+    let late = |host_late| Broken {
+        control_late_ticks: 20,
+        host_late,
+        ..Broken::default()
+    };
+    let o = run(case, late(None)).judge();
+    fails_only_for(
+        &o,
+        &["control answered 20 of", "too late with the host on time"],
+    );
+    assert_eq!(o.control_late, Some((20, 0)));
+    // The device's CPU stalled then (its witness late): the host's, as a stall of control's.
+    for which in [0, 1] {
+        let o = run(case, late(Some(which))).judge();
+        assert!(o.passed(), "witness {which}: {:?}", o.failures);
+        assert_eq!(o.control_late, Some((0, 20)), "witness {which}");
     }
 }
 
