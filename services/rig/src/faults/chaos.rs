@@ -22,7 +22,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use shared::clock::{Clock, MonotonicClock};
 use shared::frames::service_id;
-use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -537,27 +536,7 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
     }
 
     // No torque out of range or NaN, ever.
-    let limit = config.control.torque_limit_nm;
-    let mut max_fraction = 0.0f64;
-    let mut bad_torque = 0;
-    for s in &seen.samples {
-        for tau in [&s.applied_master_torque, &s.applied_slave_torque] {
-            for i in 0..3 {
-                if !tau[i].is_finite() || tau[i].abs() > limit[i] + 1e-12 {
-                    bad_torque += 1;
-                    if bad_torque <= 3 {
-                        failures.push(format!(
-                            "torque {} on joint {} at sample {}",
-                            tau[i],
-                            i + 1,
-                            s.header.seq
-                        ));
-                    }
-                }
-                max_fraction = max_fraction.max(tau[i].abs() / limit[i]);
-            }
-        }
-    }
+    let max_fraction = super::verdict::check_torques(seen, config, &mut failures);
 
     // Each first start's time to health: a restart may take twice as long on a loaded host.
     let first_start_ms =
@@ -716,25 +695,11 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
 
     // Control answers every device sample unless it is a victim (the last 20 ms may still be
     // in flight; a sample stamped within 5 ms before a control fault may be the one it died on).
-    let answered: HashSet<u64> = seen.states.iter().map(|s| s.header.stamp_ns).collect();
-    let end = seen
-        .states
-        .iter()
-        .map(|s| s.header.stamp_ns)
-        .max()
-        .unwrap_or(0);
-    let unanswered = seen
-        .samples
-        .iter()
-        .filter(|s| {
-            let t = s.header.stamp_ns;
-            t + 20_000_000 < end
-                && !answered.contains(&t)
-                && !control_windows
-                    .iter()
-                    .any(|&(from, to)| t + 5_000_000 >= from && t <= to.saturating_add(100_000_000))
-        })
-        .count() as u64;
+    let unanswered = super::verdict::unanswered_samples(seen, |t| {
+        control_windows
+            .iter()
+            .any(|&(from, to)| t + 5_000_000 >= from && t <= to.saturating_add(100_000_000))
+    });
     if unanswered > 0 {
         failures.push(format!(
             "control left {unanswered} device samples unanswered while it was not a victim"

@@ -95,38 +95,11 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     }
 
     // No torque out of range or NaN, ever.
-    let limit = config.control.torque_limit_nm;
-    let mut max_fraction = 0.0f64;
-    for s in &seen.samples {
-        for tau in [&s.applied_master_torque, &s.applied_slave_torque] {
-            for i in 0..3 {
-                if !tau[i].is_finite() || tau[i].abs() > limit[i] + 1e-12 {
-                    failures.push(format!(
-                        "torque {} on joint {} at sample {}",
-                        tau[i],
-                        i + 1,
-                        s.header.seq
-                    ));
-                }
-                max_fraction = max_fraction.max(tau[i].abs() / limit[i]);
-            }
-        }
-    }
+    let max_fraction = check_torques(seen, config, &mut failures);
 
     // Control answers every sample (the last 20 ms may still be in flight).
     let control_victim = victim == Some(Service::Control);
-    let answered: HashSet<u64> = seen.states.iter().map(|s| s.header.stamp_ns).collect();
-    let end = seen
-        .states
-        .iter()
-        .map(|s| s.header.stamp_ns)
-        .max()
-        .unwrap_or(0);
-    let missed = seen
-        .samples
-        .iter()
-        .filter(|s| s.header.stamp_ns + 20_000_000 < end && !answered.contains(&s.header.stamp_ns))
-        .count() as u64;
+    let missed = unanswered_samples(seen, |_| false);
     let control_missed = (!control_victim).then_some(missed);
     if !control_victim && missed > 0 {
         failures.push(format!("control missed {missed} device samples"));
@@ -326,6 +299,57 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         device_ticks,
         control_late,
     }
+}
+
+/// Checks that no sample applied a torque out of its joint's limit or not finite, pushing the
+/// first three that did (and how many more); returns the largest torque as a fraction of its
+/// limit.
+pub(crate) fn check_torques(seen: &Seen, config: &Config, failures: &mut Vec<String>) -> f64 {
+    let limit = config.control.torque_limit_nm;
+    let mut max_fraction = 0.0f64;
+    let mut bad = 0;
+    for s in &seen.samples {
+        for tau in [&s.applied_master_torque, &s.applied_slave_torque] {
+            for i in 0..3 {
+                if !tau[i].is_finite() || tau[i].abs() > limit[i] + 1e-12 {
+                    bad += 1;
+                    if bad <= 3 {
+                        failures.push(format!(
+                            "torque {} on joint {} at sample {}",
+                            tau[i],
+                            i + 1,
+                            s.header.seq
+                        ));
+                    }
+                }
+                max_fraction = max_fraction.max(tau[i].abs() / limit[i]);
+            }
+        }
+    }
+    if bad > 3 {
+        failures.push(format!(
+            "{} more torques out of range or not finite",
+            bad - 3
+        ));
+    }
+    max_fraction
+}
+
+/// Device samples control left without a state (the last 20 ms may still be in flight), but
+/// those `excused` (by their stamp) says may be.
+pub(crate) fn unanswered_samples(seen: &Seen, excused: impl Fn(u64) -> bool) -> u64 {
+    let answered: HashSet<u64> = seen.states.iter().map(|s| s.header.stamp_ns).collect();
+    let end = seen
+        .states
+        .iter()
+        .map(|s| s.header.stamp_ns)
+        .max()
+        .unwrap_or(0);
+    seen.samples
+        .iter()
+        .map(|s| s.header.stamp_ns)
+        .filter(|&t| t + 20_000_000 < end && !answered.contains(&t) && !excused(t))
+        .count() as u64
 }
 
 /// What the device did once control was taken at `from`: its first sample at zero torque with
