@@ -276,9 +276,21 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
                 }
             }
         }
-        if own * 1000 > ticks * CONTROL_LATE_PER_MILLE {
+        // A host that stalls for less than the witnesses' 1 ms period can slip between their
+        // deadlines: when they themselves missed deadlines in the window, control's own late
+        // answers fail only beyond as many as the worse of them missed.
+        let host_missed = [&seen.witness, &seen.control_witness]
+            .iter()
+            .map(|w| {
+                let nominal = (window.1 - window.0) / period.max(1);
+                (nominal as f64 * (1.0 - w.on_time_share(window.0, window.1))).round() as u64
+            })
+            .max()
+            .unwrap_or(0);
+        if own * 1000 > ticks * CONTROL_LATE_PER_MILLE && own > host_missed {
             failures.push(format!(
-                "control answered {own} of {ticks} device ticks too late with the host on time"
+                "control answered {own} of {ticks} device ticks too late with the host on time \
+                 (the witnesses missed {host_missed} deadlines in the window)"
             ));
         }
         (own, host)

@@ -509,6 +509,19 @@ fn control_late_with_the_host_on_time_fails_and_is_excused_by_either_witness() {
         &["control answered 20 of", "too late with the host on time"],
     );
     assert_eq!(o.control_late, Some((20, 0)));
+    // The host missed more deadlines than control's own late answers in the window, though
+    // none at the late ticks themselves: stalls shorter than the witnesses' period slipped
+    // between their deadlines, and control's late answers are within what the host lost.
+    let mut r = run(case, late(None));
+    let n = r.seen.witness.ticks.len();
+    r.seen
+        .witness
+        .ticks
+        .retain(|t| !(t.deadline_ns >= FAULT + 600 * MS && t.deadline_ns < FAULT + 630 * MS));
+    assert_eq!(r.seen.witness.ticks.len(), n - 30);
+    let o = r.judge();
+    assert!(o.passed(), "{:?}", o.failures);
+    assert_eq!(o.control_late, Some((20, 0)));
     // The device's CPU stalled then (its witness late): the host's, as a stall of control's.
     for which in [0, 1] {
         let o = run(case, late(Some(which))).judge();
