@@ -11,25 +11,29 @@ mod support;
 
 use std::path::Path;
 
-#[test]
-fn every_fault_case_passes() {
-    let _one = support::exclusive();
-    let work = tempfile::Builder::new()
-        .prefix("bilateral-faults-")
-        .tempdir()
-        .unwrap();
+/// A scratch directory named `prefix...` with the bench config, and the set-up of model 2 in
+/// it (with the heavy model of the slow case if `heavy`).
+fn prepare(prefix: &str, heavy: bool) -> (tempfile::TempDir, rig::faults::Setup) {
+    let work = tempfile::Builder::new().prefix(prefix).tempdir().unwrap();
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2.onnx");
-    std::fs::write(work.path().join("bench.toml"), support::BENCH_CONFIG).unwrap();
     let config_path = work.path().join("bench.toml");
+    std::fs::write(&config_path, support::BENCH_CONFIG).unwrap();
     let config = shared::Config::load(&config_path).unwrap();
     let setup = rig::faults::Setup::prepare(
         &model,
         Some(&config_path),
         &config,
         &work.path().join("cases"),
-        true,
+        heavy,
     )
     .unwrap();
+    (work, setup)
+}
+
+#[test]
+fn every_fault_case_passes() {
+    let _one = support::exclusive();
+    let (_work, setup) = prepare("bilateral-faults-", true);
     let mut outcomes = Vec::new();
     for (i, case) in rig::faults::matrix().iter().enumerate() {
         outcomes.push(rig::faults::run_case(case, &setup, i));
@@ -48,17 +52,7 @@ const CHAOS_SEED: u64 = 7;
 fn a_seeded_chaos_run_of_20_faults_in_60_s_holds_every_invariant() {
     use rig::faults::chaos::{self, ChaosFault, Schedule};
     let _one = support::exclusive();
-    let work = tempfile::Builder::new()
-        .prefix("bilateral-chaos-")
-        .tempdir()
-        .unwrap();
-    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2.onnx");
-    let config_path = work.path().join("bench.toml");
-    std::fs::write(&config_path, support::BENCH_CONFIG).unwrap();
-    let config = shared::Config::load(&config_path).unwrap();
-    let setup =
-        rig::faults::Setup::prepare(&model, Some(&config_path), &config, work.path(), false)
-            .unwrap();
+    let (work, setup) = prepare("bilateral-chaos-", false);
     let schedule = Schedule::draw(CHAOS_SEED, 20, 60.0).unwrap();
     println!("{}", schedule.describe());
     // What the run is made of: every kind of fault, on every service, some at the same time.

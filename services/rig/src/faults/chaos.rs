@@ -505,17 +505,9 @@ pub struct Run<'a> {
 /// the restart or the SIGCONT (to the end of the run if none came).
 fn taken_window(seen: &Seen, id: u32, sent: u64, back_from: Option<u64>) -> (u64, u64) {
     let back = back_from
-        .and_then(|from| first_health(seen, id, from))
+        .and_then(|from| seen.first_health(id, from))
         .unwrap_or(u64::MAX);
     (sent, back)
-}
-
-fn first_health(seen: &Seen, id: u32, from: u64) -> Option<u64> {
-    seen.health
-        .iter()
-        .filter(|h| h.service == id && h.header.stamp_ns >= from)
-        .map(|h| h.header.stamp_ns)
-        .min()
 }
 
 /// Judges a chaos run.
@@ -539,8 +531,10 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
     let max_fraction = super::verdict::check_torques(seen, config, &mut failures);
 
     // Each first start's time to health: a restart may take twice as long on a loaded host.
-    let first_start_ms =
-        |id: u32| first_health(seen, id, run.started_ns).map(|f| (f - run.started_ns) as f64 / 1e6);
+    let first_start_ms = |id: u32| {
+        seen.first_health(id, run.started_ns)
+            .map(|f| (f - run.started_ns) as f64 / 1e6)
+    };
     let overlaps = schedule.overlapping();
     let device_windows: Vec<(u64, u64)> = schedule
         .faults
@@ -649,7 +643,7 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         };
         let window = taken_window(seen, id, sent, back_from);
         if let Some(from) = back_from {
-            match first_health(seen, id, from) {
+            match seen.first_health(id, from) {
                 Some(h) => {
                     let ms = (h - from) as f64 / 1e6;
                     f.back_ms = Some(ms);

@@ -29,6 +29,17 @@ pub struct Seen {
     pub control_witness: shared::witness::Record,
 }
 
+impl Seen {
+    /// The stamp of service `id`'s first health frame stamped at or after `from`.
+    pub fn first_health(&self, id: u32, from: u64) -> Option<u64> {
+        self.health
+            .iter()
+            .filter(|h| h.service == id && h.header.stamp_ns >= from)
+            .map(|h| h.header.stamp_ns)
+            .min()
+    }
+}
+
 /// A running recorder, with its timing witness.
 #[derive(Debug)]
 pub struct Recorder {

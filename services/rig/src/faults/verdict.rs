@@ -132,13 +132,7 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     let mut rejoin_ms = None;
     if let (Some(v), Some(restart)) = (victim, t.restarted_ns) {
         let id = v.health_id();
-        let first_health = |from: u64| {
-            seen.health
-                .iter()
-                .filter(|h| h.service == id && h.header.stamp_ns >= from)
-                .map(|h| h.header.stamp_ns)
-                .min()
-        };
+        let first_health = |from: u64| seen.first_health(id, from);
         let first_start_ms = first_health(t.started_ns)
             .filter(|f| *f < t.fault_ns)
             .map(|f| (f - t.started_ns) as f64 / 1e6);
