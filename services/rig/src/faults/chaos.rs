@@ -402,7 +402,6 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
     )
     .with_policy(RestartPolicy::Always);
     let origin = std::time::Instant::now();
-    let origin_ns = clock.now();
 
     // Every signal in time order: a stop is a SIGSTOP and, later, its SIGCONT.
     let mut actions: Vec<(Duration, usize, Signal)> = Vec::new();
@@ -466,7 +465,6 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
         done: &done,
         events: &events,
         started_ns,
-        origin_ns,
         gave_up,
         down_at_end,
         dead_nodes,
@@ -487,8 +485,6 @@ pub struct Run<'a> {
     pub events: &'a [Event],
     /// When the services were first started.
     pub started_ns: u64,
-    /// When the schedule's clock started (its `at` are after this).
-    pub origin_ns: u64,
     /// The supervisor's reason, if it gave up on a service.
     pub gave_up: Option<String>,
     /// Services not running at the end.

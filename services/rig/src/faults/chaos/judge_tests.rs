@@ -198,7 +198,6 @@ fn run(broken: Broken) -> Judged {
         done: &done,
         events: &events,
         started_ns: STARTED,
-        origin_ns: ORIGIN,
         gave_up: broken
             .gave_up
             .then(|| "bilateral-control failed 6 times".into()),
