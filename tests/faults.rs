@@ -11,13 +11,15 @@ mod support;
 
 use std::path::Path;
 
-/// A scratch directory named `prefix...` with the bench config, and the set-up of model 2 in
-/// it (with the heavy model of the slow case if `heavy`).
+/// A scratch directory named `prefix...` with the matrix's config (`bilateral faults`'s:
+/// SCHED_FIFO 40, device and control each pinned to its own CPU so that each loop's witness
+/// runs on its CPU), and the set-up of model 2 in it (with the heavy model of the slow case if
+/// `heavy`).
 fn prepare(prefix: &str, heavy: bool) -> (tempfile::TempDir, rig::faults::Setup) {
     let work = tempfile::Builder::new().prefix(prefix).tempdir().unwrap();
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2.onnx");
     let config_path = work.path().join("bench.toml");
-    std::fs::write(&config_path, support::BENCH_CONFIG).unwrap();
+    std::fs::write(&config_path, rig::faults::MATRIX_CONFIG).unwrap();
     let config = shared::Config::load(&config_path).unwrap();
     let setup = rig::faults::Setup::prepare(
         &model,
