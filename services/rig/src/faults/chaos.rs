@@ -683,16 +683,29 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         }
     }
 
-    // Control answers every device sample unless it is a victim (the last 20 ms may still be
-    // in flight; a sample stamped within 5 ms before a control fault may be the one it died on).
-    let unanswered = super::verdict::unanswered_samples(seen, |t| {
-        control_windows
+    // Control answers every device sample but those its own faults cut off, and the last one a
+    // device had not handed to control when its fault came (the device's answered samples
+    // after its restart or SIGCONT are still judged).
+    let cut: Vec<(u64, u64)> = control_windows
+        .iter()
+        .copied()
+        .chain(device_windows.iter().map(|&(from, _)| (from, from)))
+        .collect();
+    let unanswered_stamps = super::verdict::unanswered_samples(seen, &cut);
+    let unanswered = unanswered_stamps.len() as u64;
+    if let Some(&first) = unanswered_stamps.first() {
+        let (n, fault_at) = schedule
+            .faults
             .iter()
-            .any(|&(from, to)| t + 5_000_000 >= from && t <= to.saturating_add(100_000_000))
-    });
-    if unanswered > 0 {
+            .zip(run.done)
+            .enumerate()
+            .filter_map(|(i, (_, d))| Some((i + 1, d.sent_ns?)))
+            .min_by_key(|&(_, at)| at.abs_diff(first))
+            .unwrap_or((0, first));
         failures.push(format!(
-            "control left {unanswered} device samples unanswered while it was not a victim"
+            "control left {unanswered} device samples unanswered while it was not a victim \
+             (the first {:+.1} ms from fault #{n})",
+            (first as f64 - fault_at as f64) / 1e6
         ));
     }
 

@@ -99,10 +99,19 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
 
     // Control answers every sample (the last 20 ms may still be in flight).
     let control_victim = victim == Some(Service::Control);
-    let missed = unanswered_samples(seen, |_| false);
+    let device_fault = match victim {
+        // The last sample the device had not handed to control when it was first hit.
+        Some(Service::Device) => vec![(t.fault_ns, t.fault_ns)],
+        _ => Vec::new(),
+    };
+    let unanswered = unanswered_samples(seen, &device_fault);
+    let missed = unanswered.len() as u64;
     let control_missed = (!control_victim).then_some(missed);
-    if !control_victim && missed > 0 {
-        failures.push(format!("control missed {missed} device samples"));
+    if let (false, Some(first)) = (control_victim, unanswered.first()) {
+        failures.push(format!(
+            "control missed {missed} device samples (the first {:+.1} ms from the fault)",
+            (*first as f64 - t.fault_ns as f64) / 1e6
+        ));
     }
     let worst = seen
         .health
@@ -342,20 +351,36 @@ pub(crate) fn check_torques(seen: &Seen, config: &Config, failures: &mut Vec<Str
 }
 
 /// Device samples control left without a state (the last 20 ms may still be in flight), but
-/// those `excused` (by their stamp) says may be.
-pub(crate) fn unanswered_samples(seen: &Seen, excused: impl Fn(u64) -> bool) -> u64 {
-    let answered: HashSet<u64> = seen.states.iter().map(|s| s.header.stamp_ns).collect();
-    let end = seen
-        .states
+/// those cut off by a fault of control or the device, taken at `from` and over at `to` (one
+/// pair in `faults` each): stamped within 100 ms after `to`, and with no sample answered
+/// between it and `from` (at most 1 s before `from`). That is the tail control had not reached
+/// when it died or stopped (behind on a slow host, it answers its backlog in order), or the last
+/// sample a killed device handed to the recorder but not yet to control (a publisher hands a
+/// sample to its subscribers one after the other); a hole with answers after it before the fault
+/// is control's own. Returns the stamps, oldest first.
+pub(crate) fn unanswered_samples(seen: &Seen, faults: &[(u64, u64)]) -> Vec<u64> {
+    let mut answered: Vec<u64> = seen.states.iter().map(|s| s.header.stamp_ns).collect();
+    answered.sort_unstable();
+    answered.dedup();
+    let end = answered.last().copied().unwrap_or(0);
+    let answered_between = |a: u64, b: u64| {
+        answered.partition_point(|&x| x <= a) < answered.partition_point(|&x| x <= b)
+    };
+    let mut out: Vec<u64> = seen
+        .samples
         .iter()
         .map(|s| s.header.stamp_ns)
-        .max()
-        .unwrap_or(0);
-    seen.samples
-        .iter()
-        .map(|s| s.header.stamp_ns)
-        .filter(|&t| t + 20_000_000 < end && !answered.contains(&t) && !excused(t))
-        .count() as u64
+        .filter(|&t| t + 20_000_000 < end && answered.binary_search(&t).is_err())
+        .filter(|&t| {
+            !faults.iter().any(|&(from, to)| {
+                t + 1_000_000_000 >= from
+                    && t <= to.saturating_add(100_000_000)
+                    && !answered_between(t, from)
+            })
+        })
+        .collect();
+    out.sort_unstable();
+    out
 }
 
 /// What the device did once control was taken at `from`: its first sample at zero torque with

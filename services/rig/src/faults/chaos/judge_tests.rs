@@ -2,8 +2,9 @@
 //! faults (control killed, the device stopped for 1 s, inference terminated) passes, and runs
 //! broken in one way each (a NaN torque, a device holding control's stale command too long or
 //! for ever, control skipping a sample while it is not a victim, a service exiting with no
-//! fault, a victim that never comes back, a stop that did nothing, a supervisor that gave up)
-//! fail with that reason.
+//! fault, a victim that never comes back, a stop that did nothing, a supervisor that gave up,
+//! a hole in control's answers just before its fault) fail with that reason; samples a fault
+//! cut off (the tail a dying control had not reached, a stopped device's last sample) do not.
 //! Built tick by tick in virtual time as the matrix's verdict tests are (1 kHz device, control
 //! answering 0.2 ms after each sample, health every 100 ms); the episode is a real MCAP file.
 
@@ -27,6 +28,12 @@ struct Broken {
     nan_torque: bool,
     device_holds_stale_for: Option<u64>,
     control_skips_a_sample: bool,
+    /// Control this many ms behind when it is killed: the samples it had not reached yet.
+    control_behind_at_kill: Option<u64>,
+    /// Control skips the sample 50 ms before it is killed, answering those after it.
+    control_skips_before_kill: bool,
+    /// The device's last sample before its stop reaches the recorder but not control.
+    device_last_sample_unanswered: bool,
     logger_exits_on_its_own: bool,
     inference_never_back: bool,
     device_reports_while_stopped: bool,
@@ -103,7 +110,13 @@ fn run(broken: Broken) -> Judged {
         }
         seen.samples.push(sample);
         let answer = at + 200_000;
-        let skipped = broken.control_skips_a_sample && at == ORIGIN + 5_000 * MS;
+        let kill = ORIGIN + 3_000 * MS;
+        let skipped = (broken.control_skips_a_sample && at == ORIGIN + 5_000 * MS)
+            || broken
+                .control_behind_at_kill
+                .is_some_and(|ms| at < kill && at + ms * MS >= kill)
+            || (broken.control_skips_before_kill && at == kill - 50 * MS)
+            || (broken.device_last_sample_unanswered && at == ORIGIN + 6_000 * MS - MS);
         if !down(Service::Control, answer, &broken) && !skipped {
             let c = TorqueCommand {
                 header: FrameHeader::new(control_seq, answer),
@@ -292,6 +305,34 @@ fn control_skipping_a_sample_while_not_a_victim_fails() {
             ..Broken::default()
         },
         &["control left 1 device samples unanswered while it was not a victim"],
+    );
+}
+
+#[test]
+fn the_samples_a_dying_control_had_not_reached_and_a_stopped_devices_last_one_pass() {
+    // Control 2 ms behind its samples when killed (a slow host; more than the device's 3-tick
+    // hold would have zeroed the torque before the kill), and the device's last sample before
+    // its stop handed to the recorder but not to control: cut off by the faults.
+    let o = run(Broken {
+        control_behind_at_kill: Some(2),
+        device_last_sample_unanswered: true,
+        ..Broken::default()
+    })
+    .outcome;
+    assert!(o.passed(), "{:?}", o.all_failures());
+}
+
+#[test]
+fn a_hole_before_a_control_fault_with_answers_after_it_fails() {
+    fails_for(
+        Broken {
+            control_skips_before_kill: true,
+            ..Broken::default()
+        },
+        &[
+            "control left 1 device samples unanswered while it was not a victim \
+           (the first -50.0 ms from fault #1)",
+        ],
     );
 }
 
