@@ -94,12 +94,18 @@ fn ages(e: &logger::reader::Episode, what: &str) -> CommandAges {
     let (f_median, f_p99, f_max) = summary_ms(&a.first_use);
     eprintln!(
         "{what}: command age at control, every tick: median {median:.1} p99 {p99:.1} max {max:.1} ms \
-         ({} ticks); first use: median {f_median:.1} p99 {f_p99:.1} max {f_max:.1} ms; {} ticks held, {} unmatched",
+         ({} ticks); first use: median {f_median:.1} p99 {f_p99:.1} max {f_max:.1} ms; {} ticks held, {} unmatched, {} answering a state not recorded, {} run over 5 ms late",
         a.applied.len(),
         a.held,
-        a.unmatched
+        a.unmatched,
+        a.unknown_state,
+        a.read_late
     );
     assert_eq!(a.unmatched, 0, "ticks whose command is not in the record");
+    assert_eq!(
+        a.unknown_state, 0,
+        "ticks whose command answers a state not in the record"
+    );
     if let Some(worst) = a.applied.iter().max() {
         assert!(
             *worst < MAX_AGE_NS,

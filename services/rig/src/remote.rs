@@ -540,8 +540,14 @@ pub struct CommandAges {
     pub first_use: Vec<u64>,
     /// Ticks in an autonomous mode without a usable command (held).
     pub held: usize,
-    /// Ticks whose command, or the state it answers, is not in the record.
+    /// Ticks whose command is not in the record.
     pub unmatched: usize,
+    /// Ticks whose command answers a state that is not in the record.
+    pub unknown_state: usize,
+    /// Ticks whose command the record has only from more than 5 ms after the tick's sample:
+    /// control ran the tick that late (behind on a stalled host) and read a command that came
+    /// after the sample. Matched to the first such copy.
+    pub read_late: usize,
 }
 
 /// How long after a control state's sample stamp control may read a command (its tick
@@ -582,17 +588,24 @@ pub fn command_ages(
             continue;
         }
         let t = s.header.stamp_ns;
-        let cmd = by_seq.get(&s.policy_seq).and_then(|v| {
-            v.iter()
-                .rev()
-                .find(|(arrival, _)| *arrival <= t + TICK_SLACK_NS)
-        });
+        let copies = by_seq.get(&s.policy_seq);
+        let cmd = copies
+            .and_then(|v| {
+                v.iter()
+                    .rev()
+                    .find(|(arrival, _)| *arrival <= t + TICK_SLACK_NS)
+            })
+            .or_else(|| {
+                let late = copies?.iter().find(|(arrival, _)| *arrival > t)?;
+                out.read_late += 1;
+                Some(late)
+            });
         let Some(&(arrival, state_seq)) = cmd else {
             out.unmatched += 1;
             continue;
         };
         let Some(answered) = stamp_of.get(&state_seq) else {
-            out.unmatched += 1;
+            out.unknown_state += 1;
             continue;
         };
         let age = t.saturating_sub(*answered);
@@ -704,5 +717,16 @@ mod tests {
         let commands = [command(0, 45, 49), command(0, 190, 199)];
         let a = command_ages(&states, &commands);
         assert_eq!(a.applied, vec![5_000_000, 10_000_000]);
+    }
+
+    #[test]
+    fn a_tick_run_late_is_matched_to_the_command_it_read_and_counted() {
+        // Tick 50's control ran 7 ms after its sample and read command 0, stamped at 56; a
+        // command absent from the record stays unmatched.
+        let states = vec![state(45, u64::MAX), state(50, 0), state(60, 1)];
+        let commands = [command(0, 45, 56)];
+        let a = command_ages(&states, &commands);
+        assert_eq!(a.applied, vec![5_000_000]);
+        assert_eq!((a.read_late, a.unmatched), (1, 1));
     }
 }
