@@ -278,8 +278,11 @@ pub struct ChaosOutcome {
     pub failures: Vec<String>,
     /// Device samples seen, and those control did not answer outside its victims' windows.
     pub samples: usize,
-    /// Device samples control did not answer while it was not a victim.
+    /// Device samples control did not answer while it was not a victim and the host was on
+    /// time.
     pub unanswered: u64,
+    /// Those it did not answer while a witness was late too (the host's).
+    pub unanswered_host: u64,
     /// Largest motor torque applied, as a fraction of its limit.
     pub max_torque_fraction: f64,
     /// Restarts the supervisor made, per service.
@@ -344,9 +347,10 @@ impl ChaosOutcome {
             .collect::<Vec<_>>()
             .join(", ");
         s.push_str(&format!(
-            "\nrun: {} device samples, {} unanswered by control outside its faults, largest torque {:.0} % of its limit, restarts: {}; episode {}; {}\n",
+            "\nrun: {} device samples, {} unanswered by control outside its faults ({} more while the host was late), largest torque {:.0} % of its limit, restarts: {}; episode {}; {}\n",
             self.samples,
             self.unanswered,
+            self.unanswered_host,
             self.max_torque_fraction * 100.0,
             if restarts.is_empty() { "none".into() } else { restarts },
             self.episode,
@@ -691,7 +695,8 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         .copied()
         .chain(device_windows.iter().map(|&(from, _)| (from, from)))
         .collect();
-    let unanswered_stamps = super::verdict::unanswered_samples(seen, &cut);
+    let (unanswered_stamps, host_missed) =
+        super::verdict::own_unanswered(seen, &super::verdict::unanswered_samples(seen, &cut));
     let unanswered = unanswered_stamps.len() as u64;
     if let Some(&first) = unanswered_stamps.first() {
         let (n, fault_at) = schedule
@@ -704,8 +709,10 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
             .unwrap_or((0, first));
         failures.push(format!(
             "control left {unanswered} device samples unanswered while it was not a victim \
-             (the first {:+.1} ms from fault #{n})",
-            (first as f64 - fault_at as f64) / 1e6
+             and the host on time (the first {:+.1} ms from fault #{n}; {} more while a \
+             witness was late)",
+            (first as f64 - fault_at as f64) / 1e6,
+            host_missed.len()
         ));
     }
 
@@ -716,6 +723,7 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         failures,
         samples: seen.samples.len(),
         unanswered,
+        unanswered_host: host_missed.len() as u64,
         max_torque_fraction: max_fraction,
         restarts: run.restarts.clone(),
         episode,

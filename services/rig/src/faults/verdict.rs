@@ -104,13 +104,15 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         Some(Service::Device) => vec![(t.fault_ns, t.fault_ns)],
         _ => Vec::new(),
     };
-    let unanswered = unanswered_samples(seen, &device_fault);
+    let (unanswered, host_missed) = own_unanswered(seen, &unanswered_samples(seen, &device_fault));
     let missed = unanswered.len() as u64;
     let control_missed = (!control_victim).then_some(missed);
     if let (false, Some(first)) = (control_victim, unanswered.first()) {
         failures.push(format!(
-            "control missed {missed} device samples (the first {:+.1} ms from the fault)",
-            (*first as f64 - t.fault_ns as f64) / 1e6
+            "control missed {missed} device samples with the host on time (the first {:+.1} ms \
+             from the fault; {} more while a witness was late)",
+            (*first as f64 - t.fault_ns as f64) / 1e6,
+            host_missed.len()
         ));
     }
     let worst = seen
@@ -381,6 +383,22 @@ pub(crate) fn unanswered_samples(seen: &Seen, faults: &[(u64, u64)]) -> Vec<u64>
         .collect();
     out.sort_unstable();
     out
+}
+
+/// How long control can be kept from reading before a sample is lost from its subscriber
+/// (its 16-sample backlog at 1 kHz, and a tick to spare), ns.
+const BACKLOG_NS: u64 = 17_000_000;
+
+/// Splits unanswered sample stamps into control's own and the host's: a sample is lost
+/// unanswered when control cannot read for its 16-sample backlog, so one whose next 17 ms
+/// either witness (control's CPU or the device's) saw late is the host's (a stall that long
+/// cannot slip between a 1 ms witness's deadlines). Returns (own, host's).
+pub(crate) fn own_unanswered(seen: &Seen, stamps: &[u64]) -> (Vec<u64>, Vec<u64>) {
+    stamps.iter().partition(|&&t| {
+        ![&seen.control_witness, &seen.witness]
+            .iter()
+            .any(|w| w.late_during(t, t + BACKLOG_NS, shared::witness::LATE_NS))
+    })
 }
 
 /// What the device did once control was taken at `from`: its first sample at zero torque with

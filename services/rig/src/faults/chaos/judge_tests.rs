@@ -34,6 +34,8 @@ struct Broken {
     control_skips_before_kill: bool,
     /// The device's last sample before its stop reaches the recorder but not control.
     device_last_sample_unanswered: bool,
+    /// Control's witness wakes 2 ms late 5 ms after the sample control skips.
+    host_late_at_skip: bool,
     logger_exits_on_its_own: bool,
     inference_never_back: bool,
     device_reports_while_stopped: bool,
@@ -160,6 +162,20 @@ fn run(broken: Broken) -> Judged {
             at += 100 * MS;
         }
     }
+    // Control's witness: on time, but for one wake-up if the host stalls at the skip.
+    seen.control_witness = shared::witness::Record {
+        period_ns: MS,
+        ticks: (STARTED / MS..end / MS)
+            .map(|k| {
+                let late = broken.host_late_at_skip && k * MS == ORIGIN + 5_005 * MS;
+                shared::witness::Tick {
+                    deadline_ns: k * MS,
+                    wake_ns: k * MS + if late { 2 * MS } else { 10_000 },
+                }
+            })
+            .collect(),
+        granted: "synthetic".into(),
+    };
     let s = |secs: f64| ORIGIN + (secs * 1e3) as u64 * MS;
     let exited = |service, secs, code, signal| Event {
         at_ns: s(secs),
@@ -309,6 +325,18 @@ fn control_skipping_a_sample_while_not_a_victim_fails() {
 }
 
 #[test]
+fn a_sample_skipped_while_controls_witness_was_late_is_the_hosts() {
+    let o = run(Broken {
+        control_skips_a_sample: true,
+        host_late_at_skip: true,
+        ..Broken::default()
+    })
+    .outcome;
+    assert!(o.passed(), "{:?}", o.all_failures());
+    assert_eq!((o.unanswered, o.unanswered_host), (0, 1));
+}
+
+#[test]
 fn the_samples_a_dying_control_had_not_reached_and_a_stopped_devices_last_one_pass() {
     // Control 2 ms behind its samples when killed (a slow host; more than the device's 3-tick
     // hold would have zeroed the torque before the kill), and the device's last sample before
@@ -330,8 +358,8 @@ fn a_hole_before_a_control_fault_with_answers_after_it_fails() {
             ..Broken::default()
         },
         &[
-            "control left 1 device samples unanswered while it was not a victim \
-           (the first -50.0 ms from fault #1)",
+            "control left 1 device samples unanswered while it was not a victim and the host \
+             on time (the first -50.0 ms from fault #1; 0 more while a witness was late)",
         ],
     );
 }
