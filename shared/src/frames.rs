@@ -469,22 +469,24 @@ pub struct Health {
 pub mod profile_part {
     /// Number of parts.
     pub const COUNT: usize = 5;
-    /// The device's parts: reading the arms and publishing the sample, waking control, waiting
-    /// for control's answer, applying the torque, publishing health.
+    /// The device's parts: reading the arms and publishing the sample to control, waking
+    /// control, waiting for control's answer, applying the torque, publishing the sample and
+    /// the ground truth for the observers and (every health period) health.
     pub const DEVICE: [&str; COUNT] = [
         "read and publish sample",
         "wake control",
         "wait for the command",
         "apply torque",
-        "publish health",
+        "publish for observers",
     ];
-    /// Control's parts: taking the policy command and the controller step, publishing the
-    /// torque command, waking the device, publishing the state, publishing health.
+    /// Control's parts: the controller step, publishing the torque command to the device,
+    /// waking the device, publishing the command and the state for the observers and taking
+    /// the newest policy command, publishing health.
     pub const CONTROL: [&str; COUNT] = [
         "controller step",
         "publish command",
         "wake device",
-        "publish state",
+        "publish for observers",
         "publish health",
     ];
 }

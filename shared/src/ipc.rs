@@ -7,6 +7,13 @@
 //!   value. The logger buffers a topic's whole capacity ([`Topic::recording`]: 4 s of a 1 kHz
 //!   topic, less for slow topics, whose segments stay small) and counts gaps by sequence
 //!   number.
+//! - The loop's own hops are topics of their own with one reader each: the device publishes a
+//!   sample to control on [`SAMPLE_TO_CONTROL`], control its answer to the device on
+//!   [`COMMAND_TO_DEVICE`]; every other reader (logger, viewer, bridge, recorder) gets the same
+//!   frames on [`DEVICE_SAMPLE`] and [`TORQUE_COMMAND`], published once the tick's actuation
+//!   is done. An iceoryx2 publisher connects a new subscriber inside its next `send` (about
+//!   0.4 ms here, measured by `bilateral bench join`), so a logger or viewer that (re)starts
+//!   costs an observer copy's send that time, never the sample-to-command path.
 //! - Two event services wake the loop: the device notifies `SAMPLE_READY` after publishing a
 //!   sample, control notifies `COMMAND_READY` after publishing its command.
 //! - All names live under the iceoryx2 `global.prefix`, so two deployments (or two tests) with
@@ -109,11 +116,25 @@ impl<T> Topic<T> {
     }
 }
 
-/// Device samples, 1 kHz, from the device.
+/// Most device samples control may fall behind by on [`SAMPLE_TO_CONTROL`] (and the size of
+/// the loop topics' segments).
+pub const LOOP_BACKLOG: usize = 16;
+
+/// Device samples for control alone, 1 kHz, from the device (the loop's hop; observers read
+/// [`DEVICE_SAMPLE`]).
+pub const SAMPLE_TO_CONTROL: Topic<DeviceSample> =
+    Topic::with_capacity("bilateral/device/sample_to_control", LOOP_BACKLOG);
+/// Torque commands for the device alone, 1 kHz, from control (the loop's hop; observers read
+/// [`TORQUE_COMMAND`]).
+pub const COMMAND_TO_DEVICE: Topic<TorqueCommand> =
+    Topic::with_capacity("bilateral/control/command_to_device", LOOP_BACKLOG);
+/// Device samples, 1 kHz, from the device, for every reader but control, sent after the tick's
+/// torque is applied (the same frames as [`SAMPLE_TO_CONTROL`]).
 pub const DEVICE_SAMPLE: Topic<DeviceSample> = Topic::new("bilateral/device/sample");
 /// Simulator ground truth, 1 kHz, from the simulated device.
 pub const SIM_TRUTH: Topic<SimTruth> = Topic::new("bilateral/device/sim_truth");
-/// Torque commands, 1 kHz, from control.
+/// Torque commands, 1 kHz, from control, for every reader but the device, sent after the
+/// device was answered (the same frames as [`COMMAND_TO_DEVICE`]).
 pub const TORQUE_COMMAND: Topic<TorqueCommand> = Topic::new("bilateral/control/torque_command");
 /// Control states, 1 kHz, from control.
 pub const CONTROL_STATE: Topic<ControlState> = Topic::new("bilateral/control/state");

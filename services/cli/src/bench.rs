@@ -49,6 +49,9 @@ pub enum BenchCommand {
     Remote(crate::bench_remote::RemoteArgs),
     /// Control's timing without and with the live viewer, and the viewer's CPU time.
     View(crate::bench_view::ViewBenchArgs),
+    /// What an observer that joins or leaves costs a publisher's send: the loop's own hop
+    /// against the observers' topic, side by side.
+    Join(crate::bench_join::JoinArgs),
     /// (internal) The control side of the socket baseline.
     #[command(hide = true)]
     UdsControl {
@@ -98,6 +101,10 @@ pub fn run(
         BenchCommand::Inference(args) => crate::bench_inference::run(&args, config, config_path),
         BenchCommand::Remote(args) => crate::bench_remote::run(&args, config),
         BenchCommand::View(args) => crate::bench_view::run(&args, config, config_path),
+        BenchCommand::Join(args) => {
+            crate::bench_join::run(&args, config, prefix)?;
+            Ok(ExitCode::SUCCESS)
+        }
         BenchCommand::Episode(args) => {
             crate::bench_episode::run(&args, config)?;
             Ok(ExitCode::SUCCESS)

@@ -14,6 +14,7 @@ pub mod autonomous;
 pub mod bench;
 pub mod bench_episode;
 pub mod bench_inference;
+pub mod bench_join;
 pub mod bench_remote;
 pub mod bench_view;
 pub mod console;
@@ -336,6 +337,17 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             seconds("--seconds", a.seconds, 2.0, DAY)
         }
         Command::Bench(bench::BenchCommand::View(a)) => seconds("--seconds", a.seconds, 2.0, DAY),
+        Command::Bench(bench::BenchCommand::Join(a)) => {
+            seconds("--seconds", a.seconds, 1.0, DAY)?;
+            if a.every_ms.is_finite() && (1.0..=10_000.0).contains(&a.every_ms) {
+                Ok(())
+            } else {
+                Err(CliError::bad_input(format!(
+                    "--every-ms must be within 1..=10000 ms, got {}",
+                    a.every_ms
+                )))
+            }
+        }
         Command::Faults(a) => {
             existing("--model", &a.model)?;
             if a.chaos {

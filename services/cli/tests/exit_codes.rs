@@ -48,6 +48,8 @@ fn bad_arguments_exit_2_in_every_subcommand_that_takes_them() {
         (&["view", "/nonexistent/run.mcap"], "/nonexistent/run.mcap"),
         (&["view", "Cargo.toml", "--speed", "0"], "--speed"),
         (&["bench", "view", "--seconds", "1"], "--seconds"),
+        (&["bench", "join", "--seconds", "0.5"], "--seconds"),
+        (&["bench", "join", "--every-ms", "0"], "--every-ms"),
         (&["doctor", "--witness-seconds=-1"], "--witness-seconds"),
         (&["doctor", "--root", "/nonexistent/root"], "--root"),
         (&["status", "--wait=-1"], "--wait"),

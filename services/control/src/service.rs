@@ -5,8 +5,11 @@
 //! come within the device's wait. Either way it then runs one [`Controller::step`] on every
 //! device sample waiting, in order (normally one; after a late
 //! wake-up a few, so the observers see every 1 ms sample as they assume), each with the newest
-//! policy command (never waiting for it), publishing the torque command (and waking the device)
-//! and then the full control state. It measures its period, compute time, lateness (sample stamp to command
+//! policy command it has (never waiting for it), publishing the torque command to the device
+//! (and waking it), then the same command and the full control state for the observers, and
+//! then reading the newest policy command for the next sample: everything a peer's start can
+//! slow (iceoryx2 connects a new peer in a port's next send or receive) comes after the
+//! device's answer. It measures its period, compute time, lateness (sample stamp to command
 //! published) and the device ticks it missed, and publishes them in health frames.
 //!
 //! With `control.remote.side = "master"` or `"slave"` (master and slave on two machines) the
@@ -28,8 +31,8 @@ use shared::frames::{
     TorqueCommand,
 };
 use shared::ipc::{
-    self, Ipc, IpcError, COMMAND_READY, CONTROL_STATE, DEVICE_SAMPLE, MASTER_ARM, POLICY_COMMAND,
-    SAMPLE_READY, SLAVE_ARM, TORQUE_COMMAND,
+    self, Ipc, IpcError, COMMAND_READY, COMMAND_TO_DEVICE, CONTROL_STATE, LOOP_BACKLOG, MASTER_ARM,
+    POLICY_COMMAND, SAMPLE_READY, SAMPLE_TO_CONTROL, SLAVE_ARM, TORQUE_COMMAND,
 };
 use shared::loop_report::{Counters, LoopReport};
 use shared::service::Context;
@@ -37,7 +40,7 @@ use shared::units::nanos_from_seconds;
 use std::time::Duration;
 
 /// Device samples control can fall behind by and still answer each in order.
-const SAMPLE_BACKLOG: usize = 16;
+const SAMPLE_BACKLOG: usize = LOOP_BACKLOG;
 
 /// Longest sleep on the sample event before the loop looks at its shutdown flag again.
 const IDLE_WAIT: Duration = Duration::from_millis(20);
@@ -86,8 +89,9 @@ pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Su
         }),
     };
     let mut ports = Ports {
-        samples: ipc.buffered(DEVICE_SAMPLE, SAMPLE_BACKLOG)?,
+        samples: ipc.buffered(SAMPLE_TO_CONTROL, SAMPLE_BACKLOG)?,
         policies: ipc.newest(POLICY_COMMAND)?,
+        to_device: ipc.publisher(COMMAND_TO_DEVICE)?,
         commands: ipc.publisher(TORQUE_COMMAND)?,
         states: ipc.publisher(CONTROL_STATE)?,
         command_ready: ipc.notifier(COMMAND_READY)?,
@@ -169,8 +173,12 @@ pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Su
 
 /// The loop's iceoryx2 ports on the sample-to-command path.
 struct Ports {
+    /// The device's samples, control their only reader.
     samples: Subscriber<Shm, DeviceSample, ()>,
     policies: Subscriber<Shm, PolicyCommand, ()>,
+    /// The answer to the device, its only reader.
+    to_device: Publisher<Shm, TorqueCommand, ()>,
+    /// The same commands for the observers (logger, viewer, bridge, recorder).
     commands: Publisher<Shm, TorqueCommand, ()>,
     states: Publisher<Shm, ControlState, ()>,
     command_ready: Notifier<Shm>,
@@ -318,20 +326,24 @@ impl Ticker<'_> {
                 report.period.record(start - last);
             }
             self.last_start = Some(start);
-            if let Some(p) = ipc::take_newest(&ports.policies) {
-                self.policy = Some(p);
-            }
             let out = self
                 .law
                 .step(&sample, self.policy.as_ref(), start, ports.remote.as_mut());
             let stepped = clock.now();
-            let _ = ports.commands.send_copy(out.command);
+            let _ = ports.to_device.send_copy(out.command);
             let sent = clock.now();
             if self.notify_at_once {
                 let _ = ports.command_ready.notify();
             }
             let woken = clock.now();
+            // Off the sample-to-command path: a logger or viewer that (re)started, or a new
+            // inference process, is connected here (iceoryx2 connects a new peer in the port's
+            // next send or receive), and the policy read now steers the next sample.
+            let _ = ports.commands.send_copy(out.command);
             let _ = ports.states.send_copy(out.state);
+            if let Some(p) = ipc::take_newest(&ports.policies) {
+                self.policy = Some(p);
+            }
             let published = clock.now();
             if !self.notify_at_once {
                 let _ = ports.command_ready.notify();

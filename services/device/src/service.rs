@@ -1,8 +1,9 @@
 //! The device process's loop. It owns the 1 kHz clock: it sleeps to absolute deadlines, reads
-//! the backend, publishes the sample (and the simulator's truth), wakes control, waits a
-//! bounded time for control's command answering this sample (polling on the fast path,
-//! sleeping on control's event otherwise; either way the wait ends at this loop's own deadline
-//! whatever control does), and applies the newest fresh command. A command is fresh while it answers one of the last `command_timeout_ticks`
+//! the backend, publishes the sample to control, wakes control, waits a bounded time for
+//! control's command answering this sample (polling on the fast path, sleeping on control's
+//! event otherwise; either way the wait ends at this loop's own deadline whatever control
+//! does), applies the newest fresh command, and then publishes the sample (and the
+//! simulator's truth) for the observers, whose (re)start so costs only that copy. A command is fresh while it answers one of the last `command_timeout_ticks`
 //! samples; without one the device applies zero torque and says so (status bit and health).
 //! Every torque is saturated again here, so nothing non-finite or out of range reaches a motor
 //! whatever control sends.
@@ -12,7 +13,8 @@ use shared::clock::Clock;
 use shared::config::WaitStrategy;
 use shared::frames::{device_status, DeviceSample, FrameHeader, TorqueCommand};
 use shared::ipc::{
-    self, Ipc, IpcError, COMMAND_READY, DEVICE_SAMPLE, SAMPLE_READY, SIM_TRUTH, TORQUE_COMMAND,
+    self, Ipc, IpcError, COMMAND_READY, COMMAND_TO_DEVICE, DEVICE_SAMPLE, SAMPLE_READY,
+    SAMPLE_TO_CONTROL, SIM_TRUTH,
 };
 use shared::loop_report::Counters;
 use shared::service::Context;
@@ -65,9 +67,12 @@ pub fn run(
 ) -> Result<Summary, IpcError> {
     let ipc = Ipc::open(ctx.prefix(), "device")?;
     let config = &ctx.config.clone();
+    // The loop's hops have one reader each; observers get the same frames once the torque
+    // is applied, so one that (re)starts costs only that copy its connection (see `ipc`).
+    let to_control = ipc.publisher(SAMPLE_TO_CONTROL)?;
     let samples = ipc.publisher(DEVICE_SAMPLE)?;
     let truths = ipc.publisher(SIM_TRUTH)?;
-    let commands = ipc.newest(TORQUE_COMMAND)?;
+    let commands = ipc.newest(COMMAND_TO_DEVICE)?;
     let sample_ready = ipc.notifier(SAMPLE_READY)?;
     let command_ready = ipc.listener(COMMAND_READY)?;
 
@@ -129,7 +134,7 @@ pub fn run(
             status,
             ..DeviceSample::default()
         };
-        let _ = samples.send_copy(sample);
+        let _ = to_control.send_copy(sample);
         let published = clock.now();
         // On the fast path control polls for the sample and the notification is only its
         // fallback: while control answered the last tick by polling, the notification goes out
@@ -170,10 +175,6 @@ pub fn run(
             let _ = sample_ready.notify();
         }
         let work_start = clock.now();
-        // The simulator's ground truth of this tick, off the sensor-to-actuation path.
-        if let Some(truth) = backend.truth(seq, wake) {
-            let _ = truths.send_copy(truth);
-        }
         let fresh = newest.filter(|c| {
             c.sample_seq <= seq
                 && seq - c.sample_seq < timeout_ticks
@@ -199,6 +200,12 @@ pub fn run(
             summary.error_ticks += 1;
         }
         let done = clock.now();
+        // For the observers, off the sensor-to-actuation path: the sample control was sent
+        // and the simulator's ground truth of this tick.
+        let _ = samples.send_copy(sample);
+        if let Some(truth) = backend.truth(seq, wake) {
+            let _ = truths.send_copy(truth);
+        }
         report.compute.record(done - work_start);
         report.parts[0].record(published - wake);
         report.parts[1].record(notified - published);
@@ -220,8 +227,8 @@ pub fn run(
                     faults: summary.stale_ticks,
                 },
             );
-            report.parts[4].record(clock.now() - done);
         }
+        report.parts[4].record(clock.now() - done);
     }
     // Leave the motors unpowered.
     let _ = backend.write([0.0; 3], [0.0; 3]);
