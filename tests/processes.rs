@@ -8,7 +8,9 @@ mod support;
 use nix::sys::signal::Signal;
 use rig::process::Service;
 use shared::frames::{device_status, service_id, DeviceSample, LoopProfile, TorqueCommand};
-use shared::ipc::{CONTROL_STATE, DEVICE_SAMPLE, LOOP_PROFILE, TORQUE_COMMAND};
+use shared::ipc::{
+    COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, LOOP_PROFILE,
+};
 use shared::Config;
 use std::collections::{HashMap, HashSet};
 use std::time::Duration;
@@ -110,7 +112,9 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
     bench.start(Service::Device, &["--angle", "30"]);
     bench.wait_ready(&[service_id::DEVICE]);
     let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
-    let commands = bench.ipc.recording(TORQUE_COMMAND).unwrap();
+    // The commands as the device gets them (the loop's hop): the observers' copy goes out just
+    // after, so a kill between the two sends would leave the last applied command unseen there.
+    let commands = bench.ipc.recording(COMMAND_TO_DEVICE).unwrap();
     drain_for(&samples, Duration::from_millis(500));
     // Control's commands up to the kill: those drained just before it and those still queued
     // after (none may come between the drain and the signal when the host is slow).
@@ -193,7 +197,8 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
     bench.start(Service::Device, &["--angle", "30"]);
     bench.wait_ready(&[service_id::DEVICE]);
     let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
-    let commands = bench.ipc.recording(TORQUE_COMMAND).unwrap();
+    // As the device gets them (see the kill test).
+    let commands = bench.ipc.recording(COMMAND_TO_DEVICE).unwrap();
     let witness = support::witness(12.0);
     drain_for(&samples, Duration::from_millis(500));
     // Control's commands up to the stop: those drained just before it and those still queued

@@ -7,9 +7,10 @@
 //!   value. The logger buffers a topic's whole capacity ([`Topic::recording`]: 4 s of a 1 kHz
 //!   topic, less for slow topics, whose segments stay small) and counts gaps by sequence
 //!   number.
-//! - The loop's own hops are topics of their own with one reader each: the device publishes a
-//!   sample to control on [`SAMPLE_TO_CONTROL`], control its answer to the device on
-//!   [`COMMAND_TO_DEVICE`]; every other reader (logger, viewer, bridge, recorder) gets the same
+//! - The loop's own hops are topics of their own with one reader each in a deployment (the
+//!   fault recorder also reads the command hop): the device publishes a sample to control on
+//!   [`SAMPLE_TO_CONTROL`], control its answer to the device on [`COMMAND_TO_DEVICE`]; every
+//!   other reader (logger, viewer, bridge, recorder) gets the same
 //!   frames on [`DEVICE_SAMPLE`] and [`TORQUE_COMMAND`], published once the tick's actuation
 //!   is done. An iceoryx2 publisher connects a new subscriber inside its next `send` (about
 //!   0.4 ms here, measured by `bilateral bench join`), so a logger or viewer that (re)starts
@@ -116,18 +117,21 @@ impl<T> Topic<T> {
     }
 }
 
-/// Most device samples control may fall behind by on [`SAMPLE_TO_CONTROL`] (and the size of
-/// the loop topics' segments).
+/// Most device samples control may fall behind by on [`SAMPLE_TO_CONTROL`].
 pub const LOOP_BACKLOG: usize = 16;
 
 /// Device samples for control alone, 1 kHz, from the device (the loop's hop; observers read
 /// [`DEVICE_SAMPLE`]).
 pub const SAMPLE_TO_CONTROL: Topic<DeviceSample> =
-    Topic::with_capacity("bilateral/device/sample_to_control", LOOP_BACKLOG);
+    Topic::new("bilateral/device/sample_to_control");
 /// Torque commands for the device alone, 1 kHz, from control (the loop's hop; observers read
-/// [`TORQUE_COMMAND`]).
+/// [`TORQUE_COMMAND`]). The fault recorder and the process tests read it too, to judge what
+/// the device got: a control killed between its two sends leaves its last command on the hop
+/// only. The recorder subscribes before the services start, so its connection is made when
+/// they create their ports, not in the loop. A 1 kHz topic's capacity, so that a recorder can
+/// buffer it.
 pub const COMMAND_TO_DEVICE: Topic<TorqueCommand> =
-    Topic::with_capacity("bilateral/control/command_to_device", LOOP_BACKLOG);
+    Topic::new("bilateral/control/command_to_device");
 /// Device samples, 1 kHz, from the device, for every reader but control, sent after the tick's
 /// torque is applied (the same frames as [`SAMPLE_TO_CONTROL`]).
 pub const DEVICE_SAMPLE: Topic<DeviceSample> = Topic::new("bilateral/device/sample");

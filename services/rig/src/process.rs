@@ -261,15 +261,23 @@ pub fn spawn(service: Service, mut cmd: Command) -> Result<Running, SuperviseErr
 /// supervisor leaves no services behind. The signal follows the thread that spawned the child,
 /// so services are spawned from the thread that supervises them for its whole life. A parent
 /// that died between the fork and the `prctl` call is noticed (the parent process id changed)
-/// and the child does not start.
+/// and the child does not start. One that dies after it, before the `exec`, sends the SIGTERM
+/// to a child that still has this process's handlers (a supervisor catches SIGTERM to stop its
+/// services): the handler's copy in the child would swallow it and the service would run on
+/// with no parent (seen once in `tests/up.rs`, a device still running 20 s after `up` was
+/// killed). So the child takes SIGTERM's default action back first: until the service
+/// installs its own handler, a SIGTERM ends it.
 #[allow(unsafe_code)]
 fn die_with_parent(cmd: &mut Command) {
+    use nix::sys::signal::{signal, SigHandler};
     use std::os::unix::process::CommandExt;
     let parent = nix::unistd::getpid();
-    // SAFETY: the closure runs in the forked child before exec and only calls prctl and
-    // getppid, which are async-signal-safe; it touches no memory shared with the parent.
+    // SAFETY: the closure runs in the forked child before exec and only calls sigaction,
+    // prctl and getppid, which are async-signal-safe; it touches no memory shared with the
+    // parent. Setting the default action installs no handler.
     unsafe {
         cmd.pre_exec(move || {
+            signal(Signal::SIGTERM, SigHandler::SigDfl).map_err(std::io::Error::from)?;
             nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)?;
             if nix::unistd::getppid() != parent {
                 return Err(std::io::Error::other(
@@ -287,4 +295,50 @@ pub fn stop_all(services: &mut [Running], grace: Duration) -> Vec<(Service, Opti
         .iter_mut()
         .map(|r| (r.service, r.stop(grace)))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nix::sys::signal::{signal, SigHandler};
+    use std::os::unix::process::{CommandExt, ExitStatusExt};
+
+    extern "C" fn caught(_: nix::libc::c_int) {}
+
+    /// The supervisor's death signal arriving after `prctl` but before `exec`, while the child
+    /// still has the supervisor's SIGTERM handler, ends the child instead of being swallowed
+    /// by that handler's copy (the child would otherwise run on, orphaned).
+    #[test]
+    #[allow(unsafe_code)]
+    fn a_sigterm_between_fork_and_exec_ends_the_child() {
+        // This test process catches SIGTERM, as a supervisor does.
+        // SAFETY: the handler does nothing, so it is async-signal-safe.
+        unsafe { signal(Signal::SIGTERM, SigHandler::Handler(caught)) }.unwrap();
+        let mut cmd = Command::new("sleep");
+        cmd.arg("30");
+        die_with_parent(&mut cmd);
+        // The parent's death, as the child sees it, right after die_with_parent's checks.
+        // SAFETY: raise is async-signal-safe.
+        unsafe {
+            cmd.pre_exec(|| {
+                nix::sys::signal::raise(Signal::SIGTERM).map_err(std::io::Error::from)?;
+                Ok(())
+            });
+        }
+        let mut child = cmd.spawn().expect("forks");
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break Some(s);
+            }
+            if start.elapsed() > Duration::from_secs(10) {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let status = status.expect("the child took the SIGTERM and did not run on for 10 s");
+        assert_eq!(status.signal(), Some(Signal::SIGTERM as i32), "{status:?}");
+    }
 }

@@ -4,7 +4,7 @@
 //! witness (`shared::witness`), so the verdict can tell the host's lateness from the runtime's.
 
 use shared::frames::{ControlState, DeviceSample, Health, LoopProfile, TorqueCommand};
-use shared::ipc::{Ipc, CONTROL_STATE, DEVICE_SAMPLE, HEALTH, LOOP_PROFILE, TORQUE_COMMAND};
+use shared::ipc::{Ipc, COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, HEALTH, LOOP_PROFILE};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -64,7 +64,9 @@ impl Recorder {
             let ipc = Ipc::open(&prefix, "fault-recorder").map_err(|e| e.to_string())?;
             let e = |e: shared::ipc::IpcError| e.to_string();
             let samples = ipc.recording(DEVICE_SAMPLE).map_err(e)?;
-            let commands = ipc.recording(TORQUE_COMMAND).map_err(e)?;
+            // What the device got: the hop, not the observers' copy sent just after it (a
+            // control killed between the two leaves its last command on the hop only).
+            let commands = ipc.recording(COMMAND_TO_DEVICE).map_err(e)?;
             let states = ipc.recording(CONTROL_STATE).map_err(e)?;
             let health = ipc.recording(HEALTH).map_err(e)?;
             let profiles = ipc.recording(LOOP_PROFILE).map_err(e)?;
