@@ -11,6 +11,7 @@
 //! topics a logger reads every `--every-ms`, and the device's round trip and unanswered
 //! samples of each kind of phase, side by side.
 
+use crate::bench::columns_us;
 use anyhow::Context;
 use clap::Args;
 use rig::bench::{start_bench, stop_bench};
@@ -78,13 +79,9 @@ pub fn run(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::Re
         ("loop hop (one steady reader):        ", &loop_hop),
         ("observers' topic (a reader joining):", &observers),
     ] {
-        let t = s.window.stats();
         println!(
-            "  send on the {name} median {:6.1}  p99 {:6.1}  p99.9 {:6.1}  max {:7.1} us; over {} us: {}",
-            t.median_ns as f64 / 1e3,
-            t.p99_ns as f64 / 1e3,
-            t.p999_ns as f64 / 1e3,
-            t.max_ns as f64 / 1e3,
+            "  send on the {name} {}; over {} us: {}",
+            columns_us(s.window.stats()),
             SLOW_NS / 1000,
             s.slow
         );
@@ -100,13 +97,9 @@ pub fn run(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::Re
         ("quiet phases:  ", &looped.quiet),
         ("joining phases:", &looped.joining),
     ] {
-        let t = p.round_trip.stats();
         println!(
-            "  {name} round trip median {:6.1}  p99 {:6.1}  p99.9 {:6.1}  max {:7.1} us; unanswered {} of {} samples",
-            t.median_ns as f64 / 1e3,
-            t.p99_ns as f64 / 1e3,
-            t.p999_ns as f64 / 1e3,
-            t.max_ns as f64 / 1e3,
+            "  {name} round trip {}; unanswered {} of {} samples",
+            columns_us(p.round_trip.stats()),
             p.unanswered,
             p.samples
         );
