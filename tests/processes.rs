@@ -8,9 +8,7 @@ mod support;
 use nix::sys::signal::Signal;
 use rig::process::Service;
 use shared::frames::{device_status, service_id, DeviceSample, LoopProfile, TorqueCommand};
-use shared::ipc::{
-    COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, LOOP_PROFILE,
-};
+use shared::ipc::{COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, LOOP_PROFILE};
 use shared::Config;
 use std::collections::{HashMap, HashSet};
 use std::time::Duration;
@@ -166,7 +164,7 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
         .expect("the device applies the restarted control's commands");
     let answered = &resumed[first..];
     let (own, unapplied) = support::own_shortfalls(
-        &record,
+        &[&record],
         answered
             .iter()
             .filter(|s| s.status & device_status::TORQUE_APPLIED == 0)
@@ -326,7 +324,7 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
         .position(|s| s.round_trip_ns > 0)
         .expect("control answers after SIGCONT");
     let (own, unanswered) = support::own_shortfalls(
-        &record,
+        &[&record],
         resumed[first..]
             .iter()
             .skip(1)
@@ -344,7 +342,8 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
 #[test]
 fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     let _one = support::exclusive();
-    let mut bench = Bench::new("logger-kill");
+    // Pinned, with a witness on each loop's CPU: a stale tick crosses both CPUs.
+    let mut bench = Bench::pinned("logger-kill");
     let out = bench.episodes().display().to_string();
     let logger = bench.start(Service::Logger, &["--out", &out, "--episode", "long"]);
     bench.start(Service::Control, &["--mode", "teleop"]);
@@ -353,7 +352,7 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     bench.wait_ready(&[service_id::DEVICE]);
     let states = bench.ipc.recording(CONTROL_STATE).unwrap();
     let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
-    let witness = support::witness(8.0);
+    let witnesses = support::pinned_witnesses(8.0);
     drain_for(&states, Duration::from_millis(300));
     drain_for(&samples, Duration::from_millis(1));
 
@@ -367,7 +366,7 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     let after_states = drain_for(&states, Duration::from_secs(3));
     let after_samples = drain_for(&samples, Duration::from_millis(1));
     let until = clock.now();
-    let record = witness.finish();
+    let (record, control_record) = witnesses.finish();
     let period = 1_000_000;
 
     // Every timing claim is judged against the witness of this run: a shortfall the witness
@@ -386,14 +385,14 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     // ... and control answered every sample in time ...
     let answered: HashSet<u64> = after_states.iter().map(|s| s.sample_seq).collect();
     let (own, all) = support::own_shortfalls(
-        &record,
+        &[&record, &control_record],
         after_samples
             .iter()
             .filter(|s| !answered.contains(&s.header.seq))
             .map(|s| (s.header.stamp_ns, s.header.stamp_ns + period)),
     );
     let (own_stale, stale) = support::own_shortfalls(
-        &record,
+        &[&record, &control_record],
         after_samples
             .iter()
             .filter(|s| s.status & device_status::COMMAND_STALE != 0)
@@ -416,7 +415,7 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     // ... and was never blocked: no pause of 20 ms between consecutive control states that
     // the witness does not share.
     let (own_pauses, pauses) = support::own_shortfalls(
-        &record,
+        &[&record, &control_record],
         after_states
             .windows(2)
             .filter(|w| w[1].header.stamp_ns - w[0].header.stamp_ns >= 20_000_000)

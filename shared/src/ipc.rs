@@ -122,8 +122,7 @@ pub const LOOP_BACKLOG: usize = 16;
 
 /// Device samples for control alone, 1 kHz, from the device (the loop's hop; observers read
 /// [`DEVICE_SAMPLE`]).
-pub const SAMPLE_TO_CONTROL: Topic<DeviceSample> =
-    Topic::new("bilateral/device/sample_to_control");
+pub const SAMPLE_TO_CONTROL: Topic<DeviceSample> = Topic::new("bilateral/device/sample_to_control");
 /// Torque commands for the device alone, 1 kHz, from control (the loop's hop; observers read
 /// [`TORQUE_COMMAND`]). The fault recorder and the process tests read it too, to judge what
 /// the device got: a control killed between its two sends leaves its last command on the hop

@@ -51,20 +51,58 @@ pub fn device_ticks(samples: &[shared::frames::DeviceSample]) -> Vec<shared::wit
 }
 
 /// Of the moments `[from, to]` where the runtime fell short (a sample not answered, a pause),
-/// how many the witness was on time for: those are the runtime's own, the others the host's.
+/// how many every witness was on time for: those are the runtime's own, the others (a witness
+/// late then) the host's.
 pub fn own_shortfalls(
-    record: &shared::witness::Record,
+    records: &[&shared::witness::Record],
     moments: impl IntoIterator<Item = (u64, u64)>,
 ) -> (usize, usize) {
     let mut own = 0;
     let mut all = 0;
     for (from, to) in moments {
         all += 1;
-        if !record.late_during(from, to, shared::witness::LATE_NS) {
+        if !records
+            .iter()
+            .any(|r| r.late_during(from, to, shared::witness::LATE_NS))
+        {
             own += 1;
         }
     }
     (own, all)
+}
+
+/// A witness on each loop's CPU of a [`Bench::pinned`] bench (device CPU 1, control CPU 0, at
+/// their priority), as the fault matrix runs them: a sample crosses both CPUs, so a stall of
+/// either is the host's.
+pub struct PinnedWitnesses {
+    device: shared::witness::Witness,
+    control: shared::witness::Witness,
+}
+
+/// Starts [`PinnedWitnesses`] for `seconds`.
+pub fn pinned_witnesses(seconds: f64) -> PinnedWitnesses {
+    let config = shared::Config::parse(::rig::faults::MATRIX_CONFIG, None).unwrap();
+    let period = shared::units::nanos_from_seconds(config.control.period_s);
+    let on = |cpu| {
+        shared::witness::Witness::start(shared::witness::Settings::new(
+            period,
+            config.runtime.realtime_priority,
+            cpu,
+            seconds,
+        ))
+        .expect("witness thread")
+    };
+    PinnedWitnesses {
+        device: on(config.runtime.device_cpu),
+        control: on(config.runtime.control_cpu),
+    }
+}
+
+impl PinnedWitnesses {
+    /// Stops both; returns the device CPU's record and control's.
+    pub fn finish(self) -> (shared::witness::Record, shared::witness::Record) {
+        (self.device.finish(), self.control.finish())
+    }
 }
 
 /// Serialises process tests within one test binary.
@@ -105,6 +143,18 @@ impl Bench {
             running: Vec::new(),
             ipc,
         }
+    }
+
+    /// A bench whose device and control are pinned as the fault matrix pins them
+    /// (`rig::faults::MATRIX_CONFIG`: device CPU 1, control CPU 0), for [`pinned_witnesses`].
+    pub fn pinned(test: &str) -> Self {
+        let bench = Self::new(test);
+        std::fs::write(
+            bench.dir.path().join("bench.toml"),
+            ::rig::faults::MATRIX_CONFIG,
+        )
+        .unwrap();
+        bench
     }
 
     /// A bench whose processes get [`BENCH_CONFIG`] followed by `runtime_keys` (more keys of
