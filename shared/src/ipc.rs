@@ -14,7 +14,7 @@
 //!   frames on [`DEVICE_SAMPLE`] and [`TORQUE_COMMAND`], published once the tick's actuation
 //!   is done. An iceoryx2 publisher connects a new subscriber inside its next `send` (about
 //!   0.4 ms here, measured by `bilateral bench join`), so a logger or viewer that (re)starts
-//!   costs an observer copy's send that time, never the sample-to-command path.
+//!   costs an observer copy's send that time, not the hop's send.
 //! - Two event services wake the loop: the device notifies `SAMPLE_READY` after publishing a
 //!   sample, control notifies `COMMAND_READY` after publishing its command.
 //! - All names live under the iceoryx2 `global.prefix`, so two deployments (or two tests) with
