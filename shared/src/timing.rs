@@ -76,6 +76,18 @@ impl Window {
     }
 }
 
+/// Median / p99 / p99.9 / max in microseconds in fixed-width columns, for benches whose lines
+/// are read one under the other.
+pub fn format_us_columns(s: &TimingStats) -> String {
+    format!(
+        "median {:>6.1}  p99 {:>6.1}  p99.9 {:>7.1}  max {:>7.1} us",
+        s.median_ns as f64 / 1e3,
+        s.p99_ns as f64 / 1e3,
+        s.p999_ns as f64 / 1e3,
+        s.max_ns as f64 / 1e3
+    )
+}
+
 /// Formats stats in microseconds for logs and tables.
 pub fn format_us(s: &TimingStats) -> String {
     format!(

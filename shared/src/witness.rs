@@ -46,6 +46,18 @@ impl Settings {
             max_ticks: ticks + 1000,
         }
     }
+
+    /// A witness beside each real-time loop of `runtime`: on the device's CPU and on
+    /// control's, at their priority (a sample crosses both CPUs, so either one's stall is the
+    /// host's). Returns (device's, control's).
+    pub fn beside_loops(
+        period_ns: Nanos,
+        runtime: &crate::config::RuntimeConfig,
+        seconds: f64,
+    ) -> (Self, Self) {
+        let on = |cpu| Self::new(period_ns, runtime.realtime_priority, cpu, seconds);
+        (on(runtime.device_cpu), on(runtime.control_cpu))
+    }
 }
 
 /// One wake-up of the witness.

@@ -83,18 +83,12 @@ pub struct PinnedWitnesses {
 pub fn pinned_witnesses(seconds: f64) -> PinnedWitnesses {
     let config = shared::Config::parse(::rig::faults::MATRIX_CONFIG, None).unwrap();
     let period = shared::units::nanos_from_seconds(config.control.period_s);
-    let on = |cpu| {
-        shared::witness::Witness::start(shared::witness::Settings::new(
-            period,
-            config.runtime.realtime_priority,
-            cpu,
-            seconds,
-        ))
-        .expect("witness thread")
-    };
+    let (device, control) =
+        shared::witness::Settings::beside_loops(period, &config.runtime, seconds);
+    let start = |s| shared::witness::Witness::start(s).expect("witness thread");
     PinnedWitnesses {
-        device: on(config.runtime.device_cpu),
-        control: on(config.runtime.control_cpu),
+        device: start(device),
+        control: start(control),
     }
 }
 
@@ -148,24 +142,19 @@ impl Bench {
     /// A bench whose device and control are pinned as the fault matrix pins them
     /// (`rig::faults::MATRIX_CONFIG`: device CPU 1, control CPU 0), for [`pinned_witnesses`].
     pub fn pinned(test: &str) -> Self {
-        let bench = Self::new(test);
-        std::fs::write(
-            bench.dir.path().join("bench.toml"),
-            ::rig::faults::MATRIX_CONFIG,
-        )
-        .unwrap();
-        bench
+        Self::with_config(test, ::rig::faults::MATRIX_CONFIG)
     }
 
     /// A bench whose processes get [`BENCH_CONFIG`] followed by `runtime_keys` (more keys of
     /// its `[runtime]` section).
     pub fn with_runtime(test: &str, runtime_keys: &str) -> Self {
+        Self::with_config(test, &format!("{BENCH_CONFIG}{runtime_keys}"))
+    }
+
+    /// A bench whose processes get `config` instead of [`BENCH_CONFIG`].
+    fn with_config(test: &str, config: &str) -> Self {
         let bench = Self::new(test);
-        std::fs::write(
-            bench.dir.path().join("bench.toml"),
-            format!("{BENCH_CONFIG}{runtime_keys}"),
-        )
-        .unwrap();
+        std::fs::write(bench.dir.path().join("bench.toml"), config).unwrap();
         bench
     }
 

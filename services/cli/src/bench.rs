@@ -256,19 +256,8 @@ fn missed_ratio(runtime: u64, witness: u64) -> String {
     }
 }
 
-/// Median / p99 / p99.9 / max in microseconds, in the benches' fixed columns.
-pub(crate) fn columns_us(s: TimingStats) -> String {
-    format!(
-        "median {:>6.1}  p99 {:>6.1}  p99.9 {:>7.1}  max {:>7.1} us",
-        s.median_ns as f64 / 1e3,
-        s.p99_ns as f64 / 1e3,
-        s.p999_ns as f64 / 1e3,
-        s.max_ns as f64 / 1e3
-    )
-}
-
 fn print_timing(m: &Measured) {
-    let f = columns_us;
+    let f = |s: TimingStats| shared::timing::format_us_columns(&s);
     let t = &m.timing;
     let w_missed = witness_missed(&m.witness);
     println!("{}:", m.name);

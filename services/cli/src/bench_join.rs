@@ -11,7 +11,6 @@
 //! topics a logger reads every `--every-ms`, and the device's round trip and unanswered
 //! samples of each kind of phase, side by side.
 
-use crate::bench::columns_us;
 use anyhow::Context;
 use clap::Args;
 use rig::bench::{start_bench, stop_bench};
@@ -20,7 +19,7 @@ use shared::frames::{DeviceSample, TorqueCommand};
 use shared::ipc::{
     Ipc, COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, SIM_TRUTH, TORQUE_COMMAND,
 };
-use shared::timing::Window;
+use shared::timing::{format_us_columns, Window};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -81,7 +80,7 @@ pub fn run(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::Re
     ] {
         println!(
             "  send on the {name} {}; over {} us: {}",
-            columns_us(s.window.stats()),
+            format_us_columns(&s.window.stats()),
             SLOW_NS / 1000,
             s.slow
         );
@@ -99,7 +98,7 @@ pub fn run(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::Re
     ] {
         println!(
             "  {name} round trip {}; unanswered {} of {} samples",
-            columns_us(p.round_trip.stats()),
+            format_us_columns(&p.round_trip.stats()),
             p.unanswered,
             p.samples
         );

@@ -390,8 +390,7 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
     let seconds = schedule.seconds + 30.0;
     let recorder = Recorder::start(
         &prefix,
-        shared::witness::Settings::new(period, rt.realtime_priority, rt.device_cpu, seconds),
-        shared::witness::Settings::new(period, rt.realtime_priority, rt.control_cpu, seconds),
+        shared::witness::Settings::beside_loops(period, rt, seconds),
     );
     let config = setup.config.as_deref();
     let started_ns = clock.now();

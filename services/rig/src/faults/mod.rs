@@ -228,8 +228,7 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
     let rt = &setup.limits.runtime;
     let recorder = observe::Recorder::start(
         &prefix,
-        shared::witness::Settings::new(period, rt.realtime_priority, rt.device_cpu, seconds),
-        shared::witness::Settings::new(period, rt.realtime_priority, rt.control_cpu, seconds),
+        shared::witness::Settings::beside_loops(period, rt, seconds),
     );
     let config = setup.config.as_deref();
     let started_ns = clock.now();

@@ -50,12 +50,12 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Starts recording under `prefix`, and two timing witnesses: `witness` beside the device
-    /// (its period, priority and CPU) and `control_witness` beside control.
+    /// Starts recording under `prefix`, and two timing witnesses: beside the device (its
+    /// period, priority and CPU) and beside control, from
+    /// [`shared::witness::Settings::beside_loops`].
     pub fn start(
         prefix: &str,
-        witness: shared::witness::Settings,
-        control_witness: shared::witness::Settings,
+        (witness, control_witness): (shared::witness::Settings, shared::witness::Settings),
     ) -> Self {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
