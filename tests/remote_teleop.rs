@@ -101,42 +101,65 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
         .iter()
         .position(|s| s.mode == ControlMode::Teleoperation as u32)
         .expect("the slave never heard the master");
-    // Every time the link was lost after it came up, the host stalled the link's processes
-    // (a witness woke more than 2 ms late within the 40 ms before: longer than the 10 ms
-    // timeout allows for the 10 ms wire's own frames); a loss with the host on time fails.
+    // A loss of the link after it came up is the host's when a witness woke more than 2 ms
+    // late within the 40 ms before (the host stalled the link's processes longer than the 10 ms
+    // timeout allows for the 10 ms wire's own frames), the link's own otherwise.
     let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
     let (mut own, mut host, mut held) = (0, 0, 0);
+    // Where each loss began (tick of the episode), how long it held and whose it was.
+    let mut losses: Vec<(usize, usize, &str)> = Vec::new();
     for (i, s) in states.iter().enumerate().skip(first) {
         let lost = s.flags & control_flags::LINK_LOST != 0;
         held += usize::from(lost);
-        let begins = lost && states[i - 1].flags & control_flags::LINK_LOST == 0;
-        if begins {
+        if let Some(last) = losses.last_mut().filter(|_| lost) {
+            if last.0 + last.1 == i {
+                last.1 += 1;
+                continue;
+            }
+        }
+        if lost {
             let t0 = s.header.stamp_ns;
-            if records
+            let whose = if records
                 .iter()
                 .any(|r| r.late_during(t0.saturating_sub(40_000_000), t0, 2_000_000))
             {
                 host += 1;
+                "host"
             } else {
                 own += 1;
-            }
+                "own"
+            };
+            losses.push((i, 1, whose));
         }
     }
     eprintln!("link lost after it came up: {held} ticks in {} losses of the host's, {own} with the host on time", host);
+    eprintln!(
+        "losses (tick, ticks held, whose) of {} ticks: {losses:?}",
+        states.len()
+    );
     // Losses with both witnesses on time do happen (11 in one run of 17 Dec, 72 ticks held of
     // 12000): a pause of the wire or the bridges that the witnesses do not see, not explained
-    // yet. The halves must stay coupled for 99 % of the ticks after first contact, and the run
-    // must end coupled.
+    // yet. The halves must stay coupled for 99 % of the ticks after first contact, and every
+    // loss must end within 100 ticks (the longest seen is 19): the link comes back. A loss the
+    // episode's end cut off counts as ended when it began within the last 100 ticks (one run of
+    // 17 Dec ended inside its only loss, 16 ticks long).
+    const LONGEST_LOSS: usize = 100;
     let after = states.len() - first;
     assert!(
         held * 100 <= after,
         "the link was lost for {held} of {after} ticks ({own} losses with the host on time, {host} of the host's)"
     );
-    assert_eq!(
-        states.last().map(|s| s.flags & control_flags::LINK_LOST),
-        Some(0),
-        "the run ended with the link lost"
-    );
+    for &(tick, ticks, whose) in &losses {
+        assert!(
+            ticks <= LONGEST_LOSS,
+            "the link, lost at tick {tick} ({whose}), stayed lost for {ticks} ticks{}",
+            if tick + ticks == states.len() {
+                ", to the end of the run"
+            } else {
+                ""
+            }
+        );
+    }
     // The master's angles the slave side recorded are the master's moving arm, not a copy of
     // the slave: they lead it.
     let lead = states[first..]
