@@ -344,11 +344,15 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
     std::thread::sleep(Duration::from_secs(1));
     let clock = MonotonicClock::new();
     let netlab = r.rig().netlab.as_ref().unwrap();
+    // The link is surely down once `ip` has returned, and surely still down until it is
+    // called again: the window between is the cut (a loaded host can take a second to run
+    // `ip`; one run of 20 Dec measured its return 3.3 s after the cut, with the link already
+    // carrying policy commands 0.2 s before that).
     netlab.set_link(false).unwrap();
     let down = clock.now();
     std::thread::sleep(Duration::from_secs(2));
-    netlab.set_link(true).unwrap();
     let up = clock.now();
+    netlab.set_link(true).unwrap();
     let e = r.finish();
     assert_no_control_tick_missed(&e);
     ages(&e, "partition");
@@ -363,7 +367,7 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
         .find(|s| s.policy_seq != u64::MAX || s.flags & holding == 0)
     {
         panic!(
-            "a state {:.1} ms after the cut (link back after {:.1} ms) used policy command {} with flags {:#x}",
+            "a state {:.1} ms after the cut (the link restored from {:.1} ms on) used policy command {} with flags {:#x}",
             (s.header.stamp_ns - down) as f64 / 1e6,
             (up - down) as f64 / 1e6,
             s.policy_seq as i64,
@@ -378,7 +382,7 @@ fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
         .map(|s| s.header.stamp_ns - up);
     let resumed = resumed.unwrap_or_else(|| panic!("the policy never resumed"));
     eprintln!(
-        "partition: policy resumed {:.0} ms after the link came back",
+        "partition: policy resumed {:.0} ms after the link was restored",
         resumed as f64 / 1e6
     );
 }
