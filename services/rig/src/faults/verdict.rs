@@ -432,12 +432,15 @@ pub(crate) fn zero_torque_after(seen: &Seen, from: u64) -> Option<ZeroTorque> {
             )
         });
     // Zero it stays until control sends again: a sample stamped before the next command
-    // reports a tick that had no newer command than the stale one.
+    // reports a tick that had no newer command than the stale one. A command carries the stamp
+    // of the sample it answers, so the answer to the zero sample itself is a new command (a
+    // control the host held up for 3 ticks answers again, and its answer to that sample is
+    // applied in the same tick and reported in the next sample).
     let next_command = seen
         .commands
         .iter()
         .map(|c| c.header.stamp_ns)
-        .filter(|&s| s > z.header.stamp_ns)
+        .filter(|&s| s >= z.header.stamp_ns)
         .min()
         .unwrap_or(u64::MAX);
     let reapplied = seen

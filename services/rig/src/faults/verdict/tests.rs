@@ -590,3 +590,45 @@ fn a_stopped_service_that_resumes_reports_when() {
     // Its first health frame after the SIGCONT: 150 ms to resume, on the 100 ms grid.
     assert_eq!(o.rejoin_ms, Some(200.0));
 }
+
+/// A control the host held up for 3 ticks just after the fault (before it took effect): the
+/// device zeroes the torque, control answers the zero sample itself and the next, and the
+/// device applies them. That is a new command, not a stale one applied again.
+#[test]
+fn an_answer_to_the_zero_sample_itself_is_a_new_command() {
+    use super::zero_torque_after;
+    let stamp = |seq: u64| FAULT + seq * MS;
+    let mut seen = Seen::default();
+    // Commands answer samples 0..=8, each stamped with its sample's stamp (4, 5 and 6 late).
+    for k in 0..=8 {
+        seen.commands.push(TorqueCommand {
+            header: FrameHeader::new(k, stamp(k)),
+            sample_seq: k,
+            slave_torque: [0.1; 3],
+            ..TorqueCommand::default()
+        });
+    }
+    // Sample k+1 reports tick k: command 3 is applied through tick 5, tick 6 has nothing fresh
+    // (sample 7: zero), tick 7 applies the answer to sample 7 (sample 8).
+    for k in 1..=9u64 {
+        let zero = k == 7;
+        seen.samples.push(DeviceSample {
+            header: FrameHeader::new(k, stamp(k)),
+            applied_slave_torque: if zero { [0.0; 3] } else { [0.1; 3] },
+            status: if zero {
+                device_status::COMMAND_STALE
+            } else {
+                device_status::TORQUE_APPLIED
+            },
+            ..DeviceSample::default()
+        });
+    }
+    let z = zero_torque_after(&seen, FAULT).expect("the zero at sample 7");
+    assert_eq!(z.reapplied, None, "{z:?}");
+    assert_eq!(z.after_last_command.map(|(ticks, _)| ticks), Some(1));
+    // Without the answer to sample 7 (the next command is the answer to 8), sample 8's torque
+    // is a stale command applied again.
+    seen.commands.retain(|c| c.sample_seq != 7);
+    let z = zero_torque_after(&seen, FAULT).expect("the zero at sample 7");
+    assert_eq!(z.reapplied, Some((8, 1)), "{z:?}");
+}
