@@ -431,25 +431,26 @@ pub(crate) fn zero_torque_after(seen: &Seen, from: u64) -> Option<ZeroTorque> {
                 (z.header.stamp_ns - c.header.stamp_ns) as f64 / 1e6,
             )
         });
-    // Zero it stays until control sends again: a sample stamped before the next command
-    // reports a tick that had no newer command than the stale one. A command carries the stamp
-    // of the sample it answers, so the answer to the zero sample itself is a new command (a
-    // control the host held up for 3 ticks answers again, and its answer to that sample is
-    // applied in the same tick and reported in the next sample).
-    let next_command = seen
-        .commands
-        .iter()
-        .map(|c| c.header.stamp_ns)
-        .filter(|&s| s >= z.header.stamp_ns)
-        .min()
-        .unwrap_or(u64::MAX);
+    // Zero it stays until control sends again. Sample s reports tick s - 1, which may apply a
+    // command answering one of the 3 samples before it (`device.command_timeout_ticks`: the
+    // device's own rule): a sample with torque and no such command applied a stale one again.
+    // (Commands carry their sample's stamp and can arrive late, so an answer to the zero sample
+    // itself, or to the one before it arriving in the zero's tick, is a new command; stamps
+    // alone took it for a stale one, on a host that held control up for 3 ticks.)
+    let timeout = u64::from(Config::default().device.command_timeout_ticks);
+    let answered: HashSet<u64> = seen.commands.iter().map(|c| c.sample_seq).collect();
+    let justified = |s: &shared::frames::DeviceSample| {
+        (s.header.seq.saturating_sub(timeout)..s.header.seq).any(|k| answered.contains(&k))
+    };
     let reapplied = seen
         .samples
         .iter()
         .find(|s| {
+            // Later in the same device run (a restarted device counts from 0 again).
             s.header.stamp_ns > z.header.stamp_ns
-                && s.header.stamp_ns <= next_command
+                && s.header.seq > z.header.seq
                 && (s.applied_slave_torque != [0.0; 3] || s.applied_master_torque != [0.0; 3])
+                && !justified(s)
         })
         .map(|s| (s.header.seq, s.header.seq.saturating_sub(z.header.seq)));
     Some(ZeroTorque {

@@ -592,8 +592,9 @@ fn a_stopped_service_that_resumes_reports_when() {
 }
 
 /// A control the host held up for 3 ticks just after the fault (before it took effect): the
-/// device zeroes the torque, control answers the zero sample itself and the next, and the
-/// device applies them. That is a new command, not a stale one applied again.
+/// device zeroes the torque, control answers the held-up samples late and the zero sample
+/// itself, and the device applies them. Those are new commands, not a stale one applied again
+/// (a command carries its sample's stamp, so stamps alone cannot tell).
 #[test]
 fn an_answer_to_the_zero_sample_itself_is_a_new_command() {
     use super::zero_torque_after;
@@ -626,9 +627,9 @@ fn an_answer_to_the_zero_sample_itself_is_a_new_command() {
     let z = zero_torque_after(&seen, FAULT).expect("the zero at sample 7");
     assert_eq!(z.reapplied, None, "{z:?}");
     assert_eq!(z.after_last_command.map(|(ticks, _)| ticks), Some(1));
-    // Without the answer to sample 7 (the next command is the answer to 8), sample 8's torque
-    // is a stale command applied again.
-    seen.commands.retain(|c| c.sample_seq != 7);
+    // Without answers to samples 5, 6 and 7, sample 8's torque (tick 7) has no command within
+    // the device's 3 ticks: a stale command applied again.
+    seen.commands.retain(|c| !(5..=7).contains(&c.sample_seq));
     let z = zero_torque_after(&seen, FAULT).expect("the zero at sample 7");
     assert_eq!(z.reapplied, Some((8, 1)), "{z:?}");
 }
