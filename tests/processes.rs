@@ -330,10 +330,12 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
     bench.running[device].signal(Signal::SIGSTOP).unwrap();
     std::thread::sleep(Duration::from_millis(100));
     bench.running[device].signal(Signal::SIGCONT).unwrap();
-    let witness = support::witness(3.0);
+    // Witnesses on the loops' CPUs (the loops are pinned; an unpinned witness excused 44 of
+    // 636 unanswered samples too few on a late host, 20 Dec).
+    let witnesses = support::pinned_witnesses(3.0);
     let after = newest_control(&drain_for(&profiles, Duration::from_millis(1500)));
     let resumed = drain_for(&samples, Duration::from_millis(1));
-    let record = witness.finish();
+    let (device_after, control_after) = witnesses.finish();
     let fell_back = after.event_ticks - before.event_ticks;
     let polled = after.fast_ticks - before.fast_ticks;
     println!("after the stop: {fell_back} ticks through events, {polled} by polling");
@@ -354,7 +356,7 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
         .position(|s| s.round_trip_ns > 0)
         .expect("control answers after SIGCONT");
     let (own, unanswered) = support::own_shortfalls(
-        &[&record],
+        &[&device_after, &control_after],
         resumed[first..]
             .iter()
             .skip(1)
