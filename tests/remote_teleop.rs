@@ -105,33 +105,26 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
     // late within the 40 ms before (the host stalled the link's processes longer than the 10 ms
     // timeout allows for the 10 ms wire's own frames), the link's own otherwise.
     let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
-    let (mut own, mut host, mut held) = (0, 0, 0);
     // Where each loss began (tick of the episode), how long it held and whose it was.
     let mut losses: Vec<(usize, usize, &str)> = Vec::new();
     for (i, s) in states.iter().enumerate().skip(first) {
-        let lost = s.flags & control_flags::LINK_LOST != 0;
-        held += usize::from(lost);
-        if let Some(last) = losses.last_mut().filter(|_| lost) {
-            if last.0 + last.1 == i {
-                last.1 += 1;
-                continue;
+        if s.flags & control_flags::LINK_LOST == 0 {
+            continue;
+        }
+        match losses.last_mut() {
+            Some(last) if last.0 + last.1 == i => last.1 += 1,
+            _ => {
+                let t0 = s.header.stamp_ns;
+                let host = records
+                    .iter()
+                    .any(|r| r.late_during(t0.saturating_sub(40_000_000), t0, 2_000_000));
+                losses.push((i, 1, if host { "host" } else { "own" }));
             }
         }
-        if lost {
-            let t0 = s.header.stamp_ns;
-            let whose = if records
-                .iter()
-                .any(|r| r.late_during(t0.saturating_sub(40_000_000), t0, 2_000_000))
-            {
-                host += 1;
-                "host"
-            } else {
-                own += 1;
-                "own"
-            };
-            losses.push((i, 1, whose));
-        }
     }
+    let held: usize = losses.iter().map(|l| l.1).sum();
+    let host = losses.iter().filter(|l| l.2 == "host").count();
+    let own = losses.len() - host;
     eprintln!("link lost after it came up: {held} ticks in {} losses of the host's, {own} with the host on time", host);
     eprintln!(
         "losses (tick, ticks held, whose) of {} ticks: {losses:?}",
