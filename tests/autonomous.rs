@@ -66,20 +66,150 @@ fn read(bench: &Bench, name: &str) -> logger::reader::Episode {
     e
 }
 
-/// Every device sample is answered by a control state, in order.
-fn assert_no_control_tick_missed(e: &logger::reader::Episode) {
+/// How long a test's witnesses record (s): the longest episode (8000 ticks) with start-up and
+/// the wait for its file, with room to spare.
+const WITNESS_S: f64 = 60.0;
+
+/// A run of device samples control never answered: the first one's sequence number, how many,
+/// and the stamps of the answered samples around it (monotonic ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct SkippedRun {
+    first: u64,
+    count: u64,
+    from_ns: u64,
+    to_ns: u64,
+}
+
+/// The runs of samples that `states` (in order) skip, with the stamps from `samples`.
+fn skipped_runs(
+    states: &[shared::frames::ControlState],
+    samples: &[shared::frames::DeviceSample],
+) -> Vec<SkippedRun> {
+    let stamp = |seq: u64| {
+        samples
+            .iter()
+            .find(|s| s.header.seq == seq)
+            .map(|s| s.header.stamp_ns)
+            .unwrap_or_else(|| panic!("the log lacks device sample {seq}, which control answered"))
+    };
+    let mut runs = Vec::new();
+    for w in states.windows(2) {
+        assert!(
+            w[1].sample_seq > w[0].sample_seq,
+            "control answered sample {} after sample {}",
+            w[1].sample_seq,
+            w[0].sample_seq
+        );
+        let count = w[1].sample_seq - w[0].sample_seq - 1;
+        if count > 0 {
+            runs.push(SkippedRun {
+                first: w[0].sample_seq + 1,
+                count,
+                from_ns: stamp(w[0].sample_seq),
+                to_ns: stamp(w[1].sample_seq),
+            });
+        }
+    }
+    runs
+}
+
+/// Every device sample is answered by a control state, in order, except where the host held a
+/// loop up: a run of samples control never answered (its backlog overflowed) is the host's when
+/// a witness on the device's or control's CPU, at their priority, woke late between the
+/// answered samples around it; a run both witnesses were on time for fails.
+fn assert_no_control_tick_missed(e: &logger::reader::Episode, witnesses: support::PinnedWitnesses) {
+    let (device_cpu, control_cpu) = witnesses.finish();
     let states = &e.control_states;
-    assert!(
-        states
-            .windows(2)
-            .all(|w| w[1].sample_seq == w[0].sample_seq + 1),
-        "control skipped a device sample"
+    let runs = skipped_runs(states, &e.device_samples);
+    let skipped: u64 = runs.iter().map(|r| r.count).sum();
+    let (own, all) = support::own_shortfalls(
+        &[&device_cpu, &control_cpu],
+        runs.iter().map(|r| (r.from_ns, r.to_ns)),
     );
-    let n = e.device_samples.len() as i64;
+    let late = |r: &shared::witness::Record| {
+        format!(
+            "{} of {} wake-ups late, max {:.1} ms",
+            r.late(shared::witness::LATE_NS),
+            r.ticks.len(),
+            r.lateness().max_ns as f64 / 1e6
+        )
+    };
+    println!(
+        "control skipped {skipped} device samples in {all} runs, {own} of them with both \
+         witnesses on time (device CPU: {}; control CPU: {})",
+        late(&device_cpu),
+        late(&control_cpu)
+    );
+    assert_eq!(
+        own,
+        0,
+        "control skipped device samples while the host was on time: runs (first sample, count) \
+         {:?}",
+        runs.iter().map(|r| (r.first, r.count)).collect::<Vec<_>>()
+    );
+    let n = e.device_samples.len() as i64 - skipped as i64;
     assert!(
         (states.len() as i64 - n).abs() <= 2,
-        "{} states for {n} samples",
-        states.len()
+        "{} states for {} samples, {skipped} of them skipped",
+        states.len(),
+        e.device_samples.len()
+    );
+}
+
+#[test]
+fn a_skipped_run_is_the_runtimes_unless_a_witness_was_late_around_it() {
+    use shared::frames::{ControlState, DeviceSample};
+    use shared::witness::{Record, Tick};
+    const MS: u64 = 1_000_000;
+    let samples: Vec<DeviceSample> = (0..40u64)
+        .map(|seq| {
+            let mut s = DeviceSample::default();
+            s.header.seq = seq;
+            s.header.stamp_ns = 10 * MS + seq * MS;
+            s
+        })
+        .collect();
+    // Control answers 0-9 and 30-39: it skipped 10-29.
+    let states: Vec<ControlState> = (0..10u64)
+        .chain(30..40)
+        .map(|seq| ControlState {
+            sample_seq: seq,
+            ..Default::default()
+        })
+        .collect();
+    let runs = skipped_runs(&states, &samples);
+    assert_eq!(
+        runs,
+        vec![SkippedRun {
+            first: 10,
+            count: 20,
+            from_ns: 19 * MS,
+            to_ns: 40 * MS,
+        }]
+    );
+    let witness = |late_at: Option<u64>| Record {
+        period_ns: MS,
+        ticks: (0..60u64)
+            .map(|k| Tick {
+                deadline_ns: k * MS,
+                wake_ns: k * MS + if Some(k) == late_at { 5 * MS } else { 20_000 },
+            })
+            .collect(),
+        granted: String::new(),
+    };
+    let spans = || runs.iter().map(|r| (r.from_ns, r.to_ns));
+    let on_time = witness(None);
+    assert_eq!(
+        support::own_shortfalls(&[&on_time, &on_time], spans()),
+        (1, 1)
+    );
+    let late = witness(Some(25));
+    assert_eq!(support::own_shortfalls(&[&on_time, &late], spans()), (0, 1));
+    // A witness late well before the run does not excuse it.
+    let late_before = witness(Some(2));
+    assert_eq!(
+        support::own_shortfalls(&[&late_before, &on_time], spans()),
+        (1, 1)
     );
 }
 
@@ -101,10 +231,11 @@ fn load(bench: &Bench, path: &Path) -> ModelStatus {
 #[test]
 fn model2_draws_along_a_15_degree_ruler_through_the_processes() {
     let _one = support::exclusive();
-    let mut bench = Bench::new("autonomous");
+    let mut bench = Bench::pinned("autonomous");
+    let witnesses = support::pinned_witnesses(WITNESS_S);
     start(&mut bench, &model2(), Some(("auto15", 8000)), "15");
     let e = read(&bench, "auto15");
-    assert_no_control_tick_missed(&e);
+    assert_no_control_tick_missed(&e, witnesses);
     assert!(
         e.policy_commands.len() > 300,
         "{} policy commands",
@@ -175,11 +306,15 @@ fn replay_swap(e: &logger::reader::Episode, swap: usize, swapped_in: &Path) -> V
 #[test]
 fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_after_it() {
     let _one = support::exclusive();
-    let mut bench = Bench::new("swap");
+    let mut bench = Bench::pinned("swap");
+    let witnesses = support::pinned_witnesses(WITNESS_S);
     // Full precision in the episode (JSON), so that the replay sees what the process saw.
     std::fs::write(
         bench.dir.path().join("bench.toml"),
-        format!("{}\n[logger]\nencoding = \"json\"\n", support::BENCH_CONFIG),
+        format!(
+            "{}\n[logger]\nencoding = \"json\"\n",
+            rig::faults::MATRIX_CONFIG
+        ),
     )
     .unwrap();
     // Another network of the same kind, inputs read by name and period: the position-only
@@ -190,7 +325,7 @@ fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_afte
     let status = load(&bench, &other);
     assert_eq!(status.result, model_result::LOADED, "{}", status.reason());
     let e = read(&bench, "swap");
-    assert_no_control_tick_missed(&e);
+    assert_no_control_tick_missed(&e, witnesses);
 
     let hashes: Vec<u64> = e.policy_commands.iter().map(|p| p.model_hash).collect();
     let (first, last) = (hashes[0], *hashes.last().unwrap());
@@ -276,14 +411,15 @@ fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_afte
 #[test]
 fn a_stalled_inference_process_leaves_control_on_time_and_in_safe_hold() {
     let _one = support::exclusive();
-    let mut bench = Bench::new("stall");
+    let mut bench = Bench::pinned("stall");
+    let witnesses = support::pinned_witnesses(WITNESS_S);
     let inference = start(&mut bench, &model2(), Some(("stall", 7000)), "15");
     std::thread::sleep(Duration::from_secs(2));
     bench.running[inference].signal(Signal::SIGSTOP).unwrap();
     std::thread::sleep(Duration::from_secs(1));
     bench.running[inference].signal(Signal::SIGCONT).unwrap();
     let e = read(&bench, "stall");
-    assert_no_control_tick_missed(&e);
+    assert_no_control_tick_missed(&e, witnesses);
 
     // The stall: the longest pause between policy commands.
     let (i, gap) = e
@@ -422,13 +558,14 @@ fn every_kind_of_bad_model_is_refused_and_the_running_one_stays() {
 #[test]
 fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes() {
     let _one = support::exclusive();
-    let mut bench = Bench::new("envelope");
+    let mut bench = Bench::pinned("envelope");
+    let witnesses = support::pinned_witnesses(WITNESS_S);
     // Swings the base 0.8 rad to the left, far beyond the workspace.
     let runaway = bench.dir.path().join("runaway.onnx");
     models::fixtures::runaway(&model2(), &runaway, [0.8, 0.25, 0.3]).unwrap();
     start(&mut bench, &runaway, Some(("envelope", 4000)), "15");
     let e = read(&bench, "envelope");
-    assert_no_control_tick_missed(&e);
+    assert_no_control_tick_missed(&e, witnesses);
     let stop = control_flags::ENVELOPE_STOP;
     let first = e
         .control_states

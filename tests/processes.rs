@@ -104,7 +104,8 @@ fn a_recorded_teleoperation_episode_is_complete_and_draws_along_the_ruler() {
 #[test]
 fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restart() {
     let _one = support::exclusive();
-    let mut bench = Bench::new("control-kill");
+    // Pinned, for witnesses on both loops' CPUs after the restart.
+    let mut bench = Bench::pinned("control-kill");
     let control = bench.start(Service::Control, &["--mode", "teleop"]);
     bench.wait_ready(&[service_id::CONTROL]);
     bench.start(Service::Device, &["--angle", "30"]);
@@ -167,19 +168,20 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
     // commands again.
     bench.start(Service::Control, &["--mode", "teleop"]);
     bench.wait_ready(&[service_id::CONTROL]);
-    let witness = support::witness(2.0);
+    let witnesses = support::pinned_witnesses(2.0);
     let resumed = drain_for(&samples, Duration::from_millis(500));
-    let record = witness.finish();
-    // From control's first command on, every tick applies one. Judged against the witness: a
-    // tick without control's command is the runtime's fault only if the host was on time
-    // around it.
+    let (record, control_record) = witnesses.finish();
+    // From control's first command on, every tick applies one. Judged against witnesses on
+    // both loops' CPUs at their priority (a sample crosses both): a tick without control's
+    // command is the runtime's fault only if the host was on time around it on both (one
+    // unpinned witness left 5 of 27 such ticks in 433 unexcused on a late host, 20 Dec).
     let first = resumed
         .iter()
         .position(|s| s.status & device_status::TORQUE_APPLIED != 0)
         .expect("the device applies the restarted control's commands");
     let answered = &resumed[first..];
     let (own, unapplied) = support::own_shortfalls(
-        &[&record],
+        &[&record, &control_record],
         answered
             .iter()
             .filter(|s| s.status & device_status::TORQUE_APPLIED == 0)
@@ -204,7 +206,9 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
 #[test]
 fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_after_sigcont() {
     let _one = support::exclusive();
-    let mut bench = Bench::new("control-stop");
+    // Pinned, with a witness on each loop's CPU at their priority (an unpinned witness on the
+    // other CPU kept 3990 of 4001 deadlines where the device kept 3527, on a late host, 20 Dec).
+    let mut bench = Bench::pinned("control-stop");
     let control = bench.start(Service::Control, &["--mode", "teleop"]);
     bench.wait_ready(&[service_id::CONTROL]);
     bench.start(Service::Device, &["--angle", "30"]);
@@ -212,7 +216,8 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
     let samples = bench.ipc.recording(DEVICE_SAMPLE).unwrap();
     // As the device gets them (see the kill test).
     let commands = bench.ipc.recording(COMMAND_TO_DEVICE).unwrap();
-    let witness = support::witness(12.0);
+    let profiles = bench.ipc.recording(LOOP_PROFILE).unwrap();
+    let witnesses = support::pinned_witnesses(12.0);
     drain_for(&samples, Duration::from_millis(500));
     // Control's commands up to the stop: those drained just before it and those still queued
     // after.
@@ -222,7 +227,9 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
     use shared::clock::Clock;
     let stopped_at = clock.now();
     bench.running[control].signal(Signal::SIGSTOP).unwrap();
+    drain_for(&profiles, Duration::from_millis(1));
     let during = drain_for(&samples, Duration::from_secs(4));
+    let profiles_during = drain_for(&profiles, Duration::from_millis(1));
     let last_answered = before
         .iter()
         .chain(&drain_for(&commands, Duration::from_millis(1)))
@@ -232,7 +239,7 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
     let continued_at = clock.now();
     bench.running[control].signal(Signal::SIGCONT).unwrap();
     let after = drain_for(&samples, Duration::from_millis(1500));
-    let record = witness.finish();
+    let (record, control_record) = witnesses.finish();
 
     // The device kept its own clock throughout the stop: judged from its deadlines against the
     // witness loop at the same priority in the same run.
@@ -241,17 +248,37 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
     let verdict =
         shared::witness::judge_loop(&record, &ticks, period, stopped_at, continued_at - period);
     println!(
-        "device ticks during the 4 s stop: {}, {} skipped, {} of them excused by the witness ({}; witness lateness {})",
+        "device ticks during the 4 s stop: {}, {} skipped, {} of them excused by the witness ({}; witness lateness {}; control CPU's witness {})",
         verdict.describe(),
         verdict.skipped,
         verdict.excused,
         record.granted,
-        shared::timing::format_us(&record.lateness())
+        shared::timing::format_us(&record.lateness()),
+        shared::timing::format_us(&control_record.lateness())
     );
     assert!(
         verdict.kept(0.95),
         "the device slowed while control was stopped: {}",
         verdict.describe()
+    );
+    // A control silent that long is not waited for: the device's wait for the command (its
+    // budget is 0.7 ms of each tick) is a single look once the stop is 0.5 s old.
+    let settled = stopped_at + 500_000_000;
+    let waits: Vec<u64> = profiles_during
+        .iter()
+        .filter(|p| p.service == service_id::DEVICE && p.header.stamp_ns > settled)
+        .map(|p| p.parts[2].median_ns)
+        .collect();
+    println!("the device's median wait for the command during the stop, per report: {waits:?} ns");
+    assert!(
+        waits.len() >= 5,
+        "{} device profiles during the stop",
+        waits.len()
+    );
+    let waited = waits.iter().filter(|w| **w > 100_000).count();
+    assert_eq!(
+        waited, 0,
+        "the device still waited for a stopped control: medians {waits:?} ns"
     );
     // Zero torque from the third tick after control's last command to the end of the stop.
     let stale_from = last_answered + 4;

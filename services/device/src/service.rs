@@ -2,7 +2,8 @@
 //! the backend, publishes the sample to control, wakes control, waits a bounded time for
 //! control's command answering this sample (polling on the fast path, sleeping on control's
 //! event otherwise; either way the wait ends at this loop's own deadline whatever control
-//! does), applies the newest fresh command, and then publishes the sample (and the
+//! does; a control silent for twice the command timeout is not waited for), applies the
+//! newest fresh command, and then publishes the sample (and the
 //! simulator's truth) for the observers, whose (re)start so costs only that copy. A command is fresh while it answers one of the last `command_timeout_ticks`
 //! samples; without one the device applies zero torque and says so (status bit and health).
 //! Every torque is saturated again here, so nothing non-finite or out of range reaches a motor
@@ -148,7 +149,16 @@ pub fn run(
 
         // Wait, bounded by this loop's own budget whatever control does, for control's answer
         // to this sample: polling on the fast path, sleeping on control's event otherwise.
-        let answer_by = deadline + wait;
+        // A control silent for twice the command timeout (stopped, dead, not started yet) is
+        // not waited for: the tick is stale whatever comes, and the wait's second timed wake-up
+        // a tick would only add to the device's chances of being late for its own deadline.
+        // Control coming back so costs one more stale tick: its answer is taken at the next.
+        if let Some(c) = ipc::take_newest(&commands) {
+            newest = Some(c);
+        }
+        let control_heard =
+            newest.is_some_and(|c| c.sample_seq <= seq && seq - c.sample_seq < 2 * timeout_ticks);
+        let answer_by = if control_heard { deadline + wait } else { 0 };
         last_round_trip = 0;
         loop {
             if let Some(c) = ipc::take_newest(&commands) {

@@ -12,7 +12,8 @@ pub struct DeviceConfig {
     /// Ticks without a fresh torque command after which the device applies zero torque.
     pub command_timeout_ticks: u32,
     /// How far into each tick the device waits for control's command for this tick's sample
-    /// before applying the newest it has (fraction of the period).
+    /// before applying the newest it has (fraction of the period). A control silent for twice
+    /// `command_timeout_ticks` is not waited for (one look per tick) until it answers again.
     pub command_wait_fraction: f64,
     /// Seed of the simulated operator's demonstration.
     pub seed: u64,
