@@ -65,10 +65,19 @@ fn installed_units_pass_systemd_analyze_verify() {
 
 /// Messages received on `socket` within `window`.
 fn messages(socket: &UnixDatagram, window: Duration) -> Vec<(Instant, String)> {
+    messages_until(socket, window, |_| false)
+}
+
+/// Messages received on `socket` until `enough` says so of those so far, or `window` ends.
+fn messages_until(
+    socket: &UnixDatagram,
+    window: Duration,
+    enough: impl Fn(&[(Instant, String)]) -> bool,
+) -> Vec<(Instant, String)> {
     let end = Instant::now() + window;
     let mut out = Vec::new();
     let mut buf = [0u8; 512];
-    while Instant::now() < end {
+    while Instant::now() < end && !enough(&out) {
         match socket.recv(&mut buf) {
             Ok(n) => out.push((
                 Instant::now(),
@@ -78,6 +87,14 @@ fn messages(socket: &UnixDatagram, window: Duration) -> Vec<(Instant, String)> {
         }
     }
     out
+}
+
+/// How many of `messages` are `WATCHDOG=1`.
+fn watchdogs(messages: &[(Instant, String)]) -> usize {
+    messages
+        .iter()
+        .filter(|(_, m)| m.trim() == "WATCHDOG=1")
+        .count()
 }
 
 #[test]
@@ -94,7 +111,11 @@ fn ready_and_watchdog_reach_the_notify_socket_while_the_loop_runs() {
         &[("NOTIFY_SOCKET", &p)],
     );
     bench.start(Service::Device, &["--angle", "0"]);
-    let got = messages(&socket, Duration::from_secs(2));
+    // Five watchdog messages (half a second of health frames on time), within a generous 10 s:
+    // a frame whose window was more than 5 ms late does not feed the watchdog, and a late host
+    // (a quiet full run of 20 Dec) made 19 of 20 frames so in the 2 s this test once waited.
+    let started = Instant::now();
+    let got = messages_until(&socket, Duration::from_secs(10), |m| watchdogs(m) >= 5);
     let texts: Vec<&str> = got.iter().map(|(_, m)| m.trim()).collect();
     assert_eq!(
         texts.first().copied(),
@@ -103,8 +124,12 @@ fn ready_and_watchdog_reach_the_notify_socket_while_the_loop_runs() {
         bench.log_text()
     );
     assert_eq!(texts.iter().filter(|m| **m == "READY=1").count(), 1);
-    let fed = texts.iter().filter(|m| **m == "WATCHDOG=1").count();
-    assert!(fed >= 5, "{fed} watchdog messages in 2 s: {texts:?}");
+    let fed = watchdogs(&got);
+    println!(
+        "{fed} watchdog messages {:.2} s after the start",
+        started.elapsed().as_secs_f64()
+    );
+    assert!(fed >= 5, "{fed} watchdog messages in 10 s: {texts:?}");
 
     bench.running[control].signal(Signal::SIGSTOP).unwrap();
     let _in_flight = messages(&socket, Duration::from_millis(100));
@@ -114,7 +139,7 @@ fn ready_and_watchdog_reach_the_notify_socket_while_the_loop_runs() {
         "messages from a stopped process: {stopped:?}"
     );
     bench.running[control].signal(Signal::SIGCONT).unwrap();
-    let resumed = messages(&socket, Duration::from_secs(2));
+    let resumed = messages_until(&socket, Duration::from_secs(10), |m| watchdogs(m) >= 1);
     assert!(
         resumed.iter().any(|(_, m)| m.trim() == "WATCHDOG=1"),
         "no watchdog after SIGCONT: {resumed:?}"
