@@ -129,7 +129,7 @@ fn config() -> TouchConfig {
 
 /// Keeps writing `torque` to both arms every millisecond for `d` (a live command stream).
 /// Writes `torque` every millisecond until the stand-in's servo loop has applied `applied` to
-/// device 1 (at least `d`, at most 2 s: on a loaded host this thread may not run for tens of
+/// both devices (at least `d`, at most 2 s: on a loaded host this thread may not run for tens of
 /// milliseconds, so a fixed time proves nothing); returns whether it was applied.
 fn drive_until_applied(
     b: &mut TouchBackend,
@@ -142,7 +142,7 @@ fn drive_until_applied(
     loop {
         let _ = b.write(torque, torque);
         std::thread::sleep(Duration::from_millis(1));
-        let done = hooks.last_torque(1) == applied;
+        let done = hooks.last_torque(1) == applied && hooks.last_torque(0) == applied;
         if (done && start.elapsed() >= d) || start.elapsed() > Duration::from_secs(2) {
             return done;
         }
@@ -209,7 +209,21 @@ fn angles_pass_unchanged_and_torques_go_out_in_millinewton_metres_clamped() {
     hooks.reset_nobody(q);
     hooks.freeze(true);
     let mut b = TouchBackend::open(&config()).unwrap();
-    drive(&mut b, [0.1, -0.5, 0.05], Duration::from_millis(30));
+    // Until both arms got it (a loaded full run of 20 Dec caught the stand-in's servo loop
+    // zeroing after a fixed 30 ms of writes, the writer held up for more than 3 frames).
+    let mnm = [100.0, -350.0, 50.0];
+    assert!(
+        drive_until_applied(
+            &mut b,
+            &hooks,
+            [0.1, -0.5, 0.05],
+            mnm,
+            Duration::from_millis(30)
+        ),
+        "torque applied: master {:?}, slave {:?}",
+        hooks.last_torque(0),
+        hooks.last_torque(1)
+    );
     let r = b.read().unwrap();
     for i in 0..3 {
         assert!(
@@ -223,11 +237,14 @@ fn angles_pass_unchanged_and_torques_go_out_in_millinewton_metres_clamped() {
             r.slave_angle
         );
     }
-    assert_eq!(hooks.last_torque(0), [100.0, -350.0, 50.0]);
-    assert_eq!(hooks.last_torque(1), [100.0, -350.0, 50.0]);
-    // No new command for more than 3 frames: zero torque.
-    std::thread::sleep(Duration::from_millis(20));
+    // No new command for more than 3 frames: zero torque (waited for, at most 2 s, as the
+    // servo loop may itself be held up).
+    let start = Instant::now();
+    while hooks.last_torque(0) != [0.0; 3] && start.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
     assert_eq!(hooks.last_torque(0), [0.0; 3]);
+    assert_eq!(hooks.last_torque(1), [0.0; 3]);
     drop(b);
     hooks.freeze(false);
 }
@@ -256,7 +273,14 @@ fn each_injected_error_ends_in_zero_torque_and_a_named_health_state() {
             hooks.last_torque(1)
         );
         hooks.inject(code);
-        drive(&mut b, [0.05; 3], Duration::from_millis(20));
+        // Writing on: the error zeroes both arms whatever is written (waited for, at most 2 s).
+        drive_until_applied(
+            &mut b,
+            &hooks,
+            [0.05; 3],
+            [0.0; 3],
+            Duration::from_millis(20),
+        );
         assert_eq!(
             hooks.last_torque(0),
             [0.0; 3],
