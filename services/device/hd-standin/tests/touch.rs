@@ -127,7 +127,6 @@ fn config() -> TouchConfig {
     }
 }
 
-/// Keeps writing `torque` to both arms every millisecond for `d` (a live command stream).
 /// Writes `torque` every millisecond until the stand-in's servo loop has applied `applied` to
 /// both devices (at least `d`, at most 2 s: on a loaded host this thread may not run for tens of
 /// milliseconds, so a fixed time proves nothing); returns whether it was applied.
@@ -149,6 +148,7 @@ fn drive_until_applied(
     }
 }
 
+/// Keeps writing `torque` to both arms every millisecond for `d` (a live command stream).
 fn drive(b: &mut TouchBackend, torque: [f64; 3], d: Duration) {
     let end = Instant::now() + d;
     while Instant::now() < end {
