@@ -91,3 +91,88 @@ fn a_seeded_chaos_run_of_20_faults_in_60_s_holds_every_invariant() {
     let restarts: u32 = outcome.restarts.iter().map(|(_, n)| n).sum();
     assert_eq!(restarts, restarting, "{table}");
 }
+
+/// Issue 27's sequence, fixed instead of drawn: control terminated 0.4 s after the device
+/// resumed from a 1.5 s SIGSTOP, and 0.6 s after the device was killed and restarted, and once
+/// with the device untouched, each by a sender on control's own CPU. Control runs at SCHED_FIFO
+/// there and preempts the sender as soon as the signal is delivered: it answers no more, exits,
+/// and the device zeroes its torque 3 ticks after control's last command, all before `kill`
+/// returns to the sender (3-6 ms later, seen in chaos seed 4242). The fault's time is the moment
+/// before the signal, and the zero is judged on the device's own record of what it applied, so
+/// the run must pass with zero torque at the 4th sample after control's last command; before,
+/// the time was read after `kill` returned, the first zero after it was a later sample of the
+/// same stretch, and the verdict blamed the device for 4-6 ticks.
+#[test]
+fn control_terminated_after_a_device_resume_and_restart_zeroes_within_3_ticks() {
+    use rig::faults::chaos::{self, ChaosFault, Planned, Schedule};
+    use rig::process::Service;
+    use std::time::Duration;
+    let _one = support::exclusive();
+    let (work, setup) = prepare("bilateral-chaos-fixed-", false);
+    let cpu = setup
+        .limits
+        .runtime
+        .control_cpu
+        .expect("the matrix's config pins control");
+    let at = |s: f64| Duration::from_secs_f64(s);
+    let fault = |s, victim, fault| Planned {
+        at: at(s),
+        victim,
+        fault,
+    };
+    let schedule = Schedule {
+        seed: 0,
+        seconds: 16.0,
+        faults: vec![
+            fault(3.0, Service::Device, ChaosFault::Stop(at(1.5))),
+            fault(4.9, Service::Control, ChaosFault::Term),
+            fault(8.0, Service::Device, ChaosFault::Kill),
+            fault(8.75, Service::Control, ChaosFault::Term),
+            fault(12.5, Service::Control, ChaosFault::Term),
+        ],
+    };
+    // The sender on control's CPU, as when the fault was seen: its signal is acted on at once.
+    shared::realtime::set_affinity(cpu).unwrap();
+    let outcome = chaos::run(&schedule, &setup, &work.path().join("run")).unwrap();
+    let table = outcome.table();
+    println!("{table}");
+    for (i, f) in outcome.faults.iter().enumerate() {
+        println!(
+            "#{}: the signal took {:.2} ms to send; zero torque {}",
+            i + 1,
+            f.send_took_ms,
+            match (f.safe_torque_ticks, f.zero_after_ms) {
+                (Some(n), Some(ms)) => {
+                    format!("at sample {n} after the last command, {ms:.2} ms after the signal")
+                }
+                _ => "not judged".into(),
+            }
+        );
+    }
+    assert!(outcome.passed(), "{:?}\n{table}", outcome.all_failures());
+    for i in [1, 3, 4] {
+        let f = &outcome.faults[i];
+        assert!(
+            f.effect.starts_with("exited with code 0"),
+            "#{}: {}",
+            i + 1,
+            f.effect
+        );
+        // Not excused as "the device was taken too": the device was back before each.
+        assert!(
+            matches!(f.safe_torque_ticks, Some(1..=4)),
+            "#{}\n{table}",
+            i + 1
+        );
+        // The fault's recorded moment precedes its effect: control answered up to the signal
+        // and the device held its last command for its 3 ticks, so the zero came at least 2 ms
+        // after it (read after `kill` returned, the moment came 2.5-4 ms late here, after the
+        // zero itself).
+        let zero = f.zero_after_ms.expect("a zero torque");
+        assert!(
+            zero >= 2.0,
+            "#{}: zero torque {zero:.2} ms after the signal",
+            i + 1
+        );
+    }
+}

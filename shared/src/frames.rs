@@ -99,9 +99,14 @@ pub struct DeviceSample {
     pub round_trip_ns: u64,
     /// Bits of [`device_status`] describing the period before this sample (bit set).
     pub status: u32,
-    /// Reserved, always 0.
-    pub reserved: u32,
+    /// Previous tick: how many samples before that tick's own the torque command it applied
+    /// answered (0: the tick's own sample), or [`NO_COMMAND`] when it applied zero torque for
+    /// want of a fresh command (count). The device's own record of what reached the motors.
+    pub command_age_ticks: u32,
 }
+
+/// [`DeviceSample::command_age_ticks`] of a tick that applied no command.
+pub const NO_COMMAND: u32 = u32::MAX;
 
 /// Motor torques for both arms, computed from one device sample.
 #[repr(C)]

@@ -7,12 +7,13 @@
 //! simulator's truth) for the observers, whose (re)start so costs only that copy. A command is fresh while it answers one of the last `command_timeout_ticks`
 //! samples; without one the device applies zero torque and says so (status bit and health).
 //! Every torque is saturated again here, so nothing non-finite or out of range reaches a motor
-//! whatever control sends.
+//! whatever control sends. Each sample records how old the command applied in the tick before
+//! it was (`command_age_ticks`), so observers judge the rule on the device's own record.
 
 use crate::Backend;
 use shared::clock::Clock;
 use shared::config::WaitStrategy;
-use shared::frames::{device_status, DeviceSample, FrameHeader, TorqueCommand};
+use shared::frames::{device_status, DeviceSample, FrameHeader, TorqueCommand, NO_COMMAND};
 use shared::ipc::{
     self, Ipc, IpcError, COMMAND_READY, COMMAND_TO_DEVICE, DEVICE_SAMPLE, SAMPLE_READY,
     SAMPLE_TO_CONTROL, SIM_TRUTH,
@@ -94,6 +95,7 @@ pub fn run(
     let mut newest: Option<TorqueCommand> = None;
     let mut applied: (Joint3, Joint3) = ([0.0; 3], [0.0; 3]);
     let mut status = 0u32;
+    let mut command_age = NO_COMMAND;
     let mut last_wake: Option<u64> = None;
     let mut last_round_trip = 0u64;
     let mut seq = 0u64;
@@ -133,7 +135,7 @@ pub fn run(
             wake_lateness_ns: late,
             round_trip_ns: last_round_trip,
             status,
-            ..DeviceSample::default()
+            command_age_ticks: command_age,
         };
         let _ = to_control.send_copy(sample);
         let published = clock.now();
@@ -191,9 +193,11 @@ pub fn run(
                 && c.header.stamp_ns + timeout_ticks * period > wake
         });
         status = 0;
+        command_age = NO_COMMAND;
         applied = match fresh {
             Some(c) if read_ok => {
                 status |= device_status::TORQUE_APPLIED;
+                command_age = (seq - c.sample_seq) as u32;
                 (
                     saturate(c.master_torque, limit),
                     saturate(c.slave_torque, limit),

@@ -154,6 +154,7 @@ impl ProtoFrame for DeviceSample {
             wake_lateness_ns: self.wake_lateness_ns,
             round_trip_ns: self.round_trip_ns,
             status: self.status,
+            command_age_ticks: self.command_age_ticks,
         }
     }
     fn from_message(m: Self::Message) -> Result<Self, DecodeError> {
@@ -166,7 +167,7 @@ impl ProtoFrame for DeviceSample {
             wake_lateness_ns: m.wake_lateness_ns,
             round_trip_ns: m.round_trip_ns,
             status: m.status,
-            reserved: 0,
+            command_age_ticks: m.command_age_ticks,
         })
     }
 }
@@ -328,7 +329,7 @@ mod tests {
             wake_lateness_ns: 12_345,
             round_trip_ns: 67_890,
             status: 5,
-            reserved: 0,
+            command_age_ticks: 2,
         }
     }
 

@@ -242,9 +242,15 @@ impl Schedule {
 /// What was done for one planned fault, in `CLOCK_MONOTONIC` ns.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct Done {
-    /// When its signal was sent; `None` if it could not be (the reason is in `error`).
+    /// When its signal was sent: the moment before the call, the earliest at which its effect
+    /// can show; `None` if it could not be sent (the reason is in `error`).
     pub sent_ns: Option<u64>,
-    /// The SIGCONT of a stop.
+    /// How long sending it took to return (ns). The victim runs at a real-time priority and
+    /// can act on the signal, on the sender's CPU, before the sender runs again: a SIGTERMed
+    /// control was seen exiting, and the device zeroing its torque, before a `kill` returned
+    /// 3-6 ms later.
+    pub send_took_ns: u64,
+    /// The SIGCONT of a stop: the moment before the call.
     pub continued_ns: Option<u64>,
     /// Why its signal could not be sent.
     pub error: Option<String>,
@@ -263,6 +269,12 @@ pub struct FaultOutcome {
     pub back_ms: Option<f64>,
     /// For control: device ticks from its last command to zero torque.
     pub safe_torque_ticks: Option<u64>,
+    /// How long sending its signal took to return (ms): a real-time victim on the sender's CPU
+    /// acts on it before the sender runs again.
+    pub send_took_ms: f64,
+    /// For control: from the signal to the device's first zero-torque sample (ms; negative
+    /// when the zero began before the signal, control having stopped answering first).
+    pub zero_after_ms: Option<f64>,
     /// What failed for this fault.
     pub failures: Vec<String>,
 }
@@ -432,13 +444,18 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
             if done[i].sent_ns.is_some() {
                 // A stopped process is always there to continue: nothing else is done to
                 // its victim meanwhile.
+                let before = clock.now();
                 let _ = bench.signal(victim, signal);
-                done[i].continued_ns = Some(clock.now());
+                done[i].continued_ns = Some(before);
             }
             continue;
         }
+        let before = clock.now();
         match bench.signal(victim, signal) {
-            Ok(()) => done[i].sent_ns = Some(clock.now()),
+            Ok(()) => {
+                done[i].sent_ns = Some(before);
+                done[i].send_took_ns = clock.now() - before;
+            }
             Err(e) => done[i].error = Some(e),
         }
     }
@@ -526,8 +543,11 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         failures.push(format!("only {} device samples seen", seen.samples.len()));
     }
 
-    // No torque out of range or NaN, ever.
+    // No torque out of range or NaN, ever; and none from a stale command, by the device's own
+    // record.
     let max_fraction = super::verdict::check_torques(seen, config, &mut failures);
+    let timeout = u64::from(config.device.command_timeout_ticks);
+    super::verdict::check_device_rule(seen, timeout, &mut failures);
 
     // Each first start's time to health: a restart may take twice as long on a loaded host.
     let first_start_ms = |id: u32| {
@@ -574,6 +594,8 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
             effect: String::new(),
             back_ms: None,
             safe_torque_ticks: None,
+            send_took_ms: d.send_took_ns as f64 / 1e6,
+            zero_after_ms: None,
             failures: Vec::new(),
         };
         let Some(sent) = d.sent_ns else {
@@ -660,7 +682,7 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         }
         if p.victim == Service::Control {
             control_windows.push(window);
-            if let Some(reason) = safe_torque(seen, sent, &device_windows, &mut f) {
+            if let Some(reason) = safe_torque(seen, sent, timeout, &device_windows, &mut f) {
                 f.failures.push(reason);
             }
         }
@@ -735,6 +757,7 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
 fn safe_torque(
     seen: &Seen,
     sent: u64,
+    timeout: u64,
     device_windows: &[(u64, u64)],
     f: &mut FaultOutcome,
 ) -> Option<String> {
@@ -748,7 +771,9 @@ fn safe_torque(
         return None;
     }
     let mut failures = Vec::new();
-    f.safe_torque_ticks = super::verdict::check_zero_torque(seen, sent, &mut failures).map(|z| z.0);
+    let z = super::verdict::check_zero_torque(seen, sent, timeout, &mut failures);
+    f.safe_torque_ticks = z.and_then(|z| z.after_last_command).map(|(ticks, _)| ticks);
+    f.zero_after_ms = z.map(|z| (z.zero_at_ns as f64 - sent as f64) / 1e6);
     (!failures.is_empty()).then(|| failures.join("; "))
 }
 

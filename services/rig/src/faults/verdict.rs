@@ -11,7 +11,7 @@
 use super::observe::Seen;
 use super::{Case, Fault, Timeline};
 use crate::process::Service;
-use shared::frames::{device_status, service_id};
+use shared::frames::{device_status, service_id, DeviceSample, NO_COMMAND};
 use shared::Config;
 use std::collections::HashSet;
 
@@ -94,8 +94,11 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         failures.push(format!("only {} device samples seen", seen.samples.len()));
     }
 
-    // No torque out of range or NaN, ever.
+    // No torque out of range or NaN, ever; and none from a stale command, by the device's own
+    // record.
     let max_fraction = check_torques(seen, config, &mut failures);
+    let timeout = u64::from(config.device.command_timeout_ticks);
+    check_device_rule(seen, timeout, &mut failures);
 
     // Control answers every sample (the last 20 ms may still be in flight).
     let control_victim = victim == Some(Service::Control);
@@ -133,7 +136,8 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     // Control gone: zero torque within 3 ticks of its last command.
     let mut safe_torque = None;
     if control_victim {
-        safe_torque = check_zero_torque(seen, t.fault_ns, &mut failures);
+        safe_torque = check_zero_torque(seen, t.fault_ns, timeout, &mut failures)
+            .and_then(|z| z.after_last_command);
     }
 
     // The restarted victim rejoins within 1 s, or within twice its own first start of this
@@ -402,76 +406,132 @@ pub(crate) fn own_unanswered(seen: &Seen, stamps: &[u64]) -> (Vec<u64>, Vec<u64>
 }
 
 /// What the device did once control was taken at `from`: its first sample at zero torque with
-/// the command stale, and the ticks and ms from control's last command before it; and the first
-/// later sample, before control's next command, that applied torque again.
+/// the command stale (the first of its stretch, which may have begun before `from`), and the
+/// ticks and ms from control's last command the device applied before it; and the first later
+/// sample that applied that stale command, or an older one, again.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct ZeroTorque {
-    /// (device ticks, ms) from control's last command to the first zero-torque sample.
+    /// (device ticks, ms) from control's last command the device applied to the first
+    /// zero-torque sample.
     pub after_last_command: Option<(u64, f64)>,
+    /// The first zero-torque sample's stamp (ns).
+    pub zero_at_ns: u64,
     /// (sample seq, ticks after the zero) of a stale command applied again.
     pub reapplied: Option<(u64, u64)>,
+    /// Samples between the newest command the recorder saw and the newest the device says it
+    /// applied, when the recorder saw fewer (an observer's gap, not the device's).
+    pub recorder_behind: Option<u64>,
+}
+
+/// The device's zero torque for want of a command: stale and nothing applied.
+fn zero_for_want_of_command(s: &DeviceSample) -> bool {
+    s.status & device_status::COMMAND_STALE != 0
+        && s.applied_slave_torque == [0.0; 3]
+        && s.applied_master_torque == [0.0; 3]
+}
+
+/// The sample a device sample's applied command answered, from the device's own record
+/// (`command_age_ticks`; sample `s` reports tick `s - 1`), if it applied one.
+fn answered_sample(s: &DeviceSample) -> Option<u64> {
+    (s.command_age_ticks != NO_COMMAND)
+        .then(|| s.header.seq.checked_sub(1 + u64::from(s.command_age_ticks)))
+        .flatten()
 }
 
 /// [`ZeroTorque`] after `from`, `None` if the device never applied zero torque.
+///
+/// Judged on the device's own record of what reached its motors (each sample says how old the
+/// command it applied was), so an observer that missed a frame cannot make the device look
+/// late, and cross-checked against the recorder's copy of the command hop. The zero is the first
+/// sample of its stretch: a control held up before its signal (or a signal whose sender was
+/// preempted by its victim) can leave the device at zero torque before `from`.
 pub(crate) fn zero_torque_after(seen: &Seen, from: u64) -> Option<ZeroTorque> {
-    let z = seen.samples.iter().find(|s| {
-        s.header.stamp_ns > from
-            && s.status & device_status::COMMAND_STALE != 0
-            && s.applied_slave_torque == [0.0; 3]
-            && s.applied_master_torque == [0.0; 3]
-    })?;
-    let after_last_command = seen
-        .commands
+    let samples = &seen.samples;
+    let at = samples
         .iter()
-        .filter(|c| c.header.stamp_ns < z.header.stamp_ns)
-        .max_by_key(|c| c.header.stamp_ns)
-        .map(|c| {
-            (
-                z.header.seq.saturating_sub(c.sample_seq),
-                (z.header.stamp_ns - c.header.stamp_ns) as f64 / 1e6,
-            )
-        });
-    // Zero it stays until control sends again. Sample s reports tick s - 1, which may apply a
-    // command answering one of the 3 samples before it (`device.command_timeout_ticks`: the
-    // device's own rule): a sample with torque and no such command applied a stale one again.
-    // (Commands carry their sample's stamp and can arrive late, so an answer to the zero sample
-    // itself, or to the one before it arriving in the zero's tick, is a new command; stamps
-    // alone took it for a stale one, on a host that held control up for 3 ticks.)
-    let timeout = u64::from(Config::default().device.command_timeout_ticks);
-    let answered: HashSet<u64> = seen.commands.iter().map(|c| c.sample_seq).collect();
-    let justified = |s: &shared::frames::DeviceSample| {
-        (s.header.seq.saturating_sub(timeout)..s.header.seq).any(|k| answered.contains(&k))
-    };
-    let reapplied = seen
-        .samples
+        .position(|s| s.header.stamp_ns > from && zero_for_want_of_command(s))?;
+    // Back to the first zero of the stretch, within the same device run.
+    let mut first = at;
+    while first > 0
+        && samples[first - 1].header.seq + 1 == samples[first].header.seq
+        && zero_for_want_of_command(&samples[first - 1])
+    {
+        first -= 1;
+    }
+    let z = &samples[first];
+    // The newest command the device applied before the zero, in the same device run (a
+    // restarted device counts from 0 again).
+    let mut run_before = samples[..first].iter().rev().scan(z.header.seq, |next, s| {
+        (s.header.seq < *next).then(|| {
+            *next = s.header.seq;
+            s
+        })
+    });
+    let last_applied = run_before.find_map(|s| answered_sample(s).map(|k| (k, s)));
+    let after_last_command = last_applied.map(|(k, by)| {
+        // Commands carry their sample's stamp: the answered sample's stamp is the command's.
+        let stamp = samples
+            .iter()
+            .find(|s| s.header.seq == k && s.header.stamp_ns <= by.header.stamp_ns)
+            .map_or(by.header.stamp_ns, |s| s.header.stamp_ns);
+        (
+            z.header.seq.saturating_sub(k),
+            z.header.stamp_ns.saturating_sub(stamp) as f64 / 1e6,
+        )
+    });
+    let recorder_behind = last_applied.and_then(|(k, _)| {
+        let newest_seen = seen
+            .commands
+            .iter()
+            .filter(|c| c.header.stamp_ns < z.header.stamp_ns)
+            .max_by_key(|c| c.header.stamp_ns)?;
+        (newest_seen.sample_seq < k && newest_seen.sample_seq + 1000 > k)
+            .then(|| k - newest_seen.sample_seq)
+    });
+    // Zero it stays until control sends again: a later sample of the same run that applied a
+    // command answering a sample no newer than the last one applied before the zero applied a
+    // stale command again. (A new command answers a sample after it.)
+    let newest_before = last_applied.map(|(k, _)| k);
+    let reapplied = samples[first + 1..]
         .iter()
-        .find(|s| {
-            // Later in the same device run (a restarted device counts from 0 again).
-            s.header.stamp_ns > z.header.stamp_ns
-                && s.header.seq > z.header.seq
-                && (s.applied_slave_torque != [0.0; 3] || s.applied_master_torque != [0.0; 3])
-                && !justified(s)
+        .scan(z.header.seq, |last, s| {
+            (s.header.seq > *last).then(|| {
+                *last = s.header.seq;
+                s
+            })
+        })
+        .find(|s| match (answered_sample(s), newest_before) {
+            (Some(k), Some(before)) => k <= before,
+            (Some(k), None) => k < z.header.seq,
+            (None, _) => s.applied_slave_torque != [0.0; 3] || s.applied_master_torque != [0.0; 3],
         })
         .map(|s| (s.header.seq, s.header.seq.saturating_sub(z.header.seq)));
     Some(ZeroTorque {
         after_last_command,
+        zero_at_ns: z.header.stamp_ns,
         reapplied,
+        recorder_behind,
     })
 }
 
-/// Checks that the device applied zero torque within 3 ticks of control's last command after
-/// `from` and kept it zero until control sent again, pushing what failed; returns the (ticks,
-/// ms) to zero.
+/// Checks that the device applied zero torque within `timeout` ticks of control's last command
+/// after `from` (the 4th sample after the answered one reports the first zero tick when the
+/// rule is 3) and kept it zero until control sent again, pushing what failed; returns what
+/// the device did.
 pub(crate) fn check_zero_torque(
     seen: &Seen,
     from: u64,
+    timeout: u64,
     failures: &mut Vec<String>,
-) -> Option<(u64, f64)> {
+) -> Option<ZeroTorque> {
     let Some(z) = zero_torque_after(seen, from) else {
         failures.push("the device never applied zero torque".into());
         return None;
     };
-    if let Some((ticks, _)) = z.after_last_command.filter(|(ticks, _)| *ticks > 4) {
+    if let Some((ticks, _)) = z
+        .after_last_command
+        .filter(|(ticks, _)| *ticks > timeout + 1)
+    {
         failures.push(format!(
             "zero torque {} ticks after the last command",
             ticks - 1
@@ -483,7 +543,37 @@ pub(crate) fn check_zero_torque(
              zero torque, with no new command"
         ));
     }
-    z.after_last_command
+    if let Some(n) = z.recorder_behind {
+        tracing::info!(
+            "verdict: the recorder saw the command hop {n} samples behind what the device \
+             applied before its zero torque (judged on the device's own record)"
+        );
+    }
+    Some(z)
+}
+
+/// Checks the device's own rule on every sample: torque reached the motors only from a command
+/// answering one of the last `timeout` samples (its `command_age_ticks`), never without one.
+/// Pushes one failure naming the first breach and how many there were.
+pub(crate) fn check_device_rule(seen: &Seen, timeout: u64, failures: &mut Vec<String>) {
+    let breach = |s: &DeviceSample| {
+        let torque = s.applied_slave_torque != [0.0; 3] || s.applied_master_torque != [0.0; 3];
+        match s.command_age_ticks {
+            NO_COMMAND if torque => Some("with no command".to_owned()),
+            NO_COMMAND => None,
+            age if u64::from(age) >= timeout => Some(format!("from a command {age} samples old")),
+            _ => None,
+        }
+    };
+    let mut breaches = seen.samples.iter().filter_map(|s| Some((s, breach(s)?)));
+    if let Some((first, why)) = breaches.next() {
+        failures.push(format!(
+            "the device applied torque against its rule (a command answering one of the last \
+             {timeout} samples) {} times, the first at tick {} {why}",
+            1 + breaches.count(),
+            first.header.seq.saturating_sub(1)
+        ));
+    }
 }
 
 /// The part of `service`'s tick with the largest maximum over the run, from its loop profiles.

@@ -12,7 +12,7 @@ use super::*;
 use crate::faults::verdict::tests::write_named_episode;
 use logger::episode::SummaryFacts;
 use shared::frames::device_status;
-use shared::frames::{ControlState, DeviceSample, FrameHeader, Health, TorqueCommand};
+use shared::frames::{ControlState, DeviceSample, FrameHeader, Health, TorqueCommand, NO_COMMAND};
 use shared::Config;
 
 const MS: u64 = 1_000_000;
@@ -93,7 +93,7 @@ fn run(broken: Broken) -> Judged {
     let mut seen = Seen::default();
     let (mut seq, mut control_seq) = (0u64, 0u64);
     let mut newest: Option<TorqueCommand> = None;
-    let (mut applied, mut status) = ([0.0; 3], 0u32);
+    let (mut applied, mut status, mut age) = ([0.0; 3], 0u32, NO_COMMAND);
     let mut at = STARTED + 300 * MS;
     while at < end {
         if down(Service::Device, at, &broken) {
@@ -105,6 +105,7 @@ fn run(broken: Broken) -> Judged {
             applied_master_torque: applied,
             applied_slave_torque: applied,
             status,
+            command_age_ticks: age,
             ..DeviceSample::default()
         };
         if broken.nan_torque && seq == 2_000 {
@@ -135,11 +136,13 @@ fn run(broken: Broken) -> Judged {
             control_seq += 1;
             newest = Some(c);
         }
-        let fresh = newest.is_some_and(|c| seq - c.sample_seq < hold);
-        (applied, status) = if fresh {
-            (TORQUE, device_status::TORQUE_APPLIED)
-        } else {
-            ([0.0; 3], device_status::COMMAND_STALE)
+        (applied, status, age) = match newest.filter(|c| seq - c.sample_seq < hold) {
+            Some(c) => (
+                TORQUE,
+                device_status::TORQUE_APPLIED,
+                (seq - c.sample_seq) as u32,
+            ),
+            None => ([0.0; 3], device_status::COMMAND_STALE, NO_COMMAND),
         };
         seq += 1;
         at += MS;
@@ -298,7 +301,11 @@ fn a_device_holding_the_dead_controls_command_fails() {
             device_holds_stale_for: Some(12),
             ..Broken::default()
         },
-        &["#1: zero torque 12 ticks after the last command"],
+        &[
+            "#1: zero torque 12 ticks after the last command",
+            "the device applied torque against its rule (a command answering one of the last 3 \
+             samples) 9 times, the first at tick 3202 from a command 3 samples old",
+        ],
     );
 }
 
@@ -309,7 +316,10 @@ fn a_device_that_never_zeroes_after_control_dies_fails() {
             device_holds_stale_for: Some(u64::MAX),
             ..Broken::default()
         },
-        &["#1: the device never applied zero torque"],
+        &[
+            "#1: the device never applied zero torque",
+            "the device applied torque against its rule",
+        ],
     );
 }
 

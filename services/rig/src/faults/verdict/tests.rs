@@ -13,6 +13,7 @@ use crate::process::Service;
 use logger::episode::{summary_metadata, Channel, Encoding, EpisodeWriter, SummaryFacts};
 use shared::frames::{
     device_status, ControlState, DeviceSample, FrameHeader, Health, TimingStats, TorqueCommand,
+    NO_COMMAND,
 };
 use shared::witness::{Record, Tick};
 use shared::Config;
@@ -133,6 +134,8 @@ fn run(case: Case, broken: Broken) -> Run {
     let mut newest: Option<TorqueCommand> = None;
     let mut applied = [0.0; 3];
     let mut status = 0u32;
+    // What the device applied, as its own record says: the age of the command (samples).
+    let mut age = NO_COMMAND;
     let mut round_trip = 0u64;
     let mut stale_ticks = 0u64;
     let mut device_was_up = true;
@@ -148,6 +151,7 @@ fn run(case: Case, broken: Broken) -> Run {
         if !device_was_up && t.restarted_ns.is_some() {
             // A new device process: its own numbering, no command yet.
             (seq, newest, applied, status, round_trip) = (0, None, [0.0; 3], 0, 0);
+            age = NO_COMMAND;
         }
         device_was_up = true;
         let wake = deadline + WAKE_LATE;
@@ -158,6 +162,7 @@ fn run(case: Case, broken: Broken) -> Run {
             wake_lateness_ns: WAKE_LATE,
             round_trip_ns: round_trip,
             status,
+            command_age_ticks: age,
             ..DeviceSample::default()
         };
         seen.samples.push(sample);
@@ -200,10 +205,13 @@ fn run(case: Case, broken: Broken) -> Run {
             stale_ticks += 1;
         }
         let reapply = broken.device_reapplies_stale && newest.is_some() && stale_ticks > 5;
-        (applied, status) = if fresh.is_some() || reapply {
-            (TORQUE, device_status::TORQUE_APPLIED)
-        } else {
-            ([0.0; 3], device_status::COMMAND_STALE)
+        (applied, status, age) = match fresh.or(newest.filter(|_| reapply)) {
+            Some(c) => (
+                TORQUE,
+                device_status::TORQUE_APPLIED,
+                (seq - c.sample_seq) as u32,
+            ),
+            None => ([0.0; 3], device_status::COMMAND_STALE, NO_COMMAND),
         };
         seq += 1;
         deadline += PERIOD;
@@ -369,6 +377,30 @@ fn inject(victim: Service, fault: Fault) -> Case {
     Case::Inject { victim, fault }
 }
 
+/// The outcome failed once for each of `reasons`, each failure saying one of them.
+#[track_caller]
+fn fails_for_each(outcome: &Outcome, reasons: &[&str]) {
+    assert_eq!(
+        outcome.failures.len(),
+        reasons.len(),
+        "{}: expected failures saying {reasons:?}, got {:?}",
+        outcome.case,
+        outcome.failures
+    );
+    for r in reasons {
+        assert_eq!(
+            outcome.failures.iter().filter(|f| f.contains(r)).count(),
+            1,
+            "{}: not one failure says `{r}`: {:?}",
+            outcome.case,
+            outcome.failures
+        );
+    }
+}
+
+/// The device's own rule, breached.
+const DEVICE_RULE: &str = "the device applied torque against its rule";
+
 /// `outcome` failed once, for a reason containing every one of `words`.
 #[track_caller]
 fn fails_only_for(outcome: &Outcome, words: &[&str]) {
@@ -425,7 +457,7 @@ fn a_device_that_never_stops_applying_the_stale_command_fails() {
             ..Broken::default()
         };
         let o = run(inject(Service::Control, fault), broken).judge();
-        fails_only_for(&o, &["the device never applied zero torque"]);
+        fails_for_each(&o, &["the device never applied zero torque", DEVICE_RULE]);
     }
 }
 
@@ -436,7 +468,10 @@ fn a_device_that_applies_the_stale_command_too_long_fails() {
         ..Broken::default()
     };
     let o = run(inject(Service::Control, Fault::Kill), broken).judge();
-    fails_only_for(&o, &["zero torque 10 ticks after the last command"]);
+    fails_for_each(
+        &o,
+        &["zero torque 10 ticks after the last command", DEVICE_RULE],
+    );
     assert_eq!(o.safe_torque.map(|(ticks, _)| ticks), Some(11));
 }
 
@@ -448,7 +483,7 @@ fn a_device_that_applies_the_stale_command_again_after_zero_fails() {
             ..Broken::default()
         };
         let o = run(inject(Service::Control, fault), broken).judge();
-        fails_only_for(&o, &["applied a stale command again", "no new command"]);
+        fails_for_each(&o, &["applied a stale command again", DEVICE_RULE]);
         // The first zero was still in time.
         assert_eq!(o.safe_torque.map(|(ticks, _)| ticks), Some(4));
     }
@@ -594,7 +629,8 @@ fn a_stopped_service_that_resumes_reports_when() {
 /// A control the host held up for 3 ticks just after the fault (before it took effect): the
 /// device zeroes the torque, control answers the held-up samples late and the zero sample
 /// itself, and the device applies them. Those are new commands, not a stale one applied again
-/// (a command carries its sample's stamp, so stamps alone cannot tell).
+/// (a command carries its sample's stamp, so stamps alone cannot tell); the device's own record
+/// says which command each tick applied.
 #[test]
 fn an_answer_to_the_zero_sample_itself_is_a_new_command() {
     use super::zero_torque_after;
@@ -609,11 +645,17 @@ fn an_answer_to_the_zero_sample_itself_is_a_new_command() {
             ..TorqueCommand::default()
         });
     }
-    // Sample k+1 reports tick k: command 3 is applied through tick 5, tick 6 has nothing fresh
-    // (sample 7: zero), tick 7 applies the answer to sample 7 (sample 8).
-    for k in 1..=9u64 {
-        let zero = k == 7;
-        seen.samples.push(DeviceSample {
+    // Sample k+1 reports tick k: command 3 is applied through tick 5 (ages 1 and 2), tick 6
+    // has nothing fresh (sample 7: zero), tick 7 applies the answer to sample 7 (sample 8).
+    let ages = |k: u64| match k {
+        5 => 1,
+        6 => 2,
+        7 => NO_COMMAND,
+        _ => 0,
+    };
+    let sample = |k: u64, age: u32| {
+        let zero = age == NO_COMMAND;
+        DeviceSample {
             header: FrameHeader::new(k, stamp(k)),
             applied_slave_torque: if zero { [0.0; 3] } else { [0.1; 3] },
             status: if zero {
@@ -621,15 +663,92 @@ fn an_answer_to_the_zero_sample_itself_is_a_new_command() {
             } else {
                 device_status::TORQUE_APPLIED
             },
+            command_age_ticks: age,
             ..DeviceSample::default()
-        });
-    }
+        }
+    };
+    seen.samples = (1..=9u64).map(|k| sample(k, ages(k))).collect();
     let z = zero_torque_after(&seen, FAULT).expect("the zero at sample 7");
     assert_eq!(z.reapplied, None, "{z:?}");
-    assert_eq!(z.after_last_command.map(|(ticks, _)| ticks), Some(1));
-    // Without answers to samples 5, 6 and 7, sample 8's torque (tick 7) has no command within
-    // the device's 3 ticks: a stale command applied again.
-    seen.commands.retain(|c| !(5..=7).contains(&c.sample_seq));
+    // The device applied command 3 last: zero at the 4th sample after it (3 ticks).
+    assert_eq!(z.after_last_command.map(|(ticks, _)| ticks), Some(4));
+    assert_eq!(z.recorder_behind, None);
+    // A device that applies command 3 again at tick 7 (age 4) applied a stale command again,
+    // and breached its own rule.
+    seen.samples[7] = sample(8, 4);
     let z = zero_torque_after(&seen, FAULT).expect("the zero at sample 7");
     assert_eq!(z.reapplied, Some((8, 1)), "{z:?}");
+    let mut failures = Vec::new();
+    super::check_device_rule(&seen, 3, &mut failures);
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    assert!(
+        failures[0].contains("1 times, the first at tick 7 from a command 4 samples old"),
+        "{failures:?}"
+    );
+}
+
+/// The zero that began before the recorded moment of the fault: control's last command 2 ms
+/// before `from` (a SIGTERM whose sender was preempted by its real-time victim and read the
+/// clock only after the device had zeroed, as chaos seed 4242 did), the device at zero 3 ticks
+/// after it. The zero is the first of its stretch, not the first after `from`, and the recorder
+/// that missed the last two commands is only behind, not evidence against the device.
+#[test]
+fn a_zero_that_began_before_the_recorded_fault_is_judged_from_its_start() {
+    use super::zero_torque_after;
+    let stamp = |seq: u64| FAULT - 10 * MS + seq * MS;
+    let mut seen = Seen::default();
+    // Control answers samples 0..=5; the recorder saw the answers to 0..=3 only.
+    for k in 0..=3 {
+        seen.commands.push(TorqueCommand {
+            header: FrameHeader::new(k, stamp(k)),
+            sample_seq: k,
+            slave_torque: [0.1; 3],
+            ..TorqueCommand::default()
+        });
+    }
+    // Ticks 0..=5 apply their own answers, 6 and 7 the answer to 5, 8 on zero (sample 9).
+    seen.samples = (1..=20u64)
+        .map(|k| {
+            let age = match k {
+                1..=6 => 0,
+                7 => 1,
+                8 => 2,
+                _ => NO_COMMAND,
+            };
+            let zero = age == NO_COMMAND;
+            DeviceSample {
+                header: FrameHeader::new(k, stamp(k)),
+                applied_slave_torque: if zero { [0.0; 3] } else { [0.1; 3] },
+                status: if zero {
+                    device_status::COMMAND_STALE
+                } else {
+                    device_status::TORQUE_APPLIED
+                },
+                command_age_ticks: age,
+                ..DeviceSample::default()
+            }
+        })
+        .collect();
+    let z = zero_torque_after(&seen, FAULT).expect("a zero");
+    assert_eq!(
+        z.after_last_command.map(|(ticks, _)| ticks),
+        Some(4),
+        "{z:?}"
+    );
+    assert_eq!(z.recorder_behind, Some(2));
+    assert_eq!(z.reapplied, None);
+    let mut failures = Vec::new();
+    super::check_zero_torque(&seen, FAULT, 3, &mut failures);
+    assert!(failures.is_empty(), "{failures:?}");
+    // Judged from the first zero after `from` (the old rule), the same device was 'late': the
+    // stretch's start is what makes the verdict right.
+    let first_after = seen
+        .samples
+        .iter()
+        .find(|s| s.header.stamp_ns > FAULT && s.command_age_ticks == NO_COMMAND)
+        .unwrap();
+    assert!(
+        first_after.header.seq - 5 > 4,
+        "the test no longer shows the stretch"
+    );
 }
