@@ -249,6 +249,88 @@ fn model2_draws_along_a_15_degree_ruler_through_the_processes() {
         "drew {:.1} mm",
         outcome.drawn_m * 1e3
     );
+    // Each command at its moment, as the evaluation uses it: 20 ms (the horizon) after the
+    // state it read, never before (the tick nearest the moment: half a tick of the two wake-ups'
+    // jitter at most early), later only when it came late.
+    let [first, median, last] = outcome.command_delay_ms.expect("commands used");
+    println!("commands used {first:.2} / {median:.2} / {last:.2} ms after their input (fewest / median / most)");
+    assert!(
+        first >= 19.5,
+        "a command used {first:.2} ms after its input"
+    );
+    assert!((19.5..=20.5).contains(&median), "median {median:.2} ms");
+}
+
+/// The same trials (seeds, worlds, start poses, noise) in virtual time and through the real
+/// processes at the README's settings: each trial's length within 10 % (median), the same
+/// verdicts, and every command used at its moment in both. The full table is the documented
+/// `bilateral eval --parity` command (docs/learning.md); this runs three trials of each model.
+#[test]
+fn the_processes_draw_what_the_evaluation_scores_on_the_same_trials() {
+    use eval::suite::{self, Plan};
+    use eval::trial::TrialSettings;
+    let _one = support::exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let config = Config::default();
+    let models = [model2(), model2().with_file_name("model1.onnx")];
+    let plan = Plan {
+        policies: suite::policies(&models, false, config.inference.library()).unwrap(),
+        angles: vec![15.0],
+        trials: 3,
+        first_seed: suite::DEV_FIRST_SEED,
+        settings: TrialSettings {
+            seconds: 8.0,
+            conditions: eval::conditions::Conditions::PAPER,
+        },
+    };
+    let library = config.inference.library();
+    let virtual_time = suite::run(&config, &plan, library, None, |_, _, _, _| {}).unwrap();
+    let mut processes = cli::eval_processes::Processes::new(
+        dir.path(),
+        &format!("t{}_parity_", std::process::id()),
+        shared::shutdown::Shutdown::new(),
+    )
+    .unwrap();
+    let through = suite::run(
+        &config,
+        &plan,
+        library,
+        Some(&mut processes),
+        |_, _, _, _| {},
+    )
+    .unwrap();
+    let rows = eval::parity::compare(&virtual_time, &through).unwrap();
+    println!("{}", eval::parity::markdown(&rows));
+    for r in &rows {
+        let n = r.trials.len();
+        assert_eq!(n, 3);
+        assert_eq!(r.same_success, n, "{}", r.label);
+        assert!(
+            r.median_difference <= 0.10,
+            "{}: median difference {:.1} %",
+            r.label,
+            r.median_difference * 100.0
+        );
+        for t in &r.trials {
+            assert_eq!(
+                t.command_delay_ms.0,
+                Some(20.0),
+                "{} seed {}",
+                r.label,
+                t.seed
+            );
+            let d = t
+                .command_delay_ms
+                .1
+                .expect("commands used through the processes");
+            assert!(
+                (19.5..=20.5).contains(&d),
+                "{} seed {}: commands used {d:.2} ms after their input (median)",
+                r.label,
+                t.seed
+            );
+        }
+    }
 }
 
 /// The policy commands of the log, replayed offline through the inference process's own core

@@ -325,12 +325,18 @@ pub mod model_kind {
     Pod,
     Zeroable,
 )]
-#[type_name("bilateral.PolicyCommand.v1")]
+#[type_name("bilateral.PolicyCommand.v2")]
 pub struct PolicyCommand {
-    /// Sequence number, timestamp, schema version.
+    /// Sequence number, timestamp (when the policy stepped), schema version.
     pub header: FrameHeader,
-    /// `header.seq` of the control state the policy read (count).
+    /// `header.seq` of the control state the policy read (its newest input) (count).
     pub state_seq: u64,
+    /// `header.stamp_ns` of that control state: its device sample's time (ns).
+    pub state_stamp_ns: Nanos,
+    /// The moment the command is for: `state_stamp_ns` plus the model's horizon (ns). Control
+    /// applies it at the tick nearest this moment, and after it until a newer one falls due
+    /// (`control::policy_schedule`).
+    pub due_ns: Nanos,
     /// Monotonic time after which the command must not be used (ns).
     pub expiry_ns: Nanos,
     /// First 8 bytes of the model file's hash, as a little-endian integer (identity).
@@ -650,7 +656,7 @@ mod tests {
         assert_eq!(size_of::<RemoteArm>(), 24 + 8 + 72);
         assert_eq!(size_of::<ArmState>(), 5 * 24);
         assert_eq!(size_of::<ControlState>(), 24 + 16 + 8 + 2 * 120);
-        assert_eq!(size_of::<PolicyCommand>(), 24 + 24 + 8 + 72);
+        assert_eq!(size_of::<PolicyCommand>(), 24 + 8 + 24 + 16 + 72);
         assert_eq!(size_of::<SimTruth>(), 24 + 8 * 24 + 8);
         assert_eq!(size_of::<Health>(), 24 + 8 + 24 + 4 * 32);
         assert_eq!(size_of::<LoopProfile>(), 24 + 24 + 16 + 5 * 32);

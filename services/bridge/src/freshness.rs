@@ -19,7 +19,10 @@
 //!    run's state `N` does not match the new run's `N`), and gives it the expiry
 //!    `stamp(N) + min(lifetime, bridge.command_max_age_s)`, where `lifetime` is the command's
 //!    own `expiry_ns - header.stamp_ns`, a duration, in which any offset cancels. A command
-//!    already past that expiry on arrival is refused and counted.
+//!    already past that expiry on arrival is refused and counted. Its `state_stamp_ns` becomes
+//!    `stamp(N)` and its `due_ns` (the moment it is for) `stamp(N) + (due_ns - state_stamp_ns)`:
+//!    the model's horizon, another duration, after the lab's own stamp of the state, so control
+//!    applies it at the same tick as when inference runs on the lab PC.
 //!
 //! Everything is measured from the lab's own stamp of the state the command answers, in the
 //! lab's clock: both network legs, the policy's wait for its period and its compute time all
@@ -195,6 +198,8 @@ pub fn restamp_command(
     let mut out = *command;
     out.header.stamp_ns = now_ns;
     out.expiry_ns = expiry;
+    out.due_ns = stamp.saturating_add(command.due_ns.saturating_sub(command.state_stamp_ns));
+    out.state_stamp_ns = stamp;
     Ok(Restamped {
         command: out,
         age_ns,
@@ -232,12 +237,15 @@ mod tests {
     }
 
     /// A command the inference process made at `step_lab` (lab time) for state `seq`, with
-    /// its own 60 ms expiry in its own clock.
+    /// its own 60 ms expiry in its own clock; the state arrived there 2 ms before the step, and
+    /// the command is for 20 ms after that arrival (the model's horizon).
     fn command(seq: u64, step_lab: u64, offset: i64) -> PolicyCommand {
         let step = remote(step_lab, offset);
         PolicyCommand {
             header: FrameHeader::new(7, step),
             state_seq: seq,
+            state_stamp_ns: step - 2 * MS,
+            due_ns: step + 18 * MS,
             expiry_ns: step + 60 * MS,
             model_kind: model_kind::MASTER_COMMAND,
             ..PolicyCommand::default()
@@ -271,6 +279,9 @@ mod tests {
                 "offset {offset}"
             );
             assert_eq!(out.command.header.stamp_ns, stamp(1990) + 12 * MS);
+            // For the horizon after the lab's own stamp of the state, as if run on the lab PC.
+            assert_eq!(out.command.state_stamp_ns, stamp(1990), "offset {offset}");
+            assert_eq!(out.command.due_ns, stamp(1990) + 20 * MS, "offset {offset}");
             assert_eq!(out.age_ns, 12 * MS);
             assert_eq!(out.command.values, c.values);
         }

@@ -14,9 +14,19 @@ use eval::figures::{self, Curve};
 use eval::suite::{self, FileRow, PolicyKind, Report};
 use eval::trial::{TrialOutcome, TrialSettings};
 use shared::config::EdgeKind;
+use shared::shutdown::Shutdown;
 use shared::Config;
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// Which set of trial seeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum TrialSet {
+    /// The development set (from 1000).
+    Dev,
+    /// The held-out test set (from 50000).
+    Test,
+}
 
 /// Which edge the trials draw along.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -59,9 +69,23 @@ pub struct EvalArgs {
     /// Trials per angle and file; trial i uses seed `seed + i` for every policy.
     #[arg(long, default_value_t = 20)]
     pub trials: u64,
-    /// First seed.
-    #[arg(long, default_value_t = 1000)]
-    pub seed: u64,
+    /// The trials: `dev`, the development set (seeds from 1000, which the committed models were
+    /// tuned after), or `test`, the held-out set (seeds from 50000, never tuned on).
+    #[arg(long, value_enum, default_value_t = TrialSet::Dev)]
+    pub trials_from: TrialSet,
+    /// First seed, in place of `--trials-from`'s.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Run the models' trials in real time through the real processes (device, control,
+    /// inference, logger) instead of virtual time: the same worlds, measured the same way
+    /// (no baselines).
+    #[arg(long, conflicts_with_all = ["parity", "baselines", "sweep"])]
+    pub through_processes: bool,
+    /// Run the models' trials both ways and print them side by side: each trial's length in
+    /// virtual time and through the processes, the median difference and the verdicts that
+    /// agree (no baselines).
+    #[arg(long, conflicts_with_all = ["baselines", "sweep"])]
+    pub parity: bool,
     /// Length of a trial (s).
     #[arg(long, default_value_t = TrialSettings::default().seconds)]
     pub seconds: f64,
@@ -121,11 +145,15 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
         (None, _) => args.angles.clone(),
     };
     let policies = suite::policies(&args.model, args.baselines, library)?;
+    let first_seed = args.seed.unwrap_or(match args.trials_from {
+        TrialSet::Dev => suite::DEV_FIRST_SEED,
+        TrialSet::Test => suite::TEST_FIRST_SEED,
+    });
     let plan = suite::Plan {
         policies,
         angles,
         trials: args.trials,
-        first_seed: args.seed,
+        first_seed,
         settings: TrialSettings {
             seconds: args.seconds,
             conditions: args.conditions,
@@ -140,27 +168,87 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
             ""
         };
         let what = if args.sweep.is_some() { "-sweep" } else { "" };
+        let how = if args.through_processes {
+            "-processes"
+        } else {
+            ""
+        };
+        let set = match suite::trial_set(first_seed) {
+            "test" => "-test",
+            _ => "",
+        };
         format!(
-            "{}{edge}{what}-{}",
+            "{}{edge}{what}-{}{set}{how}",
             plan.policies[0].label, args.conditions.name
         )
     });
     let verbose = args.verbose;
-    let report = suite::run(&base, &plan, library, |label, file, angle, row| {
-        eprintln!(
-            "{label} (file {}) at {}: {}/{} drew >= 2 cm, mean {:.1} mm",
-            file + 1,
-            angle.map_or("protractor".into(), |a| format!("{a} deg")),
-            row.successes,
-            row.trials.len(),
-            row.mean_drawn_mm
-        );
-        if verbose {
-            for o in &row.trials {
-                print_trace(o);
+    let progress = |how: &'static str| {
+        move |label: &str, file: usize, angle: Option<f64>, row: &FileRow| {
+            eprintln!(
+                "{label} (file {}) at {}{how}: {}/{} drew >= 2 cm ({} clean), mean {:.1} mm",
+                file + 1,
+                angle.map_or("protractor".into(), |a| format!("{a} deg")),
+                row.successes,
+                row.trials.len(),
+                row.clean,
+                row.mean_drawn_mm
+            );
+            if verbose {
+                for o in &row.trials {
+                    print_trace(o);
+                }
             }
         }
-    })?;
+    };
+    let processes = || {
+        crate::eval_processes::Processes::new(
+            &args.out.join(format!("{name}-trials")),
+            &config.runtime.prefix,
+            Shutdown::on_signals()?,
+        )
+    };
+    if args.parity {
+        let virtual_time = suite::run(&base, &plan, library, None, progress(" in virtual time"))?;
+        let mut p = processes()?;
+        let through = suite::run(
+            &base,
+            &plan,
+            library,
+            Some(&mut p),
+            progress(" through the processes"),
+        )?;
+        let rows = eval::parity::compare(&virtual_time, &through)?;
+        let table = eval::parity::markdown(&rows);
+        let stem = args.out.join(format!("{name}-parity"));
+        let (md, js) = (stem.with_extension("md"), stem.with_extension("json"));
+        std::fs::write(&md, &table).with_context(|| format!("cannot write {}", md.display()))?;
+        let json = serde_json::to_string_pretty(&serde_json::json!({
+            "rows": rows,
+            "virtual_time": virtual_time,
+            "processes": through,
+        }))?;
+        std::fs::write(&js, &json).with_context(|| format!("cannot write {}", js.display()))?;
+        if args.json {
+            println!("{json}");
+        } else {
+            print!("{table}");
+            println!("\nwrote {} and {}", md.display(), js.display());
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let report = if args.through_processes {
+        let mut p = processes()?;
+        suite::run(
+            &base,
+            &plan,
+            library,
+            Some(&mut p),
+            progress(" through the processes"),
+        )?
+    } else {
+        suite::run(&base, &plan, library, None, progress(""))?
+    };
     if args.sweep.is_some() && args.edge == EdgeArg::Ruler {
         draw_curve(args, &report, &name)?;
     } else {

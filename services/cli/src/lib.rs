@@ -21,6 +21,7 @@ pub mod console;
 pub mod doctor;
 pub mod episode;
 pub mod eval;
+pub mod eval_processes;
 pub mod faults_cmd;
 pub mod model;
 pub mod record;

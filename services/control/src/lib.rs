@@ -8,7 +8,8 @@
 //! [`controller::Controller`] runs both arms in one of four modes and guarantees a finite,
 //! saturated torque whatever its inputs. [`split_law`] splits the law between two machines, each
 //! half beside its own arm, with delay compensation of the link by a
-//! [`communication_disturbance_observer`].
+//! [`communication_disturbance_observer`]. [`policy_schedule`] decides which policy command a
+//! tick uses: the one due at its moment, in every loop that runs a policy.
 
 pub mod app;
 pub mod arm_observer;
@@ -17,7 +18,9 @@ pub mod communication_disturbance_observer;
 pub mod controller;
 pub mod filters;
 pub mod nominal_model;
+pub mod policy_schedule;
 pub mod service;
 pub mod split_law;
 
 pub use controller::{Controller, Output};
+pub use policy_schedule::PolicySchedule;

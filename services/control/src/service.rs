@@ -4,8 +4,9 @@
 //! stamp and wake-up lateness) and polls, falling back to the event when a sample does not
 //! come within the device's wait. Either way it then runs one [`Controller::step`] on every
 //! device sample waiting, in order (normally one; after a late
-//! wake-up a few, so the observers see every 1 ms sample as they assume), each with the newest
-//! policy command it has (never waiting for it), publishing the torque command to the device
+//! wake-up a few, so the observers see every 1 ms sample as they assume), each with the policy
+//! command due at that sample's time ([`PolicySchedule`]: the one the evaluation would use at
+//! that tick; never waiting for one), publishing the torque command to the device
 //! (and waking it), then the same command and the full control state for the observers, and
 //! then reading the newest policy command for the next sample: everything a peer's start can
 //! slow (iceoryx2 connects a new peer in a port's next send or receive) comes after the
@@ -19,6 +20,7 @@
 //! is 0). The control state holds this arm as measured and the other as received.
 
 use crate::controller::{Controller, Output};
+use crate::policy_schedule::PolicySchedule;
 use crate::split_law::{LinkState, Side, SideController};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -120,7 +122,7 @@ pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Su
         summary: Summary::default(),
         last_seq: None,
         last_start: None,
-        policy: None,
+        policies: PolicySchedule::new(period),
         current_mode: ControlMode::SafeHold as u32,
         next_deadline: None,
         period,
@@ -289,7 +291,8 @@ struct Ticker<'a> {
     summary: Summary,
     last_seq: Option<u64>,
     last_start: Option<u64>,
-    policy: Option<PolicyCommand>,
+    /// The policy commands received, each used at its moment.
+    policies: PolicySchedule,
     current_mode: u32,
     /// The device's next deadline, from the newest sample's stamp and wake-up lateness.
     next_deadline: Option<u64>,
@@ -326,9 +329,10 @@ impl Ticker<'_> {
                 report.period.record(start - last);
             }
             self.last_start = Some(start);
+            let policy = self.policies.at(sample.header.stamp_ns).copied();
             let out = self
                 .law
-                .step(&sample, self.policy.as_ref(), start, ports.remote.as_mut());
+                .step(&sample, policy.as_ref(), start, ports.remote.as_mut());
             let stepped = clock.now();
             let _ = ports.to_device.send_copy(out.command);
             let sent = clock.now();
@@ -338,11 +342,11 @@ impl Ticker<'_> {
             let woken = clock.now();
             // Off the sample-to-command path: a logger or viewer that (re)started, or a new
             // inference process, is connected here (iceoryx2 connects a new peer in the port's
-            // next send or receive), and the policy read now steers the next sample.
+            // next send or receive), and the policy command read now falls due later.
             let _ = ports.commands.send_copy(out.command);
             let _ = ports.states.send_copy(out.state);
             if let Some(p) = ipc::take_newest(&ports.policies) {
-                self.policy = Some(p);
+                self.policies.offer(p);
             }
             let published = clock.now();
             if !self.notify_at_once {

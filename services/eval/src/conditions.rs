@@ -38,7 +38,9 @@ pub struct Conditions {
     pub ruler_angle_deg: f64,
     /// Standard deviation of the encoder noise, drawn in this range (rad).
     pub encoder_noise_rad: [f64; 2],
-    /// Time from a policy step to its command reaching control (s).
+    /// Time from the policy's input (its newest control state) to its command reaching
+    /// control (s). Control uses a command at that state's stamp plus the model's horizon (20 ms)
+    /// or on arrival, whichever is later.
     pub latency_s: f64,
     /// Each command's latency is off by up to ± this (s).
     pub latency_jitter_s: f64,
@@ -127,8 +129,9 @@ pub struct Draws {
 }
 
 /// The trial's world under `conditions` for nominal inclination `angle_deg` (the ruler; the
-/// protractor ignores it) and `seed`: the configuration the trial runs, its start pose (joint
-/// angles) and what it drew.
+/// protractor ignores it) and `seed`: the configuration the trial runs (its world, the slave's
+/// plant, the encoder noise and the start pose, `simulator.autonomous_start_rad`: everything the
+/// device process needs to run the same trial), its start pose (joint angles) and what it drew.
 pub fn draw(
     base: &Config,
     conditions: &Conditions,
@@ -188,6 +191,10 @@ pub fn draw(
         slave.gravity_nm[k + 1] *= *g;
     }
     let encoder_noise_rad = within(c.encoder_noise_rad);
+    // The trial's noise, from its seed, added by the simulator whoever runs it (the harness
+    // here, the device process in a run through the processes).
+    config.simulator.encoder_noise_rad = encoder_noise_rad;
+    config.simulator.encoder_noise_seed = seed;
     let op = &base.operator;
     let start = Vector3::new(
         nominal_pivot[0] + op.start_offset_m[0] + within([-c.start_jitter_m, c.start_jitter_m]),
@@ -197,6 +204,7 @@ pub fn draw(
     let pose = Kinematics::from(&config.simulator.kinematics)
         .inverse(&start)
         .unwrap_or([0.0, 0.25, 0.3]);
+    config.simulator.autonomous_start_rad = Some(pose);
     let w = &config.simulator.world;
     let draws = Draws {
         ruler_angle_deg: w.ruler_angle_deg,

@@ -1,7 +1,7 @@
 //! An autonomous run recorded by the logger, turned into the same [`TrialOutcome`] the
 //! virtual-time trials give, so real-time runs are measured and drawn the same way: the pencil
 //! path from the simulator's ground truth, the forces from the control states and the policy
-//! commands in effect.
+//! command each state says control used (`policy_seq`).
 
 use crate::trial::{
     commanded_torque, measure, outcome as trial_outcome, tip_force, TracePoint, TrialOutcome,
@@ -22,7 +22,12 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         .map(|(i, s)| (s.sample_seq, i))
         .collect();
     let start = episode.sim_truth.first().map_or(0, |t| t.header.stamp_ns);
-    let mut policy = 0usize;
+    // Commands by number; a restarted inference process numbers from 0 again, so the copy a
+    // state used is the newest with its number that had arrived by then.
+    let mut by_seq: HashMap<u64, Vec<&shared::frames::PolicyCommand>> = HashMap::new();
+    for p in &episode.policy_commands {
+        by_seq.entry(p.header.seq).or_default().push(p);
+    }
     let mut trace = Vec::new();
     for (k, t) in episode.sim_truth.iter().enumerate() {
         if k % 10 != 9 {
@@ -31,15 +36,15 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         let state = states
             .get(&t.header.seq)
             .map(|i| &episode.control_states[*i]);
-        while policy + 1 < episode.policy_commands.len()
-            && episode.policy_commands[policy + 1].header.stamp_ns <= t.header.stamp_ns
-        {
-            policy += 1;
-        }
-        let command = episode
-            .policy_commands
-            .get(policy)
-            .filter(|p| p.header.stamp_ns <= t.header.stamp_ns);
+        let command = state.and_then(|s| {
+            by_seq.get(&s.policy_seq).and_then(|copies| {
+                copies
+                    .iter()
+                    .rev()
+                    .find(|p| p.header.stamp_ns <= t.header.stamp_ns)
+                    .copied()
+            })
+        });
         let (force_command, force_response) = match state {
             Some(s) => {
                 let q = s.slave.angle;
@@ -66,6 +71,19 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         .map(|t| (t.pencil_tip, t.pencil_on_paper != 0))
         .collect();
     let m = measure(world, &samples);
+    // From each command's input to the first state that used it.
+    let mut delays = crate::trial::FirstUse::default();
+    for s in &episode.control_states {
+        let used = by_seq.get(&s.policy_seq).and_then(|copies| {
+            copies
+                .iter()
+                .rev()
+                .find(|p| p.header.stamp_ns <= s.header.stamp_ns + COPY_SLACK_NS)
+        });
+        if let Some(p) = used {
+            delays.used(p, s.header.stamp_ns);
+        }
+    }
     let stale_ticks = episode
         .control_states
         .iter()
@@ -88,6 +106,11 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         config.control.period_s,
         safety_stops,
         stale_ticks,
+        &delays.ns,
         trace,
     )
 }
+
+/// How long after a state's stamp control may have read the command it used: its tick starts
+/// after the sample's stamp, late on a stalled host (ns).
+const COPY_SLACK_NS: u64 = 5_000_000;

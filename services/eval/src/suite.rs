@@ -5,7 +5,7 @@
 //! [`markdown`] the table beside the paper's numbers.
 
 use crate::conditions::Conditions;
-use crate::trial::{run_trial, Pilot, TrialOutcome, TrialSettings};
+use crate::trial::{run_trial, Pilot, TrialOutcome, TrialSettings, EXCURSION_M};
 use inference::{PolicyRunner, StepError};
 use onnx_policy::{OrtPolicy, RuntimeError};
 use serde::Serialize;
@@ -31,6 +31,36 @@ pub enum SuiteError {
         /// Why.
         source: Box<StepError>,
     },
+    /// A trial elsewhere (through the real processes) could not run.
+    #[error("{} at {angle} deg, seed {seed}: {reason}", path.display())]
+    Elsewhere {
+        /// The file.
+        path: PathBuf,
+        /// The nominal inclination (deg).
+        angle: f64,
+        /// The trial's seed.
+        seed: u64,
+        /// Why.
+        reason: String,
+    },
+    /// A baseline (replay, hold) was asked of a runner that runs model files only.
+    #[error("{0}: baselines run in virtual time only")]
+    BaselineElsewhere(String),
+}
+
+/// Who runs a model's trial, if not virtual time: the real processes in real time
+/// (`bilateral eval --through-processes`). It gets the same world as the virtual-time trial
+/// ([`crate::conditions::draw`]), and answers with the same measures.
+pub trait TrialRunner {
+    /// Runs the trial of `model` at nominal inclination `angle_deg` with `seed` on `base`.
+    fn run(
+        &mut self,
+        base: &Config,
+        model: &Path,
+        angle_deg: f64,
+        seed: u64,
+        settings: &TrialSettings,
+    ) -> Result<TrialOutcome, String>;
 }
 
 /// What a policy under evaluation is.
@@ -150,6 +180,10 @@ pub struct FileRow {
     pub successes: usize,
     /// `successes / trials`.
     pub success_rate: f64,
+    /// Trials that succeeded cleanly ([`TrialOutcome::clean`]).
+    pub clean: usize,
+    /// `clean / trials`.
+    pub clean_rate: f64,
     /// Mean drawn length (mm).
     pub mean_drawn_mm: f64,
     /// Every trial.
@@ -169,6 +203,10 @@ pub struct Row {
     pub success_range: [f64; 2],
     /// Standard deviation of the success rate over the files (0 for one file).
     pub success_std: f64,
+    /// Mean clean-success rate over the files.
+    pub clean_rate: f64,
+    /// Lowest and highest clean-success rate over the files.
+    pub clean_range: [f64; 2],
     /// Mean drawn length over every trial (mm).
     pub mean_drawn_mm: f64,
     /// On the protractor: mean degrees of arc followed, and the share of trials with 60 or more.
@@ -217,6 +255,8 @@ pub struct PolicyReport {
 /// Everything `bilateral eval` writes as JSON.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
+    /// The trials ran through the real processes in real time, not in virtual time.
+    pub through_processes: bool,
     /// The conditions, with every range.
     pub conditions: Conditions,
     /// `ruler` or `protractor`.
@@ -227,6 +267,9 @@ pub struct Report {
     pub trials: u64,
     /// Seed of the first trial.
     pub first_seed: u64,
+    /// The trials' set: `dev` (seeds from [`DEV_FIRST_SEED`]), `test` (held out, from
+    /// [`TEST_FIRST_SEED`]) or `custom`.
+    pub trial_set: &'static str,
     /// Success length (mm).
     pub success_length_mm: f64,
     /// The pencil must be within this of the edge's face for its trace to count (mm).
@@ -237,6 +280,22 @@ pub struct Report {
     pub baseline_fails_at_most: f64,
     /// Every policy.
     pub policies: Vec<PolicyReport>,
+}
+
+/// The first seed of the development trials: the committed tables of the first rounds were
+/// made on them, and models were retrained after seeing them.
+pub const DEV_FIRST_SEED: u64 = 1000;
+/// The first seed of the held-out test trials (chosen once, 21 Dec 2026): results are reported
+/// on them beside the development set's, and nothing is ever tuned on them.
+pub const TEST_FIRST_SEED: u64 = 50_000;
+
+/// Which trials a first seed names: `dev`, `test` or `custom`.
+pub fn trial_set(first_seed: u64) -> &'static str {
+    match first_seed {
+        DEV_FIRST_SEED => "dev",
+        TEST_FIRST_SEED => "test",
+        _ => "custom",
+    }
 }
 
 /// A baseline "fails" at an angle at or below this success rate.
@@ -256,14 +315,21 @@ pub fn paper_rate(kind: u32, angle: f64) -> Option<f64> {
         .map(|(_, _, rate)| *rate)
 }
 
-/// Runs `plan` on `base` (its world's edge says ruler or protractor); `progress` is called
+/// Runs `plan` on `base` (its world's edge says ruler or protractor) in virtual time, or the
+/// models' trials `through` another runner (baselines are refused there); `progress` is called
 /// after each policy, file and angle.
 pub fn run(
     base: &Config,
     plan: &Plan,
     library: Option<&Path>,
+    mut through: Option<&mut dyn TrialRunner>,
     mut progress: impl FnMut(&str, usize, Option<f64>, &FileRow),
 ) -> Result<Report, SuiteError> {
+    if through.is_some() {
+        if let Some(p) = plan.policies.iter().find(|p| p.kind != PolicyKind::Model) {
+            return Err(SuiteError::BaselineElsewhere(p.label.clone()));
+        }
+    }
     let world = &base.simulator.world;
     let protractor = world.edge == EdgeKind::Protractor;
     let mut reports = Vec::new();
@@ -295,6 +361,19 @@ pub fn run(
                 let mut trials = Vec::new();
                 for t in 0..plan.trials {
                     let seed = plan.first_seed + t;
+                    if let Some(runner) = through.as_deref_mut() {
+                        let path = &p.files[i];
+                        let o = runner
+                            .run(base, path, angle, seed, &plan.settings)
+                            .map_err(|reason| SuiteError::Elsewhere {
+                                path: path.clone(),
+                                angle,
+                                seed,
+                                reason,
+                            })?;
+                        trials.push(o);
+                        continue;
+                    }
                     let pilot = match (p.kind, runners.get_mut(i)) {
                         (PolicyKind::Model, Some((r, _))) => Pilot::Policy(r),
                         (PolicyKind::Replay, Some((r, _))) => Pilot::Replay(r),
@@ -324,11 +403,13 @@ pub fn run(
         });
     }
     Ok(Report {
+        through_processes: through.is_some(),
         conditions: plan.settings.conditions,
         edge: if protractor { "protractor" } else { "ruler" },
         seconds: plan.settings.seconds,
         trials: plan.trials,
         first_seed: plan.first_seed,
+        trial_set: trial_set(plan.first_seed),
         success_length_mm: world.success_length_m * 1e3,
         edge_contact_mm: world.edge_contact_m * 1e3,
         stray_beyond_mm: world.edge_tolerance_m * 1e3,
@@ -348,20 +429,27 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 
 fn file_row(file: usize, trials: Vec<TrialOutcome>) -> FileRow {
     let successes = trials.iter().filter(|o| o.success).count();
+    let clean = trials.iter().filter(|o| o.clean).count();
     FileRow {
         file,
         successes,
         success_rate: successes as f64 / trials.len().max(1) as f64,
+        clean,
+        clean_rate: clean as f64 / trials.len().max(1) as f64,
         mean_drawn_mm: mean(trials.iter().map(|o| o.drawn_m * 1e3)),
         trials,
     }
 }
 
-/// Tip farther than this from the edge after the line counts as an excursion (m).
-const EXCURSION_M: f64 = 0.01;
-
 fn summarise(p: &Policy, angle: Option<f64>, per_file: Vec<FileRow>) -> Row {
     let rates: Vec<f64> = per_file.iter().map(|f| f.success_rate).collect();
+    let clean: Vec<f64> = per_file.iter().map(|f| f.clean_rate).collect();
+    let range = |v: &[f64]| {
+        [
+            v.iter().copied().fold(f64::INFINITY, f64::min),
+            v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        ]
+    };
     let m = mean(rates.iter().copied());
     let std = (mean(rates.iter().map(|r| (r - m).powi(2)))).sqrt();
     let all: Vec<&TrialOutcome> = per_file.iter().flat_map(|f| &f.trials).collect();
@@ -379,11 +467,10 @@ fn summarise(p: &Policy, angle: Option<f64>, per_file: Vec<FileRow>) -> Row {
     Row {
         angle_deg: angle,
         success_rate: m,
-        success_range: [
-            rates.iter().copied().fold(f64::INFINITY, f64::min),
-            rates.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        ],
+        success_range: range(&rates),
         success_std: std,
+        clean_rate: mean(clean.iter().copied()),
+        clean_range: range(&clean),
         mean_drawn_mm: mean(all.iter().map(|o| o.drawn_m * 1e3)),
         arc,
         after_line_excursions: distances.iter().filter(|d| **d > EXCURSION_M).count(),
@@ -401,21 +488,27 @@ fn summarise(p: &Policy, angle: Option<f64>, per_file: Vec<FileRow>) -> Row {
     }
 }
 
-/// Success of `row` as text: `17/20 (85 %)` for one file, `85 % (80-90 %, 3 seeds)` for more.
-fn success_cell(row: &Row) -> String {
+/// Success of `row` as text, the paper's criterion then clean success: `17/20 (85 %); clean
+/// 12/20` for one file, `85 % (80-90 %, 3 seeds); clean 60 % (55-65 %)` for more.
+pub fn success_cell(row: &Row) -> String {
     match row.per_file.as_slice() {
         [one] => format!(
-            "{}/{} ({:.0} %)",
+            "{}/{} ({:.0} %); clean {}/{}",
             one.successes,
             one.trials.len(),
-            one.success_rate * 100.0
+            one.success_rate * 100.0,
+            one.clean,
+            one.trials.len()
         ),
         files => format!(
-            "{:.0} % ({:.0}-{:.0} %, {} seeds)",
+            "{:.0} % ({:.0}-{:.0} %, {} seeds); clean {:.0} % ({:.0}-{:.0} %)",
             row.success_rate * 100.0,
             row.success_range[0] * 100.0,
             row.success_range[1] * 100.0,
-            files.len()
+            files.len(),
+            row.clean_rate * 100.0,
+            row.clean_range[0] * 100.0,
+            row.clean_range[1] * 100.0,
         ),
     }
 }
@@ -454,19 +547,33 @@ fn angle_text(a: Option<f64>) -> String {
 pub fn markdown(r: &Report) -> String {
     let c = &r.conditions;
     let mut s = format!(
-        "Conditions `{}`; {} trials of {} s per angle and file in virtual time, seeds from {}; \
+        "Conditions `{}`; {} trials of {} s per angle and file {}, seeds from {} (the {} set); \
          success: >= {:.0} mm drawn along the {} on the paper with the pencil touching it \
-         (within {:.1} mm). Ruler placed by hand: +-{:.0} mm along its normal, +-{:.0} mm along \
+         (within {:.1} mm), the paper's criterion; clean: that, no safety stop, no pencil mark \
+         farther than {:.0} mm from the edge, and the tip within {:.0} mm of the edge after the \
+         line. Ruler placed by hand: +-{:.0} mm along its normal, +-{:.0} mm along \
          its edge, +-{:.0} deg; friction x{}-{}; slave inertia and gravity +-{:.0} %; paper \
          height +-{:.0} mm; encoder noise {:.1}-{:.1} mrad; latency {:.0} +- {:.0} ms; point 1 \
          +-{:.0} mm, {:.0}-{:.0} mm above the paper.\n\n",
         c.name,
         r.trials,
         r.seconds,
+        if r.through_processes {
+            "through the real processes in real time"
+        } else {
+            "in virtual time"
+        },
         r.first_seed,
+        match r.trial_set {
+            "dev" => "development",
+            "test" => "held-out test",
+            other => other,
+        },
         r.success_length_mm,
         r.edge,
         r.edge_contact_mm,
+        r.stray_beyond_mm,
+        EXCURSION_M * 1e3,
         c.edge_offset_m * 1e3,
         c.ruler_shift_m * 1e3,
         c.ruler_angle_deg,
@@ -526,11 +633,16 @@ pub fn markdown(r: &Report) -> String {
                 .join(", ")
         }
     };
-    s += &format!(
-        "\nHold and every open-loop replay at or below {:.0} % (the columns that show learning): {}.\n",
-        r.baseline_fails_at_most * 100.0,
-        list(baselines_fail_at(r, false), "none (no column here is evidence of learning)")
-    );
+    if r.policies.iter().any(|p| p.kind != PolicyKind::Model) {
+        s += &format!(
+            "\nHold and every open-loop replay at or below {:.0} % (the columns that show learning): {}.\n",
+            r.baseline_fails_at_most * 100.0,
+            list(baselines_fail_at(r, false), "none (no column here is evidence of learning)")
+        );
+    } else {
+        s += "\nNo baselines were run with these trials (`--baselines`): this table cannot tell \
+              learning from what a fixed motion or a hold would do.\n";
+    }
     if r.policies.iter().any(|p| p.label.contains("position")) {
         s += &format!(
             "The position-only model at or below {:.0} % as well (where force information is needed): {}.\n",

@@ -1,7 +1,9 @@
 //! Autonomous trials in virtual time (the paper's Sec. IV-D): the simulator, the controller in
 //! an autonomous mode (its safety envelope on, as deployed) and a [`PolicyRunner`] with ONNX
 //! Runtime in the loop, the policy's latency emulated (a command computed from the states up to
-//! tick k reaches control `latency_s` later, ± its jitter). Each trial's world comes from its
+//! tick k reaches control `latency_s` after tick k's stamp, ± its jitter), and control using
+//! each command at its moment, tick k plus the model's horizon, or on arrival if it comes later
+//! (`control::policy_schedule`, as the control process does). Each trial's world comes from its
 //! seed under the [`Conditions`] (see [`crate::conditions`]). Beside the policy, the same trial
 //! runs the baselines: [`Pilot::Replay`], the policy with its input frozen at the first state
 //! (an open-loop replay of what it would do from the start pose), and [`Pilot::Hold`], control
@@ -66,8 +68,15 @@ pub struct TrialOutcome {
     pub draws: Option<Draws>,
     /// Length drawn along the edge, on the paper and touching it (m).
     pub drawn_m: f64,
-    /// `drawn_m` reached the success length.
+    /// `drawn_m` reached the success length (the paper's criterion).
     pub success: bool,
+    /// Clean success: `success`, no safety stop, no stray mark (`stray_m` zero), and the tip
+    /// never farther than 10 mm from the edge after the line.
+    pub clean: bool,
+    /// Length of pencil marks farther than `edge_tolerance_m` from the edge from the pencil's
+    /// first touch of the edge on (m). The approach before it, pencil down on the paper and
+    /// pushed forward until it meets the ruler, is the task as every demonstration does it.
+    pub stray_m: f64,
     /// On the protractor: `drawn_m` as degrees of arc.
     pub arc_deg: Option<f64>,
     /// When the drawn length last grew (s); none if nothing was drawn.
@@ -80,6 +89,9 @@ pub struct TrialOutcome {
     pub safety_stops: u64,
     /// Ticks control held because no usable command was there.
     pub stale_ticks: u64,
+    /// From each policy command's input (its newest state's stamp) to the first tick that used
+    /// it (ms): fewest, median, most; none when no command was used.
+    pub command_delay_ms: Option<[f64; 3]>,
     /// The record, every 10 ms.
     #[serde(skip)]
     pub trace: Vec<TracePoint>,
@@ -113,7 +125,13 @@ pub struct Measures {
     /// After the line: the tip's largest distance from the edge's foot, height included, and
     /// the length of marks farther than `edge_tolerance_m` from the edge (m).
     pub after_line: Option<(f64, f64)>,
+    /// Length of marks farther than `edge_tolerance_m` from the edge from the pencil's first
+    /// touch of the edge (within `edge_contact_m`) on (m).
+    pub stray_m: f64,
 }
+
+/// After the line, the tip farther than this from the edge is an excursion (m).
+pub const EXCURSION_M: f64 = 0.01;
 
 /// Measures the pencil tips `samples` (one per tick, each with whether it marked the paper)
 /// in `world`: the same measure the simulator keeps, computed again, with what followed the
@@ -129,10 +147,14 @@ pub fn measure(world: &WorldConfig, samples: &[([f64; 3], bool)]) -> Measures {
             line_end = Some(i);
         }
     }
+    let first_touch = samples
+        .iter()
+        .position(|(tip, _)| edge.distance([tip[0], tip[1]]) <= world.edge_contact_m);
     Measures {
         drawn_m: drawn,
         line_end,
         after_line: line_end.map(|i| after_line(&edge, world, &samples[i..])),
+        stray_m: first_touch.map_or(0.0, |i| after_line(&edge, world, &samples[i..]).1),
     }
 }
 
@@ -151,8 +173,8 @@ pub fn run_trial(
         Pilot::Replay(r) => (mode_of(r), true, Some(r)),
         Pilot::Hold => (ControlMode::SafeHold, false, None),
     };
-    let mut harness = Harness::new(&config, Driver::Nobody { start }, mode)
-        .with_angle_noise(draws.encoder_noise_rad, seed);
+    // The encoder noise is the trial's own, in its config.
+    let mut harness = Harness::new(&config, Driver::Nobody { start }, mode);
     if let Some(r) = runner.as_deref_mut() {
         r.reset();
     }
@@ -165,31 +187,34 @@ pub fn run_trial(
     });
     let world = &config.simulator.world;
     let kinematics = Kinematics::from(&config.simulator.kinematics);
-    // Commands in flight with their arrival time, and the newest arrived.
+    // Commands in flight with their arrival time; control uses each at its moment.
     let mut pending: Vec<(u64, PolicyCommand)> = Vec::new();
-    let mut current: Option<PolicyCommand> = None;
     let mut stale_ticks = 0;
     let mut trace = Vec::with_capacity((settings.seconds * 100.0) as usize + 1);
     let mut samples = Vec::with_capacity(ticks as usize);
+    let mut delays = FirstUse::default();
     for k in 0..ticks {
         let now = harness.now_ns();
         pending.retain(|(arrival, p)| {
             let arrived = *arrival <= now;
-            if arrived && current.is_none_or(|c| c.header.stamp_ns < p.header.stamp_ns) {
-                current = Some(*p);
+            if arrived {
+                harness.offer_policy(*p);
             }
             !arrived
         });
-        let tick = harness.step(current.as_ref());
+        let (tick, current) = harness.step_with_policies();
         if tick.state.flags & control_flags::POLICY_STALE != 0 {
             stale_ticks += 1;
+        }
+        if let Some(c) = current.filter(|c| c.header.seq == tick.state.policy_seq) {
+            delays.used(&c, tick.state.header.stamp_ns);
         }
         if let Some(r) = runner.as_deref_mut() {
             if !frozen || k == 0 {
                 r.observe(&tick.state);
             }
             if (k + 1) % step_every == 0 {
-                // Stamped when its input was complete; it arrives `latency_s` (± jitter) later.
+                // It arrives `latency_s` (± jitter) after its input, the newest state.
                 let command = r.step(harness.now_ns())?;
                 let jitter = if c.latency_jitter_s > 0.0 {
                     latency_rng.gen_range(-c.latency_jitter_s..=c.latency_jitter_s)
@@ -197,7 +222,7 @@ pub fn run_trial(
                     0.0
                 };
                 let latency = nanos_from_seconds((c.latency_s + jitter).max(0.0));
-                pending.push((command.header.stamp_ns + latency, command));
+                pending.push((command.state_stamp_ns + latency, command));
             }
         }
         samples.push((tick.truth.pencil_tip, tick.truth.pencil_on_paper != 0));
@@ -225,8 +250,37 @@ pub fn run_trial(
         period,
         harness.controller_mut().safety_stops(),
         stale_ticks,
+        &delays.ns,
         trace,
     ))
+}
+
+/// The delays from each policy command's input to its first use by control.
+#[derive(Debug, Clone, Default)]
+pub struct FirstUse {
+    /// The last command seen used: (seq, model identity).
+    last: Option<(u64, u64)>,
+    /// From input to first use, per command (ns).
+    pub ns: Vec<u64>,
+}
+
+impl FirstUse {
+    /// Control used `command` at the tick stamped `tick_ns`.
+    pub fn used(&mut self, command: &PolicyCommand, tick_ns: u64) {
+        let id = (command.header.seq, command.model_hash);
+        if self.last != Some(id) {
+            self.last = Some(id);
+            self.ns.push(tick_ns.saturating_sub(command.state_stamp_ns));
+        }
+    }
+}
+
+/// Fewest, median and most of `ns`, in ms.
+fn spread_ms(ns: &[u64]) -> Option<[f64; 3]> {
+    let mut v = ns.to_vec();
+    v.sort_unstable();
+    let ms = |x: u64| x as f64 / 1e6;
+    Some([ms(*v.first()?), ms(v[v.len() / 2]), ms(*v.last()?)])
 }
 
 /// The outcome of a run in `world` measured as `m` (samples every `period_s`).
@@ -240,14 +294,22 @@ pub fn outcome(
     period_s: f64,
     safety_stops: u64,
     stale_ticks: u64,
+    command_delays_ns: &[u64],
     trace: Vec<TracePoint>,
 ) -> TrialOutcome {
+    let success = m.drawn_m >= world.success_length_m;
     TrialOutcome {
         angle_deg,
         seed,
         draws,
         drawn_m: m.drawn_m,
-        success: m.drawn_m >= world.success_length_m,
+        success,
+        clean: success
+            && safety_stops == 0
+            && m.stray_m == 0.0
+            && m.after_line
+                .is_none_or(|(farthest, _)| farthest <= EXCURSION_M),
+        stray_m: m.stray_m,
         arc_deg: (world.edge == EdgeKind::Protractor)
             .then(|| (m.drawn_m / world.protractor_radius_m).to_degrees()),
         line_end_s: m.line_end.map(|k| (k + 1) as f64 * period_s),
@@ -255,6 +317,7 @@ pub fn outcome(
         after_line_stray_m: m.after_line.map(|a| a.1),
         safety_stops,
         stale_ticks,
+        command_delay_ms: spread_ms(command_delays_ns),
         trace,
     }
 }

@@ -12,12 +12,9 @@ pub mod teleop;
 pub use metrics::Report;
 pub use teleop::run;
 
-use control::Controller;
+use control::{Controller, PolicySchedule};
 use device::sim::operator::Phase;
 use device::sim::{Driver, Simulator};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use shared::clock::{Clock, VirtualClock};
 use shared::frames::{
     device_status, ControlMode, ControlState, DeviceSample, FrameHeader, PolicyCommand, SimTruth,
@@ -75,7 +72,7 @@ pub struct Harness {
     period_ns: u64,
     seq: u64,
     applied: TorqueCommand,
-    noise: Option<(Normal<f64>, ChaCha8Rng)>,
+    policies: PolicySchedule,
 }
 
 impl Harness {
@@ -91,18 +88,8 @@ impl Harness {
             period_ns: nanos_from_seconds(period),
             seq: 0,
             applied: TorqueCommand::default(),
-            noise: None,
+            policies: PolicySchedule::new(nanos_from_seconds(period)),
         }
-    }
-
-    /// Adds Gaussian noise of standard deviation `std_rad` (drawn with `seed`) to every angle
-    /// the controller reads, on top of the encoders' quantisation (evaluation trials).
-    pub fn with_angle_noise(mut self, std_rad: f64, seed: u64) -> Self {
-        self.noise = Normal::new(0.0, std_rad)
-            .ok()
-            .filter(|_| std_rad > 0.0)
-            .map(|n| (n, ChaCha8Rng::seed_from_u64(seed)));
-        self
     }
 
     /// The simulator.
@@ -120,22 +107,27 @@ impl Harness {
         self.clock.now()
     }
 
-    /// One tick: read the device, run the controller with the newest policy command, apply the
-    /// torques for one period, advance the virtual clock.
+    /// Hands a policy command to control, as its arrival from the inference process: it is used
+    /// at its moment by [`Harness::step_with_policies`], as the control process would.
+    pub fn offer_policy(&mut self, command: PolicyCommand) {
+        self.policies.offer(command);
+    }
+
+    /// One tick with the policy command due now among those offered (the control process's
+    /// rule, [`PolicySchedule`]); returns the tick and the command it used.
+    pub fn step_with_policies(&mut self) -> (Tick, Option<PolicyCommand>) {
+        let policy = self.policies.at(self.clock.now()).copied();
+        (self.step(policy.as_ref()), policy)
+    }
+
+    /// One tick: read the device, run the controller with `policy` (a test's fixed command;
+    /// runs of a policy use [`Harness::step_with_policies`]), apply the torques for one period,
+    /// advance the virtual clock.
     pub fn step(&mut self, policy: Option<&PolicyCommand>) -> Tick {
         let seq = self.seq;
         self.seq += 1;
         let now = self.clock.now();
-        let mut reading = self.sim.read();
-        if let Some((normal, rng)) = &mut self.noise {
-            for q in reading
-                .master_angle
-                .iter_mut()
-                .chain(reading.slave_angle.iter_mut())
-            {
-                *q += normal.sample(rng);
-            }
-        }
+        let reading = self.sim.read();
         let sample = device_sample(seq, now, &reading, &self.applied);
         let out = self.controller.step(&sample, policy, now);
         self.sim

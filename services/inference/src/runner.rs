@@ -5,7 +5,9 @@
 //! last policy period (the model was trained on the mean over the period ending at each step
 //! when its metadata says `input_mean_over_period`, on the newest state otherwise), normalises that input with the ranges in the model's metadata,
 //! steps the LSTM with its carried state and denormalises the output into a [`PolicyCommand`]
-//! stamped with the newest state's sequence number, the model's identity and kind, and an expiry.
+//! stamped with the newest state's sequence number and stamp, the moment it is for (that stamp
+//! plus the model's horizon: control applies it then, see `control::policy_schedule`), the
+//! model's identity and kind, and an expiry.
 //! The inference process and the virtual-time evaluation both drive it.
 
 use onnx_policy::{OrtPolicy, RuntimeError};
@@ -40,7 +42,8 @@ pub struct PolicyRunner {
     identity: u64,
     span: usize,
     window: Window,
-    newest_state: Option<u64>,
+    /// `header.seq` and `header.stamp_ns` of the newest observed state.
+    newest_state: Option<(u64, Nanos)>,
     x: Vec<f32>,
     seq: u64,
     expiry_ns: Nanos,
@@ -185,20 +188,21 @@ impl PolicyRunner {
     pub fn observe(&mut self, state: &ControlState) {
         let slot = self.window.push();
         self.policy.input_map().read(state, slot);
-        self.newest_state = Some(state.header.seq);
+        self.newest_state = Some((state.header.seq, state.header.stamp_ns));
     }
 
     /// `header.seq` of the newest observed state.
     pub fn newest_state(&self) -> Option<u64> {
-        self.newest_state
+        self.newest_state.map(|(seq, _)| seq)
     }
 
     /// One policy step at `now_ns` on the states observed so far (the mean of the last period's,
     /// or the newest): the command to publish. A refused input leaves the LSTM state as it was;
     /// after a failed or non-finite network step the caller should [`PolicyRunner::reset`].
     pub fn step(&mut self, now_ns: Nanos) -> Result<PolicyCommand, StepError> {
-        let state_seq = self.newest_state.ok_or(StepError::NoInput)?;
+        let (state_seq, state_stamp_ns) = self.newest_state.ok_or(StepError::NoInput)?;
         let meta = self.policy.metadata();
+        let horizon_ns = nanos_from_seconds(meta.horizon_s);
         for (i, signal) in meta.inputs.iter().enumerate() {
             self.x[i] = signal.normalise(self.window.mean(i)) as f32;
         }
@@ -228,6 +232,8 @@ impl PolicyRunner {
         let command = PolicyCommand {
             header: FrameHeader::new(self.seq, now_ns),
             state_seq,
+            state_stamp_ns,
+            due_ns: state_stamp_ns.saturating_add(horizon_ns),
             expiry_ns: now_ns.saturating_add(self.expiry_ns),
             model_hash: self.identity,
             model_kind: kind,

@@ -262,6 +262,8 @@ impl ProtoFrame for PolicyCommand {
         proto::PolicyCommand {
             header: header_to(&self.header),
             state_seq: self.state_seq,
+            state_stamp_ns: self.state_stamp_ns,
+            due_ns: self.due_ns,
             expiry_ns: self.expiry_ns,
             model_hash: self.model_hash,
             model_kind: self.model_kind,
@@ -272,6 +274,8 @@ impl ProtoFrame for PolicyCommand {
         Ok(PolicyCommand {
             header: header_from(m.header)?,
             state_seq: m.state_seq,
+            state_stamp_ns: m.state_stamp_ns,
+            due_ns: m.due_ns,
             expiry_ns: m.expiry_ns,
             model_hash: m.model_hash,
             model_kind: m.model_kind,

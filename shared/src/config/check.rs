@@ -29,6 +29,14 @@ pub(crate) fn finite2(key: &str, v: [f64; 2]) -> Result<(), ConfigError> {
     Ok(())
 }
 
+/// Every joint must be finite.
+pub(crate) fn finite3(key: &str, v: Joint3) -> Result<(), ConfigError> {
+    for (i, x) in v.iter().enumerate() {
+        finite(&format!("{key}[{i}]"), *x)?;
+    }
+    Ok(())
+}
+
 /// `v` must be finite and above 0.
 pub(crate) fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
     if v.is_finite() && v > 0.0 {

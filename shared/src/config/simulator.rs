@@ -1,7 +1,9 @@
 //! `[simulator]`: the simulated device: both arms (`master`, `slave`), their link lengths and
 //! the slave's world (paper, ruler or protractor, contact).
 
-use super::check::{finite, finite2, invalid, non_negative, non_negative3, positive, positive3};
+use super::check::{
+    finite, finite2, finite3, invalid, non_negative, non_negative3, positive, positive3,
+};
 use super::normalization::JointRange;
 use super::ConfigError;
 use crate::units::Joint3;
@@ -174,6 +176,16 @@ pub struct SimulatorConfig {
     /// Angle quantisation of the encoders (rad). About 0.05 mm at the tip, the Touch's
     /// nominal resolution.
     pub angle_quantum_rad: f64,
+    /// Standard deviation of Gaussian noise added to every angle read, after the quantisation
+    /// (rad); 0, none, by default. The evaluation draws it per trial (`hard`: 0.2-1 mrad).
+    pub encoder_noise_rad: f64,
+    /// Seed of that noise's generator.
+    pub encoder_noise_seed: u64,
+    /// Where both arms start when nobody holds the master (rad, joint 3 absolute); by default
+    /// (absent) point 1 of the demonstration `device.seed` draws. An evaluation trial's own
+    /// start pose, when the processes run it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub autonomous_start_rad: Option<Joint3>,
     /// Link lengths of both arms.
     pub kinematics: KinematicsConfig,
     /// The master arm.
@@ -195,6 +207,9 @@ impl Default for SimulatorConfig {
         Self {
             substeps: 10,
             angle_quantum_rad: 4.0e-4,
+            encoder_noise_rad: 0.0,
+            encoder_noise_seed: 0,
+            autonomous_start_rad: None,
             kinematics: KinematicsConfig::default(),
             master: PlantConfig::default(),
             slave,
@@ -213,6 +228,15 @@ impl SimulatorConfig {
             );
         }
         non_negative("simulator.angle_quantum_rad", self.angle_quantum_rad)?;
+        if !(self.encoder_noise_rad.is_finite() && (0.0..=0.1).contains(&self.encoder_noise_rad)) {
+            return invalid(
+                "simulator.encoder_noise_rad",
+                format!("must be within 0..=0.1 rad, got {}", self.encoder_noise_rad),
+            );
+        }
+        if let Some(q) = self.autonomous_start_rad {
+            finite3("simulator.autonomous_start_rad", q)?;
+        }
         positive(
             "simulator.kinematics.upper_arm_m",
             self.kinematics.upper_arm_m,

@@ -16,6 +16,9 @@ use edge::EdgeCoverage;
 use kinematics::Kinematics;
 use nalgebra::Vector3;
 use operator::{Demonstration, Operator, Phase};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 use shared::config::{OperatorConfig, SimulatorConfig};
 use shared::frames::{FrameHeader, SimTruth};
 use shared::Joint3;
@@ -25,13 +28,25 @@ use world::{Contact, World};
 /// start apart and synchronise during step 1, as in the paper (rad).
 pub const SLAVE_START_OFFSET_RAD: Joint3 = [0.04, 0.06, -0.05];
 
-/// Joint angles of point 1 of the demonstration `seed` draws (where an autonomous run starts,
-/// as the demonstrations did); a fixed pose if the point is out of reach.
+/// Joint angles where an autonomous run starts: `simulator.autonomous_start_rad` if set (an
+/// evaluation trial's own pose), else point 1 of the demonstration `seed` draws (as the
+/// demonstrations did), or a fixed pose if that point is out of reach.
 pub fn start_pose(config: &SimulatorConfig, operator: &OperatorConfig, seed: u64) -> Joint3 {
+    if let Some(q) = config.autonomous_start_rad {
+        return q;
+    }
     let demo = Demonstration::draw(operator, &config.world, seed);
     Kinematics::from(&config.kinematics)
         .inverse(&demo.start)
         .unwrap_or(FALLBACK_POSE)
+}
+
+/// The generator of encoder noise of standard deviation `std_rad`, none for 0.
+fn encoder_noise(std_rad: f64, seed: u64) -> Option<(Normal<f64>, ChaCha8Rng)> {
+    Normal::new(0.0, std_rad)
+        .ok()
+        .filter(|_| std_rad > 0.0)
+        .map(|n| (n, ChaCha8Rng::seed_from_u64(seed)))
 }
 
 /// The pose an arm starts at when point 1 is out of reach (rad).
@@ -63,6 +78,7 @@ pub struct Simulator {
     world: World,
     operator: Option<Operator>,
     quantum: f64,
+    noise: Option<(Normal<f64>, ChaCha8Rng)>,
     period_s: f64,
     substeps: u32,
     tick: u64,
@@ -97,6 +113,7 @@ impl Simulator {
             world,
             operator,
             quantum: config.angle_quantum_rad,
+            noise: encoder_noise(config.encoder_noise_rad, config.encoder_noise_seed),
             period_s,
             substeps: config.substeps,
             tick: 0,
@@ -148,12 +165,23 @@ impl Simulator {
         self.coverage.length_m()
     }
 
-    /// The encoders' reading of both arms: true angles quantised.
-    pub fn read(&self) -> Reading {
-        Reading {
+    /// The encoders' reading of both arms: true angles quantised, with the configured noise
+    /// (`simulator.encoder_noise_rad`) added, master's joints then slave's.
+    pub fn read(&mut self) -> Reading {
+        let mut reading = Reading {
             master_angle: self.quantise(self.master.state.q),
             slave_angle: self.quantise(self.slave.state.q),
+        };
+        if let Some((normal, rng)) = &mut self.noise {
+            for q in reading
+                .master_angle
+                .iter_mut()
+                .chain(reading.slave_angle.iter_mut())
+            {
+                *q += normal.sample(rng);
+            }
         }
+        reading
     }
 
     fn quantise(&self, q: Joint3) -> Joint3 {
@@ -247,7 +275,7 @@ mod tests {
     #[test]
     fn angles_are_quantised() {
         let cfg = SimulatorConfig::default();
-        let sim = Simulator::new(
+        let mut sim = Simulator::new(
             &cfg,
             0.001,
             Driver::Nobody {
@@ -258,6 +286,40 @@ mod tests {
         let steps = r.master_angle[0] / cfg.angle_quantum_rad;
         assert!((steps - steps.round()).abs() < 1e-9);
         assert!((r.master_angle[0] - 0.01234).abs() <= cfg.angle_quantum_rad / 2.0);
+    }
+
+    #[test]
+    fn the_configured_encoder_noise_repeats_for_its_seed_and_has_its_spread() {
+        let start = [0.0, 0.25, 0.3];
+        let noisy = |std: f64, seed: u64| {
+            let cfg = SimulatorConfig {
+                encoder_noise_rad: std,
+                encoder_noise_seed: seed,
+                ..SimulatorConfig::default()
+            };
+            let mut sim = Simulator::new(&cfg, 0.001, Driver::Nobody { start });
+            let quiet =
+                Simulator::new(&SimulatorConfig::default(), 0.001, Driver::Nobody { start }).read();
+            (0..2000)
+                .map(|_| sim.read().master_angle[1] - quiet.master_angle[1])
+                .collect::<Vec<f64>>()
+        };
+        assert_eq!(noisy(1e-3, 7), noisy(1e-3, 7));
+        assert_ne!(noisy(1e-3, 7), noisy(1e-3, 8));
+        assert!(noisy(0.0, 7).iter().all(|d| *d == 0.0));
+        let d = noisy(1e-3, 7);
+        let std = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+        assert!((std - 1e-3).abs() < 1e-4, "spread {std}");
+    }
+
+    #[test]
+    fn an_autonomous_start_pose_in_the_config_is_where_nobodys_run_starts() {
+        let mut cfg = SimulatorConfig::default();
+        let op = OperatorConfig::default();
+        let demo = start_pose(&cfg, &op, 3);
+        cfg.autonomous_start_rad = Some([0.1, 0.4, 0.5]);
+        assert_eq!(start_pose(&cfg, &op, 3), [0.1, 0.4, 0.5]);
+        assert_ne!(demo, [0.1, 0.4, 0.5]);
     }
 
     #[test]
