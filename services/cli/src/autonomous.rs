@@ -44,6 +44,47 @@ pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)
     Ok((std::path::absolute(model)?, mode))
 }
 
+/// The spread of a model's evaluation at one angle.
+#[derive(Debug, Clone, Copy)]
+struct Spread {
+    trials: u64,
+    range_mm: [f64; 2],
+    median_mm: f64,
+    clean: usize,
+}
+
+/// `model`'s trials at `angle` (paper conditions, the development seeds, `seconds` each) in
+/// virtual time: fewest, median and most drawn, and the clean successes.
+fn evaluation_spread(
+    model: &Path,
+    angle: f64,
+    seconds: f64,
+    config: &Config,
+) -> anyhow::Result<Spread> {
+    use eval::suite;
+    let library = config.inference.library();
+    let plan = suite::Plan {
+        policies: suite::policies(&[model.to_path_buf()], false, library)?,
+        angles: vec![angle],
+        trials: 20,
+        first_seed: suite::DEV_FIRST_SEED,
+        settings: eval::trial::TrialSettings {
+            seconds,
+            conditions: eval::conditions::Conditions::PAPER,
+        },
+    };
+    let report = suite::run(config, &plan, library, None, |_, _, _, _| {})?;
+    let row = &report.policies[0].rows[0].per_file[0];
+    let mut drawn: Vec<f64> = row.trials.iter().map(|t| t.drawn_m * 1e3).collect();
+    drawn.sort_by(f64::total_cmp);
+    Ok(Spread {
+        trials: plan.trials,
+        range_mm: [drawn[0], drawn[drawn.len() - 1]],
+        median_mm: 0.5 * (drawn[drawn.len() / 2 - 1] + drawn[drawn.len() / 2]),
+        clean: row.clean,
+    })
+}
+
 /// Runs the autonomous bench.
 pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow::Result<ExitCode> {
     let (model, mode) = model_and_mode(args, config)?;
@@ -134,15 +175,41 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     let episode = logger::reader::read_episode(&path)
         .with_context(|| format!("the run was not recorded in {}", path.display()))?;
     let outcome = eval::episode_trace::outcome(&run_config, &episode, seed);
+    // What the evaluation says this model does at this angle, for the same length of run: the
+    // spread of its 20 paper trials (development seeds) in virtual time, a few seconds of CPU.
+    let evaluated = args
+        .seconds
+        .map(|s| evaluation_spread(&model, angle, s, config))
+        .transpose()?;
+    let beside = evaluated.map_or(String::new(), |e| {
+        format!(
+            "; the evaluation's {} paper trials of the same model and length: {:.1}-{:.1} mm, \
+             median {:.1} mm, {} clean ({})",
+            e.trials,
+            e.range_mm[0],
+            e.range_mm[1],
+            e.median_mm,
+            e.clean,
+            if outcome.drawn_m * 1e3 >= e.range_mm[0] && outcome.drawn_m * 1e3 <= e.range_mm[1] {
+                "this run within its spread"
+            } else {
+                "this run OUTSIDE its spread"
+            }
+        )
+    });
     let figure = path.with_extension("png");
     eval::figures::trajectory(
         &figure,
         &run_config.simulator.world,
         &outcome,
         &format!(
-            "{}, real-time processes, {angle} deg: drew {:.1} mm",
+            "{}, processes, {angle} deg: drew {:.1} mm{}",
             model.file_name().unwrap_or_default().to_string_lossy(),
-            outcome.drawn_m * 1e3
+            outcome.drawn_m * 1e3,
+            evaluated.map_or(String::new(), |e| format!(
+                " (evaluated: {:.0}-{:.0}, median {:.0})",
+                e.range_mm[0], e.range_mm[1], e.median_mm
+            ))
         ),
     )?;
     let lost = episode.lost_total().unwrap_or("?");
@@ -169,7 +236,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     };
     println!(
         "{mode} drew {:.1} mm along the {angle} degree ruler through the real processes \
-         ({} device samples, {} without a usable policy command, {lost} frames lost){after}{stops}{restarts} -> {}",
+         ({} device samples, {} without a usable policy command, {lost} frames lost){after}{stops}{restarts} -> {}{beside}",
         outcome.drawn_m * 1e3,
         episode.device_samples.len(),
         outcome.stale_ticks,
