@@ -113,17 +113,22 @@ fn skipped_runs(
     runs
 }
 
-/// Every device sample is answered by a control state, in order, except where the host held a
-/// loop up: a run of samples control never answered (its backlog overflowed) is the host's when
-/// a witness on the device's or control's CPU, at their priority, woke late between the
-/// answered samples around it; a run both witnesses were on time for fails.
-fn assert_no_control_tick_missed(e: &logger::reader::Episode, witnesses: support::PinnedWitnesses) {
-    let (device_cpu, control_cpu) = witnesses.finish();
+/// The verdict "every device sample is answered by a control state, in order, except where the
+/// host held a loop up" on one run: a run of samples control never answered (its backlog
+/// overflowed) is the host's only when a witness on the device's or control's CPU, one priority
+/// above them, was itself late by at least half the run's span at a moment overlapping it
+/// (`support::own_shortfalls`); a run it does not excuse fails, naming it. A run whose witnesses
+/// missed more than `shared::witness::NOISY_SHARE` of their deadlines is not judged.
+fn control_answered_every_sample(
+    e: &logger::reader::Episode,
+    device_cpu: &shared::witness::Record,
+    control_cpu: &shared::witness::Record,
+) -> Result<String, Judged> {
     let states = &e.control_states;
     let runs = skipped_runs(states, &e.device_samples);
     let skipped: u64 = runs.iter().map(|r| r.count).sum();
     let (own, all) = support::own_shortfalls(
-        &[&device_cpu, &control_cpu],
+        &[device_cpu, control_cpu],
         runs.iter().map(|r| (r.from_ns, r.to_ns)),
     );
     let late = |r: &shared::witness::Record| {
@@ -134,26 +139,65 @@ fn assert_no_control_tick_missed(e: &logger::reader::Episode, witnesses: support
             r.lateness().max_ns as f64 / 1e6
         )
     };
-    println!(
-        "control skipped {skipped} device samples in {all} runs, {own} of them with both \
-         witnesses on time (device CPU: {}; control CPU: {})",
-        late(&device_cpu),
-        late(&control_cpu)
+    let summary = format!(
+        "control skipped {skipped} device samples in {all} runs, {own} of them not excused by a \
+         witness late by half as long (device CPU: {}; control CPU: {})",
+        late(device_cpu),
+        late(control_cpu)
     );
-    assert_eq!(
-        own,
-        0,
-        "control skipped device samples while the host was on time: runs (first sample, count) \
-         {:?}",
-        runs.iter().map(|r| (r.first, r.count)).collect::<Vec<_>>()
-    );
+    let (first, last) = match (e.device_samples.first(), e.device_samples.last()) {
+        (Some(a), Some(b)) => (a.header.stamp_ns, b.header.stamp_ns),
+        _ => return Err(Judged::Failed("no device samples".into())),
+    };
+    support::host_quiet_enough(&[device_cpu, control_cpu], first, last)
+        .map_err(|why| Judged::NotJudged(format!("{why}; {summary}")))?;
+    if own > 0 {
+        return Err(Judged::Failed(format!(
+            "control skipped device samples the witnesses do not excuse: runs (first sample, \
+             count, ms) {:?}; {summary}",
+            runs.iter()
+                .map(|r| (r.first, r.count, (r.to_ns - r.from_ns) as f64 / 1e6))
+                .collect::<Vec<_>>()
+        )));
+    }
     let n = e.device_samples.len() as i64 - skipped as i64;
-    assert!(
-        (states.len() as i64 - n).abs() <= 2,
-        "{} states for {} samples, {skipped} of them skipped",
-        states.len(),
-        e.device_samples.len()
-    );
+    if (states.len() as i64 - n).abs() > 2 {
+        return Err(Judged::Failed(format!(
+            "{} states for {} samples, {skipped} of them skipped",
+            states.len(),
+            e.device_samples.len()
+        )));
+    }
+    Ok(summary)
+}
+
+/// Why a run was not passed.
+#[derive(Debug)]
+enum Judged {
+    /// The verdict failed, saying why.
+    Failed(String),
+    /// The host was too noisy to judge the run.
+    NotJudged(String),
+}
+
+/// Asserts [`control_answered_every_sample`]: `true` when it held, `false` when the run was not
+/// judged (the caller runs it again, `support::until_judged`); panics when it failed.
+fn assert_no_control_tick_missed(
+    e: &logger::reader::Episode,
+    witnesses: support::PinnedWitnesses,
+) -> bool {
+    let (device_cpu, control_cpu) = witnesses.finish();
+    match control_answered_every_sample(e, &device_cpu, &control_cpu) {
+        Ok(summary) => {
+            println!("{summary}");
+            true
+        }
+        Err(Judged::NotJudged(why)) => {
+            println!("{why}");
+            false
+        }
+        Err(Judged::Failed(why)) => panic!("{why}"),
+    }
 }
 
 #[test]
@@ -231,11 +275,13 @@ fn load(bench: &Bench, path: &Path) -> ModelStatus {
 #[test]
 fn model2_draws_along_a_15_degree_ruler_through_the_processes() {
     let _one = support::exclusive();
-    let mut bench = Bench::pinned("autonomous");
-    let witnesses = support::pinned_witnesses(WITNESS_S);
-    start(&mut bench, &model2(), Some(("auto15", 8000)), "15");
-    let e = read(&bench, "auto15");
-    assert_no_control_tick_missed(&e, witnesses);
+    let e = support::until_judged("model 2 through the processes", |_| {
+        let mut bench = Bench::pinned("autonomous");
+        let witnesses = support::pinned_witnesses(WITNESS_S);
+        start(&mut bench, &model2(), Some(("auto15", 8000)), "15");
+        let e = read(&bench, "auto15");
+        assert_no_control_tick_missed(&e, witnesses).then_some(e)
+    });
     assert!(
         e.policy_commands.len() > 300,
         "{} policy commands",
@@ -388,26 +434,28 @@ fn replay_swap(e: &logger::reader::Episode, swap: usize, swapped_in: &Path) -> V
 #[test]
 fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_after_it() {
     let _one = support::exclusive();
-    let mut bench = Bench::pinned("swap");
-    let witnesses = support::pinned_witnesses(WITNESS_S);
-    // Full precision in the episode (JSON), so that the replay sees what the process saw.
-    std::fs::write(
-        bench.dir.path().join("bench.toml"),
-        format!(
-            "{}\n[logger]\nencoding = \"json\"\n",
-            rig::faults::MATRIX_CONFIG
-        ),
-    )
-    .unwrap();
     // Another network of the same kind, inputs read by name and period: the position-only
     // ablation (trained on the same data without the force inputs).
     let other = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2-position-only.onnx");
-    start(&mut bench, &model2(), Some(("swap", 6000)), "15");
-    std::thread::sleep(Duration::from_secs(2));
-    let status = load(&bench, &other);
-    assert_eq!(status.result, model_result::LOADED, "{}", status.reason());
-    let e = read(&bench, "swap");
-    assert_no_control_tick_missed(&e, witnesses);
+    let (e, status) = support::until_judged("a swap mid-run", |_| {
+        let mut bench = Bench::pinned("swap");
+        let witnesses = support::pinned_witnesses(WITNESS_S);
+        // Full precision in the episode (JSON), so that the replay sees what the process saw.
+        std::fs::write(
+            bench.dir.path().join("bench.toml"),
+            format!(
+                "{}\n[logger]\nencoding = \"json\"\n",
+                rig::faults::MATRIX_CONFIG
+            ),
+        )
+        .unwrap();
+        start(&mut bench, &model2(), Some(("swap", 6000)), "15");
+        std::thread::sleep(Duration::from_secs(2));
+        let status = load(&bench, &other);
+        assert_eq!(status.result, model_result::LOADED, "{}", status.reason());
+        let e = read(&bench, "swap");
+        assert_no_control_tick_missed(&e, witnesses).then_some((e, status))
+    });
 
     let hashes: Vec<u64> = e.policy_commands.iter().map(|p| p.model_hash).collect();
     let (first, last) = (hashes[0], *hashes.last().unwrap());
@@ -493,15 +541,17 @@ fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_afte
 #[test]
 fn a_stalled_inference_process_leaves_control_on_time_and_in_safe_hold() {
     let _one = support::exclusive();
-    let mut bench = Bench::pinned("stall");
-    let witnesses = support::pinned_witnesses(WITNESS_S);
-    let inference = start(&mut bench, &model2(), Some(("stall", 7000)), "15");
-    std::thread::sleep(Duration::from_secs(2));
-    bench.running[inference].signal(Signal::SIGSTOP).unwrap();
-    std::thread::sleep(Duration::from_secs(1));
-    bench.running[inference].signal(Signal::SIGCONT).unwrap();
-    let e = read(&bench, "stall");
-    assert_no_control_tick_missed(&e, witnesses);
+    let e = support::until_judged("a stalled inference process", |_| {
+        let mut bench = Bench::pinned("stall");
+        let witnesses = support::pinned_witnesses(WITNESS_S);
+        let inference = start(&mut bench, &model2(), Some(("stall", 7000)), "15");
+        std::thread::sleep(Duration::from_secs(2));
+        bench.running[inference].signal(Signal::SIGSTOP).unwrap();
+        std::thread::sleep(Duration::from_secs(1));
+        bench.running[inference].signal(Signal::SIGCONT).unwrap();
+        let e = read(&bench, "stall");
+        assert_no_control_tick_missed(&e, witnesses).then_some(e)
+    });
 
     // The stall: the longest pause between policy commands.
     let (i, gap) = e
@@ -640,14 +690,16 @@ fn every_kind_of_bad_model_is_refused_and_the_running_one_stays() {
 #[test]
 fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes() {
     let _one = support::exclusive();
-    let mut bench = Bench::pinned("envelope");
-    let witnesses = support::pinned_witnesses(WITNESS_S);
-    // Swings the base 0.8 rad to the left, far beyond the workspace.
-    let runaway = bench.dir.path().join("runaway.onnx");
-    models::fixtures::runaway(&model2(), &runaway, [0.8, 0.25, 0.3]).unwrap();
-    start(&mut bench, &runaway, Some(("envelope", 4000)), "15");
-    let e = read(&bench, "envelope");
-    assert_no_control_tick_missed(&e, witnesses);
+    let (bench, e) = support::until_judged("a runaway policy", |_| {
+        let mut bench = Bench::pinned("envelope");
+        let witnesses = support::pinned_witnesses(WITNESS_S);
+        // Swings the base 0.8 rad to the left, far beyond the workspace.
+        let runaway = bench.dir.path().join("runaway.onnx");
+        models::fixtures::runaway(&model2(), &runaway, [0.8, 0.25, 0.3]).unwrap();
+        start(&mut bench, &runaway, Some(("envelope", 4000)), "15");
+        let e = read(&bench, "envelope");
+        assert_no_control_tick_missed(&e, witnesses).then_some((bench, e))
+    });
     let stop = control_flags::ENVELOPE_STOP;
     let first = e
         .control_states
@@ -701,5 +753,60 @@ fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes
         e.control_states.len(),
         worst * 1e3,
         moved * 1e3
+    );
+}
+
+/// The negative control of the "no sample skipped" verdict (issue 29): control stopped for
+/// 300 ms 4 s into model 2's run (SIGSTOP, SIGCONT; nothing tells the verdict), beside
+/// witnesses one priority above the loops. The skipped run must not be excused: the witnesses,
+/// which the stop cannot delay, were late by far less than half of it. Before issue 29 this
+/// passed, excused by witness wake-ups at most 10.5 ms late somewhere in the hole.
+#[test]
+fn a_300_ms_stall_of_control_fails_the_no_skip_verdict() {
+    use rig::faults::slowness::Slowness;
+    let _one = support::exclusive();
+    let (failure, stop, longest) = support::until_judged("control stalled 300 ms", |_| {
+        let mut bench = Bench::pinned("stall-control");
+        let witnesses = support::pinned_witnesses(WITNESS_S);
+        start(&mut bench, &model2(), Some(("stall", 6000)), "15");
+        std::thread::sleep(Duration::from_secs(4));
+        let control = bench
+            .running
+            .iter()
+            .find(|r| r.service == Service::Control)
+            .expect("control runs");
+        let clock = shared::clock::MonotonicClock::new();
+        let stops = Slowness::STALL
+            .inflict(|s| control.signal(s), &clock)
+            .expect("control stopped and continued");
+        let e = read(&bench, "stall");
+        let (device_cpu, control_cpu) = witnesses.finish();
+        match control_answered_every_sample(&e, &device_cpu, &control_cpu) {
+            Ok(summary) => panic!("a 300 ms stall of control passed: {summary}"),
+            Err(Judged::NotJudged(why)) => {
+                println!("{why}");
+                None
+            }
+            Err(Judged::Failed(why)) => {
+                let longest = skipped_runs(&e.control_states, &e.device_samples)
+                    .iter()
+                    .map(|r| r.count)
+                    .max()
+                    .unwrap_or(0);
+                Some((why, stops[0], longest))
+            }
+        }
+    });
+    println!("{failure}");
+    assert!(
+        failure.starts_with("control skipped device samples the witnesses do not excuse"),
+        "{failure}"
+    );
+    // The longest skipped run is the stop less control's 16-sample backlog, about.
+    let ms = (stop.1 - stop.0) as f64 / 1e6;
+    assert!(ms >= 300.0, "stopped {ms:.1} ms");
+    assert!(
+        longest as f64 >= ms - 40.0 && longest as f64 <= ms + 20.0,
+        "the longest skipped run is {longest} samples for a stop of {ms:.1} ms"
     );
 }

@@ -38,10 +38,13 @@ fn every_fault_case_passes() {
     let (_work, setup) = prepare("bilateral-faults-", true);
     let mut outcomes = Vec::new();
     for (i, case) in rig::faults::matrix().iter().enumerate() {
-        outcomes.push(rig::faults::run_case(case, &setup, i));
+        outcomes.push(rig::faults::run_judged(case, &setup, i));
     }
     let table = rig::faults::table(&outcomes);
     println!("{table}");
+    for o in &outcomes {
+        println!("{}: host noise {:.2} %", o.case, o.host_noise * 100.0);
+    }
     assert_eq!(outcomes.len(), 19);
     let failed: Vec<_> = outcomes.iter().filter(|o| !o.passed()).collect();
     assert!(failed.is_empty(), "failed cases:\n{table}");
@@ -73,7 +76,7 @@ fn a_seeded_chaos_run_of_20_faults_in_60_s_holds_every_invariant() {
             "{victim:?}"
         );
     }
-    let outcome = chaos::run(&schedule, &setup, &work.path().join("run")).unwrap();
+    let outcome = chaos::run_judged(&schedule, &setup, &work.path().join("run")).unwrap();
     let table = outcome.table();
     println!("{table}");
     assert_eq!(outcome.faults.len(), 20);
@@ -133,7 +136,7 @@ fn control_terminated_after_a_device_resume_and_restart_zeroes_within_3_ticks() 
     };
     // The sender on control's CPU, as when the fault was seen: its signal is acted on at once.
     shared::realtime::set_affinity(cpu).unwrap();
-    let outcome = chaos::run(&schedule, &setup, &work.path().join("run")).unwrap();
+    let outcome = chaos::run_judged(&schedule, &setup, &work.path().join("run")).unwrap();
     let table = outcome.table();
     println!("{table}");
     for (i, f) in outcome.faults.iter().enumerate() {
@@ -173,6 +176,46 @@ fn control_terminated_after_a_device_resume_and_restart_zeroes_within_3_ticks() 
             zero >= 2.0,
             "#{}: zero torque {zero:.2} ms after the signal",
             i + 1
+        );
+    }
+}
+
+/// The negative controls (issue 29): control made slow through the real processes, with
+/// nothing telling the verdict, beside witnesses one priority above the loops. SIGSTOP bursts
+/// of 3-5 ms every 50-100 ms for 2 s must fail the late-answer check (control answered too late
+/// with the host on time), a single 300 ms stall the unanswered-samples check; and neither may
+/// be excused by the host, which the witnesses show was on time. Before issue 29 any witness
+/// hiccup near a loss excused all of it, and the matrix's late answers failed only beyond as
+/// many as the witnesses had missed.
+#[test]
+fn a_slowed_control_fails_the_matrix_verdict_with_the_host_on_time() {
+    let _one = support::exclusive();
+    let (_work, setup) = prepare("bilateral-slow-", false);
+    let cases = rig::faults::negative_controls();
+    assert_eq!(cases.len(), 2);
+    for (i, case) in cases.iter().enumerate() {
+        let outcome = rig::faults::run_judged(case, &setup, 100 + i);
+        let table = rig::faults::table(std::slice::from_ref(&outcome));
+        println!("{table}host noise {:.2} %", outcome.host_noise * 100.0);
+        assert!(
+            outcome.not_judged.is_none(),
+            "{}: the host never allowed a verdict: {:?}",
+            outcome.case,
+            outcome.failures
+        );
+        assert!(!outcome.passed(), "{} passed:\n{table}", outcome.case);
+        let expected = match case {
+            rig::faults::Case::Slow {
+                slowness: rig::faults::slowness::Slowness::Bursts { .. },
+                ..
+            } => "control answered",
+            _ => "control missed",
+        };
+        assert!(
+            outcome.failures.iter().any(|f| f.starts_with(expected)),
+            "{}: expected a failure starting {expected:?}, got {:?}",
+            outcome.case,
+            outcome.failures
         );
     }
 }

@@ -1,10 +1,15 @@
 //! A witness of the platform's own timing (cyclictest's method): a bare loop that sleeps to
 //! absolute deadlines on `CLOCK_MONOTONIC` and does nothing else, run beside the runtime in the
-//! same run, at the same priority and on the same CPU as the loop it vouches for. On a host
-//! that takes the CPU away for milliseconds at a time (a VM's steal time, interrupts), a tick
-//! the runtime was late for is the host's when the witness was late at the same moment, and
-//! the runtime's own when the witness was on time. Benchmarks report the runtime's missed
-//! deadlines as a ratio to the witness's; timing tests excuse only what the witness also saw.
+//! same run, on the same CPU as the loop it vouches for and at a real-time priority one above
+//! it ([`Settings::beside_loops`]), so that the loop itself can never delay it: what makes the
+//! witness late is the host's (a VM's steal time, interrupts, a higher-priority thread).
+//!
+//! How a verdict uses it ([`Record::excuses`]): a loss of duration D (a stall, skipped ticks,
+//! unanswered samples) is the host's only where the witness was itself late by at least D/2 at
+//! a moment overlapping it; small hiccups excuse small losses only. A run whose witness was late
+//! for more than [`NOISY_SHARE`] of its deadlines ([`Record::noise`]) is not judged at all: the
+//! tests run it again, a bounded number of times, and fail if the host never allows a verdict.
+//! Benchmarks report the runtime's missed deadlines as a ratio to the witness's.
 //!
 //! The witness records every wake-up into memory reserved before it starts, so its loop never
 //! allocates; [`Record`] answers the questions the verdicts ask afterwards.
@@ -21,6 +26,15 @@ use std::time::Duration;
 /// platform notes use (`timing-on-this-vm.md`), well above a healthy wake-up latency and well
 /// below a 1 ms period.
 pub const LATE_NS: Nanos = 300_000;
+
+/// A witness late for more than this share of its deadlines (late by more than [`LATE_NS`], or
+/// skipped) saw a host too noisy to judge a run on: not a pass, not a failure. On this VM a quiet
+/// minute has 0.1-0.5 %, a minute of heavy steal 1-11 % (docs/faults.md).
+pub const NOISY_SHARE: f64 = 0.02;
+
+/// A loss is the host's when the witness was late by at least this share of the loss's own
+/// length at a moment overlapping it.
+pub const EXCUSE_SHARE: f64 = 0.5;
 
 /// How the witness runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,15 +62,23 @@ impl Settings {
     }
 
     /// A witness beside each real-time loop of `runtime`: on the device's CPU and on
-    /// control's, at their priority (a sample crosses both CPUs, so either one's stall is the
-    /// host's). Returns (device's, control's).
+    /// control's (a sample crosses both CPUs, so either one's stall is the host's), at
+    /// [`Settings::above`] their priority. Returns (device's, control's).
     pub fn beside_loops(
         period_ns: Nanos,
         runtime: &crate::config::RuntimeConfig,
         seconds: f64,
     ) -> (Self, Self) {
-        let on = |cpu| Self::new(period_ns, runtime.realtime_priority, cpu, seconds);
+        let priority = Self::above(runtime.realtime_priority);
+        let on = |cpu| Self::new(period_ns, priority, cpu, seconds);
         (on(runtime.device_cpu), on(runtime.control_cpu))
+    }
+
+    /// The SCHED_FIFO priority of a witness beside a loop at `loop_priority` (0: normal
+    /// scheduling): one above it, so the loop cannot delay its witness (the witness sleeps
+    /// almost always and takes microseconds when it wakes).
+    pub fn above(loop_priority: u8) -> u8 {
+        loop_priority.saturating_add(1).min(99)
     }
 }
 
@@ -126,16 +148,43 @@ impl Record {
     /// skipped deadlines that does. Moments it did not cover (before it started, after it
     /// stopped) count as not late.
     pub fn late_during(&self, from: Nanos, to: Nanos, threshold_ns: Nanos) -> bool {
+        self.worst_lateness_during(from, to) > threshold_ns
+    }
+
+    /// How late the witness was at worst at a moment of `[from, to]` (ns): the largest lateness
+    /// of a wake-up whose delay (its deadline to its wake-up) overlaps the interval, counted
+    /// only as far as it overlaps; 0 where it was on time or did not run.
+    pub fn worst_lateness_during(&self, from: Nanos, to: Nanos) -> Nanos {
         // Wake-ups are in order: skip the ticks that ended before `from`.
         let start = self.ticks.partition_point(|t| t.wake_ns < from);
         self.ticks[start..]
             .iter()
             .take_while(|t| t.deadline_ns <= to)
-            .any(|t| {
-                t.lateness_ns() > threshold_ns
-                    && t.deadline_ns + threshold_ns <= to
-                    && t.wake_ns >= from
-            })
+            .map(|t| t.wake_ns.min(to).saturating_sub(t.deadline_ns.max(from)))
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Whether a loss over `[from, to]` is the host's: the witness was late by at least
+    /// [`EXCUSE_SHARE`] of the loss's length at a moment overlapping it (and by more than
+    /// [`LATE_NS`], so that a wake-up's ordinary latency excuses nothing).
+    pub fn excuses(&self, from: Nanos, to: Nanos) -> bool {
+        let needed = ((to.saturating_sub(from)) as f64 * EXCUSE_SHARE) as Nanos;
+        let worst = self.worst_lateness_during(from, to);
+        worst > LATE_NS && worst >= needed
+    }
+
+    /// The host's noise over `[from, to)`: the share of the interval's nominal deadlines the
+    /// witness missed (woke more than [`LATE_NS`] late for, or skipped), 0 on a quiet host.
+    pub fn noise(&self, from: Nanos, to: Nanos) -> f64 {
+        1.0 - self.on_time_share(from, to).min(1.0)
+    }
+
+    /// The whole record's noise: from its first deadline to its last.
+    pub fn noise_overall(&self) -> f64 {
+        self.span().map_or(0.0, |(first, last)| {
+            self.noise(first, last + self.period_ns)
+        })
     }
 
     /// The witness's share of on-time deadlines in `[from, to)`: its deadlines there that it
@@ -160,7 +209,8 @@ impl Record {
     }
 }
 
-/// A loop's timing over an interval, judged against the witness of the same run.
+/// A loop's timing over an interval, judged against the witness of the same run: each
+/// stretch of skipped deadlines is excused only by a witness late by half as long then.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct LoopVerdict {
     /// Deadlines the interval holds at the loop's period.
@@ -221,8 +271,9 @@ pub fn judge_loop(
             continue;
         }
         verdict.skipped += skipped;
-        // The stretch from the first deadline skipped to the wake-up that ended it.
-        if witness.late_during(w[0].deadline_ns + period_ns, w[1].wake_ns, LATE_NS) {
+        // The stretch from the first deadline skipped to the wake-up that ended it: the host's
+        // only if the witness was late by half as long at the same time.
+        if witness.excuses(w[0].deadline_ns + period_ns, w[1].wake_ns) {
             verdict.excused += skipped;
         }
     }
@@ -355,6 +406,52 @@ mod tests {
         let (first, last) = r.span().unwrap();
         let share = r.on_time_share(first, last + 1_000_000);
         assert!((share - 99.0 / 104.0).abs() < 1e-9, "{share}");
+    }
+
+    #[test]
+    fn an_excuse_is_sized_to_the_loss() {
+        // Tick 50 wakes 4.5 ms late.
+        let mut l = vec![20u64; 400];
+        l[50] = 4500;
+        let r = record(&l);
+        let stall = r.ticks[50];
+        let (d, w) = (stall.deadline_ns, stall.wake_ns);
+        assert_eq!(r.worst_lateness_during(d, w), 4_500_000);
+        // Overlapping it only in part: as far as it overlaps.
+        assert_eq!(
+            r.worst_lateness_during(d + 1_000_000, d + 2_000_000),
+            1_000_000
+        );
+        // A loss of up to 9 ms over the stall is the host's, a longer one not, nor one after it.
+        assert!(r.excuses(d, d + 9_000_000));
+        assert!(!r.excuses(d, d + 10_000_000));
+        assert!(!r.excuses(d - 1_000_000, d + 300_000_000));
+        assert!(!r.excuses(w + 1_000_000, w + 3_000_000));
+        // A wake-up's ordinary latency excuses not even a tiny loss.
+        let quiet = r.ticks[10];
+        assert!(!r.excuses(quiet.deadline_ns, quiet.deadline_ns + 30_000));
+        // One late wake-up and four skipped deadlines of 404: 1.2 % noise.
+        let (first, last) = r.span().unwrap();
+        let noise = r.noise(first, last + 1_000_000);
+        assert!((noise - 5.0 / 404.0).abs() < 1e-9, "{noise}");
+        assert!((r.noise_overall() - noise).abs() < 1e-12);
+        assert!(noise < NOISY_SHARE);
+    }
+
+    #[test]
+    fn a_witness_sits_one_priority_above_its_loop() {
+        assert_eq!(Settings::above(40), 41);
+        assert_eq!(Settings::above(0), 1);
+        assert_eq!(Settings::above(99), 99);
+        let runtime = crate::config::RuntimeConfig {
+            realtime_priority: 40,
+            device_cpu: Some(1),
+            control_cpu: Some(0),
+            ..crate::config::RuntimeConfig::default()
+        };
+        let (device, control) = Settings::beside_loops(1_000_000, &runtime, 1.0);
+        assert_eq!((device.priority, device.cpu), (41, Some(1)));
+        assert_eq!((control.priority, control.cpu), (41, Some(0)));
     }
 
     #[test]

@@ -19,23 +19,67 @@ static EXCLUSIVE: Mutex<()> = Mutex::new(());
 pub const BENCH_CONFIG: &str = "[runtime]\nrealtime_priority = 40\n";
 static NEXT: AtomicU32 = AtomicU32::new(0);
 
-/// The SCHED_FIFO priority of device and control in [`BENCH_CONFIG`], which the timing witness
-/// takes too.
+/// The SCHED_FIFO priority of device and control in [`BENCH_CONFIG`]; the timing witness runs
+/// one above it ([`shared::witness::Settings::above`]).
 pub const BENCH_PRIORITY: u8 = 40;
 
-/// Starts a timing witness for runs of up to `seconds`: a bare 1 kHz loop at the device's
-/// priority (and on its CPU, when the config pins it), so a test can tell the host's lateness
-/// from the runtime's (`shared::witness`).
+/// Starts a timing witness for runs of up to `seconds`: a bare 1 kHz loop one priority above
+/// the device's, so a test can tell the host's lateness from the runtime's
+/// (`shared::witness`).
 pub fn witness(seconds: f64) -> shared::witness::Witness {
     let config = shared::Config::default();
     let period = shared::units::nanos_from_seconds(config.control.period_s);
     shared::witness::Witness::start(shared::witness::Settings::new(
         period,
-        BENCH_PRIORITY,
+        shared::witness::Settings::above(BENCH_PRIORITY),
         None,
         seconds,
     ))
     .expect("witness thread")
+}
+
+/// How many times a timing test runs before it gives up on a host too noisy to judge it.
+pub const JUDGE_ATTEMPTS: usize = 3;
+
+/// Whether the witnesses saw a host quiet enough to judge a run on over `[from, to)`: `Err`
+/// naming the noise ("not judged: host too noisy (x % of deadlines late)") when one of them
+/// missed more than [`shared::witness::NOISY_SHARE`] of its deadlines. Returns the worst
+/// share, for the test to print.
+pub fn host_quiet_enough(
+    records: &[&shared::witness::Record],
+    from: u64,
+    to: u64,
+) -> Result<f64, String> {
+    let noise = records
+        .iter()
+        .map(|r| r.noise(from, to))
+        .fold(0.0f64, f64::max);
+    println!(
+        "host noise: {:.2} % of the witnesses' deadlines late (a run is judged up to {:.0} %)",
+        noise * 100.0,
+        shared::witness::NOISY_SHARE * 100.0
+    );
+    if noise > shared::witness::NOISY_SHARE {
+        Err(format!(
+            "not judged: host too noisy ({:.1} % of deadlines late)",
+            noise * 100.0
+        ))
+    } else {
+        Ok(noise)
+    }
+}
+
+/// Runs `attempt` until it returns a verdict (`Some`): `None` means the host was too noisy to
+/// judge that run ([`host_quiet_enough`]). Panics, saying so, if no attempt of
+/// [`JUDGE_ATTEMPTS`] was judged: a pass must mean the runtime was seen doing its job.
+pub fn until_judged<T>(what: &str, mut attempt: impl FnMut(usize) -> Option<T>) -> T {
+    for i in 1..=JUDGE_ATTEMPTS {
+        if let Some(v) = attempt(i) {
+            return v;
+        }
+        println!("{what}: attempt {i} of {JUDGE_ATTEMPTS} not judged (host too noisy)");
+    }
+    panic!("{what}: the host was too noisy to judge in {JUDGE_ATTEMPTS} attempts")
 }
 
 /// The wake-ups of the device, from its samples: each sample is stamped at the device's
@@ -51,8 +95,9 @@ pub fn device_ticks(samples: &[shared::frames::DeviceSample]) -> Vec<shared::wit
 }
 
 /// Of the moments `[from, to]` where the runtime fell short (a sample not answered, a pause),
-/// how many every witness was on time for: those are the runtime's own, the others (a witness
-/// late then) the host's.
+/// how many are the runtime's own: all but those a witness excuses, by being late itself by at
+/// least half the shortfall's length at a moment overlapping it
+/// ([`shared::witness::Record::excuses`]; a small hiccup excuses a small loss only).
 pub fn own_shortfalls(
     records: &[&shared::witness::Record],
     moments: impl IntoIterator<Item = (u64, u64)>,
@@ -61,10 +106,7 @@ pub fn own_shortfalls(
     let mut all = 0;
     for (from, to) in moments {
         all += 1;
-        if !records
-            .iter()
-            .any(|r| r.late_during(from, to, shared::witness::LATE_NS))
-        {
+        if !records.iter().any(|r| r.excuses(from, to)) {
             own += 1;
         }
     }

@@ -52,7 +52,8 @@ fn run_chaos(args: &FaultsArgs, s: &Setup, work: &Path) -> anyhow::Result<ExitCo
     let schedule = chaos_schedule(args)?;
     // Printed first, so that a run that fails or hangs can be rerun from its seed.
     eprint!("{}", schedule.describe());
-    let outcome = faults::chaos::run(&schedule, s, &work.join(format!("chaos-{}", args.seed)))?;
+    let outcome =
+        faults::chaos::run_judged(&schedule, s, &work.join(format!("chaos-{}", args.seed)))?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&outcome)?);
     } else {
@@ -90,7 +91,7 @@ pub fn run(
             continue;
         }
         eprintln!("fault case: {}", case.name());
-        outcomes.push(faults::run_case(case, &s, i));
+        outcomes.push(faults::run_judged(case, &s, i));
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&outcomes)?);

@@ -293,8 +293,14 @@ pub struct ChaosOutcome {
     /// Device samples control did not answer while it was not a victim and the host was on
     /// time.
     pub unanswered: u64,
-    /// Those it did not answer while a witness was late too (the host's).
+    /// Those a witness excused, by being late itself by at least half as long then (the
+    /// host's).
     pub unanswered_host: u64,
+    /// The host's noise over the run: the larger share of deadlines the two witnesses missed.
+    pub host_noise: f64,
+    /// The noise, when it was above [`shared::witness::NOISY_SHARE`]: the run is not judged
+    /// (neither a pass nor a failure of the runtime; [`run_judged`] runs it again).
+    pub not_judged: Option<f64>,
     /// Largest motor torque applied, as a fraction of its limit.
     pub max_torque_fraction: f64,
     /// Restarts the supervisor made, per service.
@@ -359,10 +365,11 @@ impl ChaosOutcome {
             .collect::<Vec<_>>()
             .join(", ");
         s.push_str(&format!(
-            "\nrun: {} device samples, {} unanswered by control outside its faults ({} more while the host was late), largest torque {:.0} % of its limit, restarts: {}; episode {}; {}\n",
+            "\nrun: {} device samples, {} unanswered by control outside its faults ({} more excused by a witness late by half as long), host noise {:.2} % of the witnesses' deadlines, largest torque {:.0} % of its limit, restarts: {}; episode {}; {}\n",
             self.samples,
             self.unanswered,
             self.unanswered_host,
+            self.host_noise * 100.0,
             self.max_torque_fraction * 100.0,
             if restarts.is_empty() { "none".into() } else { restarts },
             self.episode,
@@ -378,6 +385,28 @@ impl ChaosOutcome {
 
 /// The episode a chaos run records.
 pub const EPISODE: &str = "chaos";
+
+/// Runs `schedule` until it is judged (its witnesses saw a host quiet enough,
+/// [`ChaosOutcome::not_judged`]), at most [`super::JUDGE_ATTEMPTS`] times, each attempt in its
+/// own directory under `dir`; returns the last outcome, which is "not judged" only if every
+/// attempt was.
+pub fn run_judged(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<ChaosOutcome> {
+    let mut outcome = run(schedule, setup, &dir.join("attempt-1"))?;
+    for attempt in 2..=super::JUDGE_ATTEMPTS {
+        if outcome.not_judged.is_none() {
+            break;
+        }
+        tracing::warn!(
+            "chaos seed {}: {} (attempt {} of {}); running it again",
+            schedule.seed,
+            outcome.failures.join("; "),
+            attempt - 1,
+            super::JUDGE_ATTEMPTS
+        );
+        outcome = run(schedule, setup, &dir.join(format!("attempt-{attempt}")))?;
+    }
+    Ok(outcome)
+}
 
 /// Runs `schedule` on the bench `setup` describes (model 2 on a 15-degree ruler, as the
 /// matrix), in `dir` (its episode and the services' log). A run that could not be set up is an
@@ -729,15 +758,23 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
             .min_by_key(|&(_, at)| at.abs_diff(first))
             .unwrap_or((0, first));
         failures.push(format!(
-            "control left {unanswered} device samples unanswered while it was not a victim \
-             and the host on time (the first {:+.1} ms from fault #{n}; {} more while a \
-             witness was late)",
+            "control left {unanswered} device samples unanswered while it was not a victim, \
+             not excused by the witnesses (the first {:+.1} ms from fault #{n}; {} more \
+             excused by a witness late by half as long)",
             (first as f64 - fault_at as f64) / 1e6,
             host_missed.len()
         ));
     }
 
     let episode = episode_check(&run.episodes, &mut failures);
+    let host_noise = super::verdict::host_noise(seen);
+    let not_judged = (host_noise > shared::witness::NOISY_SHARE).then_some(host_noise);
+    if let Some(noise) = not_judged {
+        failures.push(format!(
+            "not judged: host too noisy ({:.1} % of deadlines late)",
+            noise * 100.0
+        ));
+    }
     ChaosOutcome {
         schedule: schedule.clone(),
         faults: outcomes,
@@ -745,6 +782,8 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         samples: seen.samples.len(),
         unanswered,
         unanswered_host: host_missed.len() as u64,
+        host_noise,
+        not_judged,
         max_torque_fraction: max_fraction,
         restarts: run.restarts.clone(),
         episode,

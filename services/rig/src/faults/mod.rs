@@ -10,6 +10,7 @@
 
 pub mod chaos;
 pub mod observe;
+pub mod slowness;
 pub mod verdict;
 
 use crate::bench::{launches, restart_launches, start_bench, Plan};
@@ -47,6 +48,14 @@ pub enum Case {
     },
     /// The inference process runs a model far too heavy for its period.
     SlowInference,
+    /// `victim` made slow ([`slowness::Slowness`]) while the verdict is told of no fault: a
+    /// negative control, which must fail ([`negative_controls`]).
+    Slow {
+        /// The service.
+        victim: Service,
+        /// How.
+        slowness: slowness::Slowness,
+    },
 }
 
 impl Case {
@@ -64,11 +73,19 @@ impl Case {
                 }
             ),
             Case::SlowInference => "inference too slow".into(),
+            Case::Slow { victim, slowness } => format!(
+                "{} {} (unannounced)",
+                victim.binary().trim_start_matches("bilateral-"),
+                slowness.name()
+            ),
         }
     }
 
     fn slug(&self) -> String {
-        self.name().replace(' ', "-")
+        self.name()
+            .chars()
+            .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+            .collect()
     }
 }
 
@@ -94,6 +111,42 @@ pub fn matrix() -> Vec<Case> {
     }
     out.push(Case::SlowInference);
     out
+}
+
+/// The verdicts' negative controls: control made slow by SIGSTOP bursts of 3-5 ms every
+/// 50-100 ms, and stalled once for 300 ms, with nothing telling the verdict. Each must fail
+/// (control late or samples unanswered with the host on time); a pass would mean the verdict
+/// excuses a slow service.
+pub fn negative_controls() -> Vec<Case> {
+    [slowness::Slowness::BURSTS, slowness::Slowness::STALL]
+        .into_iter()
+        .map(|slowness| Case::Slow {
+            victim: Service::Control,
+            slowness,
+        })
+        .collect()
+}
+
+/// How many times [`run_judged`] runs a case the host was too noisy to judge.
+pub const JUDGE_ATTEMPTS: usize = 3;
+
+/// Runs `case` until it is judged (its witnesses saw a host quiet enough,
+/// [`Outcome::not_judged`]), at most [`JUDGE_ATTEMPTS`] times; returns the last outcome, which
+/// is "not judged" only if every attempt was.
+pub fn run_judged(case: &Case, setup: &Setup, index: usize) -> Outcome {
+    let mut outcome = run_case(case, setup, index);
+    for attempt in 1..JUDGE_ATTEMPTS {
+        if outcome.not_judged.is_none() {
+            break;
+        }
+        tracing::warn!(
+            "{}: {} (attempt {attempt} of {JUDGE_ATTEMPTS}); running it again",
+            outcome.case,
+            outcome.failures.join("; ")
+        );
+        outcome = run_case(case, setup, index + 1000 * attempt);
+    }
+    outcome
 }
 
 /// What every case shares.
@@ -185,6 +238,9 @@ pub struct Timeline {
     /// Services other than the victim that exited during the case (the supervisor restarted
     /// them), by binary name.
     pub unexpected_exits: Vec<String>,
+    /// The stops of a [`Case::Slow`] victim: (SIGSTOP, SIGCONT) sent (ns), which the verdict
+    /// is not told of; the test that runs it compares them with what the verdict found.
+    pub stops: Vec<(u64, u64)>,
 }
 
 /// Runs one case; a case that could not be run (a service that did not start, a signal that
@@ -201,7 +257,7 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
     let log = dir.join("services.log");
     let model = match case {
         Case::SlowInference => &setup.heavy_model,
-        Case::Inject { .. } => &setup.model,
+        Case::Inject { .. } | Case::Slow { .. } => &setup.model,
     };
     let plan = Plan {
         mode: "model2",
@@ -250,6 +306,13 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
         injected = match case {
             Case::Inject { victim, fault } => inject(&mut bench, *victim, *fault, &mut timeline),
             Case::SlowInference => Ok(()),
+            Case::Slow { victim, slowness } => slowness
+                .inflict(
+                    |s| bench.signal(*victim, s).map_err(|_| nix::Error::ESRCH),
+                    &clock,
+                )
+                .map(|stops| timeline.stops = stops)
+                .map_err(|e| anyhow::anyhow!("could not slow {}: {e}", victim.binary())),
         };
     }
     timeline.fault_end_ns = clock.now();

@@ -49,6 +49,11 @@ pub struct Outcome {
     /// while inference or the logger is the victim or the model is too slow: (control's own,
     /// excused because a witness, control's or the device's, was late too).
     pub control_late: Option<(u64, u64)>,
+    /// The host's noise over the run: the larger share of deadlines the two witnesses missed.
+    pub host_noise: f64,
+    /// The noise, when it was above [`shared::witness::NOISY_SHARE`]: the case is not judged
+    /// (neither a pass nor a failure of the runtime; [`super::run_judged`] runs it again).
+    pub not_judged: Option<f64>,
 }
 
 /// Least share of its deadlines a loop that is not the victim must keep during a fault.
@@ -74,6 +79,8 @@ impl Outcome {
             max_torque_fraction: 0.0,
             device_ticks: None,
             control_late: None,
+            host_noise: 0.0,
+            not_judged: None,
         }
     }
 
@@ -88,10 +95,21 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     let mut failures = Vec::new();
     let (victim, fault) = match case {
         Case::Inject { victim, fault } => (Some(*victim), Some(*fault)),
-        Case::SlowInference => (None, None),
+        // A slowed service is not announced: judged as an undisturbed run.
+        Case::SlowInference | Case::Slow { .. } => (None, None),
     };
     if seen.samples.len() < 1000 {
         failures.push(format!("only {} device samples seen", seen.samples.len()));
+    }
+    // A host that took the CPUs away too often cannot tell a slow service from itself: such a
+    // run is not judged, whatever else it shows.
+    let host_noise = host_noise(seen);
+    let not_judged = (host_noise > shared::witness::NOISY_SHARE).then_some(host_noise);
+    if let Some(noise) = not_judged {
+        failures.push(format!(
+            "not judged: host too noisy ({:.1} % of deadlines late)",
+            noise * 100.0
+        ));
     }
 
     // No torque out of range or NaN, ever; and none from a stale command, by the device's own
@@ -112,8 +130,8 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     let control_missed = (!control_victim).then_some(missed);
     if let (false, Some(first)) = (control_victim, unanswered.first()) {
         failures.push(format!(
-            "control missed {missed} device samples with the host on time (the first {:+.1} ms \
-             from the fault; {} more while a witness was late)",
+            "control missed {missed} device samples the witnesses do not excuse (the first \
+             {:+.1} ms from the fault; {} more excused by a witness late by half as long)",
             (*first as f64 - t.fault_ns as f64) / 1e6,
             host_missed.len()
         ));
@@ -277,7 +295,7 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
                 let from = tick.header.stamp_ns;
                 if [&seen.control_witness, &seen.witness]
                     .iter()
-                    .any(|w| w.late_during(from, from + wait, shared::witness::LATE_NS))
+                    .any(|w| w.excuses(from, from + wait))
                 {
                     host += 1;
                 } else {
@@ -285,21 +303,10 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
                 }
             }
         }
-        // A host that stalls for less than the witnesses' 1 ms period can slip between their
-        // deadlines: when they themselves missed deadlines in the window, control's own late
-        // answers fail only beyond as many as the worse of them missed.
-        let host_missed = [&seen.witness, &seen.control_witness]
-            .iter()
-            .map(|w| {
-                let nominal = (window.1 - window.0) / period.max(1);
-                (nominal as f64 * (1.0 - w.on_time_share(window.0, window.1))).round() as u64
-            })
-            .max()
-            .unwrap_or(0);
-        if own * 1000 > ticks * CONTROL_LATE_PER_MILLE && own > host_missed {
+        if own * 1000 > ticks * CONTROL_LATE_PER_MILLE {
             failures.push(format!(
                 "control answered {own} of {ticks} device ticks too late with the host on time \
-                 (the witnesses missed {host_missed} deadlines in the window)"
+                 ({host} more excused by a witness late then)"
             ));
         }
         (own, host)
@@ -319,7 +326,18 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         max_torque_fraction: max_fraction,
         device_ticks,
         control_late,
+        host_noise,
+        not_judged,
     }
+}
+
+/// The larger share of deadlines the two witnesses missed over the run (0 when they did not
+/// run).
+pub(crate) fn host_noise(seen: &Seen) -> f64 {
+    [&seen.witness, &seen.control_witness]
+        .iter()
+        .map(|w| w.noise_overall())
+        .fold(0.0, f64::max)
 }
 
 /// Checks that no sample applied a torque out of its joint's limit or not finite, pushing the
@@ -359,8 +377,9 @@ pub(crate) fn check_torques(seen: &Seen, config: &Config, failures: &mut Vec<Str
 /// Device samples control left without a state (the last 20 ms may still be in flight), but
 /// those cut off by a fault of control or the device, taken at `from` and over at `to` (one
 /// pair in `faults` each): stamped within 100 ms after `to`, and with no sample answered
-/// between it and `from` (at most 1 s before `from`). That is the tail control had not reached
-/// when it died or stopped (behind on a slow host, it answers its backlog in order), or the last
+/// between it and `from`, at most [`CUT_OFF_NS`] before `from`. That is the tail control had not
+/// reached when it died or stopped (behind on a slow host, it answers its backlog in order, and
+/// a backlog longer than 16 samples is lost, not answered late), or the last
 /// sample a killed device handed to the recorder but not yet to control (a publisher hands a
 /// sample to its subscribers one after the other); a hole with answers after it before the fault
 /// is control's own. Returns the stamps, oldest first.
@@ -379,7 +398,7 @@ pub(crate) fn unanswered_samples(seen: &Seen, faults: &[(u64, u64)]) -> Vec<u64>
         .filter(|&t| t + 20_000_000 < end && answered.binary_search(&t).is_err())
         .filter(|&t| {
             !faults.iter().any(|&(from, to)| {
-                t + 1_000_000_000 >= from
+                t + CUT_OFF_NS >= from
                     && t <= to.saturating_add(100_000_000)
                     && !answered_between(t, from)
             })
@@ -389,20 +408,38 @@ pub(crate) fn unanswered_samples(seen: &Seen, faults: &[(u64, u64)]) -> Vec<u64>
     out
 }
 
+/// How far before a fault of control or the device an unanswered sample may lie and still be
+/// the fault's (ns): control's 16-sample backlog and a few ticks to spare. Samples lost before
+/// that are judged as any others ([`own_unanswered`]).
+pub(crate) const CUT_OFF_NS: u64 = BACKLOG_NS + 3_000_000;
+
 /// How long control can be kept from reading before a sample is lost from its subscriber
 /// (its 16-sample backlog at 1 kHz, and a tick to spare), ns.
 const BACKLOG_NS: u64 = 17_000_000;
 
-/// Splits unanswered sample stamps into control's own and the host's: a sample is lost
-/// unanswered when control cannot read for its 16-sample backlog, so one whose next 17 ms
-/// either witness (control's CPU or the device's) saw late is the host's (a stall that long
-/// cannot slip between a 1 ms witness's deadlines). Returns (own, host's).
+/// Splits unanswered sample stamps into control's own and the host's. A sample is lost
+/// unanswered when control cannot read for its 16-sample backlog, so a run of them (stamps
+/// less than 1.5 ms apart) from `a` to `b` means control was kept from reading for about
+/// `b - a` plus the backlog: the host's only if either witness (control's CPU or the device's)
+/// was late by at least half that ([`shared::witness::Record::excuses`]) at a moment
+/// overlapping it. Returns (own, host's).
 pub(crate) fn own_unanswered(seen: &Seen, stamps: &[u64]) -> (Vec<u64>, Vec<u64>) {
-    stamps.iter().partition(|&&t| {
-        ![&seen.control_witness, &seen.witness]
+    let mut own = Vec::new();
+    let mut host = Vec::new();
+    let mut i = 0;
+    while i < stamps.len() {
+        let mut j = i;
+        while j + 1 < stamps.len() && stamps[j + 1] < stamps[j] + 1_500_000 {
+            j += 1;
+        }
+        let (from, to) = (stamps[i], stamps[j] + BACKLOG_NS);
+        let excused = [&seen.control_witness, &seen.witness]
             .iter()
-            .any(|w| w.late_during(t, t + BACKLOG_NS, shared::witness::LATE_NS))
-    })
+            .any(|w| w.excuses(from, to));
+        if excused { &mut host } else { &mut own }.extend_from_slice(&stamps[i..=j]);
+        i = j + 1;
+    }
+    (own, host)
 }
 
 /// What the device did once control was taken at `from`: its first sample at zero torque with

@@ -34,12 +34,46 @@ struct Broken {
     control_skips_before_kill: bool,
     /// The device's last sample before its stop reaches the recorder but not control.
     device_last_sample_unanswered: bool,
-    /// Control's witness wakes 2 ms late 5 ms after the sample control skips.
-    host_late_at_skip: bool,
+    /// Control's witness wakes this many ms late 5 ms after the sample control skips.
+    host_late_at_skip: Option<u64>,
     logger_exits_on_its_own: bool,
     inference_never_back: bool,
     device_reports_while_stopped: bool,
     gave_up: bool,
+    /// Dead iceoryx2 nodes left at the end.
+    dead_nodes: usize,
+    /// The SIGTERM for inference could not be sent (so inference never left).
+    term_not_sent: bool,
+    /// Inference's exit after its SIGTERM: (code, signal), instead of code 0.
+    term_exit: Option<(Option<i32>, Option<i32>)>,
+    /// Inference ignores its SIGTERM: no exit, it goes on running.
+    term_ignored: bool,
+    /// The supervisor does not start inference again after its SIGTERM.
+    not_restarted: bool,
+    /// Inference is up again only at this time after the origin (s), instead of 8.65 s.
+    inference_back_at: Option<f64>,
+    /// The device is up again after its stop only at this time (s), instead of 7.0 s.
+    device_back_at: Option<f64>,
+    /// How the episode was left.
+    episode: EpisodeLeft,
+}
+
+/// How the run left its episode.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+enum EpisodeLeft {
+    /// Closed, with its summary (`chaos.mcap`).
+    #[default]
+    Complete,
+    /// Cut short by a killed logger and readable (`chaos.mcap.part`).
+    CutShort,
+    /// A part file that is not cut short.
+    PartNotTruncated,
+    /// Cut short under the finished file's name.
+    FinishedButCut,
+    /// No file at all.
+    Missing,
+    /// Closed, but with no device sample in it.
+    Empty,
 }
 
 fn schedule() -> Schedule {
@@ -72,8 +106,15 @@ fn down(service: Service, at: u64, broken: &Broken) -> bool {
     let s = |secs: f64| ORIGIN + (secs * 1e3) as u64 * MS;
     match service {
         Service::Control => at >= s(3.0) && at < s(3.6),
-        Service::Device => at >= s(6.0) && at < s(7.0),
-        Service::Inference => at >= s(8.0) && (broken.inference_never_back || at < s(8.65)),
+        Service::Device => at >= s(6.0) && at < s(broken.device_back_at.unwrap_or(7.0)),
+        Service::Inference => {
+            !broken.term_not_sent
+                && !broken.term_ignored
+                && at >= s(8.0)
+                && (broken.inference_never_back
+                    || broken.not_restarted
+                    || at < s(broken.inference_back_at.unwrap_or(8.65)))
+        }
         _ => false,
     }
 }
@@ -170,10 +211,12 @@ fn run(broken: Broken) -> Judged {
         period_ns: MS,
         ticks: (STARTED / MS..end / MS)
             .map(|k| {
-                let late = broken.host_late_at_skip && k * MS == ORIGIN + 5_005 * MS;
+                let late = broken
+                    .host_late_at_skip
+                    .filter(|_| k * MS == ORIGIN + 5_005 * MS);
                 shared::witness::Tick {
                     deadline_ns: k * MS,
-                    wake_ns: k * MS + if late { 2 * MS } else { 10_000 },
+                    wake_ns: k * MS + late.map_or(10_000, |ms| ms * MS),
                 }
             })
             .collect(),
@@ -193,9 +236,14 @@ fn run(broken: Broken) -> Judged {
     let mut events = vec![
         exited(Service::Control, 3.002, None, Some(9)),
         restarted(Service::Control, 3.502),
-        exited(Service::Inference, 8.005, Some(0), None),
-        restarted(Service::Inference, 8.505),
     ];
+    if !broken.term_not_sent && !broken.term_ignored {
+        let (code, signal) = broken.term_exit.unwrap_or((Some(0), None));
+        events.push(exited(Service::Inference, 8.005, code, signal));
+        if !broken.not_restarted {
+            events.push(restarted(Service::Inference, 8.505));
+        }
+    }
     if broken.logger_exits_on_its_own {
         events.push(exited(Service::Logger, 9.0, Some(1), None));
         events.push(restarted(Service::Logger, 9.5));
@@ -210,9 +258,16 @@ fn run(broken: Broken) -> Judged {
             continued_ns: Some(s(7.0)),
             ..Done::default()
         },
-        Done {
-            sent_ns: Some(s(8.0)),
-            ..Done::default()
+        if broken.term_not_sent {
+            Done {
+                error: Some("ESRCH: No such process".into()),
+                ..Done::default()
+            }
+        } else {
+            Done {
+                sent_ns: Some(s(8.0)),
+                ..Done::default()
+            }
         },
     ];
     let dir = tempfile::tempdir().unwrap();
@@ -224,7 +279,27 @@ fn run(broken: Broken) -> Judged {
         clock: "real-time",
         ..SummaryFacts::default()
     };
-    write_named_episode(dir.path(), EPISODE, &seen.samples, &facts, false);
+    let samples = match broken.episode {
+        EpisodeLeft::Empty => &[][..],
+        _ => &seen.samples[..],
+    };
+    let cut = matches!(
+        broken.episode,
+        EpisodeLeft::CutShort | EpisodeLeft::FinishedButCut
+    );
+    if broken.episode != EpisodeLeft::Missing {
+        write_named_episode(dir.path(), EPISODE, samples, &facts, cut);
+    }
+    // The file under the other name: a part file whole, a finished one cut short.
+    let (complete, part) = (
+        dir.path().join(format!("{EPISODE}.mcap")),
+        dir.path().join(format!("{EPISODE}.mcap.part")),
+    );
+    match broken.episode {
+        EpisodeLeft::PartNotTruncated => std::fs::rename(&complete, &part).unwrap(),
+        EpisodeLeft::FinishedButCut => std::fs::rename(&part, &complete).unwrap(),
+        _ => {}
+    }
     let run = Run {
         schedule: &schedule,
         done: &done,
@@ -233,12 +308,12 @@ fn run(broken: Broken) -> Judged {
         gave_up: broken
             .gave_up
             .then(|| "bilateral-control failed 6 times".into()),
-        down_at_end: if broken.inference_never_back {
+        down_at_end: if broken.inference_never_back || broken.not_restarted {
             vec![Service::Inference]
         } else {
             vec![]
         },
-        dead_nodes: 0,
+        dead_nodes: broken.dead_nodes,
         episodes: dir.path().to_path_buf(),
         restarts: vec![],
     };
@@ -336,14 +411,31 @@ fn control_skipping_a_sample_while_not_a_victim_fails() {
 
 #[test]
 fn a_sample_skipped_while_controls_witness_was_late_is_the_hosts() {
+    // A sample is lost when control cannot read for its 17 ms backlog: a witness 10 ms late
+    // then (more than half of it) excuses it.
     let o = run(Broken {
         control_skips_a_sample: true,
-        host_late_at_skip: true,
+        host_late_at_skip: Some(10),
         ..Broken::default()
     })
     .outcome;
     assert!(o.passed(), "{:?}", o.all_failures());
     assert_eq!((o.unanswered, o.unanswered_host), (0, 1));
+    // A 2 ms hiccup of the witness does not excuse a loss that needed a 17 ms stall.
+    let o = run(Broken {
+        control_skips_a_sample: true,
+        host_late_at_skip: Some(2),
+        ..Broken::default()
+    })
+    .outcome;
+    assert_eq!((o.unanswered, o.unanswered_host), (1, 0));
+    assert!(
+        o.failures
+            .iter()
+            .any(|f| f.starts_with("control left 1 device samples unanswered")),
+        "{:?}",
+        o.failures
+    );
 }
 
 #[test]
@@ -368,8 +460,9 @@ fn a_hole_before_a_control_fault_with_answers_after_it_fails() {
             ..Broken::default()
         },
         &[
-            "control left 1 device samples unanswered while it was not a victim and the host \
-             on time (the first -50.0 ms from fault #1; 0 more while a witness was late)",
+            "control left 1 device samples unanswered while it was not a victim, not excused by \
+             the witnesses (the first -50.0 ms from fault #1; 0 more excused by a witness late \
+             by half as long)",
         ],
     );
 }
@@ -419,4 +512,151 @@ fn a_supervisor_that_gave_up_fails() {
         },
         &["the supervisor gave up: bilateral-control failed 6 times"],
     );
+}
+
+// The rest of the chaos verdict's invariants, each broken on its own.
+
+#[test]
+fn dead_iceoryx2_nodes_left_fail() {
+    fails_for(
+        Broken {
+            dead_nodes: 3,
+            ..Broken::default()
+        },
+        &["3 dead iceoryx2 nodes left"],
+    );
+}
+
+#[test]
+fn a_signal_that_could_not_be_sent_fails() {
+    let broken = Broken {
+        term_not_sent: true,
+        ..Broken::default()
+    };
+    fails_for(
+        broken,
+        &["#3: the signal could not be sent: ESRCH: No such process"],
+    );
+    assert_eq!(run(broken).outcome.faults[2].effect, "not sent");
+}
+
+#[test]
+fn a_non_zero_exit_after_sigterm_fails() {
+    for (exit, reason, effect) in [
+        (
+            (Some(1), None),
+            "#3: exit code Some(1) after SIGTERM, not 0",
+            "exited with code 1",
+        ),
+        (
+            (None, Some(9)),
+            "#3: exit code None after SIGTERM, not 0",
+            "killed by signal 9",
+        ),
+    ] {
+        let broken = Broken {
+            term_exit: Some(exit),
+            ..Broken::default()
+        };
+        fails_for(broken, &[reason]);
+        assert_eq!(run(broken).outcome.faults[2].effect, effect);
+    }
+}
+
+#[test]
+fn a_victim_that_did_not_exit_fails() {
+    // Inference ignored its SIGTERM and went on running: no exit, so no restart either.
+    let broken = Broken {
+        term_ignored: true,
+        ..Broken::default()
+    };
+    fails_for(broken, &["#3: it did not exit"]);
+    assert_eq!(run(broken).outcome.faults[2].effect, "did not exit");
+}
+
+#[test]
+fn a_victim_not_restarted_fails() {
+    fails_for(
+        Broken {
+            not_restarted: true,
+            ..Broken::default()
+        },
+        &[
+            "#3: the supervisor did not start it again",
+            "bilateral-inference was not running at the end",
+        ],
+    );
+}
+
+#[test]
+fn a_victim_back_late_fails() {
+    // Restarted 8.505 s, its first health at 9.8 s: beyond 1 s (twice its 200 ms first start
+    // is less).
+    let late = Broken {
+        inference_back_at: Some(9.8),
+        ..Broken::default()
+    };
+    fails_for(late, &["#3: back only after 1295 ms (bound 1000 ms)"]);
+    assert_eq!(run(late).outcome.faults[2].back_ms, Some(1295.0));
+    // Continued at 7.0 s, the device's first health at 8.3 s.
+    fails_for(
+        Broken {
+            device_back_at: Some(8.3),
+            ..Broken::default()
+        },
+        &["#2: back only after 1300 ms (bound 1000 ms)"],
+    );
+    // Within the bound, both pass.
+    for broken in [
+        Broken {
+            inference_back_at: Some(9.3),
+            ..Broken::default()
+        },
+        Broken {
+            device_back_at: Some(7.9),
+            ..Broken::default()
+        },
+    ] {
+        let o = run(broken).outcome;
+        assert!(o.passed(), "{:?}", o.all_failures());
+    }
+}
+
+#[test]
+fn a_cut_short_episode_passes_if_readable_and_marked_so() {
+    let o = run(Broken {
+        episode: EpisodeLeft::CutShort,
+        ..Broken::default()
+    })
+    .outcome;
+    assert!(o.passed(), "{:?}", o.all_failures());
+    assert!(
+        o.episode.starts_with("cut short and readable"),
+        "{}",
+        o.episode
+    );
+}
+
+#[test]
+fn an_episode_left_wrong_fails() {
+    for (left, reason) in [
+        (
+            EpisodeLeft::PartNotTruncated,
+            "the cut-short episode is not marked truncated",
+        ),
+        (
+            EpisodeLeft::FinishedButCut,
+            "the finished episode is not complete",
+        ),
+        (EpisodeLeft::Missing, "the episode does not read"),
+        (EpisodeLeft::Empty, "the episode holds no device sample"),
+    ] {
+        fails_for(
+            Broken {
+                episode: left,
+                ..Broken::default()
+            },
+            &[reason],
+        );
+    }
 }

@@ -56,6 +56,13 @@ struct Broken {
     control_late_ticks: u64,
     /// During those ticks, this witness (0: the device's, 1: control's) wakes 0.5 ms late.
     host_late: Option<usize>,
+    /// The victim publishes its first health this many ms later than usual after its restart
+    /// or the SIGCONT.
+    victim_back_late_ms: u64,
+    /// A SIGSTOPped victim goes on running (and publishing health) as if not stopped.
+    victim_never_stops: bool,
+    /// The logger's episode ends this many ms before it should (the fault, or the run's end).
+    logger_stops_early_ms: u64,
 }
 
 /// The first tick [`Broken::control_late_ticks`] makes late.
@@ -66,7 +73,7 @@ const LATE_FROM: u64 = FAULT + 300 * MS;
 fn timeline(case: &Case, episodes: &Path) -> Timeline {
     let fault = match case {
         Case::Inject { fault, .. } => Some(*fault),
-        Case::SlowInference => None,
+        Case::SlowInference | Case::Slow { .. } => None,
     };
     let restarted = match fault {
         Some(Fault::Kill | Fault::Term) => Some(FAULT + 500 * MS),
@@ -85,6 +92,7 @@ fn timeline(case: &Case, episodes: &Path) -> Timeline {
         dead_nodes: 0,
         episodes: episodes.to_path_buf(),
         unexpected_exits: Vec::new(),
+        stops: Vec::new(),
     }
 }
 
@@ -114,7 +122,7 @@ fn run(case: Case, broken: Broken) -> Run {
     let end = t.fault_end_ns + 2_000 * MS;
     let victim = match case {
         Case::Inject { victim, .. } => Some(victim),
-        Case::SlowInference => None,
+        Case::SlowInference | Case::Slow { .. } => None,
     };
     // The victim is gone from the fault until it is started again (or continued); a restarted
     // service takes `startup` to be up.
@@ -122,7 +130,8 @@ fn run(case: Case, broken: Broken) -> Run {
     let up = |service: Service, at: u64, startup: u64| {
         victim != Some(service)
             || at < t.fault_ns
-            || (!broken.victim_never_back && at >= back + startup)
+            || broken.victim_never_stops
+            || (!broken.victim_never_back && at >= back + startup + broken.victim_back_late_ms * MS)
     };
     let config = Config::default();
     let timeout = u64::from(config.device.command_timeout_ticks);
@@ -291,7 +300,7 @@ fn run(case: Case, broken: Broken) -> Run {
     // closes it, a SIGKILL cuts it short) or the end of the run.
     let fault = match case {
         Case::Inject { fault, .. } => Some(fault),
-        Case::SlowInference => None,
+        Case::SlowInference | Case::Slow { .. } => None,
     };
     let logger_victim = victim == Some(Service::Logger);
     let killed = logger_victim && matches!(fault, Some(Fault::Kill | Fault::CrashLoop));
@@ -299,7 +308,7 @@ fn run(case: Case, broken: Broken) -> Run {
         FAULT
     } else {
         end
-    };
+    } - broken.logger_stops_early_ms * MS;
     let mut recorded: Vec<DeviceSample> = seen
         .samples
         .iter()
@@ -544,9 +553,9 @@ fn control_late_with_the_host_on_time_fails_and_is_excused_by_either_witness() {
         &["control answered 20 of", "too late with the host on time"],
     );
     assert_eq!(o.control_late, Some((20, 0)));
-    // The host missed more deadlines than control's own late answers in the window, though
-    // none at the late ticks themselves: stalls shorter than the witnesses' period slipped
-    // between their deadlines, and control's late answers are within what the host lost.
+    // The host missed more deadlines than control's own late answers in the window, but
+    // none at the late ticks themselves: that excuses nothing (before issue 29, control's late
+    // answers failed only beyond as many as the witnesses had missed anywhere in the window).
     let mut r = run(case, late(None));
     let n = r.seen.witness.ticks.len();
     r.seen
@@ -555,7 +564,10 @@ fn control_late_with_the_host_on_time_fails_and_is_excused_by_either_witness() {
         .retain(|t| !(t.deadline_ns >= FAULT + 600 * MS && t.deadline_ns < FAULT + 630 * MS));
     assert_eq!(r.seen.witness.ticks.len(), n - 30);
     let o = r.judge();
-    assert!(o.passed(), "{:?}", o.failures);
+    fails_only_for(
+        &o,
+        &["control answered 20 of", "too late with the host on time"],
+    );
     assert_eq!(o.control_late, Some((20, 0)));
     // The device's CPU stalled then (its witness late): the host's, as a stall of control's.
     for which in [0, 1] {
@@ -750,5 +762,378 @@ fn a_zero_that_began_before_the_recorded_fault_is_judged_from_its_start() {
     assert!(
         first_after.header.seq - 5 > 4,
         "the test no longer shows the stretch"
+    );
+}
+
+// Every other invariant of the verdict, broken on its own: each test fails if its check is
+// removed, and the good run (`a_good_run_of_every_case_passes`) still passes.
+
+/// The logger's summary facts for an episode of `samples` stopped at `stopped_ns`.
+fn facts_of(samples: &[DeviceSample], stopped_ns: u64) -> SummaryFacts {
+    SummaryFacts {
+        name: "case".into(),
+        first_device_seq: samples.first().map(|s| s.header.seq),
+        started_ns: STARTED,
+        stopped_ns,
+        clock: "real-time",
+        ..SummaryFacts::default()
+    }
+}
+
+/// Replaces the run's episode by `samples` written whole or cut short (`cut`), under the name
+/// `file` (`case.mcap` or `case.mcap.part`), whichever way it was written.
+fn rewrite_episode(r: &Run, samples: &[DeviceSample], cut: bool, file: &str) {
+    let dir = r._dir.path();
+    for old in ["case.mcap", "case.mcap.part"] {
+        let _ = std::fs::remove_file(dir.join(old));
+    }
+    let stopped = samples.last().map_or(STARTED, |s| s.header.stamp_ns);
+    write_episode(dir, samples, &facts_of(samples, stopped), cut);
+    let written = if cut { "case.mcap.part" } else { "case.mcap" };
+    std::fs::rename(dir.join(written), dir.join(file)).unwrap();
+}
+
+/// The run's device samples stamped before `until`.
+fn samples_before(r: &Run, until: u64) -> Vec<DeviceSample> {
+    r.seen
+        .samples
+        .iter()
+        .filter(|s| s.header.stamp_ns < until)
+        .copied()
+        .collect()
+}
+
+#[test]
+fn fewer_than_1000_device_samples_fail() {
+    // The recorder saw 900 samples around the fault only (the device's ticks during the fault
+    // are all there, and every sample seen was answered).
+    let mut r = run(Case::SlowInference, Broken::default());
+    r.seen
+        .samples
+        .retain(|s| s.header.stamp_ns >= FAULT - 200 * MS && s.header.stamp_ns < FAULT + 700 * MS);
+    assert_eq!(r.seen.samples.len(), 900);
+    let o = r.judge();
+    fails_only_for(&o, &["only 900 device samples seen"]);
+}
+
+#[test]
+fn a_finite_torque_beyond_the_limit_fails() {
+    let limit = Config::default().control.torque_limit_nm;
+    let case = inject(Service::Inference, Fault::Kill);
+    // Exactly at the limit is within it.
+    let mut r = run(case, Broken::default());
+    r.seen.samples[1000].applied_slave_torque[0] = -limit[0];
+    let o = r.judge();
+    assert!(o.passed(), "{:?}", o.failures);
+    assert!((o.max_torque_fraction - 1.0).abs() < 1e-12);
+    // Half as much again, on joint 3 of the master, with a command applied (by the device's
+    // own record, no breach of its rule).
+    let mut r = run(case, Broken::default());
+    let s = &mut r.seen.samples[1000];
+    s.applied_master_torque[2] = 1.5 * limit[2];
+    let reason = format!(
+        "torque {} on joint 3 at sample {}",
+        1.5 * limit[2],
+        s.header.seq
+    );
+    let o = r.judge();
+    fails_only_for(&o, &[&reason]);
+    assert!((o.max_torque_fraction - 1.5).abs() < 1e-9);
+    // Five of them: the first three named, and how many more.
+    let mut r = run(case, Broken::default());
+    for k in 0..5 {
+        r.seen.samples[1000 + k].applied_slave_torque[1] = 2.0 * limit[1];
+    }
+    let o = r.judge();
+    assert_eq!(o.failures.len(), 4, "{:?}", o.failures);
+    assert!(o.failures[..3]
+        .iter()
+        .all(|f| f.starts_with("torque ") && f.contains("on joint 2 at sample")));
+    assert!(
+        o.failures[3].contains("2 more torques out of range or not finite"),
+        "{:?}",
+        o.failures
+    );
+}
+
+#[test]
+fn a_nan_torque_fails() {
+    let mut r = run(inject(Service::Logger, Fault::Term), Broken::default());
+    let s = &mut r.seen.samples[700];
+    s.applied_slave_torque[0] = f64::NAN;
+    let reason = format!("torque NaN on joint 1 at sample {}", s.header.seq);
+    let o = r.judge();
+    fails_only_for(&o, &[&reason]);
+}
+
+#[test]
+fn a_victim_back_slower_than_the_bound_fails() {
+    for victim in [Service::Control, Service::Inference, Service::View] {
+        for fault in [Fault::Kill, Fault::Term] {
+            if victim == Service::View && fault != Fault::Kill {
+                continue;
+            }
+            let late = Broken {
+                victim_back_late_ms: 1200,
+                ..Broken::default()
+            };
+            let o = run(inject(victim, fault), late).judge();
+            // Up 1350 ms after the restart: its first health on the 100 ms grid after it.
+            let reason = format!(
+                "{} back only after 1400 ms (bound 1000 ms; first start 200 ms)",
+                victim.binary()
+            );
+            fails_only_for(&o, &[&reason]);
+            assert_eq!(o.rejoin_ms, Some(1400.0));
+            // 0.7 s later than usual is within the bound.
+            let o = run(
+                inject(victim, fault),
+                Broken {
+                    victim_back_late_ms: 700,
+                    ..Broken::default()
+                },
+            )
+            .judge();
+            assert!(o.passed(), "{}: {:?}", o.case, o.failures);
+            assert_eq!(o.rejoin_ms, Some(900.0));
+        }
+    }
+}
+
+#[test]
+fn a_stopped_victim_resuming_late_after_sigcont_fails() {
+    for victim in [
+        Service::Device,
+        Service::Control,
+        Service::Inference,
+        Service::View,
+    ] {
+        let late = Broken {
+            victim_back_late_ms: 1200,
+            ..Broken::default()
+        };
+        let o = run(inject(victim, Fault::Stop), late).judge();
+        let reason = format!(
+            "{} resumed only 1400 ms after SIGCONT (bound 1000 ms)",
+            victim.binary()
+        );
+        fails_only_for(&o, &[&reason]);
+        assert_eq!(o.rejoin_ms, Some(1400.0));
+    }
+}
+
+#[test]
+fn a_sigstopped_victim_that_never_went_quiet_fails() {
+    let running = Broken {
+        victim_never_stops: true,
+        ..Broken::default()
+    };
+    for victim in [
+        Service::Device,
+        Service::Inference,
+        Service::Logger,
+        Service::View,
+    ] {
+        let o = run(inject(victim, Fault::Stop), running).judge();
+        let reason = format!(
+            "{} never went quiet (longest health gap 100 ms)",
+            victim.binary()
+        );
+        fails_only_for(&o, &[&reason]);
+    }
+    // A control that goes on answering also leaves the device applying its commands.
+    let o = run(inject(Service::Control, Fault::Stop), running).judge();
+    fails_for_each(
+        &o,
+        &[
+            "bilateral-control never went quiet",
+            "the device never applied zero torque",
+        ],
+    );
+}
+
+#[test]
+fn dead_iceoryx2_nodes_left_fail() {
+    for case in [inject(Service::Inference, Fault::Kill), Case::SlowInference] {
+        let mut r = run(case, Broken::default());
+        r.timeline.dead_nodes = 2;
+        fails_only_for(&r.judge(), &["2 dead iceoryx2 nodes left"]);
+    }
+}
+
+#[test]
+fn a_non_zero_exit_after_sigterm_fails() {
+    for victim in [
+        Service::Device,
+        Service::Control,
+        Service::Inference,
+        Service::Logger,
+    ] {
+        for (exit, reason) in [
+            (Some(1), "exit code Some(1) after SIGTERM"),
+            // Killed by a signal, or its exit not seen.
+            (None, "exit code None after SIGTERM"),
+        ] {
+            let mut r = run(inject(victim, Fault::Term), Broken::default());
+            r.timeline.term_exit = exit;
+            fails_only_for(&r.judge(), &[reason]);
+        }
+    }
+    // The exit code is judged only after a SIGTERM.
+    let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+    r.timeline.term_exit = None;
+    assert!(r.judge().passed());
+}
+
+#[test]
+fn a_heavy_model_that_kept_its_period_fails() {
+    let mut r = run(Case::SlowInference, Broken::default());
+    for h in &mut r.seen.health {
+        h.missed_ticks = 0;
+    }
+    fails_only_for(
+        &r.judge(),
+        &["the heavy model kept its period: not a slow inference case"],
+    );
+}
+
+#[test]
+fn a_device_under_95_percent_of_its_ticks_during_the_fault_fails() {
+    // The fault's window is 1000 ticks (the kill to 0.5 s after the restart): the device woke
+    // for 900 of them, the witness on time for all.
+    let hole = |ms: u64| {
+        let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+        r.seen.samples.retain(|s| {
+            s.header.stamp_ns < FAULT + 200 * MS || s.header.stamp_ns >= FAULT + (200 + ms) * MS
+        });
+        r.judge()
+    };
+    let o = hole(100);
+    fails_only_for(
+        &o,
+        &["the device kept only 900 of 1000", "ticks during the fault"],
+    );
+    let v = o.device_ticks.expect("judged");
+    assert_eq!((v.ticks, v.skipped, v.excused), (900, 100, 0));
+    // 950 of them is the least it may keep.
+    let o = hole(50);
+    assert!(o.passed(), "{:?}", o.failures);
+}
+
+#[test]
+fn a_killed_loggers_file_not_cut_short_or_too_short_fails() {
+    for fault in [Fault::Kill, Fault::CrashLoop] {
+        let case = inject(Service::Logger, fault);
+        // A file that ends whole, not cut short: not what a SIGKILL leaves.
+        let r = run(case, Broken::default());
+        rewrite_episode(&r, &samples_before(&r, FAULT), false, "case.mcap.part");
+        let o = r.judge();
+        fails_only_for(
+            &o,
+            &["the killed logger's file: 1200 samples, truncated None"],
+        );
+        assert_eq!(o.frames_lost, "?");
+        // Cut short after 100 samples: less than the 500 it must read back to.
+        let r = run(case, Broken::default());
+        let few = samples_before(&r, DEVICE_FROM + 100 * MS);
+        rewrite_episode(&r, &few, true, "case.mcap.part");
+        fails_only_for(
+            &r.judge(),
+            &["the killed logger's file: ", "samples, truncated Some("],
+        );
+    }
+}
+
+#[test]
+fn a_killed_loggers_file_that_does_not_read_fails() {
+    let case = inject(Service::Logger, Fault::Kill);
+    // Not an MCAP file.
+    let r = run(case, Broken::default());
+    std::fs::write(
+        r._dir.path().join("case.mcap.part"),
+        b"not an episode at all",
+    )
+    .unwrap();
+    let o = r.judge();
+    fails_only_for(&o, &["the killed logger's file does not read"]);
+    assert_eq!(o.frames_lost, "?");
+    // No file at all.
+    let r = run(case, Broken::default());
+    std::fs::remove_file(r._dir.path().join("case.mcap.part")).unwrap();
+    fails_only_for(&r.judge(), &["the killed logger's file does not read"]);
+}
+
+#[test]
+fn an_episode_not_complete_fails() {
+    // Cut short where it should have been closed: with a device victim the logger's losses
+    // are not judged, so that is the one failure.
+    let r = run(inject(Service::Device, Fault::Kill), Broken::default());
+    let all = r.seen.samples.clone();
+    rewrite_episode(&r, &all, true, "case.mcap");
+    let o = r.judge();
+    fails_only_for(&o, &["the episode is not complete"]);
+    assert_eq!(o.frames_lost, "?");
+    // Otherwise no summary counts the losses either.
+    let r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+    let all = r.seen.samples.clone();
+    rewrite_episode(&r, &all, true, "case.mcap");
+    fails_for_each(
+        &r.judge(),
+        &["the episode is not complete", "the logger lost ? frames"],
+    );
+    // No episode at all.
+    let r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+    std::fs::remove_file(r._dir.path().join("case.mcap")).unwrap();
+    let o = r.judge();
+    fails_only_for(&o, &["no complete episode"]);
+    assert_eq!(o.frames_lost, "?");
+}
+
+#[test]
+fn an_episode_ending_before_the_sigterm_fails() {
+    let early = |ms| Broken {
+        logger_stops_early_ms: ms,
+        ..Broken::default()
+    };
+    // Its last sample 201 ms before the SIGTERM: what it received then is not on disk.
+    let o = run(inject(Service::Logger, Fault::Term), early(200)).judge();
+    fails_only_for(&o, &["the episode ends 201 ms before the SIGTERM"]);
+    assert_eq!(o.frames_lost, "0");
+    // 41 ms before it is within the 50 ms the last samples may take to reach it.
+    let o = run(inject(Service::Logger, Fault::Term), early(40)).judge();
+    assert!(o.passed(), "{:?}", o.failures);
+}
+
+#[test]
+fn a_run_on_a_host_too_noisy_is_not_judged() {
+    // The control CPU's witness late (1 ms) at every 20th deadline: 5 % of them, above the 2 %
+    // a run may have and still be judged. Nothing else is wrong, yet it is not a pass.
+    let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+    for (i, t) in r.seen.control_witness.ticks.iter_mut().enumerate() {
+        if i % 20 == 0 {
+            t.wake_ns = t.deadline_ns + MS;
+        }
+    }
+    let o = r.judge();
+    assert!(!o.passed());
+    let noise = o.not_judged.expect("not judged");
+    assert!((noise - 0.05).abs() < 0.002, "{noise}");
+    fails_only_for(
+        &o,
+        &["not judged: host too noisy (5.0 % of deadlines late)"],
+    );
+    // At 1 % it is judged, and passes.
+    let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+    for (i, t) in r.seen.control_witness.ticks.iter_mut().enumerate() {
+        if i % 100 == 0 {
+            t.wake_ns = t.deadline_ns + MS;
+        }
+    }
+    let o = r.judge();
+    assert!(o.passed(), "{:?}", o.failures);
+    assert!(
+        o.not_judged.is_none() && o.host_noise > 0.005,
+        "{}",
+        o.host_noise
     );
 }
