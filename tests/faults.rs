@@ -133,6 +133,7 @@ fn control_terminated_after_a_device_resume_and_restart_zeroes_within_3_ticks() 
             fault(8.75, Service::Control, ChaosFault::Term),
             fault(12.5, Service::Control, ChaosFault::Term),
         ],
+        hidden: None,
     };
     // The sender on control's CPU, as when the fault was seen: its signal is acted on at once.
     shared::realtime::set_affinity(cpu).unwrap();
@@ -217,5 +218,59 @@ fn a_slowed_control_fails_the_matrix_verdict_with_the_host_on_time() {
             outcome.case,
             outcome.failures
         );
+    }
+}
+
+/// The negative controls in chaos (issue 29): a short chaos run (the logger killed at 3 s) in
+/// which control is made slow at 5 s without the judge being told: SIGSTOP bursts of 3-5 ms
+/// every 50-100 ms for 2 s must fail it for late answers, a 300 ms stall for unanswered
+/// samples, with the host on time.
+#[test]
+fn a_slowed_control_fails_a_chaos_run_with_the_host_on_time() {
+    use rig::faults::chaos::{self, ChaosFault, Hidden, Planned, Schedule};
+    use rig::faults::slowness::Slowness;
+    use rig::process::Service;
+    use std::time::Duration;
+    let _one = support::exclusive();
+    let (work, setup) = prepare("bilateral-chaos-slow-", false);
+    for (slowness, expected) in [
+        (Slowness::BURSTS, "control answered"),
+        (Slowness::STALL, "control left"),
+    ] {
+        let schedule = Schedule {
+            seed: 0,
+            seconds: 10.0,
+            faults: vec![Planned {
+                at: Duration::from_secs(3),
+                victim: Service::Logger,
+                fault: ChaosFault::Kill,
+            }],
+            hidden: Some(Hidden {
+                at: Duration::from_secs(5),
+                victim: Service::Control,
+                slowness,
+            }),
+        };
+        println!("{}", schedule.describe());
+        let dir = work
+            .path()
+            .join(format!("{:?}", std::mem::discriminant(&slowness)));
+        let outcome = chaos::run_judged(&schedule, &setup, &dir).unwrap();
+        let table = outcome.table();
+        println!("{table}");
+        assert!(
+            outcome.not_judged.is_none(),
+            "the host never allowed a verdict: {:?}",
+            outcome.failures
+        );
+        assert!(!outcome.passed(), "{} passed:\n{table}", slowness.name());
+        assert!(
+            outcome.failures.iter().any(|f| f.starts_with(expected)),
+            "{}: expected a failure starting {expected:?}, got {:?}",
+            slowness.name(),
+            outcome.failures
+        );
+        // The logger's kill itself passed: the failure is the slowness's alone.
+        assert!(outcome.faults[0].failures.is_empty(), "{table}");
     }
 }

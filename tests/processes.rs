@@ -104,6 +104,14 @@ fn a_recorded_teleoperation_episode_is_complete_and_draws_along_the_ruler() {
 #[test]
 fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restart() {
     let _one = support::exclusive();
+    support::until_judged(
+        "device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restart",
+        |_| control_kill_run(),
+    );
+}
+
+/// One run of [`device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restart`]: `None` when the witnesses saw a host too noisy to judge it.
+fn control_kill_run() -> Option<()> {
     // Pinned, for witnesses on both loops' CPUs after the restart.
     let mut bench = Bench::pinned("control-kill");
     let control = bench.start(Service::Control, &["--mode", "teleop"]);
@@ -171,6 +179,10 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
     let witnesses = support::pinned_witnesses(2.0);
     let resumed = drain_for(&samples, Duration::from_millis(500));
     let (record, control_record) = witnesses.finish();
+    if let Err(why) = support::host_quiet_overall(&[&record, &control_record]) {
+        println!("{why}");
+        return None;
+    }
     // From control's first command on, every tick applies one. Judged against witnesses on
     // both loops' CPUs at their priority (a sample crosses both): a tick without control's
     // command is the runtime's fault only if the host was on time around it on both (one
@@ -201,11 +213,20 @@ fn device_zeroes_torque_within_3_ticks_of_control_dying_and_resumes_after_restar
         shared::ipc::clean_dead_nodes(&bench.prefix).unwrap() == 0,
         "dead nodes left behind"
     );
+    Some(())
 }
 
 #[test]
 fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_after_sigcont() {
     let _one = support::exclusive();
+    support::until_judged(
+        "a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_after_sigcont",
+        |_| control_stop_run(),
+    );
+}
+
+/// One run of [`a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_after_sigcont`]: `None` when the witnesses saw a host too noisy to judge it.
+fn control_stop_run() -> Option<()> {
     // Pinned, with a witness on each loop's CPU at their priority (an unpinned witness on the
     // other CPU kept 3990 of 4001 deadlines where the device kept 3527, on a late host, 20 Dec).
     let mut bench = Bench::pinned("control-stop");
@@ -240,6 +261,10 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
     bench.running[control].signal(Signal::SIGCONT).unwrap();
     let after = drain_for(&samples, Duration::from_millis(1500));
     let (record, control_record) = witnesses.finish();
+    if let Err(why) = support::host_quiet_overall(&[&record, &control_record]) {
+        println!("{why}");
+        return None;
+    }
 
     // The device kept its own clock throughout the stop: judged from its deadlines against the
     // witness loop at the same priority in the same run.
@@ -307,11 +332,19 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
         "only {applied} of the last {} samples applied control's commands after SIGCONT",
         after.len() - 500
     );
+    Some(())
 }
 
 #[test]
 fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_late() {
     let _one = support::exclusive();
+    support::until_judged("the fast path", |_| fast_path_run());
+}
+
+/// One run of [`the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_late`]:
+/// `None` when the witnesses saw a host too noisy to judge it.
+fn fast_path_run() -> Option<()> {
+    use shared::clock::Clock;
     let mut bench =
         Bench::with_runtime("spin", "wait = \"spin\"\ndevice_cpu = 1\ncontrol_cpu = 0\n");
     let control = bench.start(Service::Control, &["--mode", "teleop"]);
@@ -327,16 +360,19 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
             .find(|p| p.service == service_id::CONTROL)
             .expect("control publishes its loop profile")
     };
-    // One second after the start-up, judged against witnesses on both loops' CPUs at their
-    // priority: control falls back to events when the sample is not there in its poll window,
-    // which a late host makes happen; fallbacks beyond the witnesses' late wake-ups (more than
-    // `LATE_NS`, 300 us: control's own spin can delay the witness on its CPU by its margin,
-    // 100 us) must be fewer than the ticks polled (a quiet run of 20 Dec
-    // answered 336 ticks by polling and 520 through events in the first second, start-up
-    // included, on a host that failed a second timing test in the same minute).
+    // One second after the start-up, judged against witnesses on both loops' CPUs one priority
+    // above the loops (so control's spin cannot delay them): control falls back to events when
+    // the sample is not there in its poll window, which only a late host makes happen. Quiet,
+    // control polled 1000-1007 ticks of that second and fell back 0-3 times (21 Dec); a host
+    // late for more than 2 % of the witnesses' deadlines is not judged; otherwise the fallbacks
+    // may exceed the witnesses' late wake-ups by at most 2 % of the ticks. (Before issue 29
+    // any number of fallbacks passed while the witnesses were late as often, and one polled tick
+    // was enough.)
     let start = newest_control(&drain_for(&profiles, Duration::from_millis(500)));
     let witnesses = support::pinned_witnesses(3.0);
+    let from = shared::clock::MonotonicClock::new().now();
     let before = newest_control(&drain_for(&profiles, Duration::from_millis(1000)));
+    let to = shared::clock::MonotonicClock::new().now();
     let (device_record, control_record) = witnesses.finish();
     drain_for(&samples, Duration::from_millis(1));
     assert_eq!(before.wait, shared::frames::wait_kind::SPIN);
@@ -347,8 +383,12 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
     println!(
         "steady second: {polled} ticks polled, {evented} through events; witnesses late over 300 us: {host_late}"
     );
+    if let Err(why) = support::host_quiet_enough(&[&device_record, &control_record], from, to) {
+        println!("{why}");
+        return None;
+    }
     assert!(
-        evented.saturating_sub(host_late as u64) < polled,
+        evented.saturating_sub(host_late as u64) * 50 <= polled + evented,
         "control answered {polled} ticks by polling, {evented} through events, while the witnesses woke {host_late} times more than 300 us late"
     );
 
@@ -360,9 +400,15 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
     // Witnesses on the loops' CPUs (the loops are pinned; an unpinned witness excused 44 of
     // 636 unanswered samples too few on a late host, 20 Dec).
     let witnesses = support::pinned_witnesses(3.0);
+    let from = shared::clock::MonotonicClock::new().now();
     let after = newest_control(&drain_for(&profiles, Duration::from_millis(1500)));
+    let to = shared::clock::MonotonicClock::new().now();
     let resumed = drain_for(&samples, Duration::from_millis(1));
     let (device_after, control_after) = witnesses.finish();
+    if let Err(why) = support::host_quiet_enough(&[&device_after, &control_after], from, to) {
+        println!("{why}");
+        return None;
+    }
     let fell_back = after.event_ticks - before.event_ticks;
     let polled = after.fast_ticks - before.fast_ticks;
     println!("after the stop: {fell_back} ticks through events, {polled} by polling");
@@ -377,7 +423,8 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
         polled > fell_back,
         "control did not return to the fast path: {polled} ticks polled, {fell_back} through events"
     );
-    // Every sample after the fallback is answered in time, unless the host was late too.
+    // Every sample after the fallback is answered in time, but those a witness excuses (late by
+    // half the 2 ms before it then) and a few of control's own.
     let first = resumed
         .iter()
         .position(|s| s.round_trip_ns > 0)
@@ -390,17 +437,28 @@ fn the_fast_path_answers_by_polling_and_falls_back_to_events_when_a_sample_is_la
             .filter(|s| s.round_trip_ns == 0)
             .map(|s| (s.header.stamp_ns - 2_000_000, s.header.stamp_ns)),
     );
+    // At most 5 per 1000 of control's own, as the fault matrix allows it (quiet runs here
+    // leave 0-1 of about 1500).
     assert!(
-        own * 100 <= resumed.len(),
-        "{unanswered} of {} samples unanswered after the fallback, {own} while the witness was on time",
+        own * 1000 <= resumed.len() * rig::faults::verdict::CONTROL_LATE_PER_MILLE as usize,
+        "{unanswered} of {} samples unanswered after the fallback, {own} not excused by the witnesses",
         resumed.len()
     );
     assert!(bench.stop(device) && bench.stop(control));
+    Some(())
 }
 
 #[test]
 fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     let _one = support::exclusive();
+    support::until_judged(
+        "killing_the_logger_neither_blocks_nor_slows_the_control_loop",
+        |_| logger_kill_run(),
+    );
+}
+
+/// One run of [`killing_the_logger_neither_blocks_nor_slows_the_control_loop`]: `None` when the witnesses saw a host too noisy to judge it.
+fn logger_kill_run() -> Option<()> {
     // Pinned, with a witness on each loop's CPU: a stale tick crosses both CPUs.
     let mut bench = Bench::pinned("logger-kill");
     let out = bench.episodes().display().to_string();
@@ -426,6 +484,10 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     let after_samples = drain_for(&samples, Duration::from_millis(1));
     let until = clock.now();
     let (record, control_record) = witnesses.finish();
+    if let Err(why) = support::host_quiet_overall(&[&record, &control_record]) {
+        println!("{why}");
+        return None;
+    }
     let period = 1_000_000;
 
     // Every timing claim is judged against the witness of this run: a shortfall the witness
@@ -489,6 +551,7 @@ fn killing_the_logger_neither_blocks_nor_slows_the_control_loop() {
     let e = logger::reader::read_episode(&part).unwrap();
     assert!(e.truncated.is_some() || e.summary.is_none());
     assert!(!e.control_states.is_empty());
+    Some(())
 }
 
 #[test]

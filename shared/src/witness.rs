@@ -28,9 +28,13 @@ use std::time::Duration;
 pub const LATE_NS: Nanos = 300_000;
 
 /// A witness late for more than this share of its deadlines (late by more than [`LATE_NS`], or
-/// skipped) saw a host too noisy to judge a run on: not a pass, not a failure. On this VM a quiet
-/// minute has 0.1-0.5 %, a minute of heavy steal 1-11 % (docs/faults.md).
-pub const NOISY_SHARE: f64 = 0.02;
+/// skipped) saw a host too noisy to judge a run on: not a pass, not a failure. One priority
+/// above the loops, the witnesses here missed 0.01-0.8 % of their deadlines in quiet runs,
+/// 4.2 % beside the fault matrix's far too heavy model (quiet otherwise), and 0.6-4.9 % while
+/// another session's real-time tests shared the two cores (21 Dec); minutes of heavy steal
+/// reached 11 % (docs/faults.md). Excuses are sized to each loss, so this bound only keeps a
+/// host late much of the time from passing anything.
+pub const NOISY_SHARE: f64 = 0.10;
 
 /// A loss is the host's when the witness was late by at least this share of the loss's own
 /// length at a moment overlapping it.

@@ -69,6 +69,18 @@ pub fn host_quiet_enough(
     }
 }
 
+/// [`host_quiet_enough`] over each record's whole span (from its first deadline to its last).
+pub fn host_quiet_overall(records: &[&shared::witness::Record]) -> Result<f64, String> {
+    let (from, to) = records
+        .iter()
+        .filter_map(|r| r.span().map(|(a, b)| (a, b + r.period_ns)))
+        .fold((u64::MAX, 0), |(a, b), (x, y)| (a.min(x), b.max(y)));
+    if from >= to {
+        return Err("not judged: the witnesses recorded nothing".into());
+    }
+    host_quiet_enough(records, from, to)
+}
+
 /// Runs `attempt` until it returns a verdict (`Some`): `None` means the host was too noisy to
 /// judge that run ([`host_quiet_enough`]). Panics, saying so, if no attempt of
 /// [`JUDGE_ATTEMPTS`] was judged: a pass must mean the runtime was seen doing its job.

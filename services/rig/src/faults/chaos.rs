@@ -101,6 +101,21 @@ pub struct Schedule {
     pub seconds: f64,
     /// The faults, in time order.
     pub faults: Vec<Planned>,
+    /// A negative control: a service made slow at a time, which the judge is not told of
+    /// (none in a drawn schedule).
+    pub hidden: Option<Hidden>,
+}
+
+/// A service made slow during a chaos run without the judge knowing
+/// ([`super::slowness::Slowness`]): the run must then fail.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Hidden {
+    /// When, from the run's start.
+    pub at: Duration,
+    /// The service.
+    pub victim: Service,
+    /// How.
+    pub slowness: super::slowness::Slowness,
 }
 
 /// Why a schedule could not be drawn.
@@ -199,6 +214,7 @@ impl Schedule {
             seed,
             seconds,
             faults,
+            hidden: None,
         })
     }
 
@@ -233,6 +249,14 @@ impl Schedule {
                 p.at.as_secs_f64(),
                 p.victim.binary(),
                 p.fault.name()
+            ));
+        }
+        if let Some(h) = &self.hidden {
+            s.push_str(&format!(
+                "  and, not told to the judge: {:>6.2} s  {:<20} {}\n",
+                h.at.as_secs_f64(),
+                h.victim.binary(),
+                h.slowness.name()
             ));
         }
         s
@@ -296,6 +320,12 @@ pub struct ChaosOutcome {
     /// Those a witness excused, by being late itself by at least half as long then (the
     /// host's).
     pub unanswered_host: u64,
+    /// Device ticks control answered too late outside its and the device's faults: (its own,
+    /// the host's, ticks judged).
+    pub late_answers: (u64, u64, u64),
+    /// Of the ticks in the 0.5 s after a restart (a reader joining), those control answered
+    /// late with the host on time, and the ticks: counted apart, not judged.
+    pub late_while_joining: (u64, u64),
     /// The host's noise over the run: the larger share of deadlines the two witnesses missed.
     pub host_noise: f64,
     /// The noise, when it was above [`shared::witness::NOISY_SHARE`]: the run is not judged
@@ -365,10 +395,15 @@ impl ChaosOutcome {
             .collect::<Vec<_>>()
             .join(", ");
         s.push_str(&format!(
-            "\nrun: {} device samples, {} unanswered by control outside its faults ({} more excused by a witness late by half as long), host noise {:.2} % of the witnesses' deadlines, largest torque {:.0} % of its limit, restarts: {}; episode {}; {}\n",
+            "\nrun: {} device samples, {} unanswered by control outside its faults ({} more excused by a witness late by half as long), {} of {} ticks answered late ({} more excused; {} of {} in the 0.5 s after a restart, not judged), host noise {:.2} % of the witnesses' deadlines, largest torque {:.0} % of its limit, restarts: {}; episode {}; {}\n",
             self.samples,
             self.unanswered,
             self.unanswered_host,
+            self.late_answers.0,
+            self.late_answers.2,
+            self.late_answers.1,
+            self.late_while_joining.0,
+            self.late_while_joining.1,
             self.host_noise * 100.0,
             self.max_torque_fraction * 100.0,
             if restarts.is_empty() { "none".into() } else { restarts },
@@ -382,6 +417,9 @@ impl ChaosOutcome {
         s
     }
 }
+
+/// How long after a restart control's late answers are counted apart (a reader joining), ns.
+const JOIN_NS: u64 = 500_000_000;
 
 /// The episode a chaos run records.
 pub const EPISODE: &str = "chaos";
@@ -462,7 +500,29 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
     actions.sort_by_key(|a| a.0);
     let mut done = vec![Done::default(); schedule.faults.len()];
     let mut gave_up = None;
+    let mut hidden = schedule.hidden;
+    // The negative control's slowness, played when its time comes (the supervisor waits
+    // meanwhile); the judge is not told.
+    let mut play_hidden =
+        |bench: &mut Supervisor, gave_up: &mut Option<String>, before: Duration| {
+            let Some(h) = hidden.filter(|h| h.at <= before) else {
+                return;
+            };
+            hidden = None;
+            if gave_up.is_none() {
+                *gave_up = bench.supervise_until(&shared::shutdown::Shutdown::new(), || {
+                    origin.elapsed() >= h.at
+                });
+            }
+            if let Err(e) = h.slowness.inflict(
+                |s| bench.signal(h.victim, s).map_err(|_| nix::Error::ESRCH),
+                &clock,
+            ) {
+                tracing::warn!("the hidden slowness of {} stopped: {e}", h.victim.binary());
+            }
+        };
     for (at, i, signal) in actions {
+        play_hidden(&mut bench, &mut gave_up, at);
         if gave_up.is_none() {
             gave_up = bench.supervise_until(&shared::shutdown::Shutdown::new(), || {
                 origin.elapsed() >= at
@@ -488,6 +548,7 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
             Err(e) => done[i].error = Some(e),
         }
     }
+    play_hidden(&mut bench, &mut gave_up, Duration::MAX);
     if gave_up.is_none() {
         let end = Duration::from_secs_f64(schedule.seconds);
         gave_up = bench.supervise_until(&shared::shutdown::Shutdown::new(), || {
@@ -766,6 +827,40 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         ));
     }
 
+    // And in time: outside the windows where control or the device was taken (and 100 ms
+    // after each), from the first fault on, at most 5 per 1000 ticks late with the host on time
+    // (the fault matrix's rule, with the same sized excuse). The 0.5 s after any restart is
+    // counted apart: a restarted logger or inference process joins control's topics as a
+    // reader, and a join costs control 0.4-1.5 ms in iceoryx2's send (docs/measured.md, "a
+    // reader joining": measured, not solved), which is the runtime's known cost, not a slow
+    // control.
+    let first_fault = run.done.iter().filter_map(|d| d.sent_ns).min();
+    let taken: Vec<(u64, u64)> = control_windows
+        .iter()
+        .chain(&device_windows)
+        .map(|&(from, to)| (from, to.saturating_add(100_000_000)))
+        .collect();
+    let joins: Vec<u64> = run
+        .events
+        .iter()
+        .filter(|e| matches!(e.kind, EventKind::Restarted { .. }))
+        .map(|e| e.at_ns)
+        .collect();
+    let joining = |stamp: u64| joins.iter().any(|&j| stamp >= j && stamp < j + JOIN_NS);
+    let period = shared::units::nanos_from_seconds(config.control.period_s);
+    let wait = (period as f64 * config.device.command_wait_fraction) as u64;
+    let judged = |stamp: u64| {
+        first_fault.is_some_and(|f| stamp >= f)
+            && !taken.iter().any(|&(from, to)| stamp >= from && stamp < to)
+    };
+    let late = super::verdict::late_answers(seen, wait, |t| judged(t) && !joining(t));
+    let late_joining = super::verdict::late_answers(seen, wait, |t| judged(t) && joining(t));
+    if let Some(failure) = late.failure() {
+        failures.push(format!(
+            "{failure}, outside control's and the device's faults and readers' joins"
+        ));
+    }
+
     let episode = episode_check(&run.episodes, &mut failures);
     let host_noise = super::verdict::host_noise(seen);
     let not_judged = (host_noise > shared::witness::NOISY_SHARE).then_some(host_noise);
@@ -782,6 +877,8 @@ pub fn judge(run: &Run, seen: &Seen, config: &shared::Config) -> ChaosOutcome {
         samples: seen.samples.len(),
         unanswered,
         unanswered_host: host_missed.len() as u64,
+        late_answers: (late.own, late.host, late.ticks),
+        late_while_joining: (late_joining.own, late_joining.ticks),
         host_noise,
         not_judged,
         max_torque_fraction: max_fraction,

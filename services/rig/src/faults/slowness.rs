@@ -13,7 +13,7 @@ use shared::clock::Clock;
 use std::time::Duration;
 
 /// How the service is made slow.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum Slowness {
     /// Stopped for 3-5 ms every 50-100 ms (each drawn from `seed`) for `for_ms`.
     Bursts {

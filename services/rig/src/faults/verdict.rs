@@ -278,38 +278,11 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
     )
     .then(|| {
         let wait = (period as f64 * config.device.command_wait_fraction) as u64;
-        let (mut own, mut host, mut ticks) = (0u64, 0u64, 0u64);
-        for w in seen.samples.windows(2) {
-            let (tick, next) = (&w[0], &w[1]);
-            if next.header.seq != tick.header.seq + 1
-                || tick.header.stamp_ns < window.0
-                || tick.header.stamp_ns >= window.1
-            {
-                continue;
-            }
-            ticks += 1;
-            if next.round_trip_ns == 0 {
-                // The answer crosses both CPUs (control's step and notify on its own, the
-                // device woken on the other): a tick either CPU's witness saw late is the
-                // host's.
-                let from = tick.header.stamp_ns;
-                if [&seen.control_witness, &seen.witness]
-                    .iter()
-                    .any(|w| w.excuses(from, from + wait))
-                {
-                    host += 1;
-                } else {
-                    own += 1;
-                }
-            }
+        let late = late_answers(seen, wait, |stamp| stamp >= window.0 && stamp < window.1);
+        if let Some(failure) = late.failure() {
+            failures.push(failure);
         }
-        if own * 1000 > ticks * CONTROL_LATE_PER_MILLE {
-            failures.push(format!(
-                "control answered {own} of {ticks} device ticks too late with the host on time \
-                 ({host} more excused by a witness late then)"
-            ));
-        }
-        (own, host)
+        (late.own, late.host)
     });
 
     let frames_lost = episode_checks(victim, fault, t, &mut failures);
@@ -329,6 +302,58 @@ pub fn judge(case: &Case, seen: &Seen, t: &Timeline, config: &Config) -> Outcome
         host_noise,
         not_judged,
     }
+}
+
+/// Device ticks whose command from control came after the device's wait (sample k+1 says
+/// whether the command for tick k came in time), of the ticks judged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub(crate) struct LateAnswers {
+    /// Ticks judged.
+    pub ticks: u64,
+    /// Late with the witnesses on time: control's own.
+    pub own: u64,
+    /// Late while a witness was late by half the wait or more: the host's.
+    pub host: u64,
+}
+
+impl LateAnswers {
+    /// The failure when control's own late answers exceed [`CONTROL_LATE_PER_MILLE`].
+    pub fn failure(&self) -> Option<String> {
+        (self.own * 1000 > self.ticks * CONTROL_LATE_PER_MILLE).then(|| {
+            format!(
+                "control answered {} of {} device ticks too late with the host on time ({} \
+                 more excused by a witness late then)",
+                self.own, self.ticks, self.host
+            )
+        })
+    }
+}
+
+/// Counts the late answers of the consecutive device ticks whose stamp `judged` accepts. The
+/// answer crosses both CPUs (control's step and notify on its own, the device woken on the
+/// other): a tick either CPU's witness excuses ([`shared::witness::Record::excuses`] over the
+/// wait) is the host's.
+pub(crate) fn late_answers(seen: &Seen, wait_ns: u64, judged: impl Fn(u64) -> bool) -> LateAnswers {
+    let mut out = LateAnswers::default();
+    for w in seen.samples.windows(2) {
+        let (tick, next) = (&w[0], &w[1]);
+        if next.header.seq != tick.header.seq + 1 || !judged(tick.header.stamp_ns) {
+            continue;
+        }
+        out.ticks += 1;
+        if next.round_trip_ns == 0 {
+            let from = tick.header.stamp_ns;
+            if [&seen.control_witness, &seen.witness]
+                .iter()
+                .any(|w| w.excuses(from, from + wait_ns))
+            {
+                out.host += 1;
+            } else {
+                out.own += 1;
+            }
+        }
+    }
+    out
 }
 
 /// The larger share of deadlines the two witnesses missed over the run (0 when they did not

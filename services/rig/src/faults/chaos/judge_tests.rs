@@ -98,6 +98,7 @@ fn schedule() -> Schedule {
                 fault: ChaosFault::Term,
             },
         ],
+        hidden: None,
     }
 }
 
@@ -135,6 +136,8 @@ fn run(broken: Broken) -> Judged {
     let (mut seq, mut control_seq) = (0u64, 0u64);
     let mut newest: Option<TorqueCommand> = None;
     let (mut applied, mut status, mut age) = ([0.0; 3], 0u32, NO_COMMAND);
+    // Sample k+1 says how long the answer to sample k took (0: none came in the device's wait).
+    let mut round_trip = 0u64;
     let mut at = STARTED + 300 * MS;
     while at < end {
         if down(Service::Device, at, &broken) {
@@ -147,8 +150,10 @@ fn run(broken: Broken) -> Judged {
             applied_slave_torque: applied,
             status,
             command_age_ticks: age,
+            round_trip_ns: round_trip,
             ..DeviceSample::default()
         };
+        round_trip = 0;
         if broken.nan_torque && seq == 2_000 {
             sample.applied_slave_torque[1] = f64::NAN;
         }
@@ -176,6 +181,7 @@ fn run(broken: Broken) -> Judged {
             });
             control_seq += 1;
             newest = Some(c);
+            round_trip = 200_000;
         }
         (applied, status, age) = match newest.filter(|c| seq - c.sample_seq < hold) {
             Some(c) => (

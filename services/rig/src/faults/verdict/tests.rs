@@ -1106,8 +1106,23 @@ fn an_episode_ending_before_the_sigterm_fails() {
 
 #[test]
 fn a_run_on_a_host_too_noisy_is_not_judged() {
-    // The control CPU's witness late (1 ms) at every 20th deadline: 5 % of them, above the 2 %
+    // The control CPU's witness late (1 ms) at every 5th deadline: 20 % of them, above the 10 %
     // a run may have and still be judged. Nothing else is wrong, yet it is not a pass.
+    let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
+    for (i, t) in r.seen.control_witness.ticks.iter_mut().enumerate() {
+        if i % 5 == 0 {
+            t.wake_ns = t.deadline_ns + MS;
+        }
+    }
+    let o = r.judge();
+    assert!(!o.passed());
+    let noise = o.not_judged.expect("not judged");
+    assert!((noise - 0.20).abs() < 0.002, "{noise}");
+    fails_only_for(
+        &o,
+        &["not judged: host too noisy (20.0 % of deadlines late)"],
+    );
+    // At 5 % it is judged, and passes.
     let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
     for (i, t) in r.seen.control_witness.ticks.iter_mut().enumerate() {
         if i % 20 == 0 {
@@ -1115,24 +1130,9 @@ fn a_run_on_a_host_too_noisy_is_not_judged() {
         }
     }
     let o = r.judge();
-    assert!(!o.passed());
-    let noise = o.not_judged.expect("not judged");
-    assert!((noise - 0.05).abs() < 0.002, "{noise}");
-    fails_only_for(
-        &o,
-        &["not judged: host too noisy (5.0 % of deadlines late)"],
-    );
-    // At 1 % it is judged, and passes.
-    let mut r = run(inject(Service::Inference, Fault::Kill), Broken::default());
-    for (i, t) in r.seen.control_witness.ticks.iter_mut().enumerate() {
-        if i % 100 == 0 {
-            t.wake_ns = t.deadline_ns + MS;
-        }
-    }
-    let o = r.judge();
     assert!(o.passed(), "{:?}", o.failures);
     assert!(
-        o.not_judged.is_none() && o.host_noise > 0.005,
+        o.not_judged.is_none() && o.host_noise > 0.04,
         "{}",
         o.host_noise
     );
