@@ -9,10 +9,11 @@
 //! force-controlled (τ_res_m + τ_res_s → 0: the law of action and reaction).
 
 use crate::arm_observer::ArmEstimate;
-use shared::config::ControlConfig;
+use shared::config::{ArmRole, ControlConfig};
 use shared::Joint3;
 
-/// Gains of the law and the nominal inertia that scales position control.
+/// Gains of the law and the nominal inertia of one arm, which scales that arm's position
+/// control.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Gains {
     /// Kp (1/s²).
@@ -26,13 +27,21 @@ pub struct Gains {
 }
 
 impl Gains {
-    /// The gains of a controller configuration.
+    /// The gains of a controller configuration with the shared nominal inertia.
     pub fn from_config(c: &ControlConfig) -> Self {
         Self {
             kp: c.kp,
             kv: c.kv,
             kf: c.kf,
             inertia: c.inertia_kg_m2,
+        }
+    }
+
+    /// The gains with `arm`'s own nominal inertia (`[control.master]`/`[control.slave]`).
+    pub fn for_arm(c: &ControlConfig, arm: ArmRole) -> Self {
+        Self {
+            inertia: c.nominal(arm).inertia_kg_m2,
+            ..Self::from_config(c)
         }
     }
 }
@@ -94,12 +103,18 @@ pub fn master_reference(g: &Gains, slave: &ArmCommand, master: &ArmEstimate) -> 
     )
 }
 
-/// Both torque references of the 4-channel law, eqs. 5 and 6: (master, slave) (N·m). Each half
+/// Both torque references of the 4-channel law, eqs. 5 and 6: (master, slave) (N·m), each arm's
+/// position control scaled by its own nominal inertia (`master_gains`, `slave_gains`). Each half
 /// needs only its own arm and the other's angle, velocity and reaction torque, which is what
 /// lets the law be split between two machines ([`crate::split_law`]).
-pub fn four_channel(g: &Gains, master: &ArmEstimate, slave: &ArmEstimate) -> (Joint3, Joint3) {
-    let slave_ref = slave_reference(g, &ArmCommand::from(master), slave);
-    let master_ref = master_reference(g, &ArmCommand::from(slave), master);
+pub fn four_channel(
+    master_gains: &Gains,
+    slave_gains: &Gains,
+    master: &ArmEstimate,
+    slave: &ArmEstimate,
+) -> (Joint3, Joint3) {
+    let slave_ref = slave_reference(slave_gains, &ArmCommand::from(master), slave);
+    let master_ref = master_reference(master_gains, &ArmCommand::from(slave), master);
     (master_ref, slave_ref)
 }
 
@@ -129,7 +144,7 @@ mod tests {
         let g = Gains::from_config(&ControlConfig::default());
         let m = arm([0.1, 0.2, 0.3], [0.0; 3], [0.01, 0.02, 0.0]);
         let s = arm([0.0, 0.2, 0.31], [0.0; 3], [0.03, -0.02, 0.0]);
-        let (tm, ts) = four_channel(&g, &m, &s);
+        let (tm, ts) = four_channel(&g, &g, &m, &s);
         // Joint 1: position error 0.1 rad -> J/2 Kp 0.1 towards each other, force sum 0.04.
         let pos = 0.5 * 4.0e-3 * 100.0 * 0.1;
         let force = -0.5 * 0.04;

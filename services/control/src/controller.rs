@@ -25,7 +25,7 @@
 use crate::arm_observer::{ArmEstimate, ArmObserver};
 use crate::bilateral_law::{self, ArmCommand, Gains};
 use crate::nominal_model::NominalModel;
-use shared::config::{ControlConfig, EnvelopeConfig};
+use shared::config::{ArmRole, ControlConfig, EnvelopeConfig};
 use shared::frames::{
     control_flags, model_kind, ArmState, ControlMode, ControlState, DeviceSample, FrameHeader,
     PolicyCommand, TorqueCommand,
@@ -46,6 +46,7 @@ pub struct Output {
 #[derive(Debug, Clone)]
 pub struct Controller {
     gains: Gains,
+    slave_gains: Gains,
     torque_limit: Joint3,
     use_disturbance_observer: bool,
     master: ArmObserver,
@@ -158,14 +159,19 @@ pub(crate) fn motor_torque(
 
 impl Controller {
     /// A controller in safe hold; request a mode with [`Controller::set_mode`].
+    /// Each arm's observers and position control use that arm's own nominal model
+    /// ([`NominalModel::for_arm`]); `gains` carries the master's inertia, `slave_gains` the
+    /// slave's.
     pub fn new(config: &ControlConfig) -> Self {
-        let model = NominalModel::from_config(config);
+        let master_model = NominalModel::for_arm(config, ArmRole::Master);
+        let slave_model = NominalModel::for_arm(config, ArmRole::Slave);
         Self {
-            gains: Gains::from_config(config),
+            gains: Gains::for_arm(config, ArmRole::Master),
+            slave_gains: Gains::for_arm(config, ArmRole::Slave),
             torque_limit: config.torque_limit_nm,
             use_disturbance_observer: config.disturbance_observer,
-            master: ArmObserver::new(model, config.cutoff_rad_s, config.period_s),
-            slave: ArmObserver::new(model, config.cutoff_rad_s, config.period_s),
+            master: ArmObserver::new(master_model, config.cutoff_rad_s, config.period_s),
+            slave: ArmObserver::new(slave_model, config.cutoff_rad_s, config.period_s),
             requested: ControlMode::SafeHold,
             hold: None,
             seq: 0,
@@ -264,11 +270,11 @@ impl Controller {
             state.policy_seq = p.header.seq;
         }
 
-        let g = &self.gains;
+        let (g, gs) = (&self.gains, &self.slave_gains);
         let (master_ref, slave_ref) = match (mode, usable) {
             (ControlMode::Teleoperation, _) => {
                 self.hold = None;
-                bilateral_law::four_channel(g, &m, &s)
+                bilateral_law::four_channel(g, gs, &m, &s)
             }
             (ControlMode::AutonomousModel1, Some(p)) => {
                 self.hold = None;
@@ -285,12 +291,12 @@ impl Controller {
                 };
                 (
                     follow(g, &s, &m),
-                    bilateral_law::slave_reference(g, &cmd, &s),
+                    bilateral_law::slave_reference(gs, &cmd, &s),
                 )
             }
             _ => {
                 let (hm, hs) = *self.hold.get_or_insert((m.angle, s.angle));
-                (hold(g, hm, &m), hold(g, hs, &s))
+                (hold(g, hm, &m), hold(gs, hs, &s))
             }
         };
 

@@ -1,12 +1,13 @@
 //! The controller's nominal model of a Touch arm (paper, Table I): inertia, gravity and
-//! friction. The real arm (or the simulator) differs from it; the observers absorb the
-//! difference.
+//! friction, one per arm ([`NominalModel::for_arm`]: `[control.master]`/`[control.slave]`
+//! where given, the shared `[control]` values otherwise). The real arm (or the simulator)
+//! differs from it; the observers absorb the difference.
 
-use shared::config::ControlConfig;
+use shared::config::{ArmNominal, ArmRole, ControlConfig};
 use shared::Joint3;
 
 /// Velocity over which the nominal Coulomb friction ramps up (rad/s).
-const COULOMB_SMOOTHING_RAD_S: f64 = 0.01;
+pub const COULOMB_SMOOTHING_RAD_S: f64 = 0.01;
 
 /// Nominal parameters of one arm, joint 3 absolute.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,13 +27,32 @@ pub struct NominalModel {
 }
 
 impl NominalModel {
-    /// The model of a controller configuration.
+    /// The shared model of a controller configuration (`[control]`'s keys, without either
+    /// arm's own table).
     pub fn from_config(c: &ControlConfig) -> Self {
+        Self::with_parameters(
+            c,
+            &ArmNominal {
+                inertia_kg_m2: c.inertia_kg_m2,
+                gravity_nm: c.gravity_nm,
+                viscous_nms_per_rad: c.viscous_nms_per_rad,
+                coulomb_nm: c.coulomb_nm,
+            },
+        )
+    }
+
+    /// The model of `arm` in a controller configuration: its own table where given.
+    pub fn for_arm(c: &ControlConfig, arm: ArmRole) -> Self {
+        Self::with_parameters(c, &c.nominal(arm))
+    }
+
+    /// `parameters` with the configuration's choice of what is modelled.
+    pub fn with_parameters(c: &ControlConfig, parameters: &ArmNominal) -> Self {
         Self {
-            inertia: c.inertia_kg_m2,
-            gravity: c.gravity_nm,
-            viscous: c.viscous_nms_per_rad,
-            coulomb: c.coulomb_nm,
+            inertia: parameters.inertia_kg_m2,
+            gravity: parameters.gravity_nm,
+            viscous: parameters.viscous_nms_per_rad,
+            coulomb: parameters.coulomb_nm,
             use_gravity: c.gravity_compensation,
             use_friction: c.friction_compensation,
         }
@@ -75,5 +95,18 @@ mod tests {
             ..m
         };
         assert_eq!(off.gravity_torque(&q, 1), 0.0);
+    }
+
+    #[test]
+    fn each_arm_gets_its_own_table() {
+        let mut c = ControlConfig::default();
+        c.slave.gravity_nm = Some([0.0, 0.08, 0.11]);
+        let (m, s) = (
+            NominalModel::for_arm(&c, ArmRole::Master),
+            NominalModel::for_arm(&c, ArmRole::Slave),
+        );
+        assert_eq!(m, NominalModel::from_config(&c));
+        assert_eq!(s.gravity, [0.0, 0.08, 0.11]);
+        assert_eq!(s.inertia, m.inertia);
     }
 }

@@ -31,7 +31,7 @@ use crate::bilateral_law::{self, ArmCommand, Gains};
 use crate::communication_disturbance_observer::CommunicationDisturbanceObserver;
 use crate::controller::{compensation, saturate, Bumpless};
 use crate::nominal_model::NominalModel;
-use shared::config::{ControlConfig, DelayCompensation};
+use shared::config::{ArmRole, ControlConfig, DelayCompensation};
 use shared::frames::remote_flags::HEARS_PEER;
 use shared::frames::{control_flags, remote_side, ArmState, FrameHeader, RemoteArm};
 use shared::units::all_finite;
@@ -44,6 +44,16 @@ pub enum Side {
     Master,
     /// The robot's arm.
     Slave,
+}
+
+impl Side {
+    /// The arm whose nominal model (`[control.master]`, `[control.slave]`) this side uses.
+    pub fn role(self) -> ArmRole {
+        match self {
+            Side::Master => ArmRole::Master,
+            Side::Slave => ArmRole::Slave,
+        }
+    }
 }
 
 /// A side whose peer has never reported hearing it goes safe this long after it began to hear
@@ -112,6 +122,7 @@ const LAW: u32 = 1;
 pub struct SideController {
     side: Side,
     gains: Gains,
+    remote_gains: Gains,
     model: NominalModel,
     use_disturbance_observer: bool,
     torque_limit: Joint3,
@@ -133,9 +144,11 @@ pub struct SideController {
 }
 
 impl SideController {
-    /// The controller of `side` on `config`'s gains, model and `[control.remote]`.
+    /// The controller of `side` on `config`'s gains, this arm's own nominal model and
+    /// `[control.remote]`; the other arm's inertia (its own table's) models it in the CDOB.
     pub fn new(side: Side, config: &ControlConfig) -> Self {
-        let model = NominalModel::from_config(config);
+        let model = NominalModel::for_arm(config, side.role());
+        let remote_gains = Gains::for_arm(config, side.role().other());
         let remote = &config.remote;
         let cdob = match remote.compensation {
             DelayCompensation::None => None,
@@ -143,7 +156,7 @@ impl SideController {
             // late as the link makes it); the master sees the slave through the CDOB.
             DelayCompensation::Cdob if side == Side::Slave => None,
             DelayCompensation::Cdob => Some(CommunicationDisturbanceObserver::new(
-                config.inertia_kg_m2,
+                remote_gains.inertia,
                 remote.cdob_cutoff_rad_s,
                 remote.cdob_leak_rad_s,
                 config.period_s,
@@ -151,7 +164,8 @@ impl SideController {
         };
         Self {
             side,
-            gains: Gains::from_config(config),
+            gains: Gains::for_arm(config, side.role()),
+            remote_gains,
             model,
             use_disturbance_observer: config.disturbance_observer,
             torque_limit: config.torque_limit_nm,
@@ -371,8 +385,8 @@ impl SideController {
         };
         let own = ArmCommand::from(est);
         let model_input = match self.side {
-            Side::Master => bilateral_law::slave_reference(&self.gains, &own, &other),
-            Side::Slave => bilateral_law::master_reference(&self.gains, &own, &other),
+            Side::Master => bilateral_law::slave_reference(&self.remote_gains, &own, &other),
+            Side::Slave => bilateral_law::master_reference(&self.remote_gains, &own, &other),
         };
         cdob.update(&model_input, &r.velocity);
     }

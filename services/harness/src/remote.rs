@@ -394,17 +394,27 @@ mod tests {
     use crate::Harness;
 
     /// Side by side with no delay, the two side controllers give the one controller's torques,
-    /// bit for bit, over a whole demonstration with contact.
+    /// bit for bit, over a whole demonstration with contact: with the shared nominal model and
+    /// with master and slave on models of their own (each side uses its own arm's).
     #[test]
     fn split_sides_without_delay_reproduce_the_controller_exactly() {
         let mut config = Config::default();
         config.control.remote.compensation = DelayCompensation::None;
+        split_sides_reproduce(&config);
+        config.control.master.inertia_kg_m2 = Some([4.4e-3, 8.0e-3, 3.1e-3]);
+        config.control.master.coulomb_nm = Some([0.004, 0.002, 0.0035]);
+        config.control.slave.gravity_nm = Some([0.0, 0.105, 0.088]);
+        config.control.slave.viscous_nms_per_rad = Some([0.016, 0.009, 0.014]);
+        split_sides_reproduce(&config);
+    }
+
+    fn split_sides_reproduce(config: &Config) {
         let driver = || Driver::Operator {
             config: config.operator.clone(),
             seed: 3,
         };
-        let mut one = Harness::new(&config, driver(), ControlMode::Teleoperation);
-        let mut split = SplitHarness::new(&config, driver(), LinkSettings::INSTANT, 3);
+        let mut one = Harness::new(config, driver(), ControlMode::Teleoperation);
+        let mut split = SplitHarness::new(config, driver(), LinkSettings::INSTANT, 3);
         let mut touched = 0;
         for k in 0..8000 {
             let a = one.step(None);

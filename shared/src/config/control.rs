@@ -1,4 +1,7 @@
 //! `[control]`: the controller's gains and the nominal model of a Touch arm (paper, Table I).
+//! Both arms share that model unless `[control.master]` or `[control.slave]` give an arm its
+//! own values (what `bilateral identify` measures): each key there overrides the shared one for
+//! that arm only, so a file without those tables means what it meant before they existed.
 
 use super::check::{invalid, non_negative, non_negative3, positive, positive3};
 use super::{ConfigError, EnvelopeConfig, RemoteTeleopConfig};
@@ -19,7 +22,8 @@ pub struct ControlConfig {
     pub kv: f64,
     /// Force feedback gain Kf (dimensionless). Table I: 1.0.
     pub kf: f64,
-    /// Nominal joint inertias J1..J3 (kg·m²). Table I: 4.0, 8.21, 3.43 ×10⁻³.
+    /// Nominal joint inertias J1..J3 (kg·m²), both arms unless their own table gives others.
+    /// Table I: 4.0, 8.21, 3.43 ×10⁻³.
     pub inertia_kg_m2: Joint3,
     /// Nominal gravity torque amplitudes: joint 2 `M2 cos θ2`, joint 3 `M3 sin θ3` (N·m).
     /// Table I: M2 = M3 = 95 mN·m; joint 1 (vertical axis) has none.
@@ -47,6 +51,95 @@ pub struct ControlConfig {
     pub envelope: EnvelopeConfig,
     /// Master and slave on two machines: the split law's link timeout and delay compensation.
     pub remote: RemoteTeleopConfig,
+    /// The master's own nominal parameters, where they differ from the shared ones above
+    /// (`bilateral identify` measures and writes them); a key left out is the shared value.
+    #[serde(skip_serializing_if = "ArmNominalConfig::is_empty")]
+    pub master: ArmNominalConfig,
+    /// The slave's own nominal parameters, as `master`.
+    #[serde(skip_serializing_if = "ArmNominalConfig::is_empty")]
+    pub slave: ArmNominalConfig,
+}
+
+/// One of the two arms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ArmRole {
+    /// The master, moved by the operator.
+    Master,
+    /// The slave, holding the pencil.
+    Slave,
+}
+
+impl ArmRole {
+    /// Both arms, master first.
+    pub const BOTH: [ArmRole; 2] = [ArmRole::Master, ArmRole::Slave];
+
+    /// `master` or `slave`, as in the config's table names.
+    pub fn name(self) -> &'static str {
+        match self {
+            ArmRole::Master => "master",
+            ArmRole::Slave => "slave",
+        }
+    }
+
+    /// The other arm.
+    pub fn other(self) -> ArmRole {
+        match self {
+            ArmRole::Master => ArmRole::Slave,
+            ArmRole::Slave => ArmRole::Master,
+        }
+    }
+}
+
+/// One arm's nominal model, resolved: its own table's keys where given, else the shared ones.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmNominal {
+    /// Joint inertias J1..J3 (kg·m²).
+    pub inertia_kg_m2: Joint3,
+    /// Gravity amplitudes `[0, M2, M3]` (N·m).
+    pub gravity_nm: Joint3,
+    /// Viscous friction (N·m·s/rad).
+    pub viscous_nms_per_rad: Joint3,
+    /// Coulomb friction (N·m).
+    pub coulomb_nm: Joint3,
+}
+
+/// `[control.master]` or `[control.slave]`: one arm's nominal parameters where they differ
+/// from `[control]`'s shared ones. Every key is optional; a file without these tables gives
+/// both arms the shared values, as before the tables existed.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmNominalConfig {
+    /// Joint inertias J1..J3 (kg·m²).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inertia_kg_m2: Option<Joint3>,
+    /// Gravity amplitudes: joint 2 `M2 cos θ2`, joint 3 `M3 sin θ3` (N·m); joint 1 has none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gravity_nm: Option<Joint3>,
+    /// Viscous friction (N·m·s/rad).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub viscous_nms_per_rad: Option<Joint3>,
+    /// Coulomb friction (N·m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coulomb_nm: Option<Joint3>,
+}
+
+impl ArmNominalConfig {
+    /// Whether no key is set (the arm uses the shared values).
+    pub fn is_empty(&self) -> bool {
+        self == &Self::default()
+    }
+
+    /// Every key set to `nominal`'s value.
+    pub fn from_nominal(nominal: &ArmNominal) -> Self {
+        Self {
+            inertia_kg_m2: Some(nominal.inertia_kg_m2),
+            gravity_nm: Some(nominal.gravity_nm),
+            viscous_nms_per_rad: Some(nominal.viscous_nms_per_rad),
+            coulomb_nm: Some(nominal.coulomb_nm),
+        }
+    }
 }
 
 impl Default for ControlConfig {
@@ -68,11 +161,41 @@ impl Default for ControlConfig {
             mode_blend_s: 0.1,
             envelope: EnvelopeConfig::default(),
             remote: RemoteTeleopConfig::default(),
+            master: ArmNominalConfig::default(),
+            slave: ArmNominalConfig::default(),
         }
     }
 }
 
 impl ControlConfig {
+    /// The nominal model of `arm`: its own table's keys (`[control.master]`,
+    /// `[control.slave]`) where given, the shared `[control]` ones otherwise.
+    pub fn nominal(&self, arm: ArmRole) -> ArmNominal {
+        let own = self.arm_table(arm);
+        ArmNominal {
+            inertia_kg_m2: own.inertia_kg_m2.unwrap_or(self.inertia_kg_m2),
+            gravity_nm: own.gravity_nm.unwrap_or(self.gravity_nm),
+            viscous_nms_per_rad: own.viscous_nms_per_rad.unwrap_or(self.viscous_nms_per_rad),
+            coulomb_nm: own.coulomb_nm.unwrap_or(self.coulomb_nm),
+        }
+    }
+
+    /// The table of `arm`'s own parameters.
+    pub fn arm_table(&self, arm: ArmRole) -> &ArmNominalConfig {
+        match arm {
+            ArmRole::Master => &self.master,
+            ArmRole::Slave => &self.slave,
+        }
+    }
+
+    /// The table of `arm`'s own parameters, to change.
+    pub fn arm_table_mut(&mut self, arm: ArmRole) -> &mut ArmNominalConfig {
+        match arm {
+            ArmRole::Master => &mut self.master,
+            ArmRole::Slave => &mut self.slave,
+        }
+    }
+
     /// Checks every value of `[control]`; the error names the first bad key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         positive("control.period_s", self.period_s)?;
@@ -84,6 +207,22 @@ impl ControlConfig {
         non_negative3("control.gravity_nm", self.gravity_nm)?;
         non_negative3("control.viscous_nms_per_rad", self.viscous_nms_per_rad)?;
         non_negative3("control.coulomb_nm", self.coulomb_nm)?;
+        for arm in ArmRole::BOTH {
+            let own = self.arm_table(arm);
+            let key = |name: &str| format!("control.{}.{name}", arm.name());
+            if let Some(v) = own.inertia_kg_m2 {
+                positive3(&key("inertia_kg_m2"), v)?;
+            }
+            if let Some(v) = own.gravity_nm {
+                non_negative3(&key("gravity_nm"), v)?;
+            }
+            if let Some(v) = own.viscous_nms_per_rad {
+                non_negative3(&key("viscous_nms_per_rad"), v)?;
+            }
+            if let Some(v) = own.coulomb_nm {
+                non_negative3(&key("coulomb_nm"), v)?;
+            }
+        }
         positive3("control.torque_limit_nm", self.torque_limit_nm)?;
         if !(self.mode_blend_s.is_finite() && (0.0..=2.0).contains(&self.mode_blend_s)) {
             return invalid(

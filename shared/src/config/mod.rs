@@ -28,7 +28,7 @@ mod training;
 mod view;
 
 pub use bridge::BridgeConfig;
-pub use control::ControlConfig;
+pub use control::{ArmNominal, ArmNominalConfig, ArmRole, ControlConfig};
 pub use device::{DeviceBackend, DeviceConfig, TouchConfig};
 pub use envelope::EnvelopeConfig;
 pub use inference::InferenceConfig;
@@ -263,6 +263,28 @@ mod tests {
         assert_eq!(c.control.kv, 20.0);
     }
 
+    #[test]
+    fn each_arm_takes_its_own_table_and_the_shared_keys_otherwise() {
+        let c = Config::parse(
+            "[control]\ncoulomb_nm = [0.001, 0.002, 0.003]\n\n[control.slave]\ninertia_kg_m2 = [0.005, 0.009, 0.004]\n",
+            None,
+        )
+        .unwrap();
+        let (m, s) = (
+            c.control.nominal(ArmRole::Master),
+            c.control.nominal(ArmRole::Slave),
+        );
+        assert_eq!(m.inertia_kg_m2, c.control.inertia_kg_m2);
+        assert_eq!(s.inertia_kg_m2, [0.005, 0.009, 0.004]);
+        assert_eq!(s.coulomb_nm, [0.001, 0.002, 0.003]);
+        assert_eq!(m.gravity_nm, s.gravity_nm);
+        // Without the tables both arms are the shared model, and the text round-trips.
+        let d = ControlConfig::default();
+        assert_eq!(d.nominal(ArmRole::Master), d.nominal(ArmRole::Slave));
+        assert!(!Config::default().to_toml().contains("[control.master]"));
+        assert_eq!(Config::parse(&c.to_toml(), None).unwrap(), c);
+    }
+
     fn refusal(text: &str) -> ConfigError {
         Config::parse(text, Some("lab.toml")).expect_err("accepted")
     }
@@ -300,6 +322,10 @@ mod tests {
                 "runtime.realtime_priority",
             ),
             ("control = 3\n", "control"),
+            (
+                "[control.master]\ninertia = [1.0, 1.0, 1.0]\n",
+                "control.master.inertia",
+            ),
         ];
         for (text, key) in cases {
             assert_eq!(refusal(text).key(), Some(key), "{text}");
@@ -317,6 +343,10 @@ mod tests {
     fn each_section_names_its_own_key() {
         let cases = [
             ("[control]\nkp = 0.0\n", "control.kp"),
+            (
+                "[control.slave]\ninertia_kg_m2 = [1.0, 0.0, 1.0]\n",
+                "control.slave.inertia_kg_m2[1]",
+            ),
             (
                 "[control]\ninertia_kg_m2 = [1.0, -1.0, 1.0]\n",
                 "control.inertia_kg_m2[1]",
