@@ -17,6 +17,7 @@ mod check;
 mod control;
 mod device;
 mod envelope;
+mod identify;
 mod inference;
 mod logger;
 mod normalization;
@@ -31,6 +32,7 @@ pub use bridge::BridgeConfig;
 pub use control::{ArmNominal, ArmNominalConfig, ArmRole, ControlConfig};
 pub use device::{DeviceBackend, DeviceConfig, TouchConfig};
 pub use envelope::EnvelopeConfig;
+pub use identify::IdentifyConfig;
 pub use inference::InferenceConfig;
 pub use logger::{EpisodeEncoding, LoggerConfig};
 pub use normalization::{JointRange, Model1Ranges, Model2Ranges, NormalizationConfig};
@@ -170,6 +172,9 @@ pub struct Config {
     pub bridge: BridgeConfig,
     /// The live viewer (`bilateral-view`).
     pub view: ViewConfig,
+    /// `bilateral identify`: the excitation that measures each arm's nominal model, and its
+    /// envelope.
+    pub identify: IdentifyConfig,
 }
 
 impl Config {
@@ -219,7 +224,8 @@ impl Config {
         self.inference.validate()?;
         self.training.validate(self.control.period_s)?;
         self.bridge.validate()?;
-        self.view.validate()
+        self.view.validate()?;
+        self.identify.validate(self.control.period_s)
     }
 }
 
