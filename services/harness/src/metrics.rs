@@ -66,12 +66,25 @@ pub struct Report {
     /// RMS of the master's reaction torque over the same ticks: what the operator must push
     /// with to move the arms in free motion; 0 would be a perfectly transparent link (N·m).
     pub free_master_effort_rms_nm: [f64; 3],
+    /// RMS over the same ticks of the master's reaction force observer error, τ_res_m plus the
+    /// true external (operator's) torque: what the observer gets wrong in free motion (N·m).
+    pub free_residual_master_rms_nm: [f64; 3],
+    /// RMS over the same ticks of the slave's reaction torque, whose truth is 0 in free
+    /// motion: the observer's error there (N·m).
+    pub free_residual_slave_rms_nm: [f64; 3],
     /// RMS of τ_res_m + τ_res_s per joint while the pencil touches the edge (N·m).
     pub force_sum_rms_nm: [f64; 3],
     /// RMS of τ_res_s per joint while the pencil touches the edge (N·m).
     pub slave_reaction_rms_nm: [f64; 3],
     /// |τ_res_m + τ_res_s| / |τ_res_s| (RMS over joints and edge-contact ticks).
     pub action_reaction_ratio: f64,
+    /// RMS of the true external torques' sum τ_ext_m + τ_ext_s per joint over the same ticks:
+    /// the law of action and reaction as the arms obey it, without the observers' errors
+    /// (N·m). The estimates' sum above is what the force loop drives to zero, so it stays small
+    /// whatever the observers get wrong (N·m).
+    pub true_force_sum_rms_nm: [f64; 3],
+    /// |τ_ext_m + τ_ext_s| / |τ_ext_s| (RMS over joints and edge-contact ticks).
+    pub true_action_reaction_ratio: f64,
     /// Ticks counted in the action-reaction figures.
     pub edge_ticks: u64,
     /// RMS error of the reaction force observer against the true reaction (-τ_ext) per joint,
@@ -116,8 +129,12 @@ pub struct Metrics {
     tracking: Rms,
     free: Rms,
     free_effort: Rms,
+    free_residual_master: Rms,
+    free_residual_slave: Rms,
     force_sum: Rms,
     slave_reaction: Rms,
+    true_force_sum: Rms,
+    slave_external_on_edge: Rms,
     observer_error: Rms,
     external: Rms,
     max_torque: [f64; 3],
@@ -138,8 +155,12 @@ impl Metrics {
             tracking: Rms::default(),
             free: Rms::default(),
             free_effort: Rms::default(),
+            free_residual_master: Rms::default(),
+            free_residual_slave: Rms::default(),
             force_sum: Rms::default(),
             slave_reaction: Rms::default(),
+            true_force_sum: Rms::default(),
+            slave_external_on_edge: Rms::default(),
             observer_error: Rms::default(),
             external: Rms::default(),
             max_torque: [0.0; 3],
@@ -163,12 +184,19 @@ impl Metrics {
             if !touching {
                 self.free.add(diff);
                 self.free_effort.add(m.reaction_torque);
+                let ext = truth.master_external_torque;
+                self.free_residual_master
+                    .add([0, 1, 2].map(|i| m.reaction_torque[i] + ext[i]));
+                self.free_residual_slave.add(s.reaction_torque);
             }
         }
         if truth.touching_edge != 0 && t.phase != Phase::Hold {
             self.force_sum
                 .add([0, 1, 2].map(|i| m.reaction_torque[i] + s.reaction_torque[i]));
             self.slave_reaction.add(s.reaction_torque);
+            let (em, es) = (truth.master_external_torque, truth.slave_external_torque);
+            self.true_force_sum.add([0, 1, 2].map(|i| em[i] + es[i]));
+            self.slave_external_on_edge.add(es);
         }
         let contact_set = (truth.pencil_on_paper != 0, truth.touching_edge != 0);
         self.contact_ticks = if touching && contact_set == self.contact_set {
@@ -223,9 +251,13 @@ impl Metrics {
             free_tracking_rms_rad: self.free.per_joint(),
             free_ticks: self.free.n,
             free_master_effort_rms_nm: self.free_effort.per_joint(),
+            free_residual_master_rms_nm: self.free_residual_master.per_joint(),
+            free_residual_slave_rms_nm: self.free_residual_slave.per_joint(),
             force_sum_rms_nm: self.force_sum.per_joint(),
             slave_reaction_rms_nm: self.slave_reaction.per_joint(),
             action_reaction_ratio: ratio(&self.force_sum, &self.slave_reaction),
+            true_force_sum_rms_nm: self.true_force_sum.per_joint(),
+            true_action_reaction_ratio: ratio(&self.true_force_sum, &self.slave_external_on_edge),
             edge_ticks: self.force_sum.n,
             observer_error_rms_nm: self.observer_error.per_joint(),
             external_torque_rms_nm: self.external.per_joint(),

@@ -164,6 +164,17 @@ pub struct Row {
     pub segment: u32,
 }
 
+/// A finished run: its plan, every tick's row, how it ended.
+#[derive(Debug, Clone)]
+pub struct Run {
+    /// The plan it ran.
+    pub plan: Plan,
+    /// One row per device sample.
+    pub rows: Vec<Row>,
+    /// How it ended.
+    pub status: Status,
+}
+
 /// Where a run is.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Status {

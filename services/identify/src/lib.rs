@@ -11,6 +11,8 @@
 //! - [`verify`]: the observers replayed over a free-air run with two nominal models;
 //! - [`sim`]: runs on the in-process simulator in virtual time, arms drawn from a seed, and
 //!   the simulator's truth in the controller's terms;
+//! - [`study`]: seeded simulated arms identified and compared with their truth, and
+//!   teleoperation with the nominal and the identified models;
 //! - [`live`]: the excitation in a real-time loop of its own against the device process;
 //! - [`report`]: the table beside the current config and the TOML fragment `bilateral up`
 //!   reads.
@@ -18,4 +20,10 @@
 //! The cores (`plan`, `excitation`, `fit`, `verify`) have no clock and no I/O.
 
 pub mod excitation;
+pub mod fit;
+pub mod live;
 pub mod plan;
+pub mod report;
+pub mod sim;
+pub mod study;
+pub mod verify;

@@ -457,8 +457,7 @@ impl Plan {
         kind: SegmentKind,
         j: usize,
         rep: u32,
-        a: f64,
-        b: f64,
+        (a, b): (f64, f64),
         speed: f64,
         acc: f64,
     ) {
@@ -494,24 +493,22 @@ impl Plan {
             SegmentKind::Move,
             j,
             rep,
-            0.0,
-            -amp,
+            (0.0, -amp),
             c.move_speed_rad_s,
             acc,
         );
         dwell(self, -amp);
         for v in c.speeds_rad_s {
-            self.push_sweep(SegmentKind::Sweep, j, rep, -amp, amp, v, acc);
+            self.push_sweep(SegmentKind::Sweep, j, rep, (-amp, amp), v, acc);
             dwell(self, amp);
-            self.push_sweep(SegmentKind::Sweep, j, rep, amp, -amp, v, acc);
+            self.push_sweep(SegmentKind::Sweep, j, rep, (amp, -amp), v, acc);
             dwell(self, -amp);
         }
         self.push_sweep(
             SegmentKind::Move,
             j,
             rep,
-            -amp,
-            0.0,
+            (-amp, 0.0),
             c.move_speed_rad_s,
             acc,
         );
