@@ -22,6 +22,7 @@ pub mod doctor;
 pub mod episode;
 pub mod eval;
 pub mod faults_cmd;
+pub mod identify;
 pub mod model;
 pub mod record;
 pub mod sim;
@@ -48,6 +49,14 @@ impl CliError {
     pub fn bad_input(message: impl Into<String>) -> Self {
         Self {
             class: ExitClass::BadInput,
+            message: message.into(),
+        }
+    }
+
+    /// It ran and did not succeed (exit code 1); `message` says why.
+    pub fn failed(message: impl Into<String>) -> Self {
+        Self {
+            class: ExitClass::Failed,
             message: message.into(),
         }
     }
@@ -139,6 +148,9 @@ pub enum Command {
     Bench(bench::BenchCommand),
     /// Runs the process-level fault matrix and prints it as a table.
     Faults(faults_cmd::FaultsArgs),
+    /// Measures each arm's inertia, friction and gravity through the device process, writes
+    /// them as a config fragment (with --verify, checks the observers in free air).
+    Identify(identify::IdentifyArgs),
     /// Checks this PC for running the 1 kHz loops: pass / warn / fail with the fix.
     Doctor(doctor::DoctorArgs),
     /// Shows a recorded episode in Foxglove with the 3D scene (served, or exported to MCAP).
@@ -203,6 +215,7 @@ fn run_command(
         Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Faults(args) => faults_cmd::run(&args, &config, config_path),
         Command::Doctor(args) => doctor::run(&args, &config),
+        Command::Identify(args) => identify::run(&args, &config, config_path),
         Command::View(args) => view::run(&args, &config),
         Command::Config => {
             print!("{}", config.to_toml());
@@ -362,6 +375,17 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
                     "--speed must be above 0 and at most 100, got {}",
                     a.speed
                 )));
+            }
+            Ok(())
+        }
+        Command::Identify(a) => match &a.params {
+            Some(p) => existing("--params", p),
+            None => Ok(()),
+        },
+        Command::Sim(sim::SimCommand::Identify(a)) => {
+            seconds("--seconds", a.seconds, 0.0, 3600.0)?;
+            if a.seeds.is_empty() {
+                return Err(CliError::bad_input("--seeds needs at least one seed"));
             }
             Ok(())
         }

@@ -21,6 +21,9 @@ pub enum SimCommand {
     /// The split law at several one-way delays, without and with delay compensation: one
     /// demonstration per cell, printed as a table.
     DelayTable(DelayTableArgs),
+    /// Identification on seeded simulated arm pairs: the fit against the simulator's truth,
+    /// and teleoperation with the identified against the nominal models.
+    Identify(crate::identify::SimIdentifyArgs),
 }
 
 /// The delay compensation on the command line.
@@ -129,6 +132,7 @@ impl TeleopArgs {
 /// Runs a simulation subcommand.
 pub fn run(cmd: SimCommand, mut config: Config) -> anyhow::Result<ExitCode> {
     match cmd {
+        SimCommand::Identify(args) => crate::identify::run_study(&args, &config),
         SimCommand::Teleop(args) => {
             if let Some(angle) = args.angle {
                 config.simulator.world.ruler_angle_deg = angle;

@@ -146,10 +146,12 @@ impl StopReason {
 pub const NO_SEGMENT: u32 = u32::MAX;
 
 /// One recorded tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Row {
     /// The device sample's sequence number.
     pub seq: u64,
+    /// The device sample's stamp: when the device woke for it (ns, monotonic).
+    pub stamp_ns: u64,
     /// Ticks since the run began.
     pub tick: u64,
     /// Measured angles, master and slave (rad).
@@ -345,6 +347,7 @@ impl Excitation {
         let angle = [sample.master_angle, sample.slave_angle];
         let mut row = Row {
             seq: sample.header.seq,
+            stamp_ns: sample.header.stamp_ns,
             tick,
             angle,
             applied: [sample.applied_master_torque, sample.applied_slave_torque],

@@ -11,10 +11,16 @@
 //! differences; the applied torque, averaged over the two periods around each sample, goes
 //! through the same filter, and so do the nonlinear regressors, so both sides of the equation
 //! see the same filter. Rows slower than `identify.min_fit_speed_rad_s` are left out (the
-//! smoothed Coulomb term cannot tell stiction there). The standard errors are least squares'
-//! with the Newey-West correction for the residuals' correlation over the filter's memory;
-//! they do not include errors of the model itself (joint 1's inertia changes with the reach,
-//! which the constant nominal inertia cannot follow). No clock, no I/O.
+//! smoothed Coulomb term cannot tell stiction there), and so are the rows near a sample the
+//! device took off its period (a late wake-up gives the derivatives a wrong time step).
+//!
+//! Behind an asynchronous servo loop (the Touch's HD scheduler, the stand-in's) a command acts
+//! a tick or so after the device records it; the fit shifts the torque by the delay whose fit
+//! leaves the smallest residual ([`estimate_delay`], 0 on the in-process simulator) and
+//! reports it. The standard errors are least squares' with the Newey-West correction for the
+//! residuals' correlation over the filter's memory; they do not include errors of the model
+//! itself (joint 1's inertia changes with the reach, which the constant nominal inertia cannot
+//! follow). No clock, no I/O.
 
 use crate::excitation::{Row, NO_SEGMENT};
 use crate::plan::{arm_index, Plan, SegmentKind};
@@ -48,6 +54,8 @@ pub struct JointFit {
     pub rows: usize,
     /// RMS of the residual torque (N·m).
     pub residual_rms_nm: f64,
+    /// Robust standard deviation of the residual (1.4826 × its median magnitude) (N·m).
+    pub residual_sigma_nm: f64,
     /// RMS of the fitted (filtered) torque (N·m).
     pub torque_rms_nm: f64,
 }
@@ -59,6 +67,9 @@ pub struct ArmFit {
     pub arm: ArmRole,
     /// Joints 1 to 3.
     pub joints: [JointFit; 3],
+    /// The actuation delay the fit used: ticks by which the applied torque acts after the
+    /// tick the device recorded it for.
+    pub delay_ticks: f64,
 }
 
 impl ArmFit {
@@ -129,6 +140,26 @@ pub struct FitSettings {
     pub filter_hz: f64,
     /// Rows slower than this are left out (rad/s).
     pub min_speed_rad_s: f64,
+    /// Ticks by which the applied torque acts after the tick the device recorded it for (the
+    /// actuation delay of an asynchronous servo loop, fractional); `None`: estimated, the
+    /// delay whose fit leaves the smallest residual ([`estimate_delay`]).
+    pub delay_ticks: Option<f64>,
+    /// Rows within this many ticks of a sample taken off its period are left out (0: none).
+    pub irregular_guard_ticks: usize,
+}
+
+/// A sample interval further than this share of the period from it is irregular.
+const IRREGULAR_FRACTION: f64 = 0.2;
+
+/// How many of `rows`' sample intervals are irregular (further than 20 % from `period_s`).
+pub fn irregular_intervals(rows: &[Row], period_s: f64) -> usize {
+    let period_ns = period_s * 1e9;
+    rows.windows(2)
+        .filter(|w| {
+            let dt = w[1].stamp_ns.saturating_sub(w[0].stamp_ns) as f64;
+            (dt - period_ns).abs() > IRREGULAR_FRACTION * period_ns
+        })
+        .count()
 }
 
 impl FitSettings {
@@ -138,6 +169,10 @@ impl FitSettings {
             period_s: config.control.period_s,
             filter_hz: config.identify.filter_hz,
             min_speed_rad_s: config.identify.min_fit_speed_rad_s,
+            delay_ticks: None,
+            // The filter's memory: about two time constants.
+            irregular_guard_ticks: (0.3 / (config.identify.filter_hz * config.control.period_s))
+                .round() as usize,
         }
     }
 }
@@ -199,15 +234,28 @@ struct Sample {
     x: [f64; 4],
 }
 
-/// The rows of joint `j` of `arm` usable for its fit.
-fn samples(rows: &[Row], plan: &Plan, arm: usize, j: usize, s: &FitSettings) -> Vec<Sample> {
+/// The rows of joint `j` of `arm` usable for its fit, the torque taken `delay` ticks late.
+fn samples(
+    rows: &[Row],
+    plan: &Plan,
+    arm: usize,
+    j: usize,
+    s: &FitSettings,
+    delay: f64,
+) -> Vec<Sample> {
     let filter = Biquad::low_pass(s.filter_hz, s.period_s);
     let t = s.period_s;
     let mut out = Vec::new();
     let mut begin = 0;
     while begin < rows.len() {
         let mut end = begin + 1;
-        while end < rows.len() && rows[end].seq == rows[end - 1].seq + 1 {
+        // A stretch of consecutive samples about a period apart (a device that skipped
+        // deadlines breaks it, whatever the sequence numbers say).
+        let gap = (10.0 * s.period_s * 1e9) as u64;
+        while end < rows.len()
+            && rows[end].seq == rows[end - 1].seq + 1
+            && rows[end].stamp_ns.saturating_sub(rows[end - 1].stamp_ns) <= gap
+        {
             end += 1;
         }
         let chunk = &rows[begin..end];
@@ -217,10 +265,19 @@ fn samples(rows: &[Row], plan: &Plan, arm: usize, j: usize, s: &FitSettings) -> 
             continue;
         }
         let mut q: Vec<f64> = chunk.iter().map(|r| r.angle[arm][j]).collect();
-        let mut tau: Vec<f64> = (0..n)
+        let centred: Vec<f64> = (0..n)
             .map(|k| {
                 let next = chunk[(k + 1).min(n - 1)].applied[arm][j];
                 (chunk[k].applied[arm][j] + next) / 2.0
+            })
+            .collect();
+        // The torque acting at tick k is the one recorded `delay` ticks before it.
+        let (whole, part) = (delay.floor(), delay - delay.floor());
+        let at = |i: i64| centred[i.clamp(0, n as i64 - 1) as usize];
+        let mut tau: Vec<f64> = (0..n as i64)
+            .map(|k| {
+                let i = k - whole as i64;
+                (1.0 - part) * at(i) + part * at(i - 1)
             })
             .collect();
         filter.zero_phase(&mut q);
@@ -245,9 +302,25 @@ fn samples(rows: &[Row], plan: &Plan, arm: usize, j: usize, s: &FitSettings) -> 
             .collect();
         filter.zero_phase(&mut coulomb);
         filter.zero_phase(&mut gravity);
+        // Samples the device took off its period (a late wake-up, a skipped deadline) give
+        // the derivatives a wrong time step; the filter spreads that over its memory, so the
+        // rows within `guard` ticks of one are left out of the regression.
+        let period_ns = s.period_s * 1e9;
+        let guard = s.irregular_guard_ticks;
+        let mut clean = vec![true; n];
+        if guard > 0 {
+            for k in 1..n {
+                let dt = chunk[k].stamp_ns.saturating_sub(chunk[k - 1].stamp_ns) as f64;
+                if (dt - period_ns).abs() > IRREGULAR_FRACTION * period_ns {
+                    for c in &mut clean[k.saturating_sub(guard)..(k + guard).min(n)] {
+                        *c = false;
+                    }
+                }
+            }
+        }
         for k in EDGE_TICKS..n - EDGE_TICKS {
             let r = &chunk[k];
-            if r.segment == NO_SEGMENT {
+            if r.segment == NO_SEGMENT || !clean[k] {
                 continue;
             }
             let seg = &plan.segments()[r.segment as usize];
@@ -255,8 +328,8 @@ fn samples(rows: &[Row], plan: &Plan, arm: usize, j: usize, s: &FitSettings) -> 
                 seg.kind,
                 SegmentKind::Sweep
                     | SegmentKind::Dwell
-                    | SegmentKind::Oscillate
                     | SegmentKind::Move
+                    | SegmentKind::Oscillate
             );
             if seg.joint != Some(j) || !moving || w[k].abs() < s.min_speed_rad_s {
                 continue;
@@ -271,8 +344,14 @@ fn samples(rows: &[Row], plan: &Plan, arm: usize, j: usize, s: &FitSettings) -> 
     out
 }
 
-/// Least squares `y ≈ X β` with Newey-West standard errors over lags up to `lags` ticks.
-fn least_squares(samples: &[Sample], p: usize, lags: u64) -> Option<(Vec<f64>, Vec<f64>, f64)> {
+/// Least squares `y ≈ X β`, with Newey-West standard errors over lags up to `lags` ticks
+/// (`None`: no errors, for the delay search). The parameters, their standard errors, the RMS
+/// residual and its robust standard deviation (1.4826 × the median magnitude).
+fn least_squares(
+    samples: &[Sample],
+    p: usize,
+    lags: Option<u64>,
+) -> Option<(Vec<f64>, Vec<f64>, f64, f64)> {
     let n = samples.len();
     let x = DMatrix::from_fn(n, p, |r, c| samples[r].x[c]);
     let y = DVector::from_fn(n, |r, _| samples[r].torque);
@@ -285,19 +364,28 @@ fn least_squares(samples: &[Sample], p: usize, lags: u64) -> Option<(Vec<f64>, V
         xs.column_mut(c).scale_mut(1.0 / scale[c]);
     }
     let xtx = xs.transpose() * &xs;
-    let inverse = xtx.clone().try_inverse()?;
     let svd = xtx.clone().svd(false, false);
     let cond = svd.singular_values.max() / svd.singular_values.min().max(1e-300);
     if !cond.is_finite() || cond > 1e12 {
         return None;
     }
+    let inverse = xtx.try_inverse()?;
     let beta_s = &inverse * (xs.transpose() * &y);
     let residual = &y - &xs * &beta_s;
-    // Newey-West: S = Σ_t Σ_{|t-s| ≤ L} w(t - s) e_t e_s x_t x_sᵀ, Bartlett weights.
+    let mut magnitudes: Vec<f64> = residual.iter().map(|e| e.abs()).collect();
+    magnitudes.sort_by(f64::total_cmp);
+    let sigma = 1.4826 * magnitudes[n / 2];
+    let beta: Vec<f64> = (0..p).map(|c| beta_s[c] / scale[c]).collect();
+    let rms = (residual.norm_squared() / n as f64).sqrt();
+    let Some(lags) = lags else {
+        return Some((beta, vec![f64::NAN; p], rms, sigma));
+    };
+    // Newey-West: S = Σ_t Σ_{|t-s| ≤ L} k(t - s) e_t e_s x_t x_sᵀ, Bartlett weights k.
+    let score = residual;
     let mut meat = DMatrix::<f64>::zeros(p, p);
     for t in 0..n {
         let xt = xs.row(t);
-        let et = residual[t];
+        let et = score[t];
         meat += xt.transpose() * xt * (et * et);
         let mut s = t;
         while s > 0 {
@@ -306,23 +394,57 @@ fn least_squares(samples: &[Sample], p: usize, lags: u64) -> Option<(Vec<f64>, V
             if lag > lags {
                 break;
             }
-            let weight = 1.0 - lag as f64 / (lags + 1) as f64;
-            let xs_row = xs.row(s);
-            let cross = xt.transpose() * xs_row;
-            meat += (&cross + cross.transpose()) * (weight * et * residual[s]);
+            let k = 1.0 - lag as f64 / (lags + 1) as f64;
+            let cross = xt.transpose() * xs.row(s);
+            meat += (&cross + cross.transpose()) * (k * et * score[s]);
         }
     }
     let covariance = &inverse * meat * &inverse;
-    let beta: Vec<f64> = (0..p).map(|c| beta_s[c] / scale[c]).collect();
     let se: Vec<f64> = (0..p)
         .map(|c| covariance[(c, c)].max(0.0).sqrt() / scale[c])
         .collect();
-    let rms = (residual.norm_squared() / n as f64).sqrt();
-    Some((beta, se, rms))
+    Some((beta, se, rms, sigma))
 }
 
 /// Fewest rows a joint's fit needs (ticks): a second of motion.
 const MIN_ROWS: usize = 1000;
+
+/// The delays [`estimate_delay`] tries first (ticks), then finer about the best.
+const DELAY_GRID: [f64; 13] = [
+    0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0,
+];
+
+/// The actuation delay of `arm` (ticks): the one whose fit leaves the smallest robust
+/// residual, summed over the joints each relative to its own at no delay; searched over
+/// [`DELAY_GRID`] and then in steps of 0.05 tick about the best.
+pub fn estimate_delay(rows: &[Row], plan: &Plan, arm: ArmRole, settings: &FitSettings) -> f64 {
+    let a = arm_index(arm);
+    let sigma = |d: f64| -> [f64; 3] {
+        std::array::from_fn(|j| {
+            let samples = samples(rows, plan, a, j, settings, d);
+            if samples.len() < MIN_ROWS {
+                return f64::NAN;
+            }
+            least_squares(&samples, if j == 0 { 3 } else { 4 }, None).map_or(f64::NAN, |r| r.3)
+        })
+    };
+    let reference = sigma(0.0);
+    let score = |d: f64| -> f64 {
+        let s = sigma(d);
+        (0..3)
+            .map(|j| s[j] / reference[j])
+            .filter(|v| v.is_finite())
+            .sum()
+    };
+    let best = |candidates: &mut dyn Iterator<Item = f64>| {
+        candidates
+            .map(|d| (d, score(d)))
+            .fold((0.0, f64::INFINITY), |b, c| if c.1 < b.1 { c } else { b })
+            .0
+    };
+    let coarse = best(&mut DELAY_GRID.into_iter());
+    best(&mut (-5..=5).map(|k| (coarse + 0.05 * f64::from(k)).max(0.0)))
+}
 
 /// Fits `arm`'s model over `rows` of a run of `plan`; the trace of each joint for the figure.
 pub fn fit(
@@ -331,13 +453,16 @@ pub fn fit(
     arm: ArmRole,
     settings: &FitSettings,
 ) -> Result<(ArmFit, [JointTrace; 3]), FitError> {
+    let delay = settings
+        .delay_ticks
+        .unwrap_or_else(|| estimate_delay(rows, plan, arm, settings));
     let a = arm_index(arm);
     // The residuals are correlated over the filter's memory: a few of its time constants.
     let lags = (3.0 / (settings.filter_hz * settings.period_s)).ceil() as u64;
     let mut joints = Vec::with_capacity(3);
     let mut traces: [JointTrace; 3] = Default::default();
     for j in 0..3 {
-        let samples = samples(rows, plan, a, j, settings);
+        let samples = samples(rows, plan, a, j, settings, delay);
         let name = arm.name();
         if samples.len() < MIN_ROWS {
             return Err(FitError::TooFewRows {
@@ -347,10 +472,11 @@ pub fn fit(
             });
         }
         let p = if j == 0 { 3 } else { 4 };
-        let (beta, se, rms) = least_squares(&samples, p, lags).ok_or(FitError::Singular {
-            arm: name,
-            joint: j + 1,
-        })?;
+        let (beta, se, rms, sigma) =
+            least_squares(&samples, p, Some(lags)).ok_or(FitError::Singular {
+                arm: name,
+                joint: j + 1,
+            })?;
         let est = |i: usize| Estimate {
             value: beta[i],
             std_error: se[i],
@@ -362,6 +488,7 @@ pub fn fit(
             gravity: (p == 4).then(|| est(3)),
             rows: samples.len(),
             residual_rms_nm: rms,
+            residual_sigma_nm: sigma,
             torque_rms_nm: (samples.iter().map(|s| s.torque * s.torque).sum::<f64>()
                 / samples.len() as f64)
                 .sqrt(),
@@ -402,6 +529,7 @@ pub fn fit(
         ArmFit {
             arm,
             joints: [joints[0], joints[1], joints[2]],
+            delay_ticks: delay,
         },
         traces,
     ))
@@ -435,10 +563,17 @@ mod tests {
         assert!(left < 0.03, "fast sine kept {left}");
     }
 
-    /// Rows of a joint that is exactly the model, moved along the plan's reference: the fit
-    /// gives the model's parameters back.
+    /// Rows of a joint that is exactly the model, moved along the plan's reference, its torque
+    /// acting `delay` ticks after the tick it is recorded for (as behind an asynchronous servo
+    /// loop): the fit finds the delay and gives the model's parameters back.
     #[test]
     fn a_joint_that_is_the_model_is_fitted_back() {
+        for delay in [0u64, 1] {
+            fitted_back(delay);
+        }
+    }
+
+    fn fitted_back(delay: u64) {
         let c = Config::default();
         let pose = c.identify.pose_rad;
         let plan = Plan::new(&c, ArmSet::MASTER, Program::Identify, [pose; 2]).unwrap();
@@ -465,15 +600,21 @@ mod tests {
                     + grav
             })
         };
-        for tick in 0..plan.total_ticks() {
+        let total = plan.total_ticks();
+        for tick in 0..total {
             seg = plan.segment_at(tick, seg).unwrap();
-            // The torque applied over [tick-1, tick] is the model's at the middle of it.
-            let mid = plan.reference(0, seg, tick.saturating_sub(1));
             let now = plan.reference(0, seg, tick);
-            let applied: [f64; 3] =
-                std::array::from_fn(|i| (torque(&mid)[i] + torque(&now)[i]) / 2.0);
+            // Recorded at `tick`: the torque that acts over [tick-1+delay, tick+delay], the
+            // model's at the middle of it.
+            let at = |t: u64| {
+                let t = t.min(total - 1);
+                plan.reference(0, plan.segment_at(t, 0).unwrap(), t)
+            };
+            let (a, b) = (at((tick + delay).saturating_sub(1)), at(tick + delay));
+            let applied: [f64; 3] = std::array::from_fn(|i| (torque(&a)[i] + torque(&b)[i]) / 2.0);
             rows.push(Row {
                 seq: tick,
+                stamp_ns: tick * 1_000_000,
                 tick,
                 angle: [now.angle, pose],
                 applied: [applied, [0.0; 3]],
@@ -482,6 +623,11 @@ mod tests {
             });
         }
         let (fit, traces) = fit(&rows, &plan, ArmRole::Master, &FitSettings::of(&c)).unwrap();
+        assert!(
+            (fit.delay_ticks - delay as f64).abs() < 0.11,
+            "delay {delay}: estimated {}",
+            fit.delay_ticks
+        );
         let got = fit.nominal();
         for i in 0..3 {
             let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol * b.abs();

@@ -41,6 +41,57 @@ pub enum LiveError {
     /// The plan was refused before anything moved.
     #[error(transparent)]
     Plan(#[from] PlanError),
+    /// The arms kept moving before the run.
+    #[error("the arms did not come to rest within {0:.0} s before the excitation (is someone holding the master?)")]
+    NotAtRest(f64),
+    /// Asked to stop before the run began.
+    #[error("interrupted before the excitation began")]
+    Interrupted,
+}
+
+/// Samples an arm must have been still for before the plan is made (ticks).
+const REST_TICKS: usize = 300;
+/// "Still": every joint of both arms within this range over [`REST_TICKS`] (rad).
+const REST_RANGE_RAD: f64 = 0.002;
+/// Longest wait for the arms to come to rest.
+const REST_TIMEOUT: Duration = Duration::from_secs(15);
+
+/// Whether both arms have been still over the last [`REST_TICKS`] samples: the range of each
+/// joint since the last sample outside the band.
+#[derive(Debug, Default)]
+struct Stillness {
+    low: [[f64; 3]; 2],
+    high: [[f64; 3]; 2],
+    count: usize,
+}
+
+impl Stillness {
+    fn add(&mut self, s: &shared::frames::DeviceSample) {
+        let q = [s.master_angle, s.slave_angle];
+        if self.count == 0 {
+            self.low = q;
+            self.high = q;
+        }
+        let mut moved = false;
+        for a in 0..2 {
+            for i in 0..3 {
+                self.low[a][i] = self.low[a][i].min(q[a][i]);
+                self.high[a][i] = self.high[a][i].max(q[a][i]);
+                moved |= self.high[a][i] - self.low[a][i] > REST_RANGE_RAD || !q[a][i].is_finite();
+            }
+        }
+        if moved {
+            self.low = q;
+            self.high = q;
+            self.count = 1;
+        } else {
+            self.count += 1;
+        }
+    }
+
+    fn at_rest(&self) -> bool {
+        self.count >= REST_TICKS
+    }
 }
 
 /// Longest wait on the sample event before the loop checks its flags (and the device's
@@ -68,15 +119,30 @@ pub fn run(
     let command_ready = ipc.notifier(COMMAND_READY)?;
     let sample_ready = ipc.listener(SAMPLE_READY)?;
 
-    // The first sample (the newest, if several wait) says where the arms are.
+    // The arms start unpowered (the device applies zero torque without commands): they may
+    // still be falling to their rest, or be held. The plan starts from where they are once
+    // they have been still for a while.
     let begin = Instant::now();
+    let mut still = Stillness::default();
     let first = loop {
         ipc::wait_for_event(&sample_ready, IDLE_WAIT);
-        if let Some(s) = ipc::take_newest(&samples) {
+        let mut newest = None;
+        while let Ok(Some(s)) = samples.receive() {
+            let s = *s.payload();
+            still.add(&s);
+            newest = Some(s);
+        }
+        if newest.is_none() && begin.elapsed() > FIRST_SAMPLE {
+            return Err(LiveError::NoDevice(FIRST_SAMPLE.as_secs_f64()));
+        }
+        if let Some(s) = newest.filter(|_| still.at_rest()) {
             break s;
         }
-        if begin.elapsed() > FIRST_SAMPLE || shutdown.requested() {
-            return Err(LiveError::NoDevice(FIRST_SAMPLE.as_secs_f64()));
+        if begin.elapsed() > REST_TIMEOUT {
+            return Err(LiveError::NotAtRest(REST_TIMEOUT.as_secs_f64()));
+        }
+        if shutdown.requested() {
+            return Err(LiveError::Interrupted);
         }
     };
     let plan = Plan::new(

@@ -183,7 +183,12 @@ pub fn table(fit: &ArmFit, current: &ArmNominal, truth: Option<&ArmNominal>) -> 
             )
         })
         .collect();
-    let _ = writeln!(out, "fit: {}", fitted.join("; "));
+    let _ = writeln!(
+        out,
+        "fit: {}; actuation delay {:.2} ticks",
+        fitted.join("; "),
+        fit.delay_ticks
+    );
     out
 }
 
@@ -236,11 +241,13 @@ mod tests {
             gravity: g.map(e),
             rows: 5000,
             residual_rms_nm: 1e-3,
+            residual_sigma_nm: 1e-3,
             torque_rms_nm: 0.05,
         };
         ArmFit {
             arm,
             joints: [j(0, None), j(1, Some(0.0971234)), j(2, Some(0.0912345))],
+            delay_ticks: 1.0,
         }
     }
 

@@ -92,7 +92,7 @@ impl Default for IdentifyConfig {
             torque_fraction: 0.8,
             torque_over_ms: 50.0,
             max_tracking_error_rad: 0.08,
-            max_speed_rad_s: 1.2,
+            max_speed_rad_s: 1.5,
             joint_min_rad: [-0.9, 0.05, -0.75],
             joint_max_rad: [0.9, 1.7, 1.2],
             tip_min_m: [0.05, -0.15, -0.085],

@@ -7,7 +7,11 @@
 //! `hd_standin_reset` (a new simulated pair: nobody at the master from given angles, or the
 //! virtual operator's demonstration), `hd_standin_freeze`, `hd_standin_inject` (the next `hdGetError` inside a frame
 //! reports an error), `hd_standin_call_log` (the HD calls so far, consecutive repeats folded)
-//! and `hd_standin_last_torque` / `hd_standin_drawn_mm`.
+//! and `hd_standin_last_torque` / `hd_standin_drawn_mm`. Two environment variables serve tests
+//! that load it in another process (the device process, where the hooks cannot be called):
+//! `HD_STANDIN_CONFIG` names a TOML config whose `[simulator]` arms (and world) the stand-in
+//! simulates instead of the defaults, and `HD_STANDIN_FAULT=MS:CODE` injects the HD error
+//! `CODE` (e.g. `0x0200`) `MS` milliseconds after the scheduler starts.
 #![allow(unsafe_code)]
 // An `extern "C"` library: raw pointers at the boundary, by design.
 // The exported functions have the HD API's safe-looking C signatures; the pointers they take
@@ -65,10 +69,37 @@ struct Scheduler {
 static STATE: Mutex<Option<Standin>> = Mutex::new(None);
 static SCHEDULER: Mutex<Option<Scheduler>> = Mutex::new(None);
 
-fn pair(driver: Driver, angle_deg: f64) -> Simulator {
-    let mut config = Config::default();
-    config.simulator.world.ruler_angle_deg = angle_deg;
+/// The configuration the simulated pair comes from: `$HD_STANDIN_CONFIG`'s, or the defaults
+/// (a file that does not load is reported on stderr, and the defaults are used).
+fn base_config() -> Config {
+    match std::env::var_os("HD_STANDIN_CONFIG") {
+        Some(path) => Config::load(std::path::Path::new(&path)).unwrap_or_else(|e| {
+            eprintln!("hd-standin: HD_STANDIN_CONFIG: {e}; simulating the default arms");
+            Config::default()
+        }),
+        None => Config::default(),
+    }
+}
+
+fn pair(driver: Driver, angle_deg: Option<f64>) -> Simulator {
+    let mut config = base_config();
+    if let Some(angle) = angle_deg {
+        config.simulator.world.ruler_angle_deg = angle;
+    }
     Simulator::new(&config.simulator, config.control.period_s, driver)
+}
+
+/// `$HD_STANDIN_FAULT` (`MS:CODE`, the code in hex with `0x` or decimal): the HD error to
+/// inject and after how many scheduler ticks.
+fn scheduled_fault() -> Option<(u32, u32)> {
+    let text = std::env::var("HD_STANDIN_FAULT").ok()?;
+    let (ms, code) = text.split_once(':')?;
+    let code = code.trim();
+    let code = match code.strip_prefix("0x") {
+        Some(hex) => u32::from_str_radix(hex, 16).ok()?,
+        None => code.parse().ok()?,
+    };
+    Some((ms.trim().parse().ok()?, code))
 }
 
 fn state() -> MutexGuard<'static, Option<Standin>> {
@@ -84,7 +115,7 @@ fn state() -> MutexGuard<'static, Option<Standin>> {
                 Driver::Nobody {
                     start: [0.0, 0.3, 0.3],
                 },
-                0.0,
+                None,
             ),
             names,
             initialised: [false; 2],
@@ -279,7 +310,13 @@ pub extern "C" fn hdStartScheduler() {
         let _ = shared::realtime::pin_this_thread(SERVO_PRIORITY, None);
         let start = Instant::now();
         let mut tick = 0u32;
+        let fault = scheduled_fault();
         while !flag.load(Ordering::Relaxed) {
+            if let Some((_, code)) = fault.filter(|(at, _)| *at == tick) {
+                if let Some(s) = state().as_mut() {
+                    s.inject = Some(code);
+                }
+            }
             let callbacks: Vec<(Callback, usize)> = state()
                 .as_ref()
                 .map(|s| s.callbacks.iter().map(|(_, f, d)| (*f, *d)).collect())
@@ -362,7 +399,7 @@ pub extern "C" fn hd_standin_reset(operator: u32, start: *const f64, seed: u64, 
     };
     let mut g = state();
     let s = g.as_mut().expect("initialised");
-    s.sim = pair(driver, angle_deg);
+    s.sim = pair(driver, Some(angle_deg));
     s.errors.clear();
     s.inject = None;
     s.log.clear();
