@@ -2,13 +2,22 @@
 //! library (`libhd_standin.so`, simulating the arms of a seed drawn apart from the nominal
 //! model): the fragment it writes loads as a config and is within 5 % of the stand-in's truth
 //! (10 % for Coulomb friction) for every joint of both arms, the figure and `--verify`'s table
-//! are there; a device error in the middle stops it with a message naming the error and
-//! nothing written; an excitation leaving the envelope is refused before anything starts. The
-//! loop runs at the test bench's real-time priority, as the deployment's does; waits are on
-//! the process's exit, with generous bounds.
+//! are there (the identified models estimate less force in free air); teleoperation through
+//! the processes (`bilateral up`: device, control, logger) on those arms with the identified
+//! models against the nominal one, judged against the stand-in's truth: the reaction force
+//! observer's error in sustained contact and without contact are smaller, the action-reaction
+//! error no worse. A device error in the middle stops the identification with a message naming
+//! the error and nothing written; an excitation leaving the envelope is refused before anything
+//! starts. The loops run at the test bench's real-time priority, as the deployment's do; waits
+//! are on the processes' exit, with generous bounds.
 
+use device::sim::operator::Phase;
+use harness::metrics::Metrics;
+use harness::Tick;
 use identify::sim::{draw_arms, truth, Spreads};
+use identify::study::TeleopFigures;
 use shared::config::{ArmRole, Config};
+use shared::frames::SimTruth;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
@@ -177,6 +186,160 @@ fn identify_through_the_device_process_on_the_touch_standin_finds_the_drawn_arms
         );
     }
     assert!(stdout.contains("actuation delay"), "{stdout}");
+
+    // Teleoperation on the same arms through the processes, nominal and identified.
+    let with_fragment = dir.path().join("identified-lab.toml");
+    std::fs::write(
+        &with_fragment,
+        format!(
+            "{}\n{}",
+            std::fs::read_to_string(&config_path).unwrap(),
+            std::fs::read_to_string(&out).unwrap()
+        ),
+    )
+    .unwrap();
+    let nominal = teleoperate(dir.path(), "nominal", &config_path, &config);
+    let identified = teleoperate(dir.path(), "identified", &with_fragment, &config);
+    println!(
+        "teleoperation through the processes on the stand-in (demonstration {DEMO_SEED}, {DEMO_ANGLE} deg, {DEMO_SECONDS} s), mN m RMS, nominal -> identified: RFOB error in sustained contact {:.2} ({:.1} %) -> {:.2} ({:.1} %); without contact {:.2} -> {:.2}; action-reaction error (true) {:.2} ({:.1} %) -> {:.2} ({:.1} %); the loop's own {:.2} -> {:.2}; drawn {:.1} -> {:.1} mm",
+        nominal.observer_error_rms_nm * 1e3,
+        100.0 * nominal.observer_error_ratio,
+        identified.observer_error_rms_nm * 1e3,
+        100.0 * identified.observer_error_ratio,
+        nominal.free_residual_rms_nm * 1e3,
+        identified.free_residual_rms_nm * 1e3,
+        nominal.action_reaction_rms_nm * 1e3,
+        100.0 * nominal.action_reaction_ratio,
+        identified.action_reaction_rms_nm * 1e3,
+        100.0 * identified.action_reaction_ratio,
+        nominal.estimated_action_reaction_rms_nm * 1e3,
+        identified.estimated_action_reaction_rms_nm * 1e3,
+        nominal.drawn_m * 1e3,
+        identified.drawn_m * 1e3,
+    );
+    assert!(
+        identified.observer_error_rms_nm < nominal.observer_error_rms_nm,
+        "{nominal:?} -> {identified:?}"
+    );
+    assert!(
+        identified.free_residual_rms_nm < nominal.free_residual_rms_nm,
+        "{nominal:?} -> {identified:?}"
+    );
+    assert!(
+        identified.action_reaction_rms_nm <= nominal.action_reaction_rms_nm,
+        "{nominal:?} -> {identified:?}"
+    );
+}
+
+/// The demonstration both teleoperation runs perform.
+const DEMO_SEED: u64 = 1;
+const DEMO_ANGLE: f64 = 30.0;
+const DEMO_SECONDS: f64 = 12.0;
+
+/// One teleoperation demonstration through `bilateral up` on the stand-in with `config_path`,
+/// recorded by the logger; the observers judged against the stand-in's truth.
+fn teleoperate(dir: &Path, name: &str, config_path: &Path, config: &Config) -> TeleopFigures {
+    let episodes = dir.join(format!("episodes-{name}"));
+    std::fs::create_dir_all(&episodes).unwrap();
+    let truth_file = dir.join(format!("truth-{name}.csv"));
+    let ticks = (DEMO_SECONDS * 1000.0) as u64;
+    let (code, stdout, stderr) = bilateral(
+        dir,
+        name,
+        config_path,
+        &[
+            "up",
+            "--verbose",
+            "--episode",
+            name,
+            "--ticks",
+            &ticks.to_string(),
+            "--seconds",
+            &(DEMO_SECONDS + 4.0).to_string(),
+            "--out",
+            episodes.to_str().unwrap(),
+        ],
+        &[
+            ("HD_STANDIN_CONFIG", config_path.to_str().unwrap()),
+            ("HD_STANDIN_OPERATOR", &format!("{DEMO_SEED}:{DEMO_ANGLE}")),
+            ("HD_STANDIN_TRUTH", truth_file.to_str().unwrap()),
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(
+        code, 0,
+        "up ({name}):
+stdout:
+{stdout}
+stderr:
+{stderr}"
+    );
+    let episode = std::fs::read_dir(&episodes)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .unwrap_or_else(|| panic!("no episode in {}: {stderr}", episodes.display()));
+    let states = logger::reader::read_episode(&episode)
+        .unwrap()
+        .control_states;
+    assert!(
+        states.len() as u64 > ticks * 9 / 10,
+        "{} states",
+        states.len()
+    );
+    let truth = read_truth(&truth_file);
+    let mut world = config.clone();
+    world.simulator.world.ruler_angle_deg = DEMO_ANGLE;
+    let mut metrics = Metrics::new(&world);
+    let mut at = 0;
+    for state in &states {
+        // The stand-in's newest tick when the device read this sample.
+        while at + 1 < truth.len() && truth[at + 1].0 <= state.header.stamp_ns {
+            at += 1;
+        }
+        let (_, phase, t, _) = &truth[at];
+        metrics.record(&Tick {
+            time_s: 0.0,
+            sample: Default::default(),
+            command: Default::default(),
+            state: *state,
+            truth: *t,
+            phase: *phase,
+        });
+    }
+    let drawn = truth.last().map_or(0.0, |t| t.3);
+    TeleopFigures::of(&metrics.report(DEMO_SEED, DEMO_SECONDS, drawn, None))
+}
+
+/// The stand-in's truth file: (stamp, phase, truth, length drawn) per servo tick.
+fn read_truth(path: &Path) -> Vec<(u64, Phase, SimTruth, f64)> {
+    let text = std::fs::read_to_string(path).unwrap();
+    text.lines()
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            let phase = match v[1] as u32 {
+                1 => Phase::Approach,
+                2 => Phase::Slide,
+                3 => Phase::Done,
+                _ => Phase::Hold,
+            };
+            let three = |i: usize| [v[i], v[i + 1], v[i + 2]];
+            let truth = SimTruth {
+                contact_force: three(2),
+                touching_edge: v[5] as u32,
+                pencil_on_paper: v[6] as u32,
+                slave_external_torque: three(7),
+                master_external_torque: three(10),
+                ..SimTruth::default()
+            };
+            (
+                l.split(',').next().unwrap().parse().unwrap(),
+                phase,
+                truth,
+                v[13],
+            )
+        })
+        .collect()
 }
 
 #[test]

@@ -66,12 +66,16 @@ pub struct Report {
     /// RMS of the master's reaction torque over the same ticks: what the operator must push
     /// with to move the arms in free motion; 0 would be a perfectly transparent link (N·m).
     pub free_master_effort_rms_nm: [f64; 3],
-    /// RMS over the same ticks of the master's reaction force observer error, τ_res_m plus the
-    /// true external (operator's) torque: what the observer gets wrong in free motion (N·m).
+    /// RMS of the master's reaction force observer error, τ_res_m plus the true external
+    /// (operator's) torque, over every tick nothing touches the pencil (from
+    /// [`OBSERVER_SETTLE_S`] after the start: the hold at point 1 and the approach): what the
+    /// observer gets wrong without contact (N·m).
     pub free_residual_master_rms_nm: [f64; 3],
-    /// RMS over the same ticks of the slave's reaction torque, whose truth is 0 in free
-    /// motion: the observer's error there (N·m).
+    /// RMS over the same ticks of the slave's reaction torque, whose truth is 0 without
+    /// contact: the observer's error there (N·m).
     pub free_residual_slave_rms_nm: [f64; 3],
+    /// Ticks counted in the two above.
+    pub free_residual_ticks: u64,
     /// RMS of τ_res_m + τ_res_s per joint while the pencil touches the edge (N·m).
     pub force_sum_rms_nm: [f64; 3],
     /// RMS of τ_res_s per joint while the pencil touches the edge (N·m).
@@ -144,6 +148,7 @@ pub struct Metrics {
     settle_ticks: u64,
     paper_force_sum: f64,
     paper_ticks: u64,
+    ticks: u64,
 }
 
 impl Metrics {
@@ -170,6 +175,7 @@ impl Metrics {
             settle_ticks: (OBSERVER_SETTLE_S / config.control.period_s).round() as u64,
             paper_force_sum: 0.0,
             paper_ticks: 0,
+            ticks: 0,
         }
     }
 
@@ -184,10 +190,6 @@ impl Metrics {
             if !touching {
                 self.free.add(diff);
                 self.free_effort.add(m.reaction_torque);
-                let ext = truth.master_external_torque;
-                self.free_residual_master
-                    .add([0, 1, 2].map(|i| m.reaction_torque[i] + ext[i]));
-                self.free_residual_slave.add(s.reaction_torque);
             }
         }
         if truth.touching_edge != 0 && t.phase != Phase::Hold {
@@ -197,6 +199,13 @@ impl Metrics {
             let (em, es) = (truth.master_external_torque, truth.slave_external_torque);
             self.true_force_sum.add([0, 1, 2].map(|i| em[i] + es[i]));
             self.slave_external_on_edge.add(es);
+        }
+        self.ticks += 1;
+        if !touching && self.ticks > self.settle_ticks {
+            let ext = truth.master_external_torque;
+            self.free_residual_master
+                .add([0, 1, 2].map(|i| m.reaction_torque[i] + ext[i]));
+            self.free_residual_slave.add(s.reaction_torque);
         }
         let contact_set = (truth.pencil_on_paper != 0, truth.touching_edge != 0);
         self.contact_ticks = if touching && contact_set == self.contact_set {
@@ -253,6 +262,7 @@ impl Metrics {
             free_master_effort_rms_nm: self.free_effort.per_joint(),
             free_residual_master_rms_nm: self.free_residual_master.per_joint(),
             free_residual_slave_rms_nm: self.free_residual_slave.per_joint(),
+            free_residual_ticks: self.free_residual_slave.n,
             force_sum_rms_nm: self.force_sum.per_joint(),
             slave_reaction_rms_nm: self.slave_reaction.per_joint(),
             action_reaction_ratio: ratio(&self.force_sum, &self.slave_reaction),

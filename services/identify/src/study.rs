@@ -2,7 +2,8 @@
 //! nominal model ([`crate::sim::draw_arms`]), identified in virtual time, the fit compared with
 //! the simulator's truth, and the same teleoperation demonstration run twice on those arms,
 //! with the nominal model and with the identified one: the reaction force observer's error in
-//! sustained contact, its error in free motion (both arms) and the action-reaction error.
+//! sustained contact, its error with nothing touching the pencil (both arms: the hold at point
+//! 1 and the approach) and the action-reaction error.
 
 use crate::excitation::Status;
 use crate::fit::{fit, ArmFit, FitError, FitSettings};
@@ -66,8 +67,8 @@ pub struct TeleopFigures {
     pub observer_error_rms_nm: f64,
     /// That error over the true torque.
     pub observer_error_ratio: f64,
-    /// Both arms' reaction force observer errors in free motion (the operator's torque on the
-    /// master taken out).
+    /// Both arms' reaction force observer errors with nothing touching the pencil (the hold
+    /// at point 1 and the approach; the operator's torque on the master taken out).
     pub free_residual_rms_nm: f64,
     /// The true external torques' sum τ_ext_m + τ_ext_s while the pencil touches the edge: the
     /// action-reaction error of the arms.
@@ -248,7 +249,7 @@ pub fn teleop_table(studies: &[SeedStudy], demo: &Demonstration) -> String {
     );
     let _ = writeln!(
         out,
-        "| seed | RFOB error in sustained contact | RFOB error in free motion | action-reaction error (true) | τ̂m + τ̂s (the loop's own) | drawn (mm) |"
+        "| seed | RFOB error in sustained contact | RFOB error without contact | action-reaction error (true) | τ̂m + τ̂s (the loop's own) | drawn (mm) |"
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|");
     for s in studies {

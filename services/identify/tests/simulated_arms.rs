@@ -62,7 +62,7 @@ fn five_seeded_arms_are_identified_within_the_bounds_and_teleoperate_better() {
         );
         assert!(
             i.free_residual_rms_nm < n.free_residual_rms_nm,
-            "seed {}: free-motion residual {} -> {}",
+            "seed {}: observer error without contact {} -> {}",
             s.seed,
             n.free_residual_rms_nm,
             i.free_residual_rms_nm

@@ -10,8 +10,13 @@
 //! and `hd_standin_last_torque` / `hd_standin_drawn_mm`. Two environment variables serve tests
 //! that load it in another process (the device process, where the hooks cannot be called):
 //! `HD_STANDIN_CONFIG` names a TOML config whose `[simulator]` arms (and world) the stand-in
-//! simulates instead of the defaults, and `HD_STANDIN_FAULT=MS:CODE` injects the HD error
-//! `CODE` (e.g. `0x0200`) `MS` milliseconds after the scheduler starts.
+//! simulates instead of the defaults; `HD_STANDIN_FAULT=MS:CODE` injects the HD error `CODE`
+//! (e.g. `0x0200`) `MS` milliseconds after the scheduler starts; `HD_STANDIN_OPERATOR=SEED:ANGLE`
+//! has the virtual operator perform demonstration `SEED` along a ruler at `ANGLE` degrees from
+//! the start (instead of nobody at the master); and `HD_STANDIN_TRUTH=FILE` writes the
+//! simulator's truth of every servo tick (CSV: `CLOCK_MONOTONIC` ns, the operator's phase,
+//! contact force, edge and paper contact, both arms' external torques, the length drawn) to `FILE` when the
+//! scheduler stops, for judging the observers of a run through the processes.
 #![allow(unsafe_code)]
 // An `extern "C"` library: raw pointers at the boundary, by design.
 // The exported functions have the HD API's safe-looking C signatures; the pointers they take
@@ -59,6 +64,7 @@ struct Standin {
     callbacks: Vec<(usize, Callback, usize)>,
     next_handle: usize,
     frozen: bool,
+    truth: Vec<String>,
 }
 
 struct Scheduler {
@@ -89,6 +95,33 @@ fn pair(driver: Driver, angle_deg: Option<f64>) -> Simulator {
     Simulator::new(&config.simulator, config.control.period_s, driver)
 }
 
+/// `$HD_STANDIN_OPERATOR` (`SEED:ANGLE`): the demonstration the virtual operator performs
+/// from the start.
+fn scheduled_operator() -> Option<(u64, f64)> {
+    let text = std::env::var("HD_STANDIN_OPERATOR").ok()?;
+    let (seed, angle) = text.split_once(':')?;
+    Some((seed.trim().parse().ok()?, angle.trim().parse().ok()?))
+}
+
+/// One servo tick's truth as a CSV line (see the crate's doc).
+fn truth_line(sim: &Simulator) -> String {
+    let now = nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC).map_or(0, |t| {
+        t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64
+    });
+    let t = sim.truth(0, now);
+    let phase = sim.phase().map_or(0, |p| p as u32);
+    let f = |v: [f64; 3]| format!("{},{},{}", v[0], v[1], v[2]);
+    format!(
+        "{now},{phase},{},{},{},{},{},{}",
+        f(t.contact_force),
+        t.touching_edge,
+        t.pencil_on_paper,
+        f(t.slave_external_torque),
+        f(t.master_external_torque),
+        sim.drawn_length_m()
+    )
+}
+
 /// `$HD_STANDIN_FAULT` (`MS:CODE`, the code in hex with `0x` or decimal): the HD error to
 /// inject and after how many scheduler ticks.
 fn scheduled_fault() -> Option<(u32, u32)> {
@@ -111,12 +144,21 @@ fn state() -> MutexGuard<'static, Option<Standin>> {
             .map(|s| s.trim().to_owned())
             .collect();
         *g = Some(Standin {
-            sim: pair(
-                Driver::Nobody {
-                    start: [0.0, 0.3, 0.3],
-                },
-                None,
-            ),
+            sim: match scheduled_operator() {
+                Some((seed, angle)) => pair(
+                    Driver::Operator {
+                        config: base_config().operator,
+                        seed,
+                    },
+                    Some(angle),
+                ),
+                None => pair(
+                    Driver::Nobody {
+                        start: [0.0, 0.3, 0.3],
+                    },
+                    None,
+                ),
+            },
             names,
             initialised: [false; 2],
             force_enabled: [false; 2],
@@ -129,6 +171,7 @@ fn state() -> MutexGuard<'static, Option<Standin>> {
             callbacks: Vec::new(),
             next_handle: 1,
             frozen: false,
+            truth: Vec::new(),
         });
     }
     g
@@ -311,6 +354,7 @@ pub extern "C" fn hdStartScheduler() {
         let start = Instant::now();
         let mut tick = 0u32;
         let fault = scheduled_fault();
+        let record_truth = std::env::var_os("HD_STANDIN_TRUTH").is_some();
         while !flag.load(Ordering::Relaxed) {
             if let Some((_, code)) = fault.filter(|(at, _)| *at == tick) {
                 if let Some(s) = state().as_mut() {
@@ -337,6 +381,10 @@ pub extern "C" fn hdStartScheduler() {
                 let (m, sl) = (on(0), on(1));
                 if !s.frozen {
                     s.sim.write(m, sl);
+                    if record_truth {
+                        let line = truth_line(&s.sim);
+                        s.truth.push(line);
+                    }
                 }
             }
             tick += 1;
@@ -355,6 +403,14 @@ pub extern "C" fn hdStopScheduler() {
     if let Some(s) = taken {
         s.stop.store(true, Ordering::Relaxed);
         let _ = s.thread.join();
+    }
+    if let Some(path) = std::env::var_os("HD_STANDIN_TRUTH") {
+        let lines = std::mem::take(&mut state().as_mut().expect("initialised").truth);
+        let mut text = lines.join("\n");
+        text.push('\n');
+        if let Err(e) = std::fs::write(&path, text) {
+            eprintln!("hd-standin: HD_STANDIN_TRUTH: cannot write {path:?}: {e}");
+        }
     }
 }
 
