@@ -444,12 +444,15 @@ pub fn run_study(args: &SimIdentifyArgs, config: &Config) -> anyhow::Result<Exit
     Ok(ExitCode::SUCCESS)
 }
 
+/// The measured torque's colour (a light blue, solid: a few colours keep the PNG small).
+const MEASURED: RGBColor = RGBColor(110, 160, 235);
+
 /// Measured against modelled torque of every identified joint: one column per arm, one row
 /// per joint.
 fn figure(path: &Path, fits: &[(ArmFit, [JointTrace; 3])]) -> Result<(), PlotError> {
     ensure_font()?;
     let cols = fits.len().max(1);
-    let root = BitMapBackend::new(path, (620 * cols as u32, 760)).into_drawing_area();
+    let root = BitMapBackend::new(path, (560 * cols as u32, 720)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
     let areas = root.split_evenly((3, cols));
     for (c, (f, traces)) in fits.iter().enumerate() {
@@ -504,11 +507,11 @@ fn figure(path: &Path, fits: &[(ArmFit, [JointTrace; 3])]) -> Result<(), PlotErr
             };
             for (k, piece) in pieces(&t.measured_nm).into_iter().enumerate() {
                 let s = chart
-                    .draw_series(LineSeries::new(piece, BLUE.mix(0.6).stroke_width(2)))
+                    .draw_series(LineSeries::new(piece, MEASURED.stroke_width(2)))
                     .map_err(|e| draw_err(path, e))?;
                 if k == 0 {
                     s.label("measured (applied torque, filtered)")
-                        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE));
+                        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], MEASURED));
                 }
             }
             for (k, piece) in pieces(&t.modelled_nm).into_iter().enumerate() {

@@ -51,6 +51,18 @@ fn bad_arguments_exit_2_in_every_subcommand_that_takes_them() {
         (&["bench", "join", "--seconds", "0.5"], "--seconds"),
         (&["bench", "join", "--every-ms", "0"], "--every-ms"),
         (&["doctor", "--witness-seconds=-1"], "--witness-seconds"),
+        (&["identify", "--arm", "elbow"], "elbow"),
+        (&["identify", "--params", "x.toml"], "--verify"),
+        (
+            &[
+                "identify",
+                "--verify",
+                "--params",
+                "/nonexistent/identified.toml",
+            ],
+            "/nonexistent/identified.toml",
+        ),
+        (&["sim", "identify", "--seconds", "0"], "--seconds"),
         (&["doctor", "--root", "/nonexistent/root"], "--root"),
         (&["status", "--wait=-1"], "--wait"),
         (

@@ -660,7 +660,7 @@ mod tests {
         assert_eq!(last, [[0.0; 3]; 2]);
         assert!(k >= e.plan().total_ticks());
         assert!(
-            largest_error < 0.2 * c.identify.max_tracking_error_rad,
+            largest_error < 0.5 * c.identify.max_tracking_error_rad,
             "{largest_error}"
         );
         // Over: zero torque from now on.

@@ -516,7 +516,7 @@ pub fn fit(
             });
         }
         let trace = &mut traces[j];
-        for s in samples.iter().step_by(5) {
+        for s in samples.iter().step_by(10) {
             trace.time_s.push(s.tick as f64 * settings.period_s);
             trace.measured_nm.push(s.torque);
             trace

@@ -39,7 +39,8 @@ pub struct IdentifyConfig {
     pub move_speed_rad_s: f64,
     /// How many times each joint's excitation is repeated.
     pub repetitions: u32,
-    /// Position gain of the excitation's tracking, `J (Kp e + Kv ė + q̈_ref) + d̂` (1/s²).
+    /// Position gain of the excitation's tracking, `J (Kp e + Kv ė + q̈_ref) + d̂` (1/s²); the
+    /// default is the paper's Kp (stiffer gains ring with the observers' 40 rad/s filters).
     pub kp: f64,
     /// Velocity gain of the tracking (1/s).
     pub kv: f64,
@@ -87,8 +88,8 @@ impl Default for IdentifyConfig {
             dwell_s: 0.25,
             move_speed_rad_s: 0.3,
             repetitions: 1,
-            kp: 400.0,
-            kv: 40.0,
+            kp: 100.0,
+            kv: 20.0,
             torque_fraction: 0.8,
             torque_over_ms: 50.0,
             max_tracking_error_rad: 0.08,
