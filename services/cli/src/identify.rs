@@ -310,6 +310,7 @@ pub fn run(
         Some(c) => c,
         None => {
             let r = live_run(config, arms, Program::Identify, &shutdown, "identify")?;
+            println!("identify: {}", report::run_summary(&r, config));
             let irregular = identify::fit::irregular_intervals(&r.rows, config.control.period_s);
             if irregular * 100 > r.rows.len() {
                 println!(
@@ -433,6 +434,9 @@ pub fn run_study(args: &SimIdentifyArgs, config: &Config) -> anyhow::Result<Exit
             study::study(config, *seed, &demo).with_context(|| format!("arms of seed {seed}"))?;
         studies.push(s);
     }
+    for s in &studies {
+        println!("seed {}: {}", s.seed, s.run);
+    }
     println!("identified against the simulator's truth (fit - truth) / truth:");
     print!("{}", study::accuracy_table(&studies));
     println!();
@@ -487,6 +491,7 @@ fn figure(path: &Path, fits: &[(ArmFit, [JointTrace; 3])]) -> Result<(), PlotErr
                 .map_err(|e| draw_err(path, e))?;
             chart
                 .configure_mesh()
+                .light_line_style(WHITE)
                 .x_desc("time into the run (s)")
                 .y_desc("torque (mN·m)")
                 .label_style(("sans-serif", 12))

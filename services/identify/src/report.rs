@@ -192,6 +192,40 @@ pub fn table(fit: &ArmFit, current: &ArmNominal, truth: Option<&ArmNominal>) -> 
     out
 }
 
+/// One line on how a run went: its length, and per moving arm the largest torque (against the
+/// limit) and tracking error of each joint over the plan's ticks.
+pub fn run_summary(run: &crate::excitation::Run, config: &Config) -> String {
+    use crate::excitation::NO_SEGMENT;
+    use crate::plan::arm_index;
+    let period = config.control.period_s;
+    let limit = config.control.torque_limit_nm;
+    let mut parts = vec![format!(
+        "{:.1} s of excitation",
+        run.plan.total_ticks() as f64 * period
+    )];
+    for arm in run.plan.arms().roles() {
+        let a = arm_index(arm);
+        let (mut torque, mut error) = ([0.0f64; 3], [0.0f64; 3]);
+        for r in run.rows.iter().filter(|r| r.segment != NO_SEGMENT) {
+            for i in 0..3 {
+                torque[i] = torque[i].max(r.command[a][i].abs());
+                error[i] = error[i].max((r.reference[a][i] - r.angle[a][i]).abs());
+            }
+        }
+        let list = |v: [f64; 3], f: &dyn Fn(usize, f64) -> String| {
+            (0..3).map(|i| f(i, v[i])).collect::<Vec<_>>().join(", ")
+        };
+        parts.push(format!(
+            "{}: largest torque {} mN m ({} % of the limit), tracking error {} mrad",
+            arm.name(),
+            list(torque, &|_, t| format!("{:.0}", t * 1e3)),
+            list(torque, &|i, t| format!("{:.0}", 100.0 * t / limit[i])),
+            list(error, &|_, e| format!("{:.1}", e * 1e3)),
+        ));
+    }
+    parts.join("; ")
+}
+
 /// The `--verify` table of one arm: the free-air estimates with the old and the new model.
 pub fn verify_table(arm: ArmRole, old: &FreeAir, new: &FreeAir) -> String {
     let mut out = String::new();

@@ -9,8 +9,9 @@
 //! `c sin(θ3-θ2)` is off the diagonal and the excitation holds the other joint). Joint 1's
 //! inertia is `J1 + m ρ(q)²` with the reach ρ: it changes with the pose, and the controller's
 //! constant `J1` can only be right at one reach; the truth here is its value at
-//! `identify.pose_rad`, whose reach (169 mm) is the task's (the demonstrations draw at 150-210
-//! mm, where the true J1 is within ±6 % of it).
+//! `identify.pose_rad`, whose reach (168 mm) is the task's: the slave's reach in the
+//! demonstrations spans 127-211 mm (25 of them, 0-60 degrees), where the default plant's J1 is
+//! 5.7 % below to 7.6 % above its value at the pose.
 
 use crate::excitation::{Excitation, Run, Status};
 use crate::plan::{ArmSet, Plan, PlanError, Program};

@@ -128,6 +128,8 @@ pub struct SeedStudy {
     pub identified: TeleopFigures,
     /// Virtual seconds the identification took.
     pub identify_seconds: f64,
+    /// How the excitation went ([`crate::report::run_summary`]).
+    pub run: String,
 }
 
 /// `base` with each arm's identified model in its own table.
@@ -139,8 +141,9 @@ pub fn with_identified(base: &Config, fits: &[ArmFit]) -> Config {
     c
 }
 
-/// Identifies both arms of `base` with its simulator as they are: the fits.
-pub fn identify_both(config: &Config) -> Result<([ArmFit; 2], f64), StudyError> {
+/// Identifies both arms of `base` with its simulator as they are: the fits, the excitation's
+/// length (s) and [`crate::report::run_summary`] of the run.
+pub fn identify_both(config: &Config) -> Result<([ArmFit; 2], f64, String), StudyError> {
     let r = run(config, ArmSet::BOTH, Program::Identify)?;
     if r.status != Status::Finished {
         return Err(StudyError::Stopped(r.status));
@@ -148,14 +151,18 @@ pub fn identify_both(config: &Config) -> Result<([ArmFit; 2], f64), StudyError> 
     let settings = FitSettings::of(config);
     let (m, _) = fit(&r.rows, &r.plan, ArmRole::Master, &settings)?;
     let (s, _) = fit(&r.rows, &r.plan, ArmRole::Slave, &settings)?;
-    Ok(([m, s], r.plan.seconds()))
+    Ok((
+        [m, s],
+        r.plan.seconds(),
+        crate::report::run_summary(&r, config),
+    ))
 }
 
 /// The study of `seed`'s arms on `base` (its own nominal model in `[control]`).
 pub fn study(base: &Config, seed: u64, demo: &Demonstration) -> Result<SeedStudy, StudyError> {
     let mut config = base.clone();
     config.simulator = draw_arms(&base.simulator, &Spreads::HARD, seed);
-    let (fits, identify_seconds) = identify_both(&config)?;
+    let (fits, identify_seconds, summary) = identify_both(&config)?;
     let sim = &config.simulator;
     let pose = &config.identify.pose_rad;
     let arms = [
@@ -183,6 +190,7 @@ pub fn study(base: &Config, seed: u64, demo: &Demonstration) -> Result<SeedStudy
         nominal: TeleopFigures::of(&nominal),
         identified: TeleopFigures::of(&identified),
         identify_seconds,
+        run: summary,
     })
 }
 

@@ -83,7 +83,7 @@ fn five_seeded_arms_are_identified_within_the_bounds_and_teleoperate_better() {
 fn in_free_air_the_identified_models_estimate_less_force() {
     let mut config = Config::default();
     config.simulator = draw_arms(&config.simulator, &Spreads::HARD, 2);
-    let (fits, _) = identify_both(&config).unwrap();
+    let (fits, _, _) = identify_both(&config).unwrap();
     let new = with_identified(&config, &fits);
     let r = run(&config, ArmSet::BOTH, Program::Verify).unwrap();
     assert_eq!(r.status, Status::Finished);

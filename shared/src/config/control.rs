@@ -31,7 +31,8 @@ pub struct ControlConfig {
     /// Nominal viscous friction D (N·m·s/rad). Table I prints "12 Nms/rad" among milli-units;
     /// 12 N·m·s/rad would exceed the Touch's torque at 0.03 rad/s, so it is read as 12 mN·m·s/rad.
     pub viscous_nms_per_rad: Joint3,
-    /// Nominal Coulomb friction (N·m). Not in the paper's table; identified on the simulator.
+    /// Nominal Coulomb friction (N·m). Not in the paper's table; near the simulator's default
+    /// arms (`bilateral identify` measures each arm's, docs/identification.md).
     pub coulomb_nm: Joint3,
     /// Motor torque limits, both arms (N·m). The OpenHaptics joint-torque sample clamps the
     /// Touch to 200, 350, 200 mN·m.

@@ -3,9 +3,10 @@
 //! `pose_rad`: slow-to-fast constant-velocity sweeps over `pose ± amplitude_rad` in both
 //! directions (friction and gravity; their smooth starts and stops accelerate the joint), then
 //! a sinusoidal oscillation about the pose (inertia). Speeds, accelerations and torques are
-//! bounded below the Touch's (the defaults stay under 60 % of the torque limit on the simulated
-//! arms and well inside its joint ranges); a measured angle, tip position, speed, tracking
-//! error or torque beyond these bounds stops the run without writing anything.
+//! bounded below the Touch's (with the defaults the simulated arms of `bilateral sim identify`
+//! need at most 67 % of joint 2's torque limit, gravity being most of it, and under 50 % of
+//! joints 1 and 3's, well inside the joint ranges); a measured angle, tip position, speed,
+//! tracking error or torque beyond these bounds stops the run without writing anything.
 
 use super::check::{finite, invalid, positive, positive3};
 use super::ConfigError;
@@ -17,7 +18,7 @@ use serde::{Deserialize, Serialize};
 #[serde(deny_unknown_fields, default)]
 pub struct IdentifyConfig {
     /// The pose every joint's excitation is centred on (rad, joint 3 absolute). The default
-    /// puts the tip at the task's reach (169 mm from the base axis, where joint 1's inertia is
+    /// puts the tip at the task's reach (168 mm from the base axis, where joint 1's inertia is
     /// what it is while drawing) and 4 cm above the simulated paper.
     pub pose_rad: Joint3,
     /// Half the span of each joint's sweeps about the pose (rad).
