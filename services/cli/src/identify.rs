@@ -310,6 +310,9 @@ pub fn run(
         Some(c) => c,
         None => {
             let r = live_run(config, arms, Program::Identify, &shutdown, "identify")?;
+            if let Status::Stopped(reason) = &r.status {
+                return Err(stopped(config, "identification", reason));
+            }
             println!("identify: {}", report::run_summary(&r, config));
             let irregular = identify::fit::irregular_intervals(&r.rows, config.control.period_s);
             if irregular * 100 > r.rows.len() {
@@ -317,9 +320,6 @@ pub fn run(
                     "identify: warning: {irregular} of {} device samples came off their period (late wake-ups); the fit leaves out the rows near them, but a loop without real-time priority (runtime.realtime_priority) on a busy PC spoils the data",
                     r.rows.len()
                 );
-            }
-            if let Status::Stopped(reason) = &r.status {
-                return Err(stopped(config, "identification", reason));
             }
             let settings = FitSettings::of(config);
             for arm in arms.roles() {

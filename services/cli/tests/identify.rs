@@ -150,8 +150,8 @@ fn identify_through_the_device_process_on_the_touch_standin_finds_the_drawn_arms
         let t = truth(plant, &s.kinematics, &config.identify.pose_rad);
         let got = fragment.control.nominal(arm);
         assert!(!fragment.control.arm_table(arm).is_empty());
-        let pct = |a: [f64; 3], b: [f64; 3]| {
-            (0..3)
+        let pct = |a: [f64; 3], b: [f64; 3], joints: std::ops::Range<usize>| {
+            joints
                 .map(|j| format!("{:+.2} %", 100.0 * (a[j] - b[j]) / b[j]))
                 .collect::<Vec<_>>()
                 .join(" ")
@@ -159,15 +159,10 @@ fn identify_through_the_device_process_on_the_touch_standin_finds_the_drawn_arms
         println!(
             "{} against the stand-in's truth: inertia {}, viscous {}, Coulomb {}, gravity (joints 2, 3) {}",
             arm.name(),
-            pct(got.inertia_kg_m2, t.inertia_kg_m2),
-            pct(got.viscous_nms_per_rad, t.viscous_nms_per_rad),
-            pct(got.coulomb_nm, t.coulomb_nm),
-            pct(
-                [1.0, got.gravity_nm[1], got.gravity_nm[2]],
-                [1.0, t.gravity_nm[1], t.gravity_nm[2]]
-            )
-            .split_once(' ')
-            .map_or(String::new(), |p| p.1.to_owned()),
+            pct(got.inertia_kg_m2, t.inertia_kg_m2, 0..3),
+            pct(got.viscous_nms_per_rad, t.viscous_nms_per_rad, 0..3),
+            pct(got.coulomb_nm, t.coulomb_nm, 0..3),
+            pct(got.gravity_nm, t.gravity_nm, 1..3),
         );
         for j in 0..3 {
             let at = format!("{} joint {}", arm.name(), j + 1);
