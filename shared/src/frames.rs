@@ -99,9 +99,14 @@ pub struct DeviceSample {
     pub round_trip_ns: u64,
     /// Bits of [`device_status`] describing the period before this sample (bit set).
     pub status: u32,
-    /// Reserved, always 0.
-    pub reserved: u32,
+    /// Previous tick: how many samples before that tick's own the torque command it applied
+    /// answered (0: the tick's own sample), or [`NO_COMMAND`] when it applied zero torque for
+    /// want of a fresh command (count). The device's own record of what reached the motors.
+    pub command_age_ticks: u32,
 }
+
+/// [`DeviceSample::command_age_ticks`] of a tick that applied no command.
+pub const NO_COMMAND: u32 = u32::MAX;
 
 /// Motor torques for both arms, computed from one device sample.
 #[repr(C)]
@@ -320,12 +325,18 @@ pub mod model_kind {
     Pod,
     Zeroable,
 )]
-#[type_name("bilateral.PolicyCommand.v1")]
+#[type_name("bilateral.PolicyCommand.v2")]
 pub struct PolicyCommand {
-    /// Sequence number, timestamp, schema version.
+    /// Sequence number, timestamp (when the policy stepped), schema version.
     pub header: FrameHeader,
-    /// `header.seq` of the control state the policy read (count).
+    /// `header.seq` of the control state the policy read (its newest input) (count).
     pub state_seq: u64,
+    /// `header.stamp_ns` of that control state: its device sample's time (ns).
+    pub state_stamp_ns: Nanos,
+    /// The moment the command is for: `state_stamp_ns` plus the model's horizon (ns). Control
+    /// applies it at the tick nearest this moment, and after it until a newer one falls due
+    /// (`control::policy_schedule`).
+    pub due_ns: Nanos,
     /// Monotonic time after which the command must not be used (ns).
     pub expiry_ns: Nanos,
     /// First 8 bytes of the model file's hash, as a little-endian integer (identity).
@@ -645,7 +656,7 @@ mod tests {
         assert_eq!(size_of::<RemoteArm>(), 24 + 8 + 72);
         assert_eq!(size_of::<ArmState>(), 5 * 24);
         assert_eq!(size_of::<ControlState>(), 24 + 16 + 8 + 2 * 120);
-        assert_eq!(size_of::<PolicyCommand>(), 24 + 24 + 8 + 72);
+        assert_eq!(size_of::<PolicyCommand>(), 24 + 8 + 24 + 16 + 72);
         assert_eq!(size_of::<SimTruth>(), 24 + 8 * 24 + 8);
         assert_eq!(size_of::<Health>(), 24 + 8 + 24 + 4 * 32);
         assert_eq!(size_of::<LoopProfile>(), 24 + 24 + 16 + 5 * 32);

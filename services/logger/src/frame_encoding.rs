@@ -154,6 +154,7 @@ impl ProtoFrame for DeviceSample {
             wake_lateness_ns: self.wake_lateness_ns,
             round_trip_ns: self.round_trip_ns,
             status: self.status,
+            command_age_ticks: self.command_age_ticks,
         }
     }
     fn from_message(m: Self::Message) -> Result<Self, DecodeError> {
@@ -166,7 +167,7 @@ impl ProtoFrame for DeviceSample {
             wake_lateness_ns: m.wake_lateness_ns,
             round_trip_ns: m.round_trip_ns,
             status: m.status,
-            reserved: 0,
+            command_age_ticks: m.command_age_ticks,
         })
     }
 }
@@ -261,6 +262,8 @@ impl ProtoFrame for PolicyCommand {
         proto::PolicyCommand {
             header: header_to(&self.header),
             state_seq: self.state_seq,
+            state_stamp_ns: self.state_stamp_ns,
+            due_ns: self.due_ns,
             expiry_ns: self.expiry_ns,
             model_hash: self.model_hash,
             model_kind: self.model_kind,
@@ -271,6 +274,8 @@ impl ProtoFrame for PolicyCommand {
         Ok(PolicyCommand {
             header: header_from(m.header)?,
             state_seq: m.state_seq,
+            state_stamp_ns: m.state_stamp_ns,
+            due_ns: m.due_ns,
             expiry_ns: m.expiry_ns,
             model_hash: m.model_hash,
             model_kind: m.model_kind,
@@ -328,7 +333,7 @@ mod tests {
             wake_lateness_ns: 12_345,
             round_trip_ns: 67_890,
             status: 5,
-            reserved: 0,
+            command_age_ticks: 2,
         }
     }
 
