@@ -306,12 +306,17 @@ stderr:
     world.simulator.world.ruler_angle_deg = DEMO_ANGLE;
     let mut metrics = Metrics::new(&world);
     let mut at = 0;
+    // How long after the stand-in's servo tick the device read each sample (µs): the phase of
+    // the two asynchronous loops, set anew at each start, which decides whether a command
+    // catches the next servo tick. Printed to tell a run's timing from its models.
+    let mut after_tick_us = Vec::with_capacity(states.len());
     for state in &states {
         // The stand-in's newest tick when the device read this sample.
         while at + 1 < truth.len() && truth[at + 1].0 <= state.header.stamp_ns {
             at += 1;
         }
-        let (_, phase, t, _) = &truth[at];
+        let (stamp, phase, t, _) = &truth[at];
+        after_tick_us.push(state.header.stamp_ns.saturating_sub(*stamp) as f64 / 1e3);
         metrics.record(&Tick {
             time_s: 0.0,
             sample: Default::default(),
@@ -321,6 +326,14 @@ stderr:
             phase: *phase,
         });
     }
+    after_tick_us.sort_by(f64::total_cmp);
+    let pct = |q: f64| after_tick_us[((after_tick_us.len() - 1) as f64 * q) as usize];
+    println!(
+        "teleoperation ({name}): the device read its samples {:.0} us after the stand-in's servo tick (median; 10-90 %: {:.0}-{:.0} us)",
+        pct(0.5),
+        pct(0.1),
+        pct(0.9)
+    );
     let drawn = truth.last().map_or(0.0, |t| t.3);
     TeleopFigures::of(&metrics.report(DEMO_SEED, DEMO_SECONDS, drawn, None))
 }
@@ -374,6 +387,8 @@ fn a_device_error_during_identification_stops_it_and_writes_nothing() {
         ],
         Duration::from_secs(120),
     );
+    // The message docs/identification.md quotes.
+    println!("{}", stderr.trim_end());
     assert_eq!(code, 1, "stdout:\n{stdout}\nstderr:\n{stderr}");
     assert!(
         stderr.contains("stopped, nothing written")
@@ -408,6 +423,8 @@ fn an_excitation_leaving_the_envelope_is_refused_before_anything_moves() {
         &[("HD_STANDIN_CONFIG", config_path.to_str().unwrap())],
         Duration::from_secs(60),
     );
+    // The message docs/identification.md quotes.
+    println!("{}", stderr.trim_end());
     assert_eq!(code, 2, "stdout:\n{stdout}\nstderr:\n{stderr}");
     assert!(
         stderr.contains("refused, nothing moved and nothing written")
