@@ -4,9 +4,9 @@
 //! (10 % for Coulomb friction) for every joint of both arms, the figure and `--verify`'s table
 //! are there (the identified models estimate less force in free air); teleoperation through
 //! the processes (`bilateral up`: device, control, logger) on those arms with the identified
-//! models against the nominal one, judged against the stand-in's truth: the reaction force
-//! observer's error in sustained contact and without contact are smaller, the action-reaction
-//! error no worse. A device error in the middle stops the identification with a message naming
+//! models against the nominal one, three runs of each, alternating, judged against the
+//! stand-in's truth: the medians of the reaction force observer's error in sustained contact
+//! and without contact are smaller, that of the action-reaction error no worse. A device error in the middle stops the identification with a message naming
 //! the error and nothing written; an excitation leaving the envelope is refused before anything
 //! starts. The loops run at the test bench's real-time priority, as the deployment's do; waits
 //! are on the processes' exit, with generous bounds.
@@ -212,10 +212,47 @@ fn identify_through_the_device_process_on_the_touch_standin_finds_the_drawn_arms
         ),
     )
     .unwrap();
-    let nominal = teleoperate(dir.path(), "nominal", &config_path, &config);
-    let identified = teleoperate(dir.path(), "identified", &with_fragment, &config);
+    // One run through the processes on this shared 2-core machine now and then comes out far
+    // worse than its models (either models; with the device's counts of stale, aged and late
+    // ticks many times a quiet run's, not with the phase of the device loop against the
+    // stand-in's servo thread: runs with most commands missing the next servo tick came out as
+    // good as the others). So PAIRS runs of each, alternating (the order within a pair swapped each time
+    // against any drift of the machine's load), compared by their medians, strictly: one bad
+    // run on either side cannot decide it, identified models worse in most runs still fail.
+    let mut runs: Vec<(&str, Run)> = Vec::new();
+    for pair in 0..PAIRS {
+        let mut both = [
+            ("nominal", config_path.as_path()),
+            ("identified", with_fragment.as_path()),
+        ];
+        if pair % 2 == 1 {
+            both.reverse();
+        }
+        for (models, path) in both {
+            let run = teleoperate(dir.path(), &format!("{models}_{pair}"), path, &config);
+            runs.push((models, run));
+        }
+    }
+    let of = |models: &str, f: fn(&TeleopFigures) -> f64| {
+        median(
+            runs.iter()
+                .filter(|(m, _)| *m == models)
+                .map(|(_, r)| f(&r.figures))
+                .collect(),
+        )
+    };
+    let figures = |models: &str| TeleopFigures {
+        observer_error_rms_nm: of(models, |f| f.observer_error_rms_nm),
+        observer_error_ratio: of(models, |f| f.observer_error_ratio),
+        free_residual_rms_nm: of(models, |f| f.free_residual_rms_nm),
+        action_reaction_rms_nm: of(models, |f| f.action_reaction_rms_nm),
+        action_reaction_ratio: of(models, |f| f.action_reaction_ratio),
+        estimated_action_reaction_rms_nm: of(models, |f| f.estimated_action_reaction_rms_nm),
+        drawn_m: of(models, |f| f.drawn_m),
+    };
+    let (nominal, identified) = (figures("nominal"), figures("identified"));
     println!(
-        "teleoperation through the processes on the stand-in (demonstration {DEMO_SEED}, {DEMO_ANGLE} deg, {DEMO_SECONDS} s), mN m RMS, nominal -> identified: RFOB error in sustained contact {:.2} ({:.1} %) -> {:.2} ({:.1} %); without contact {:.2} -> {:.2}; action-reaction error (true) {:.2} ({:.1} %) -> {:.2} ({:.1} %); the loop's own {:.2} -> {:.2}; drawn {:.1} -> {:.1} mm",
+        "teleoperation through the processes on the stand-in (demonstration {DEMO_SEED}, {DEMO_ANGLE} deg, {DEMO_SECONDS} s), medians of {PAIRS} runs each, mN m RMS, nominal -> identified: RFOB error in sustained contact {:.2} ({:.1} %) -> {:.2} ({:.1} %); without contact {:.2} -> {:.2}; action-reaction error (true) {:.2} ({:.1} %) -> {:.2} ({:.1} %); the loop's own {:.2} -> {:.2}; drawn {:.1} -> {:.1} mm",
         nominal.observer_error_rms_nm * 1e3,
         100.0 * nominal.observer_error_ratio,
         identified.observer_error_rms_nm * 1e3,
@@ -231,18 +268,60 @@ fn identify_through_the_device_process_on_the_touch_standin_finds_the_drawn_arms
         nominal.drawn_m * 1e3,
         identified.drawn_m * 1e3,
     );
+    let all = runs
+        .iter()
+        .map(|(m, r)| {
+            format!(
+                "{m}: read {:.0} us after the servo tick, {:.1} % missed the next, {} stale, {} aged, {} late: {:?}",
+                r.after_tick_us,
+                100.0 * r.missed_next_tick,
+                r.stale,
+                r.aged,
+                r.late,
+                r.figures
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
     assert!(
         identified.observer_error_rms_nm < nominal.observer_error_rms_nm,
-        "{nominal:?} -> {identified:?}"
+        "medians {nominal:?} -> {identified:?}; runs:\n{all}"
     );
     assert!(
         identified.free_residual_rms_nm < nominal.free_residual_rms_nm,
-        "{nominal:?} -> {identified:?}"
+        "medians {nominal:?} -> {identified:?}; runs:\n{all}"
     );
     assert!(
         identified.action_reaction_rms_nm <= nominal.action_reaction_rms_nm,
-        "{nominal:?} -> {identified:?}"
+        "medians {nominal:?} -> {identified:?}; runs:\n{all}"
     );
+}
+
+/// Teleoperation runs with each set of models.
+const PAIRS: usize = 3;
+
+/// The median of an odd number of values.
+fn median(mut v: Vec<f64>) -> f64 {
+    assert!(v.len() % 2 == 1, "{} values", v.len());
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// One teleoperation run: its figures and its timing against the stand-in's servo thread.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    figures: TeleopFigures,
+    /// Median time from the stand-in's servo tick to the device reading its sample (µs).
+    after_tick_us: f64,
+    /// Share of the ticks whose command reached the device after the next servo tick had
+    /// already run (two ticks of delay, not one).
+    missed_next_tick: f64,
+    /// Ticks the device applied zero torque for want of a fresh command.
+    stale: usize,
+    /// Ticks it applied the command of an older sample than the tick's own.
+    aged: usize,
+    /// Ticks it woke more than 200 µs after its deadline.
+    late: usize,
 }
 
 /// The demonstration both teleoperation runs perform.
@@ -252,7 +331,7 @@ const DEMO_SECONDS: f64 = 12.0;
 
 /// One teleoperation demonstration through `bilateral up` on the stand-in with `config_path`,
 /// recorded by the logger; the observers judged against the stand-in's truth.
-fn teleoperate(dir: &Path, name: &str, config_path: &Path, config: &Config) -> TeleopFigures {
+fn teleoperate(dir: &Path, name: &str, config_path: &Path, config: &Config) -> Run {
     let episodes = dir.join(format!("episodes-{name}"));
     std::fs::create_dir_all(&episodes).unwrap();
     let truth_file = dir.join(format!("truth-{name}.csv"));
@@ -278,7 +357,7 @@ fn teleoperate(dir: &Path, name: &str, config_path: &Path, config: &Config) -> T
             ("HD_STANDIN_OPERATOR", &format!("{DEMO_SEED}:{DEMO_ANGLE}")),
             ("HD_STANDIN_TRUTH", truth_file.to_str().unwrap()),
         ],
-        Duration::from_secs(120),
+        Duration::from_secs(60),
     );
     assert_eq!(
         code, 0,
@@ -293,9 +372,8 @@ stderr:
         .map(|e| e.unwrap().path())
         .find(|p| p.extension().is_some_and(|x| x == "mcap"))
         .unwrap_or_else(|| panic!("no episode in {}: {stderr}", episodes.display()));
-    let states = logger::reader::read_episode(&episode)
-        .unwrap()
-        .control_states;
+    let recorded = logger::reader::read_episode(&episode).unwrap();
+    let states = recorded.control_states;
     assert!(
         states.len() as u64 > ticks * 9 / 10,
         "{} states",
@@ -326,16 +404,67 @@ stderr:
             phase: *phase,
         });
     }
+    // Whether each tick's command reached the device before the next servo tick: the device
+    // read sample k at its stamp and got control's answer round_trip_ns later (recorded with
+    // sample k + 1); the servo tick after the read takes the torque the device last wrote.
+    let samples = &recorded.device_samples;
+    let (mut at, mut missed, mut answered) = (0, 0usize, 0usize);
+    for (k, next) in samples.iter().skip(1).enumerate() {
+        let read = samples[k].header.stamp_ns;
+        while at + 1 < truth.len() && truth[at + 1].0 <= read {
+            at += 1;
+        }
+        if next.round_trip_ns == 0 || at + 1 >= truth.len() || truth[at].0 > read {
+            continue;
+        }
+        answered += 1;
+        if read + next.round_trip_ns > truth[at + 1].0 {
+            missed += 1;
+        }
+    }
+    assert!(
+        answered as u64 > ticks * 9 / 10,
+        "{answered} answered device samples"
+    );
+    let missed_next_tick = missed as f64 / answered as f64;
+    // The device's own record of what reached the motors: ticks with zero torque for want of
+    // a fresh command, ticks applying an older sample's command, and ticks woken late.
+    let stale = samples
+        .iter()
+        .filter(|s| s.command_age_ticks == shared::frames::NO_COMMAND)
+        .count();
+    let aged = samples
+        .iter()
+        .filter(|s| s.command_age_ticks != shared::frames::NO_COMMAND && s.command_age_ticks > 0)
+        .count();
+    let late = samples
+        .iter()
+        .filter(|s| s.wake_lateness_ns > 200_000)
+        .count();
     after_tick_us.sort_by(f64::total_cmp);
     let pct = |q: f64| after_tick_us[((after_tick_us.len() - 1) as f64 * q) as usize];
+    let drawn = truth.last().map_or(0.0, |t| t.3);
+    let figures = TeleopFigures::of(&metrics.report(DEMO_SEED, DEMO_SECONDS, drawn, None));
     println!(
-        "teleoperation ({name}): the device read its samples {:.0} us after the stand-in's servo tick (median; 10-90 %: {:.0}-{:.0} us)",
+        "teleoperation ({name}): the device read its samples {:.0} us after the stand-in's servo tick (median; 10-90 %: {:.0}-{:.0} us), {:.1} % of the commands missed the next servo tick; of {} ticks {stale} without a fresh command, {aged} applying an older sample's, {late} woken more than 200 us late; mN m RMS: RFOB error in sustained contact {:.2}, without contact {:.2}, action-reaction error (true) {:.2}, the loop's own {:.2}",
         pct(0.5),
         pct(0.1),
-        pct(0.9)
+        pct(0.9),
+        100.0 * missed_next_tick,
+        samples.len(),
+        figures.observer_error_rms_nm * 1e3,
+        figures.free_residual_rms_nm * 1e3,
+        figures.action_reaction_rms_nm * 1e3,
+        figures.estimated_action_reaction_rms_nm * 1e3,
     );
-    let drawn = truth.last().map_or(0.0, |t| t.3);
-    TeleopFigures::of(&metrics.report(DEMO_SEED, DEMO_SECONDS, drawn, None))
+    Run {
+        figures,
+        after_tick_us: pct(0.5),
+        missed_next_tick,
+        stale,
+        aged,
+        late,
+    }
 }
 
 /// The stand-in's truth file: (stamp, phase, truth, length drawn) per servo tick.
