@@ -229,7 +229,27 @@ fn identify_through_the_device_process_on_the_touch_standin_finds_the_drawn_arms
             both.reverse();
         }
         for (models, path) in both {
-            let run = teleoperate(dir.path(), &format!("{models}_{pair}"), path, &config);
+            // A run the machine disturbed (the device's own counts of ticks without a fresh
+            // command, applying an older sample's or woken late, many times a quiet run's) is
+            // not judged and run again, as the timing tests do (docs/faults.md): quiet runs
+            // here count 2-10, 0-35 and 2-45; disturbed ones 39-55, 163-229 and 196-782.
+            let mut attempt = 0;
+            let run = loop {
+                attempt += 1;
+                let name = format!("{models}_{pair}_{attempt}");
+                let run = teleoperate(dir.path(), &name, path, &config);
+                if !run.disturbed() {
+                    break run;
+                }
+                println!(
+                    "{name}: not judged, disturbed ({} stale, {} aged, {} late ticks)",
+                    run.stale, run.aged, run.late
+                );
+                assert!(
+                    attempt < DISTURBED_ATTEMPTS,
+                    "{name}: the machine disturbed {DISTURBED_ATTEMPTS} runs in a row; never judged"
+                );
+            };
             runs.push((models, run));
         }
     }
@@ -300,6 +320,10 @@ fn identify_through_the_device_process_on_the_touch_standin_finds_the_drawn_arms
 /// Teleoperation runs with each set of models.
 const PAIRS: usize = 3;
 
+/// How many times one teleoperation run is tried before a machine that disturbs every run
+/// fails the test.
+const DISTURBED_ATTEMPTS: usize = 3;
+
 /// The median of an odd number of values.
 fn median(mut v: Vec<f64>) -> f64 {
     assert!(v.len() % 2 == 1, "{} values", v.len());
@@ -322,6 +346,14 @@ struct Run {
     aged: usize,
     /// Ticks it woke more than 200 µs after its deadline.
     late: usize,
+}
+
+impl Run {
+    /// Whether the machine disturbed the run: the device's own counts well beyond a quiet
+    /// run's (see the caller).
+    fn disturbed(&self) -> bool {
+        self.stale > 25 || self.aged > 100 || self.late > 100
+    }
 }
 
 /// The demonstration both teleoperation runs perform.
