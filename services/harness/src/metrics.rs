@@ -66,12 +66,29 @@ pub struct Report {
     /// RMS of the master's reaction torque over the same ticks: what the operator must push
     /// with to move the arms in free motion; 0 would be a perfectly transparent link (N·m).
     pub free_master_effort_rms_nm: [f64; 3],
+    /// RMS of the master's reaction force observer error, τ_res_m plus the true external
+    /// (operator's) torque, over every tick nothing touches the pencil (from
+    /// [`OBSERVER_SETTLE_S`] after the start: the hold at point 1 and the approach): what the
+    /// observer gets wrong without contact (N·m).
+    pub free_residual_master_rms_nm: [f64; 3],
+    /// RMS over the same ticks of the slave's reaction torque, whose truth is 0 without
+    /// contact: the observer's error there (N·m).
+    pub free_residual_slave_rms_nm: [f64; 3],
+    /// Ticks counted in the two above.
+    pub free_residual_ticks: u64,
     /// RMS of τ_res_m + τ_res_s per joint while the pencil touches the edge (N·m).
     pub force_sum_rms_nm: [f64; 3],
     /// RMS of τ_res_s per joint while the pencil touches the edge (N·m).
     pub slave_reaction_rms_nm: [f64; 3],
     /// |τ_res_m + τ_res_s| / |τ_res_s| (RMS over joints and edge-contact ticks).
     pub action_reaction_ratio: f64,
+    /// RMS of the true external torques' sum τ_ext_m + τ_ext_s per joint over the same ticks:
+    /// the law of action and reaction as the arms obey it, without the observers' errors
+    /// (N·m). The estimates' sum above is what the force loop drives to zero, so it stays small
+    /// whatever the observers get wrong (N·m).
+    pub true_force_sum_rms_nm: [f64; 3],
+    /// |τ_ext_m + τ_ext_s| / |τ_ext_s| (RMS over joints and edge-contact ticks).
+    pub true_action_reaction_ratio: f64,
     /// Ticks counted in the action-reaction figures.
     pub edge_ticks: u64,
     /// RMS error of the reaction force observer against the true reaction (-τ_ext) per joint,
@@ -116,8 +133,12 @@ pub struct Metrics {
     tracking: Rms,
     free: Rms,
     free_effort: Rms,
+    free_residual_master: Rms,
+    free_residual_slave: Rms,
     force_sum: Rms,
     slave_reaction: Rms,
+    true_force_sum: Rms,
+    slave_external_on_edge: Rms,
     observer_error: Rms,
     external: Rms,
     max_torque: [f64; 3],
@@ -127,6 +148,7 @@ pub struct Metrics {
     settle_ticks: u64,
     paper_force_sum: f64,
     paper_ticks: u64,
+    ticks: u64,
 }
 
 impl Metrics {
@@ -138,8 +160,12 @@ impl Metrics {
             tracking: Rms::default(),
             free: Rms::default(),
             free_effort: Rms::default(),
+            free_residual_master: Rms::default(),
+            free_residual_slave: Rms::default(),
             force_sum: Rms::default(),
             slave_reaction: Rms::default(),
+            true_force_sum: Rms::default(),
+            slave_external_on_edge: Rms::default(),
             observer_error: Rms::default(),
             external: Rms::default(),
             max_torque: [0.0; 3],
@@ -149,6 +175,7 @@ impl Metrics {
             settle_ticks: (OBSERVER_SETTLE_S / config.control.period_s).round() as u64,
             paper_force_sum: 0.0,
             paper_ticks: 0,
+            ticks: 0,
         }
     }
 
@@ -169,6 +196,16 @@ impl Metrics {
             self.force_sum
                 .add([0, 1, 2].map(|i| m.reaction_torque[i] + s.reaction_torque[i]));
             self.slave_reaction.add(s.reaction_torque);
+            let (em, es) = (truth.master_external_torque, truth.slave_external_torque);
+            self.true_force_sum.add([0, 1, 2].map(|i| em[i] + es[i]));
+            self.slave_external_on_edge.add(es);
+        }
+        self.ticks += 1;
+        if !touching && self.ticks > self.settle_ticks {
+            let ext = truth.master_external_torque;
+            self.free_residual_master
+                .add([0, 1, 2].map(|i| m.reaction_torque[i] + ext[i]));
+            self.free_residual_slave.add(s.reaction_torque);
         }
         let contact_set = (truth.pencil_on_paper != 0, truth.touching_edge != 0);
         self.contact_ticks = if touching && contact_set == self.contact_set {
@@ -223,9 +260,14 @@ impl Metrics {
             free_tracking_rms_rad: self.free.per_joint(),
             free_ticks: self.free.n,
             free_master_effort_rms_nm: self.free_effort.per_joint(),
+            free_residual_master_rms_nm: self.free_residual_master.per_joint(),
+            free_residual_slave_rms_nm: self.free_residual_slave.per_joint(),
+            free_residual_ticks: self.free_residual_slave.n,
             force_sum_rms_nm: self.force_sum.per_joint(),
             slave_reaction_rms_nm: self.slave_reaction.per_joint(),
             action_reaction_ratio: ratio(&self.force_sum, &self.slave_reaction),
+            true_force_sum_rms_nm: self.true_force_sum.per_joint(),
+            true_action_reaction_ratio: ratio(&self.true_force_sum, &self.slave_external_on_edge),
             edge_ticks: self.force_sum.n,
             observer_error_rms_nm: self.observer_error.per_joint(),
             external_torque_rms_nm: self.external.per_joint(),

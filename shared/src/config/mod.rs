@@ -17,6 +17,7 @@ mod check;
 mod control;
 mod device;
 mod envelope;
+mod identify;
 mod inference;
 mod logger;
 mod normalization;
@@ -28,9 +29,10 @@ mod training;
 mod view;
 
 pub use bridge::BridgeConfig;
-pub use control::ControlConfig;
+pub use control::{ArmNominal, ArmNominalConfig, ArmRole, ControlConfig};
 pub use device::{DeviceBackend, DeviceConfig, TouchConfig};
 pub use envelope::EnvelopeConfig;
+pub use identify::IdentifyConfig;
 pub use inference::InferenceConfig;
 pub use logger::{EpisodeEncoding, LoggerConfig};
 pub use normalization::{JointRange, Model1Ranges, Model2Ranges, NormalizationConfig};
@@ -170,6 +172,9 @@ pub struct Config {
     pub bridge: BridgeConfig,
     /// The live viewer (`bilateral-view`).
     pub view: ViewConfig,
+    /// `bilateral identify`: the excitation that measures each arm's nominal model, and its
+    /// envelope.
+    pub identify: IdentifyConfig,
 }
 
 impl Config {
@@ -219,7 +224,8 @@ impl Config {
         self.inference.validate()?;
         self.training.validate(self.control.period_s)?;
         self.bridge.validate()?;
-        self.view.validate()
+        self.view.validate()?;
+        self.identify.validate(self.control.period_s)
     }
 }
 
@@ -263,6 +269,28 @@ mod tests {
         assert_eq!(c.control.kv, 20.0);
     }
 
+    #[test]
+    fn each_arm_takes_its_own_table_and_the_shared_keys_otherwise() {
+        let c = Config::parse(
+            "[control]\ncoulomb_nm = [0.001, 0.002, 0.003]\n\n[control.slave]\ninertia_kg_m2 = [0.005, 0.009, 0.004]\n",
+            None,
+        )
+        .unwrap();
+        let (m, s) = (
+            c.control.nominal(ArmRole::Master),
+            c.control.nominal(ArmRole::Slave),
+        );
+        assert_eq!(m.inertia_kg_m2, c.control.inertia_kg_m2);
+        assert_eq!(s.inertia_kg_m2, [0.005, 0.009, 0.004]);
+        assert_eq!(s.coulomb_nm, [0.001, 0.002, 0.003]);
+        assert_eq!(m.gravity_nm, s.gravity_nm);
+        // Without the tables both arms are the shared model, and the text round-trips.
+        let d = ControlConfig::default();
+        assert_eq!(d.nominal(ArmRole::Master), d.nominal(ArmRole::Slave));
+        assert!(!Config::default().to_toml().contains("[control.master]"));
+        assert_eq!(Config::parse(&c.to_toml(), None).unwrap(), c);
+    }
+
     fn refusal(text: &str) -> ConfigError {
         Config::parse(text, Some("lab.toml")).expect_err("accepted")
     }
@@ -300,6 +328,10 @@ mod tests {
                 "runtime.realtime_priority",
             ),
             ("control = 3\n", "control"),
+            (
+                "[control.master]\ninertia = [1.0, 1.0, 1.0]\n",
+                "control.master.inertia",
+            ),
         ];
         for (text, key) in cases {
             assert_eq!(refusal(text).key(), Some(key), "{text}");
@@ -317,6 +349,10 @@ mod tests {
     fn each_section_names_its_own_key() {
         let cases = [
             ("[control]\nkp = 0.0\n", "control.kp"),
+            (
+                "[control.slave]\ninertia_kg_m2 = [1.0, 0.0, 1.0]\n",
+                "control.slave.inertia_kg_m2[1]",
+            ),
             (
                 "[control]\ninertia_kg_m2 = [1.0, -1.0, 1.0]\n",
                 "control.inertia_kg_m2[1]",
