@@ -231,12 +231,17 @@ fn a_skipped_run_is_the_runtimes_unless_a_witness_was_late_around_it() {
             to_ns: 40 * MS,
         }]
     );
-    let witness = |late_at: Option<u64>| Record {
+    // A witness late by `ms` at deadline `k`.
+    let witness = |late_at: Option<(u64, u64)>| Record {
         period_ns: MS,
         ticks: (0..60u64)
             .map(|k| Tick {
                 deadline_ns: k * MS,
-                wake_ns: k * MS + if Some(k) == late_at { 5 * MS } else { 20_000 },
+                wake_ns: k * MS
+                    + match late_at {
+                        Some((at, ms)) if at == k => ms * MS,
+                        _ => 20_000,
+                    },
             })
             .collect(),
         granted: String::new(),
@@ -247,10 +252,17 @@ fn a_skipped_run_is_the_runtimes_unless_a_witness_was_late_around_it() {
         support::own_shortfalls(&[&on_time, &on_time], spans()),
         (1, 1)
     );
-    let late = witness(Some(25));
+    // The run spans 21 ms: a witness 12 ms late inside it excuses it, one 5 ms late does not
+    // (an excuse is sized to the loss).
+    let late = witness(Some((25, 12)));
     assert_eq!(support::own_shortfalls(&[&on_time, &late], spans()), (0, 1));
+    let hiccup = witness(Some((25, 5)));
+    assert_eq!(
+        support::own_shortfalls(&[&on_time, &hiccup], spans()),
+        (1, 1)
+    );
     // A witness late well before the run does not excuse it.
-    let late_before = witness(Some(2));
+    let late_before = witness(Some((2, 12)));
     assert_eq!(
         support::own_shortfalls(&[&late_before, &on_time], spans()),
         (1, 1)

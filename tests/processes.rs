@@ -184,7 +184,7 @@ fn control_kill_run() -> Option<()> {
         return None;
     }
     // From control's first command on, every tick applies one. Judged against witnesses on
-    // both loops' CPUs at their priority (a sample crosses both): a tick without control's
+    // both loops' CPUs one priority above them (a sample crosses both): a tick without control's
     // command is the runtime's fault only if the host was on time around it on both (one
     // unpinned witness left 5 of 27 such ticks in 433 unexcused on a late host, 20 Dec).
     let first = resumed
@@ -227,7 +227,7 @@ fn a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_aft
 
 /// One run of [`a_stopped_control_leaves_the_device_at_1_khz_with_zero_torque_and_resumes_after_sigcont`]: `None` when the witnesses saw a host too noisy to judge it.
 fn control_stop_run() -> Option<()> {
-    // Pinned, with a witness on each loop's CPU at their priority (an unpinned witness on the
+    // Pinned, with a witness on each loop's CPU one priority above it (an unpinned witness on the
     // other CPU kept 3990 of 4001 deadlines where the device kept 3527, on a late host, 20 Dec).
     let mut bench = Bench::pinned("control-stop");
     let control = bench.start(Service::Control, &["--mode", "teleop"]);
@@ -267,7 +267,7 @@ fn control_stop_run() -> Option<()> {
     }
 
     // The device kept its own clock throughout the stop: judged from its deadlines against the
-    // witness loop at the same priority in the same run.
+    // witness loop one priority above it in the same run.
     let ticks = support::device_ticks(&during);
     let period = 1_000_000;
     let verdict =
