@@ -19,24 +19,29 @@ fn runner(model: &str) -> PolicyRunner {
     PolicyRunner::new(policy, 0.001, Conditions::PAPER.expiry_s)
 }
 
+/// When `r`'s commands were first used after their input in a 3 s trial at 15 degrees under
+/// `conditions` (ms: fewest, median, most).
+fn delays(r: &mut PolicyRunner, conditions: Conditions) -> [f64; 3] {
+    let settings = TrialSettings {
+        seconds: 3.0,
+        conditions,
+    };
+    run_trial(&Config::default(), Pilot::Policy(r), 15.0, 1000, &settings)
+        .unwrap()
+        .command_delay_ms
+        .expect("commands used")
+}
+
 #[test]
 fn paper_latency_commands_are_used_exactly_their_horizon_after_their_input() {
     for model in ["model1.onnx", "model2.onnx"] {
         let mut r = runner(model);
-        let settings = TrialSettings {
-            seconds: 3.0,
-            conditions: Conditions::PAPER,
-        };
-        let o = run_trial(
-            &Config::default(),
-            Pilot::Policy(&mut r),
-            15.0,
-            1000,
-            &settings,
-        )
-        .unwrap();
         // The latency is 20 ms from the input, the horizon 20 ms: every command at 20 ms.
-        assert_eq!(o.command_delay_ms, Some([20.0, 20.0, 20.0]), "{model}");
+        assert_eq!(
+            delays(&mut r, Conditions::PAPER),
+            [20.0, 20.0, 20.0],
+            "{model}"
+        );
     }
 }
 
@@ -48,35 +53,14 @@ fn a_command_later_than_its_moment_is_used_on_arrival_and_none_is_used_early() {
         latency_s: 0.025,
         ..Conditions::PAPER
     };
-    let settings = TrialSettings {
-        seconds: 3.0,
-        conditions: late,
-    };
-    let o = run_trial(
-        &Config::default(),
-        Pilot::Policy(&mut r),
-        15.0,
-        1000,
-        &settings,
-    )
-    .unwrap();
-    assert_eq!(o.command_delay_ms, Some([25.0, 25.0, 25.0]));
+    assert_eq!(delays(&mut r, late), [25.0, 25.0, 25.0]);
     // 1 ms, as fast as the processes: still used at its moment, not before.
-    let fast = TrialSettings {
-        seconds: 3.0,
-        conditions: Conditions {
-            latency_s: 0.001,
-            ..Conditions::PAPER
-        },
+    let fast = Conditions {
+        latency_s: 0.001,
+        ..Conditions::PAPER
     };
-    let o = run_trial(&Config::default(), Pilot::Policy(&mut r), 15.0, 1000, &fast).unwrap();
-    assert_eq!(o.command_delay_ms, Some([20.0, 20.0, 20.0]));
+    assert_eq!(delays(&mut r, fast), [20.0, 20.0, 20.0]);
     // Hard conditions: 20 +- 5 ms of latency, never before the moment.
-    let hard = TrialSettings {
-        seconds: 3.0,
-        conditions: Conditions::HARD,
-    };
-    let o = run_trial(&Config::default(), Pilot::Policy(&mut r), 15.0, 1000, &hard).unwrap();
-    let [min, _, max] = o.command_delay_ms.unwrap();
+    let [min, _, max] = delays(&mut r, Conditions::HARD);
     assert!(min >= 20.0 && max <= 25.0, "{min} .. {max} ms");
 }
