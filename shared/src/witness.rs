@@ -169,13 +169,34 @@ impl Record {
             .unwrap_or(0)
     }
 
-    /// Whether a loss over `[from, to]` is the host's: the witness was late by at least
-    /// [`EXCUSE_SHARE`] of the loss's length at a moment overlapping it (and by more than
-    /// [`LATE_NS`], so that a wake-up's ordinary latency excuses nothing).
+    /// Whether a loss over `[from, to]` is the host's: a wake-up of the witness was late by at
+    /// least [`EXCUSE_SHARE`] of the loss's length (and by more than [`LATE_NS`], so that a
+    /// wake-up's ordinary latency excuses nothing), and the stall that made it late overlaps
+    /// the loss by as much. The witness sees the CPU only at its deadlines: a stall it found at
+    /// a deadline may have begun as early as its previous wake-up, so the stall is taken to span
+    /// from then to the late wake-up, and one that began and ended between two deadlines is
+    /// invisible to it. A loss shorter than the witness's period is thus judged against the
+    /// wake-up after it too (the late answers of the fault matrix: 0.7 ms windows against a
+    /// 1 ms witness).
     pub fn excuses(&self, from: Nanos, to: Nanos) -> bool {
         let needed = ((to.saturating_sub(from)) as f64 * EXCUSE_SHARE) as Nanos;
-        let worst = self.worst_lateness_during(from, to);
-        worst > LATE_NS && worst >= needed
+        // Wake-ups are in order: skip the ticks that ended before `from`.
+        let start = self.ticks.partition_point(|t| t.wake_ns < from);
+        for (i, t) in self.ticks.iter().enumerate().skip(start) {
+            let since = match i {
+                0 => t.deadline_ns,
+                _ => self.ticks[i - 1].wake_ns.min(t.deadline_ns),
+            };
+            if since > to {
+                break;
+            }
+            let late = t.lateness_ns();
+            let overlap = t.wake_ns.min(to).saturating_sub(since.max(from));
+            if late > LATE_NS && late >= needed && overlap >= needed {
+                return true;
+            }
+        }
+        false
     }
 
     /// The host's noise over `[from, to)`: the share of the interval's nominal deadlines the
@@ -434,12 +455,43 @@ mod tests {
         // A wake-up's ordinary latency excuses not even a tiny loss.
         let quiet = r.ticks[10];
         assert!(!r.excuses(quiet.deadline_ns, quiet.deadline_ns + 30_000));
+        // The stall may have begun right after the previous wake-up (tick 49's, 20 us after its
+        // deadline): a loss that ended before the late deadline is the host's from then on,
+        // not before it.
+        let before = r.ticks[49].wake_ns;
+        assert!(r.excuses(before, before + 700_000));
+        assert!(r.excuses(d - 500_000, d + 1_000_000));
+        assert!(!r.excuses(before - 2_000_000, before - 1_300_000));
         // One late wake-up and four skipped deadlines of 404: 1.2 % noise.
         let (first, last) = r.span().unwrap();
         let noise = r.noise(first, last + 1_000_000);
         assert!((noise - 5.0 / 404.0).abs() < 1e-9, "{noise}");
         assert!((r.noise_overall() - noise).abs() < 1e-12);
         assert!(noise < NOISY_SHARE);
+    }
+
+    #[test]
+    fn a_short_stall_between_deadlines_is_seen_at_the_next_one_sized_by_its_lateness() {
+        // A late answer: a 0.7 ms window from a device tick 50 us after the witness's on-time
+        // wake-up. The stall that held control up is found at the next deadline, 1 ms on.
+        for (late_us, excused) in [(900, true), (400, true), (340, false), (250, false)] {
+            let mut l = vec![20u64; 100];
+            l[51] = late_us;
+            let r = record(&l);
+            let from = r.ticks[50].wake_ns + 30_000;
+            assert_eq!(
+                r.excuses(from, from + 700_000),
+                excused,
+                "the next wake-up {late_us} us late"
+            );
+        }
+        // The late wake-up two deadlines on is no longer this loss's: the on-time wake-up
+        // between shows the CPU was free.
+        let mut l = vec![20u64; 100];
+        l[52] = 900;
+        let r = record(&l);
+        let from = r.ticks[50].wake_ns + 30_000;
+        assert!(!r.excuses(from, from + 700_000));
     }
 
     #[test]

@@ -3,7 +3,9 @@
 //! broken in one way each (a NaN torque, a device holding control's stale command too long or
 //! for ever, control skipping a sample while it is not a victim, a service exiting with no
 //! fault, a victim that never comes back, a stop that did nothing, a supervisor that gave up,
-//! a hole in control's answers just before its fault) fail with that reason; samples a fault
+//! a hole in control's answers just before its fault, a victim back later than its bound, which
+//! is twice its first start for a killed or terminated one, fewer than 1000 device samples)
+//! fail with that reason; samples a fault
 //! cut off (the tail a dying control had not reached, a stopped device's last sample) do not.
 //! Built tick by tick in virtual time as the matrix's verdict tests are (1 kHz device, control
 //! answering 0.2 ms after each sample, health every 100 ms); the episode is a real MCAP file.
@@ -54,6 +56,11 @@ struct Broken {
     inference_back_at: Option<f64>,
     /// The device is up again after its stop only at this time (s), instead of 7.0 s.
     device_back_at: Option<f64>,
+    /// Inference's first health after the run started, in ms, instead of 200 ms: the first
+    /// start that sizes its restart's bound.
+    inference_first_start_ms: Option<u64>,
+    /// The recorder saw only this many device samples.
+    samples_kept: Option<usize>,
     /// How the episode was left.
     episode: EpisodeLeft,
 }
@@ -194,8 +201,15 @@ fn run(broken: Broken) -> Judged {
         seq += 1;
         at += MS;
     }
+    if let Some(n) = broken.samples_kept {
+        seen.samples.truncate(n);
+    }
     for service in VICTIMS {
-        let mut at = STARTED + 200 * MS;
+        let first = match service {
+            Service::Inference => broken.inference_first_start_ms.unwrap_or(200),
+            _ => 200,
+        };
+        let mut at = STARTED + first * MS;
         let mut n = 0;
         while at < end {
             let stopped_device = service == Service::Device && down(service, at, &broken);
@@ -626,6 +640,52 @@ fn a_victim_back_late_fails() {
         let o = run(broken).outcome;
         assert!(o.passed(), "{:?}", o.all_failures());
     }
+}
+
+#[test]
+fn a_restart_may_take_twice_the_first_start_and_no_longer() {
+    // Inference first came up 700 ms after the start, so its restart is bounded at 1400 ms,
+    // not 1000: back after 1295 ms passes, after 1495 ms fails against the doubled bound.
+    let slow_start = |back: f64| Broken {
+        inference_first_start_ms: Some(700),
+        inference_back_at: Some(back),
+        ..Broken::default()
+    };
+    let o = run(slow_start(9.8)).outcome;
+    assert!(o.passed(), "{:?}", o.all_failures());
+    fails_for(
+        slow_start(10.0),
+        &["#3: back only after 1495 ms (bound 1400 ms)"],
+    );
+    // A stop's bound is not doubled: the device's first start does not size it.
+    fails_for(
+        Broken {
+            inference_first_start_ms: Some(700),
+            device_back_at: Some(8.3),
+            ..Broken::default()
+        },
+        &["#2: back only after 1300 ms (bound 1000 ms)"],
+    );
+}
+
+#[test]
+fn a_run_with_too_few_device_samples_fails() {
+    let o = run(Broken {
+        samples_kept: Some(999),
+        ..Broken::default()
+    })
+    .outcome;
+    assert!(!o.passed());
+    let all = o.all_failures();
+    assert!(
+        all.iter().any(|f| f == "only 999 device samples seen"),
+        "{all:?}"
+    );
+    let good = run(Broken::default()).outcome.all_failures();
+    assert!(
+        !good.iter().any(|f| f.contains("device samples seen")),
+        "{good:?}"
+    );
 }
 
 #[test]
