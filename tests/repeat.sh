@@ -5,19 +5,22 @@
 # failed. Each run's output is kept in OUT/run-I.txt. For the steadiness evidence of the timing
 # verdicts (docs/measured.md, "The test command, again and again").
 #
-#   bash tests/repeat.sh [--runs N] [--first quiet|loaded] [--out DIR]
+#   bash tests/repeat.sh [--runs N] [--first quiet|loaded] [--same] [--out DIR]
+#
+# --same keeps every run in the first run's mode instead of alternating.
 #
 # A file OUT/stop ends it after the current run. Needs the release build of the workspace
 # (`cargo build --release --workspace --all-targets`) so the runs time tests, not compiling.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-runs=10 mode=quiet out=target/repeat
+runs=10 mode=quiet out=target/repeat same=0
 while (($#)); do
     case $1 in
     --runs) runs=$2; shift 2 ;;
     --first) mode=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
-    *) echo "repeat.sh: unknown argument '$1' (--runs N, --first quiet|loaded, --out DIR)" >&2; exit 2 ;;
+    --same) same=1; shift ;;
+    *) echo "repeat.sh: unknown argument '$1' (--runs N, --first quiet|loaded, --same, --out DIR)" >&2; exit 2 ;;
     esac
 done
 [[ $runs =~ ^[1-9][0-9]*$ ]] || { echo "repeat.sh: --runs wants a positive count, not '$runs'" >&2; exit 2; }
@@ -44,5 +47,5 @@ for i in $(seq 1 "$runs"); do
     ok=$(grep -c '^test result: ok' "$out/run-$i.txt" || true)
     failed=$(grep -E '^test .* FAILED$' "$out/run-$i.txt" | sed 's/^test //; s/ \.\.\. FAILED$//' | paste -sd ' ' - || true)
     echo "$(date -u +%T) run $i $(git rev-parse --short HEAD) $mode exit $rc $((end - start)) s, $ok binaries ok${failed:+, failed: $failed}"
-    if [[ $mode == quiet ]]; then mode=loaded; else mode=quiet; fi
+    if ((same)); then :; elif [[ $mode == quiet ]]; then mode=loaded; else mode=quiet; fi
 done
