@@ -450,17 +450,8 @@ fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_afte
     // ablation (trained on the same data without the force inputs).
     let other = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2-position-only.onnx");
     let (e, status) = support::until_judged("a swap mid-run", |_| {
-        let mut bench = Bench::pinned("swap");
+        let mut bench = Bench::pinned_full_precision("swap");
         let witnesses = support::pinned_witnesses(WITNESS_S);
-        // Full precision in the episode (JSON), so that the replay sees what the process saw.
-        std::fs::write(
-            bench.dir.path().join("bench.toml"),
-            format!(
-                "{}\n[logger]\nencoding = \"json\"\n",
-                rig::faults::MATRIX_CONFIG
-            ),
-        )
-        .unwrap();
         start(&mut bench, &model2(), Some(("swap", 6000)), "15");
         std::thread::sleep(Duration::from_secs(2));
         let status = load(&bench, &other);

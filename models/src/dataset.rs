@@ -111,6 +111,9 @@ pub enum DatasetError {
     /// The held-out episode is not in the directory.
     #[error("validation episode {0:?} is not among the episodes")]
     NoValidation(String),
+    /// A LeRobot dataset that could not be read.
+    #[error("LeRobot dataset: {0}")]
+    LeRobot(Box<crate::lerobot::LeRobotError>),
     /// Settings that cannot work.
     #[error("{0}")]
     Settings(String),
@@ -386,11 +389,12 @@ pub fn episode_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     Ok(files)
 }
 
-/// Loads every episode in `dir` for `kind`.
-pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, DatasetError> {
-    config
-        .validate()
-        .map_err(|e| DatasetError::Settings(e.to_string()))?;
+/// The sequences of every episode file in `dir`, and the hash of the files.
+fn episodes(
+    dir: &Path,
+    kind: ModelKind,
+    config: &Config,
+) -> Result<(Vec<Sequence>, String), DatasetError> {
     let files = episode_files(dir)?;
     let mut hash = Sha256::new();
     let mut sequences = Vec::new();
@@ -405,6 +409,29 @@ pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, Dat
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         sequences.push(sequence(&name, &states, kind, config, path)?);
     }
+    Ok((
+        sequences,
+        hash.finalize().iter().map(|b| format!("{b:02x}")).collect(),
+    ))
+}
+
+/// Loads every episode in `dir` for `kind`, or a LeRobot dataset `bilateral export lerobot`
+/// wrote there (`crate::lerobot`).
+pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, DatasetError> {
+    config
+        .validate()
+        .map_err(|e| DatasetError::Settings(e.to_string()))?;
+    let (mut sequences, data_hash) = if crate::lerobot::is_dataset(dir) {
+        crate::lerobot::load(dir, kind, config).map_err(|e| DatasetError::LeRobot(Box::new(e)))?
+    } else {
+        episodes(dir, kind, config)?
+    };
+    if sequences.len() < 2 {
+        return Err(DatasetError::Settings(format!(
+            "need at least 2 episodes (one held out), found {}",
+            sequences.len()
+        )));
+    }
     let wanted = &config.training.validation_episode;
     let index = if wanted.is_empty() {
         sequences.len() - 1
@@ -414,12 +441,6 @@ pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, Dat
             .position(|s| &s.name == wanted)
             .ok_or_else(|| DatasetError::NoValidation(wanted.clone()))?
     };
-    if sequences.len() < 2 {
-        return Err(DatasetError::Settings(format!(
-            "need at least 2 episodes (one held out), found {}",
-            sequences.len()
-        )));
-    }
     let validation = sequences.remove(index);
     let (inputs, outputs) = signals_for(kind, config);
     Ok(Dataset {
@@ -428,7 +449,7 @@ pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, Dat
         validation,
         inputs,
         outputs,
-        data_hash: hash.finalize().iter().map(|b| format!("{b:02x}")).collect(),
+        data_hash,
         policy_period_s: config.training.policy_period_s,
         horizon_s: config.training.horizon_s,
     })

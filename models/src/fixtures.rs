@@ -4,7 +4,7 @@
 //! identity) differs while it computes exactly the same.
 
 use crate::onnx::{self, proto::ModelProto};
-use crate::policy::{PolicyMetadata, PolicyWeights, METADATA_KEY};
+use crate::policy::{PolicyMetadata, PolicyWeights, Signal, METADATA_KEY};
 use prost::Message;
 use std::path::{Path, PathBuf};
 
@@ -40,6 +40,29 @@ fn good_parts(good: &Path) -> Result<(Vec<u8>, ModelProto, PolicyMetadata), Fixt
     let model = onnx::read_model(&bytes).map_err(|e| bad(e.to_string()))?;
     let meta = onnx::policy_metadata(&model).map_err(|e| bad(e.to_string()))?;
     Ok((bytes, model, meta))
+}
+
+/// Renames the graph value `from` (an input or output, and every node's use of it) to `to`.
+fn rename_value(model: &mut ModelProto, from: &str, to: &str) {
+    let Some(g) = model.graph.as_mut() else {
+        return;
+    };
+    let swap = |name: &mut String| {
+        if name == from {
+            *name = to.to_owned();
+        }
+    };
+    for v in g.input.iter_mut().chain(g.output.iter_mut()) {
+        if let Some(n) = v.name.as_mut() {
+            swap(n);
+        }
+    }
+    for node in &mut g.node {
+        node.input
+            .iter_mut()
+            .chain(node.output.iter_mut())
+            .for_each(swap);
+    }
 }
 
 /// `weights` exported with `meta` written over the consistent metadata the exporter insists on.
@@ -110,6 +133,25 @@ pub fn bad_models(good: &Path, dir: &Path) -> Result<Vec<BadModel>, FixtureError
         &with_metadata(&w, &meta)?,
         "output 'y' is",
     )?;
+    let mut renamed = model.clone();
+    rename_value(&mut renamed, crate::policy::names::X, "obs");
+    put(
+        "wrong input name",
+        "input-name.onnx",
+        &renamed.encode_to_vec(),
+        "graph inputs are",
+    )?;
+    let mut m = meta.clone();
+    m.inputs[0].unit = "deg".into();
+    m.inputs[0].min = m.inputs[0].min.to_degrees();
+    m.inputs[0].max = m.inputs[0].max.to_degrees();
+    let w = PolicyWeights::pseudo_random(n_in, hidden, layers, n_out, 8);
+    put(
+        "wrong unit",
+        "unit.onnx",
+        &with_metadata(&w, &m)?,
+        "is in 'deg', but the runtime's value is in 'rad'",
+    )?;
     let mut no_meta = model.clone();
     no_meta.metadata_props.clear();
     put(
@@ -121,8 +163,19 @@ pub fn bad_models(good: &Path, dir: &Path) -> Result<Vec<BadModel>, FixtureError
     let other_kind = if meta.model_kind == 1 { 2 } else { 1 };
     let mut m = meta.clone();
     m.model_kind = other_kind;
-    let other_out = if other_kind == 1 { 3 } else { 9 };
-    m.outputs.resize(other_out, meta.outputs[0].clone());
+    m.outputs = crate::policy::kind_outputs(other_kind)
+        .expect("kinds 1 and 2 have outputs")
+        .into_iter()
+        .map(|name| Signal {
+            unit: onnx_policy::metadata::unit_of(&name)
+                .expect("a kind's outputs are fields")
+                .into(),
+            name,
+            min: -0.5,
+            max: 0.5,
+        })
+        .collect();
+    let other_out = m.outputs.len();
     let w = PolicyWeights::pseudo_random(n_in, hidden, layers, other_out, 2);
     put(
         "wrong kind for the mode",

@@ -4,6 +4,7 @@
 
 pub mod dataset;
 pub mod fixtures;
+pub mod lerobot;
 pub mod onnx;
 pub mod pipeline;
 pub mod plot;

@@ -5,7 +5,7 @@
 use crate::dataset::{self, DatasetError, ModelKind};
 use crate::onnx::{self, ExportError};
 use crate::plot::{self, PlotError};
-use crate::policy::PolicyMetadata;
+use crate::policy::{PolicyMetadata, METADATA_VERSION};
 use crate::train::{self, TrainError, TrainReport};
 use indicatif::{ProgressBar, ProgressStyle};
 use shared::Config;
@@ -91,6 +91,7 @@ pub fn train_model(
     bar.finish_and_clear();
     let weights = net.weights()?;
     let meta = PolicyMetadata {
+        metadata_version: METADATA_VERSION,
         model_kind: kind as u32,
         schema_version: shared::SCHEMA_VERSION,
         policy_period_s: set.policy_period_s,

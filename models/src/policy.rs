@@ -9,7 +9,9 @@
 
 use serde::{Deserialize, Serialize};
 
-pub use onnx_policy::metadata::{names, PolicyMetadata, Signal, METADATA_KEY};
+pub use onnx_policy::metadata::{
+    kind_outputs, names, PolicyMetadata, Signal, METADATA_KEY, METADATA_VERSION,
+};
 
 /// Weights of one LSTM layer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

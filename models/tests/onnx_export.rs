@@ -53,6 +53,7 @@ fn inputs(n: usize) -> Vec<Signal> {
 
 fn meta_for(w: &PolicyWeights) -> PolicyMetadata {
     PolicyMetadata {
+        metadata_version: 1,
         model_kind: if w.output_size == 3 { 1 } else { 2 },
         schema_version: 1,
         policy_period_s: 0.02,

@@ -61,6 +61,7 @@ fn assert_onnx_runtime_matches(
     a: &train::Net,
 ) {
     let meta = PolicyMetadata {
+        metadata_version: 1,
         model_kind: 2,
         schema_version: shared::SCHEMA_VERSION,
         policy_period_s: data.policy_period_s,

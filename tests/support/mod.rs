@@ -199,6 +199,18 @@ impl Bench {
         Self::with_config(test, ::rig::faults::MATRIX_CONFIG)
     }
 
+    /// A pinned bench whose logger writes episodes in JSON (full precision), so that a replay
+    /// of the logged states sees what the processes saw.
+    pub fn pinned_full_precision(test: &str) -> Self {
+        Self::with_config(
+            test,
+            &format!(
+                "{}\n[logger]\nencoding = \"json\"\n",
+                ::rig::faults::MATRIX_CONFIG
+            ),
+        )
+    }
+
     /// A bench whose processes get [`BENCH_CONFIG`] followed by `runtime_keys` (more keys of
     /// its `[runtime]` section).
     pub fn with_runtime(test: &str, runtime_keys: &str) -> Self {
@@ -310,3 +322,86 @@ pub use ::rig::remote::wait_for as wait_for_file;
 
 pub mod nspawn;
 pub mod rig;
+
+/// Runs `cmd` to its end, at most `limit` (killed and failing the test beyond it); its output.
+pub fn run_bounded(cmd: &mut std::process::Command, limit: Duration) -> std::process::Output {
+    use std::process::Stdio;
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    // Drain the pipes on threads so a chatty child cannot block on a full pipe.
+    let mut out = child.stdout.take().unwrap();
+    let mut err = child.stderr.take().unwrap();
+    let o = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        std::io::Read::read_to_end(&mut out, &mut v).map(|_| v)
+    });
+    let e = std::thread::spawn(move || {
+        let mut v = Vec::new();
+        std::io::Read::read_to_end(&mut err, &mut v).map(|_| v)
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{cmd:?} ran longer than {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::process::Output {
+        status,
+        stdout: o.join().unwrap().unwrap_or_default(),
+        stderr: e.join().unwrap().unwrap_or_default(),
+    }
+}
+
+/// The repository's root.
+pub fn repo() -> PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Runs the interop environment's Python (`bash deploy/setup.sh --tests` puts it at
+/// target/python) on `args` from the repository's root, at most 5 min, and fails the test
+/// with its output unless it succeeds.
+pub fn interop_python(args: &[&str]) -> std::process::Output {
+    let python = repo().join("target/python/bin/python");
+    assert!(
+        python.is_file(),
+        "no {}: run `bash deploy/setup.sh --tests` (PyTorch, LeRobot's dataset package, onnxruntime)",
+        python.display()
+    );
+    let out = run_bounded(
+        std::process::Command::new(&python)
+            .args(args)
+            .current_dir(repo()),
+        Duration::from_secs(300),
+    );
+    assert!(
+        out.status.success(),
+        "{} {args:?} failed:\n{}{}",
+        python.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs the `bilateral` binary beside the test's services (target/release) on `args`, at most
+/// `limit`.
+pub fn bilateral(args: &[&str], limit: Duration) -> std::process::Output {
+    let exe = std::env::current_exe().unwrap();
+    let bin = exe
+        .ancestors()
+        .skip(1)
+        .take(2)
+        .map(|d| d.join("bilateral"))
+        .find(|p| p.is_file())
+        .expect("the bilateral binary (cargo builds it with the workspace)");
+    run_bounded(std::process::Command::new(bin).args(args), limit)
+}

@@ -9,4 +9,4 @@ pub mod onnx;
 pub mod runtime;
 
 pub use metadata::{names, InputMap, PolicyMetadata, Signal, METADATA_KEY};
-pub use runtime::{OrtPolicy, RuntimeError};
+pub use runtime::{check_file, FileCheck, OrtPolicy, RuntimeError};

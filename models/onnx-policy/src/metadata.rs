@@ -10,6 +10,7 @@ use shared::frames::{ArmState, ControlState};
 
 /// A named quantity of the policy's input or output, with its unit and min-max range.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Signal {
     /// Name, e.g. `slave.angle[0]`.
     pub name: String,
@@ -36,7 +37,15 @@ impl Signal {
 /// What the inference process must know to run a model; stored in the ONNX file's
 /// `metadata_props` (key [`METADATA_KEY`], JSON).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PolicyMetadata {
+    /// Version of this record's layout ([`METADATA_VERSION`]; 1 when absent, as in every file
+    /// written before it was named).
+    #[serde(
+        default = "metadata_version",
+        skip_serializing_if = "is_metadata_version"
+    )]
+    pub metadata_version: u32,
     /// 1: slave torque reference; 2: master angle/velocity/torque command.
     pub model_kind: u32,
     /// Frame schema version of the data it was trained on.
@@ -63,6 +72,214 @@ pub struct PolicyMetadata {
 
 /// Key of the JSON metadata in the ONNX file's `metadata_props`.
 pub const METADATA_KEY: &str = "bilateral.policy";
+
+/// The layout version of [`PolicyMetadata`] this runtime reads; the committed JSON schema
+/// `models/onnx-policy/schema/bilateral.policy.v1.json` describes it.
+pub const METADATA_VERSION: u32 = 1;
+
+/// The committed JSON schema of the metadata record, for outsiders' validators.
+pub const SCHEMA_JSON: &str = include_str!("../schema/bilateral.policy.v1.json");
+
+fn metadata_version() -> u32 {
+    METADATA_VERSION
+}
+
+fn is_metadata_version(v: &u32) -> bool {
+    *v == METADATA_VERSION
+}
+
+/// The output names a model of `kind` must have, in order: model 1 the slave's torque
+/// reference, model 2 the master's angle, velocity and reaction torque; `None` for another kind.
+pub fn kind_outputs(kind: u32) -> Option<Vec<String>> {
+    let quantities: &[&str] = match kind {
+        1 => &["slave.torque_reference"],
+        2 => &["master.angle", "master.velocity", "master.reaction_torque"],
+        _ => return None,
+    };
+    Some(
+        quantities
+            .iter()
+            .flat_map(|q| (0..3).map(move |j| format!("{q}[{j}]")))
+            .collect(),
+    )
+}
+
+/// The SI unit a signal called `name` must carry, or `None` if the name is no field of a
+/// control state.
+pub fn unit_of(name: &str) -> Option<&'static str> {
+    parse(name).map(|p| match p {
+        Pick::Master(q, _) | Pick::Slave(q, _) => q.unit(),
+    })
+}
+
+/// One way a metadata record breaks the policy contract (docs/policies.md), beyond input names
+/// that name no field ([`UnknownInput`]); each says how to fix it ([`ContractProblem::fix`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ContractProblem {
+    /// The record's layout version is not [`METADATA_VERSION`].
+    #[error("metadata_version is {0}, this runtime reads {METADATA_VERSION}")]
+    MetadataVersion(u32),
+    /// The kind is neither 1 nor 2.
+    #[error("model_kind is {0}, not 1 (slave torque reference) or 2 (master command)")]
+    UnknownKind(u32),
+    /// The outputs are not the kind's, in its order.
+    #[error("{}", outputs_mismatch(*kind, expected, found))]
+    Outputs {
+        /// The kind.
+        kind: u32,
+        /// The kind's names.
+        expected: Vec<String>,
+        /// The file's names.
+        found: Vec<String>,
+    },
+    /// A signal's unit is not its quantity's SI unit.
+    #[error("{side} '{name}' is in '{found}', but the runtime's value is in '{expected}'")]
+    Unit {
+        /// "input" or "output".
+        side: &'static str,
+        /// The signal.
+        name: String,
+        /// The file's unit.
+        found: String,
+        /// The runtime's.
+        expected: &'static str,
+    },
+    /// A signal's range is not finite with min < max.
+    #[error("{side} '{name}' has the range [{min}, {max}], not finite with min < max")]
+    Range {
+        /// "input" or "output".
+        side: &'static str,
+        /// The signal.
+        name: String,
+        /// Its min.
+        min: f64,
+        /// Its max.
+        max: f64,
+    },
+    /// No inputs.
+    #[error("the model lists no inputs")]
+    NoInputs,
+    /// The period is not a positive finite number of seconds, or the horizon is negative.
+    #[error("{field} is {value} s")]
+    Timing {
+        /// `policy_period_s` or `horizon_s`.
+        field: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// The LSTM state has no size.
+    #[error("{field} is 0")]
+    StateSize {
+        /// `hidden_size` or `num_layers`.
+        field: &'static str,
+    },
+}
+
+/// The kind's outputs against the file's, in words: how many, or which positions differ.
+fn outputs_mismatch(kind: u32, expected: &[String], found: &[String]) -> String {
+    let want = match kind {
+        1 => "slave.torque_reference[0..2]",
+        _ => "master.angle[0..2], master.velocity[0..2], master.reaction_torque[0..2]",
+    };
+    if found.len() != expected.len() {
+        return format!(
+            "{} outputs, but a model {kind} outputs {} ({want}, in that order)",
+            found.len(),
+            expected.len()
+        );
+    }
+    let wrong: Vec<String> = found
+        .iter()
+        .zip(expected)
+        .enumerate()
+        .filter(|(_, (f, e))| f != e)
+        .map(|(i, (f, e))| format!("output {i} is '{f}', not '{e}'"))
+        .collect();
+    format!(
+        "{}: a model {kind} outputs {want}, in that order",
+        wrong.join(", ")
+    )
+}
+
+impl ContractProblem {
+    /// What to change so that the file conforms.
+    pub fn fix(&self) -> String {
+        match self {
+            Self::MetadataVersion(_) => format!("write the record in layout {METADATA_VERSION} (models/onnx-policy/schema/bilateral.policy.v1.json)"),
+            Self::UnknownKind(_) => "set model_kind to 1 or 2, with that kind's outputs".into(),
+            Self::Outputs { .. } => "name y's values as the kind's outputs, in that order, with the network's outputs in the same order".into(),
+            Self::Unit { expected, .. } => format!("convert the range to {expected} (the network must see the values in {expected}) and write unit '{expected}'"),
+            Self::Range { .. } => "give the values that normalise to 0 (min) and 1 (max), finite, with min < max".into(),
+            Self::NoInputs => "list x's values as control-state fields (`slave.angle[0]`, ...)".into(),
+            Self::Timing { field: "policy_period_s", .. } => "set policy_period_s to the period the policy was trained at, in seconds (0.02 by default)".into(),
+            Self::Timing { .. } => "set horizon_s to how far ahead of its input the outputs are, in seconds, 0 or more".into(),
+            Self::StateSize { .. } => "set hidden_size and num_layers to the LSTM state's [num_layers, 1, hidden_size]".into(),
+        }
+    }
+}
+
+/// Every way `m` breaks the contract, in the record's order (empty: none). Input names that
+/// name no field are [`InputMap::new`]'s to report.
+pub fn contract_problems(m: &PolicyMetadata) -> Vec<ContractProblem> {
+    let mut out = Vec::new();
+    if m.metadata_version != METADATA_VERSION {
+        out.push(ContractProblem::MetadataVersion(m.metadata_version));
+    }
+    match kind_outputs(m.model_kind) {
+        None => out.push(ContractProblem::UnknownKind(m.model_kind)),
+        Some(expected) => {
+            let found: Vec<String> = m.outputs.iter().map(|s| s.name.clone()).collect();
+            if found != expected {
+                out.push(ContractProblem::Outputs {
+                    kind: m.model_kind,
+                    expected,
+                    found,
+                });
+            }
+        }
+    }
+    if !(m.policy_period_s.is_finite() && m.policy_period_s > 0.0) {
+        out.push(ContractProblem::Timing {
+            field: "policy_period_s",
+            value: m.policy_period_s,
+        });
+    }
+    if !(m.horizon_s.is_finite() && m.horizon_s >= 0.0) {
+        out.push(ContractProblem::Timing {
+            field: "horizon_s",
+            value: m.horizon_s,
+        });
+    }
+    for (field, v) in [("hidden_size", m.hidden_size), ("num_layers", m.num_layers)] {
+        if v == 0 {
+            out.push(ContractProblem::StateSize { field });
+        }
+    }
+    if m.inputs.is_empty() {
+        out.push(ContractProblem::NoInputs);
+    }
+    for (side, signals) in [("input", &m.inputs), ("output", &m.outputs)] {
+        for s in signals {
+            if let Some(expected) = unit_of(&s.name).filter(|u| *u != s.unit) {
+                out.push(ContractProblem::Unit {
+                    side,
+                    name: s.name.clone(),
+                    found: s.unit.clone(),
+                    expected,
+                });
+            }
+            if !(s.min.is_finite() && s.max.is_finite() && s.min < s.max) {
+                out.push(ContractProblem::Range {
+                    side,
+                    name: s.name.clone(),
+                    min: s.min,
+                    max: s.max,
+                });
+            }
+        }
+    }
+    out
+}
 
 /// Names of the ONNX graph's inputs and outputs.
 pub mod names {
@@ -96,6 +313,14 @@ enum Quantity {
 }
 
 impl Quantity {
+    fn unit(self) -> &'static str {
+        match self {
+            Self::Angle => "rad",
+            Self::Velocity => "rad/s",
+            Self::ReactionTorque | Self::TorqueReference => "N.m",
+        }
+    }
+
     fn of(self, a: &ArmState) -> &[f64; 3] {
         match self {
             Self::Angle => &a.angle,
@@ -229,6 +454,118 @@ mod tests {
         ] {
             let e = InputMap::new(&[signal("slave.angle[0]"), signal(bad)]).unwrap_err();
             assert_eq!(e.name, bad);
+        }
+    }
+
+    fn model2_metadata() -> PolicyMetadata {
+        let sig = |name: String| Signal {
+            unit: unit_of(&name).unwrap().into(),
+            name,
+            min: -0.5,
+            max: 0.5,
+        };
+        PolicyMetadata {
+            metadata_version: METADATA_VERSION,
+            model_kind: 2,
+            schema_version: 1,
+            policy_period_s: 0.02,
+            horizon_s: 0.02,
+            input_mean_over_period: true,
+            inputs: ["angle", "velocity", "reaction_torque"]
+                .iter()
+                .flat_map(|q| (0..3).map(move |j| format!("slave.{q}[{j}]")))
+                .map(sig)
+                .collect(),
+            outputs: kind_outputs(2).unwrap().into_iter().map(sig).collect(),
+            data_hash: "test".into(),
+            hidden_size: 4,
+            num_layers: 1,
+        }
+    }
+
+    #[test]
+    fn the_committed_schema_lists_the_records_fields_and_requires_those_without_a_default() {
+        let schema: serde_json::Value = serde_json::from_str(SCHEMA_JSON).unwrap();
+        let record = serde_json::to_value(model2_metadata()).unwrap();
+        let keys = |v: &serde_json::Value| -> Vec<String> {
+            let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+            k.sort();
+            k
+        };
+        let mut written = keys(&record);
+        written.push("metadata_version".into()); // not written while it is 1
+        written.sort();
+        assert_eq!(keys(&schema["properties"]), written);
+        let mut required: Vec<String> = schema["required"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_owned())
+            .collect();
+        required.sort();
+        let optional = ["input_mean_over_period", "metadata_version"];
+        let want: Vec<String> = written
+            .into_iter()
+            .filter(|k| !optional.contains(&k.as_str()))
+            .collect();
+        assert_eq!(required, want);
+        // Every field the schema leaves optional parses when absent.
+        let mut v = record.clone();
+        for k in optional {
+            v.as_object_mut().unwrap().remove(k);
+        }
+        let back: PolicyMetadata = serde_json::from_value(v).unwrap();
+        assert_eq!(back.metadata_version, METADATA_VERSION);
+        assert_eq!(
+            keys(&schema["$defs"]["signal"]["properties"]),
+            keys(&record["inputs"][0])
+        );
+        assert_eq!(schema["properties"]["metadata_version"]["const"], 1);
+    }
+
+    #[test]
+    fn an_unknown_field_is_refused_rather_than_ignored() {
+        let mut v = serde_json::to_value(model2_metadata()).unwrap();
+        v["input_mean_over_periods"] = true.into();
+        let e = serde_json::from_value::<PolicyMetadata>(v).unwrap_err();
+        assert!(e.to_string().contains("input_mean_over_periods"), "{e}");
+    }
+
+    #[test]
+    fn each_contract_problem_is_found_for_its_own_reason() {
+        assert_eq!(contract_problems(&model2_metadata()), vec![]);
+        type Break = fn(&mut PolicyMetadata);
+        let broken: [(&str, Break); 9] = [
+            ("is in 'deg', but the runtime's value is in 'rad'", |m| {
+                m.inputs[0].unit = "deg".into()
+            }),
+            ("output 'master.velocity[0]' is in 'rad'", |m| {
+                m.outputs[3].unit = "rad".into()
+            }),
+            ("has the range [0.5, 0.5]", |m| m.inputs[4].min = 0.5),
+            (
+                "output 0 is 'master.velocity[0]', not 'master.angle[0]', output 3 is 'master.angle[0]', not 'master.velocity[0]': a model 2 outputs",
+                |m| m.outputs.swap(0, 3),
+            ),
+            ("8 outputs, but a model 2 outputs 9", |m| {
+                m.outputs.pop();
+            }),
+            ("model_kind is 3", |m| m.model_kind = 3),
+            ("policy_period_s is 0 s", |m| m.policy_period_s = 0.0),
+            ("hidden_size is 0", |m| m.hidden_size = 0),
+            ("metadata_version is 2", |m| m.metadata_version = 2),
+        ];
+        for (expect, brk) in broken {
+            let mut m = model2_metadata();
+            brk(&mut m);
+            let found = contract_problems(&m);
+            assert_eq!(found.len(), 1, "{expect}: {found:?}");
+            assert!(
+                found[0].to_string().contains(expect),
+                "{expect}: {}",
+                found[0]
+            );
+            assert!(!found[0].fix().is_empty());
         }
     }
 }

@@ -17,7 +17,9 @@ use ort::value::{TensorElementType, TensorRef, ValueType};
 
 use sha2::{Digest, Sha256};
 
-use crate::metadata::{names, InputMap, PolicyMetadata, UnknownInput};
+use crate::metadata::{
+    contract_problems, names, ContractProblem, InputMap, PolicyMetadata, UnknownInput,
+};
 use crate::onnx::{self, MetadataError, ReadError};
 
 /// File name of the ONNX Runtime library this project pins.
@@ -97,6 +99,15 @@ pub enum RuntimeError {
         path: PathBuf,
         /// The input.
         source: UnknownInput,
+    },
+    /// The metadata breaks the policy contract (docs/policies.md) in a way the graph's names
+    /// and shapes do not show: a unit, a range, the outputs of its kind, its timing.
+    #[error("{}: {source}", path.display())]
+    Contract {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        source: ContractProblem,
     },
     /// ONNX Runtime refused the model.
     #[error("{}: ONNX Runtime could not create a session: {reason}", path.display())]
@@ -328,8 +339,17 @@ fn describe(ty: &ValueType) -> String {
 }
 
 /// Errors unless `session`'s inputs and outputs have the names, element type and shapes
-/// `m` implies.
+/// `m` implies (the first mismatch; [`graph_problems`] lists them all).
 fn check_graph(session: &Session, m: &PolicyMetadata, path: &Path) -> Result<(), RuntimeError> {
+    match graph_problems(session, m, path).into_iter().next() {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// Every way `session`'s inputs and outputs differ from the names, element type and shapes
+/// `m` implies: the names of each side, then each named tensor's type and shape.
+fn graph_problems(session: &Session, m: &PolicyMetadata, path: &Path) -> Vec<RuntimeError> {
     let state = [m.num_layers as i64, 1, m.hidden_size as i64];
     let inputs = [
         (names::X, vec![1, 1, m.inputs.len() as i64]),
@@ -345,6 +365,7 @@ fn check_graph(session: &Session, m: &PolicyMetadata, path: &Path) -> Result<(),
         (&inputs, session.inputs(), true),
         (&outputs, session.outputs(), false),
     ];
+    let mut problems = Vec::new();
     for (expected, outlets, is_input) in sets {
         let mut want: Vec<String> = expected.iter().map(|(n, _)| n.to_string()).collect();
         let mut found: Vec<String> = outlets.iter().map(|o| o.name().to_owned()).collect();
@@ -356,7 +377,7 @@ fn check_graph(session: &Session, m: &PolicyMetadata, path: &Path) -> Result<(),
                 expected.iter().map(|(n, _)| n.to_string()).collect(),
             );
             let found = outlets.iter().map(|o| o.name().to_owned()).collect();
-            return Err(if is_input {
+            problems.push(if is_input {
                 RuntimeError::WrongInputNames {
                     path,
                     expected,
@@ -371,15 +392,14 @@ fn check_graph(session: &Session, m: &PolicyMetadata, path: &Path) -> Result<(),
             });
         }
         for (name, shape) in expected.iter() {
-            let outlet = outlets
-                .iter()
-                .find(|o| o.name() == *name)
-                .expect("names were compared");
+            let Some(outlet) = outlets.iter().find(|o| o.name() == *name) else {
+                continue; // reported with the names
+            };
             let ok = matches!(outlet.dtype(), ValueType::Tensor { ty: TensorElementType::Float32, shape: s, .. } if s[..] == shape[..]);
             if !ok {
                 let (path, name) = (path.to_path_buf(), name.to_string());
                 let (expected, found) = (format!("float32 {shape:?}"), describe(outlet.dtype()));
-                return Err(if is_input {
+                problems.push(if is_input {
                     RuntimeError::WrongInputShape {
                         path,
                         name,
@@ -397,7 +417,208 @@ fn check_graph(session: &Session, m: &PolicyMetadata, path: &Path) -> Result<(),
             }
         }
     }
-    Ok(())
+    problems
+}
+
+/// A graph's inputs or outputs: each name with its element type and shape, in words.
+pub type Outlets = Vec<(String, String)>;
+
+/// What `bilateral model check` found in a file: its contract fields, as far as they could be
+/// read, and every way it breaks the contract (empty: it conforms).
+#[derive(Debug)]
+pub struct FileCheck {
+    /// The metadata record, if the file is ONNX and carries a readable one.
+    pub metadata: Option<PolicyMetadata>,
+    /// The graph's inputs and outputs with their element type and shape, if ONNX Runtime
+    /// could open it.
+    pub graph: Option<(Outlets, Outlets)>,
+    /// SHA-256 of the file, hex, if it could be read.
+    pub sha256: Option<String>,
+    /// What is wrong, each with its fix ([`RuntimeError::fix`]).
+    pub problems: Vec<RuntimeError>,
+}
+
+impl FileCheck {
+    /// Whether the file conforms.
+    pub fn passed(&self) -> bool {
+        self.problems.is_empty()
+    }
+}
+
+/// Checks the file at `path` against the whole policy contract, as the inference process's
+/// loader does but reporting every problem rather than the first: the file, its ONNX, its
+/// metadata (every input name, unit, range, the kind's outputs, timing, the frame schema
+/// version `schema_version`), the graph's names and shapes, and a dry run with finite outputs.
+/// Problems that stop the rest (not ONNX, no metadata, ONNX Runtime refusing the graph) end
+/// it there. `Err` only when ONNX Runtime itself cannot be found or loaded.
+pub fn check_file(
+    path: &Path,
+    lib: Option<&Path>,
+    schema_version: u32,
+) -> Result<FileCheck, RuntimeError> {
+    let mut check = FileCheck {
+        metadata: None,
+        graph: None,
+        sha256: None,
+        problems: Vec::new(),
+    };
+    let (bytes, meta) = match read_checked(path) {
+        Ok(v) => v,
+        Err(e) => {
+            check.problems.push(e);
+            return Ok(check);
+        }
+    };
+    check.sha256 = Some(
+        Sha256::digest(&bytes)
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect(),
+    );
+    for s in &meta.inputs {
+        if let Err(source) = InputMap::new(std::slice::from_ref(s)) {
+            check.problems.push(RuntimeError::UnknownInput {
+                path: path.to_path_buf(),
+                source,
+            });
+        }
+    }
+    check
+        .problems
+        .extend(
+            contract_problems(&meta)
+                .into_iter()
+                .map(|source| RuntimeError::Contract {
+                    path: path.to_path_buf(),
+                    source,
+                }),
+        );
+    if meta.schema_version != schema_version {
+        check.problems.push(RuntimeError::WrongSchemaVersion {
+            path: path.to_path_buf(),
+            expected: schema_version,
+            found: meta.schema_version,
+        });
+    }
+    check.metadata = Some(meta.clone());
+    let session = match session_for(&bytes, path, lib) {
+        Ok(s) => s,
+        Err(e @ (RuntimeError::LibraryNotFound { .. } | RuntimeError::Library { .. })) => {
+            return Err(e)
+        }
+        Err(e) => {
+            check.problems.push(e);
+            return Ok(check);
+        }
+    };
+    let outlets = |o: &[ort::value::Outlet]| -> Outlets {
+        o.iter()
+            .map(|o| (o.name().to_owned(), describe(o.dtype())))
+            .collect()
+    };
+    check.graph = Some((outlets(session.inputs()), outlets(session.outputs())));
+    let graph = graph_problems(&session, &meta, path);
+    let graph_ok = graph.is_empty();
+    check.problems.extend(graph);
+    if graph_ok && meta.num_layers > 0 && meta.hidden_size > 0 {
+        if let Ok(inputs) = InputMap::new(&meta.inputs) {
+            let mut policy = OrtPolicy::assemble(session, meta, inputs, path, &bytes);
+            if let Err(e) = policy.dry_run() {
+                check.problems.push(e);
+            }
+        }
+    }
+    Ok(check)
+}
+
+/// The file's bytes and metadata: it exists, is a file, is ONNX and complete, and carries a
+/// readable metadata record.
+fn read_checked(path: &Path) -> Result<(Vec<u8>, PolicyMetadata), RuntimeError> {
+    let path = path.to_path_buf();
+    match std::fs::metadata(&path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(RuntimeError::FileNotFound(path))
+        }
+        Err(source) => return Err(RuntimeError::Read { path, source }),
+        Ok(m) if m.is_dir() => return Err(RuntimeError::IsDirectory(path)),
+        Ok(_) => {}
+    }
+    let bytes = std::fs::read(&path).map_err(|source| RuntimeError::Read {
+        path: path.clone(),
+        source,
+    })?;
+    let model = onnx::read_model(&bytes).map_err(|reason| match reason {
+        ReadError::Truncated(_) => RuntimeError::Truncated {
+            path: path.clone(),
+            reason,
+        },
+        ReadError::NotOnnx(_) => RuntimeError::NotOnnx {
+            path: path.clone(),
+            reason,
+        },
+    })?;
+    let meta = onnx::policy_metadata(&model).map_err(|source| match source {
+        MetadataError::Missing => RuntimeError::MissingMetadata {
+            path: path.clone(),
+            source,
+        },
+        MetadataError::Invalid(_) => RuntimeError::InvalidMetadata {
+            path: path.clone(),
+            source,
+        },
+    })?;
+    Ok((bytes, meta))
+}
+
+/// An ONNX Runtime session of `bytes` (one intra-op thread).
+fn session_for(bytes: &[u8], path: &Path, lib: Option<&Path>) -> Result<Session, RuntimeError> {
+    let env = environment(lib)?;
+    let session_err = |e: &dyn StdError| RuntimeError::Session {
+        path: path.to_path_buf(),
+        reason: chain(e),
+    };
+    Session::builder(env)
+        .map_err(|e| session_err(&e))?
+        .with_intra_threads(1)
+        .map_err(|e| session_err(&e))?
+        .commit_from_memory(bytes)
+        .map_err(|e| session_err(&e))
+}
+
+impl RuntimeError {
+    /// What to do about it, for `bilateral model check` and the docs (docs/policies.md).
+    pub fn fix(&self) -> String {
+        match self {
+            Self::LibraryNotFound { .. } | Self::Library { .. } => {
+                format!("fetch ONNX Runtime with `{FETCH_COMMAND}`, or set {LIBRARY_ENV}")
+            }
+            Self::FileNotFound(_) | Self::IsDirectory(_) | Self::Read { .. } => {
+                "give the path of an ONNX file".into()
+            }
+            Self::NotOnnx { .. } => "export the policy to ONNX (python/bilateral_policy converts torch.onnx.export's file)".into(),
+            Self::Truncated { .. } => "copy or write the file again, whole".into(),
+            Self::MissingMetadata { .. } | Self::InvalidMetadata { .. } => format!(
+                "add metadata_props '{}' with the JSON record of models/onnx-policy/schema/bilateral.policy.v1.json (bilateral_policy.conform writes it)",
+                crate::metadata::METADATA_KEY
+            ),
+            Self::UnknownInput { .. } => "name each input after the control-state field it is: ARM.QUANTITY[J], e.g. slave.angle[0]".into(),
+            Self::Contract { source, .. } => source.fix(),
+            Self::Session { .. } => "make a graph ONNX Runtime 1.31 runs (opset 17 or lower is known to work)".into(),
+            Self::WrongInputNames { .. } => format!(
+                "name the graph's inputs {}, {} and {} (bilateral_policy.conform renames them)",
+                names::X, names::H0, names::C0
+            ),
+            Self::WrongOutputNames { .. } => format!(
+                "name the graph's outputs {}, {} and {} (bilateral_policy.conform renames them)",
+                names::Y, names::H1, names::C1
+            ),
+            Self::WrongInputShape { .. } | Self::WrongOutputShape { .. } => "give x [1, 1, inputs], y [1, outputs] and the states [num_layers, 1, hidden_size], float32, static, as the metadata lists them".into(),
+            Self::WrongKind { .. } => "load a model of the kind the running mode serves (model 1 for --mode autonomous-torque, 2 for --mode autonomous)".into(),
+            Self::WrongSchemaVersion { expected, .. } => format!("train it on episodes of frame schema {expected}, and write that schema_version"),
+            Self::InputLength { .. } | Self::Run { .. } => "check the graph computes on the shapes it declares".into(),
+            Self::NonFinite { .. } => "the network gives NaN or infinity from a zero state on a zero input: check its weights".into(),
+        }
+    }
 }
 
 /// A policy loaded into ONNX Runtime, with its carried LSTM state.
@@ -426,68 +647,49 @@ impl OrtPolicy {
     /// thread) and checks it: it exists and is a file, is ONNX and complete, carries valid
     /// policy metadata whose inputs name fields of a control state, and its inputs and outputs have the names and shapes the metadata implies.
     pub fn open(path: impl AsRef<Path>, lib: Option<&Path>) -> Result<Self, RuntimeError> {
-        let path = path.as_ref().to_path_buf();
-        match std::fs::metadata(&path) {
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Err(RuntimeError::FileNotFound(path))
-            }
-            Err(source) => return Err(RuntimeError::Read { path, source }),
-            Ok(m) if m.is_dir() => return Err(RuntimeError::IsDirectory(path)),
-            Ok(_) => {}
-        }
-        let bytes = std::fs::read(&path).map_err(|source| RuntimeError::Read {
-            path: path.clone(),
-            source,
-        })?;
-        let model = onnx::read_model(&bytes).map_err(|reason| match reason {
-            ReadError::Truncated(_) => RuntimeError::Truncated {
-                path: path.clone(),
-                reason,
-            },
-            ReadError::NotOnnx(_) => RuntimeError::NotOnnx {
-                path: path.clone(),
-                reason,
-            },
-        })?;
-        let meta = onnx::policy_metadata(&model).map_err(|source| match source {
-            MetadataError::Missing => RuntimeError::MissingMetadata {
-                path: path.clone(),
-                source,
-            },
-            MetadataError::Invalid(_) => RuntimeError::InvalidMetadata {
-                path: path.clone(),
-                source,
-            },
-        })?;
-        drop(model);
+        let path = path.as_ref();
+        let (bytes, meta) = read_checked(path)?;
         let inputs = InputMap::new(&meta.inputs).map_err(|source| RuntimeError::UnknownInput {
-            path: path.clone(),
+            path: path.to_path_buf(),
             source,
         })?;
-        let env = environment(lib)?;
-        let session_err = |e: &dyn StdError| RuntimeError::Session {
-            path: path.clone(),
-            reason: chain(e),
-        };
-        let session = Session::builder(env)
-            .map_err(|e| session_err(&e))?
-            .with_intra_threads(1)
-            .map_err(|e| session_err(&e))?
-            .commit_from_memory(&bytes)
-            .map_err(|e| session_err(&e))?;
-        check_graph(&session, &meta, &path)?;
-        let sha256 = Sha256::digest(&bytes).into();
+        let session = session_for(&bytes, path, lib)?;
+        check_graph(&session, &meta, path)?;
+        Ok(Self::assemble(session, meta, inputs, path, &bytes))
+    }
+
+    fn assemble(
+        session: Session,
+        meta: PolicyMetadata,
+        inputs: InputMap,
+        path: &Path,
+        bytes: &[u8],
+    ) -> Self {
+        let sha256 = Sha256::digest(bytes).into();
         let state_len = meta.num_layers * meta.hidden_size;
-        Ok(Self {
+        Self {
             session,
             h: vec![0.0; state_len],
             c: vec![0.0; state_len],
             y: vec![0.0; meta.outputs.len()],
             inputs,
             meta,
-            path,
+            path: path.to_path_buf(),
             sha256,
-        })
+        }
+    }
+
+    /// Errors with the first way the metadata breaks the policy contract beyond what
+    /// [`OrtPolicy::open`] checks: units, ranges, the kind's outputs in order, timing
+    /// ([`contract_problems`]). The inference process refuses such a model.
+    pub fn check_contract(&self) -> Result<(), RuntimeError> {
+        match contract_problems(&self.meta).into_iter().next() {
+            Some(source) => Err(RuntimeError::Contract {
+                path: self.path.clone(),
+                source,
+            }),
+            None => Ok(()),
+        }
     }
 
     /// SHA-256 of the model file.

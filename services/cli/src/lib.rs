@@ -22,6 +22,7 @@ pub mod doctor;
 pub mod episode;
 pub mod eval;
 pub mod eval_processes;
+pub mod export;
 pub mod faults_cmd;
 pub mod identify;
 pub mod model;
@@ -93,6 +94,14 @@ pub fn exit_class(error: &anyhow::Error) -> ExitClass {
         if cause.is::<shared::ConfigError>() {
             return ExitClass::BadInput;
         }
+        if let Some(e) = cause.downcast_ref::<models::lerobot::LeRobotError>() {
+            use models::lerobot::LeRobotError as L;
+            match e {
+                L::Exists(_) | L::Fps { .. } => return ExitClass::BadInput,
+                L::Io { .. } => return ExitClass::Resource,
+                _ => {}
+            }
+        }
         if cause.is::<shared::ipc::IpcError>()
             || cause.is::<std::io::Error>()
             || cause.is::<logger::episode::EpisodeError>()
@@ -138,9 +147,12 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Runs a policy autonomously at edge inclinations in virtual time; the success table.
     Eval(eval::EvalArgs),
-    /// Swaps the running inference process's model, or shows it.
+    /// Swaps the running inference process's model, shows it, or checks a model file.
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// Writes recorded episodes in another tool's format (a LeRobot dataset).
+    #[command(subcommand)]
+    Export(export::ExportCommand),
     /// Asks the running logger to start or stop an episode.
     #[command(subcommand)]
     Episode(episode::EpisodeCommand),
@@ -212,7 +224,8 @@ fn run_command(
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix, config_path),
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
-        Command::Model(cmd) => model::run(cmd, &prefix),
+        Command::Model(cmd) => model::run(cmd, &prefix, config.training.policy_period_s),
+        Command::Export(cmd) => export::run(&cmd, &config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Faults(args) => faults_cmd::run(&args, &config, config_path),
         Command::Doctor(args) => doctor::run(&args, &config),
@@ -318,6 +331,7 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
         }
         Command::Status(a) => seconds("--wait", a.wait, 0.0, 60.0),
         Command::Train(a) => existing("--data", &a.data),
+        Command::Export(export::ExportCommand::Lerobot(a)) => existing("--data", &a.data),
         Command::Eval(a) => {
             for m in &a.model {
                 existing("--model", m)?;
@@ -329,7 +343,8 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             existing("FILE", file)?;
             seconds("--timeout", *timeout, 0.0, DAY)
         }
-        Command::Model(model::ModelCommand::Show) | Command::Config => Ok(()),
+        Command::Model(model::ModelCommand::Show | model::ModelCommand::Check { .. })
+        | Command::Config => Ok(()),
         Command::Episode(episode::EpisodeCommand::Start { name, .. }) => episode_name(name),
         Command::Episode(episode::EpisodeCommand::Stop) => Ok(()),
         Command::Bench(bench::BenchCommand::Ipc(a)) => seconds("--seconds", a.seconds, 1.0, DAY),

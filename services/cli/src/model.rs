@@ -1,6 +1,7 @@
 //! `bilateral model load FILE` asks the running inference process to swap its model and waits
 //! for the answer (loaded, or refused with the reason); `bilateral model show` prints which
-//! model runs and since when.
+//! model runs and since when; `bilateral model check FILE` checks a file against the policy
+//! contract (docs/policies.md) with no process running, and prints its contract fields.
 
 use clap::Subcommand;
 use rig::model_client::ModelClient;
@@ -25,10 +26,28 @@ pub enum ModelCommand {
     },
     /// Prints the running model, since when, and the outcome of the last request.
     Show,
+    /// Checks FILE against the policy contract (docs/policies.md): says pass, or each thing
+    /// that is wrong with its fix, and prints the file's contract fields. Needs no running
+    /// process.
+    Check {
+        /// The ONNX policy.
+        file: PathBuf,
+    },
 }
 
-/// Runs a model subcommand.
-pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
+/// Runs a model subcommand; `period_s` is the policy period the configured inference process
+/// steps at.
+pub fn run(cmd: ModelCommand, prefix: &str, period_s: f64) -> anyhow::Result<ExitCode> {
+    if let ModelCommand::Check { file } = &cmd {
+        let check = onnx_policy::check_file(file, None, shared::SCHEMA_VERSION)?;
+        let (text, passed) = report(file, &check, period_s);
+        print!("{text}");
+        return Ok(if passed {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(crate::EXIT_FAILURE)
+        });
+    }
     let node = Ipc::open(prefix, "model-request")?;
     let client = ModelClient::open(&node)?;
     let clock = MonotonicClock::new();
@@ -43,6 +62,7 @@ pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
                 Ok(ExitCode::from(crate::EXIT_FAILURE))
             }
         },
+        ModelCommand::Check { .. } => unreachable!("checked above, with no process"),
         ModelCommand::Load { file, timeout } => {
             let path = std::path::absolute(&file)?;
             let wait = Duration::from_secs_f64(timeout.clamp(0.1, 600.0));
@@ -67,6 +87,92 @@ pub fn run(cmd: ModelCommand, prefix: &str) -> anyhow::Result<ExitCode> {
             }
         }
     }
+}
+
+/// `bilateral model check`'s report of `check` (the file at `path`, for an inference process
+/// stepping every `period_s`), and whether the file passed: the verdict, each problem with its
+/// fix, then the contract fields that could be read.
+pub fn report(
+    path: &std::path::Path,
+    check: &onnx_policy::FileCheck,
+    period_s: f64,
+) -> (String, bool) {
+    let mut problems: Vec<(String, String)> = check
+        .problems
+        .iter()
+        .map(|e| {
+            let text = e.to_string();
+            let prefix = format!("{}: ", path.display());
+            let text = text.strip_prefix(&prefix).unwrap_or(&text).to_owned();
+            (text, e.fix())
+        })
+        .collect();
+    if let Some(m) = &check.metadata {
+        if m.policy_period_s.is_finite()
+            && m.policy_period_s > 0.0
+            && (m.policy_period_s - period_s).abs() > 1e-9
+        {
+            problems.push((
+                format!(
+                    "policy_period_s is {} s, but the configured inference process steps every {period_s} s",
+                    m.policy_period_s
+                ),
+                "set training.policy_period_s in the config to the model's period, or export the model at the configured one".into(),
+            ));
+        }
+    }
+    let passed = problems.is_empty();
+    let mut out = if passed {
+        format!("{}: pass\n", path.display())
+    } else {
+        let mut s = format!("{}: FAIL, {} problem(s)\n", path.display(), problems.len());
+        for (what, fix) in &problems {
+            s += &format!("  - {what}\n    fix: {fix}\n");
+        }
+        s
+    };
+    if let Some(sha) = &check.sha256 {
+        out += &format!("sha256: {sha}\n");
+    }
+    if let Some(m) = &check.metadata {
+        out += &format!(
+            "model_kind: {}   schema_version: {}   metadata_version: {}\n\
+             policy_period_s: {}   horizon_s: {}   input_mean_over_period: {}\n\
+             LSTM state: {} layer(s) of {} units   data_hash: {}\n",
+            m.model_kind,
+            m.schema_version,
+            m.metadata_version,
+            m.policy_period_s,
+            m.horizon_s,
+            m.input_mean_over_period,
+            m.num_layers,
+            m.hidden_size,
+            m.data_hash
+        );
+        for (side, signals) in [("inputs", &m.inputs), ("outputs", &m.outputs)] {
+            out += &format!("{side} ({}):\n", signals.len());
+            for (i, s) in signals.iter().enumerate() {
+                out += &format!(
+                    "  {i:>2} {:<28} {:<6} [{}, {}]\n",
+                    s.name, s.unit, s.min, s.max
+                );
+            }
+        }
+    }
+    if let Some((inputs, outputs)) = &check.graph {
+        let list = |v: &[(String, String)]| {
+            v.iter()
+                .map(|(n, t)| format!("{n}: {t}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        out += &format!(
+            "graph inputs: {}\ngraph outputs: {}\n",
+            list(inputs),
+            list(outputs)
+        );
+    }
+    (out, passed)
 }
 
 /// The status in words.

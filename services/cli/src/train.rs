@@ -1,5 +1,5 @@
 //! `bilateral train --model 1|2 --data DIR --out FILE.onnx`: trains a policy on the episodes in
-//! DIR and writes the ONNX model with its loss curves and model card beside it.
+//! DIR (or the LeRobot dataset there) and writes the ONNX model with its loss curves and model card beside it.
 
 use clap::Args;
 use models::dataset::ModelKind;
@@ -14,7 +14,8 @@ pub struct TrainArgs {
     /// 1: slave torque reference; 2: master angle/velocity/torque command.
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
     pub model: u32,
-    /// Directory of episode files (`bilateral record` writes them).
+    /// Directory of episode files (`bilateral record` writes them), or a LeRobot dataset
+    /// `bilateral export lerobot` wrote (docs/lerobot.md).
     #[arg(long)]
     pub data: PathBuf,
     /// The ONNX file to write; FILE.loss.png and FILE.md are written beside it.

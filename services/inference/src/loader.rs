@@ -48,10 +48,12 @@ pub fn open_checked(
     check(OrtPolicy::open(path, library)?, required)
 }
 
-/// Checks an opened model against `required`: kind, schema version, policy period, and a dry
-/// run with finite outputs.
+/// Checks an opened model against `required`: kind, schema version, the rest of the policy
+/// contract (units, ranges, the kind's outputs, timing), policy period, and a dry run with
+/// finite outputs.
 pub fn check(mut policy: OrtPolicy, required: &Requirements) -> Result<OrtPolicy, LoadError> {
     policy.check_compatible(required.model_kind, SCHEMA_VERSION)?;
+    policy.check_contract()?;
     let found = policy.metadata().policy_period_s;
     if (found - required.policy_period_s).abs() > 1e-9 {
         return Err(LoadError::WrongPeriod {

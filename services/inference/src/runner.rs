@@ -191,6 +191,11 @@ impl PolicyRunner {
         self.newest_state = Some((state.header.seq, state.header.stamp_ns));
     }
 
+    /// The normalised input of the last step, as the network received it.
+    pub fn last_input(&self) -> &[f32] {
+        &self.x
+    }
+
     /// `header.seq` of the newest observed state.
     pub fn newest_state(&self) -> Option<u64> {
         self.newest_state.map(|(seq, _)| seq)
