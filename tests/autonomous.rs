@@ -687,7 +687,7 @@ fn every_kind_of_bad_model_is_refused_and_the_running_one_stays() {
         );
         println!("{}: {}", b.case, status.reason());
     }
-    assert_eq!(bad.len(), 10);
+    assert_eq!(bad.len(), 12);
 }
 
 #[test]
