@@ -1,6 +1,6 @@
 //! A policy made in Python runs here: the Python package's own tests (python/tests), then a
-//! PyTorch-shaped LSTM (the graph `torch.onnx.export` writes, built by python/tests/
-//! make_policy.py) that `bilateral model check` refuses as exported and passes once
+//! PyTorch LSTM exported with `torch.onnx.export` (python/tests/make_policy.py, PyTorch 2.5.1 in
+//! the interop environment) that `bilateral model check` refuses as exported and passes once
 //! `bilateral_policy.conform` made it conforming, driving the slave through the real device,
 //! control and inference processes; its logged commands replayed offline through the inference
 //! process's own core, and through Python's onnxruntime on the same inputs, are the same.
@@ -32,7 +32,7 @@ fn the_python_packages_own_tests_pass() {
 }
 
 #[test]
-fn a_pytorch_shaped_policy_conformed_in_python_drives_the_slave_and_computes_what_onnxruntime_does()
+fn a_pytorch_policy_conformed_in_python_drives_the_slave_and_computes_what_onnxruntime_does()
 {
     let _one = support::exclusive();
     let dir = tempfile::tempdir().unwrap();

@@ -50,7 +50,7 @@ def main(out):
     raw = policy_module.export(policy)
     onnx.save(raw, str(out / "raw.onnx"))
     bp.conform(raw, kind=2, inputs=inputs, outputs=outputs, input_mean_over_period=True,
-               data_hash="tests/python_policy.rs: a PyTorch-shaped LSTM with a fixed head",
+               data_hash="tests/python_policy.rs: a PyTorch LSTM with a small head",
                out=out / "policy.onnx")
     print(json.dumps({"target_rad": TARGET_RAD, "files": ["raw.onnx", "policy.onnx"]}))
 

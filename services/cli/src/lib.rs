@@ -224,7 +224,7 @@ fn run_command(
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix, config_path),
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
-        Command::Model(cmd) => model::run(cmd, &prefix, config.training.policy_period_s),
+        Command::Model(cmd) => model::run(cmd, &prefix, &config),
         Command::Export(cmd) => export::run(&cmd, &config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
         Command::Faults(args) => faults_cmd::run(&args, &config, config_path),

@@ -35,12 +35,13 @@ pub enum ModelCommand {
     },
 }
 
-/// Runs a model subcommand; `period_s` is the policy period the configured inference process
-/// steps at.
-pub fn run(cmd: ModelCommand, prefix: &str, period_s: f64) -> anyhow::Result<ExitCode> {
+/// Runs a model subcommand; `check` checks against the configured inference process (its
+/// policy period and ONNX Runtime library).
+pub fn run(cmd: ModelCommand, prefix: &str, config: &shared::Config) -> anyhow::Result<ExitCode> {
     if let ModelCommand::Check { file } = &cmd {
-        let check = onnx_policy::check_file(file, None, shared::SCHEMA_VERSION)?;
-        let (text, passed) = report(file, &check, period_s);
+        let check =
+            onnx_policy::check_file(file, config.inference.library(), shared::SCHEMA_VERSION)?;
+        let (text, passed) = report(file, &check, config.training.policy_period_s);
         print!("{text}");
         return Ok(if passed {
             ExitCode::SUCCESS
