@@ -119,8 +119,8 @@ def conform(model, *, kind, inputs, outputs, out=None, policy_period_s=0.02, hor
 
 def from_torch(module, *, n_inputs, kind, inputs, outputs, out=None, opset=17, **kw):
     """Exports `module` (forward(x, h0, c0) -> (y, h, c), a batch-first `nn.LSTM` inside) with
-    `torch.onnx.export` and conforms the file (see `conform`). Needs torch, which this
-    repository's tests do not install (docs/python-policies.md)."""
+    `torch.onnx.export` (TorchScript exporter, opset `opset`) and conforms the file (see
+    `conform`). Needs torch (the tests use 2.5.1: docs/python-policies.md)."""
     import torch  # noqa: PLC0415 - only this function needs it
 
     lstm = next((m for m in module.modules() if isinstance(m, torch.nn.LSTM)), None)
