@@ -32,8 +32,7 @@ fn the_python_packages_own_tests_pass() {
 }
 
 #[test]
-fn a_pytorch_policy_conformed_in_python_drives_the_slave_and_computes_what_onnxruntime_does()
-{
+fn a_pytorch_policy_conformed_in_python_drives_the_slave_and_computes_what_onnxruntime_does() {
     let _one = support::exclusive();
     let dir = tempfile::tempdir().unwrap();
     let made = python(&["python/tests/make_policy.py", dir.path().to_str().unwrap()]);
