@@ -98,26 +98,22 @@ pub fn report(
     check: &onnx_policy::FileCheck,
     period_s: f64,
 ) -> (String, bool) {
+    // Every refusal names the file first; the report names it once, above them.
+    let prefix = format!("{}: ", path.display());
+    let strip = |text: &str| text.strip_prefix(&prefix).unwrap_or(text).to_owned();
     let mut problems: Vec<(String, String)> = check
         .problems
         .iter()
-        .map(|e| {
-            let text = e.to_string();
-            let prefix = format!("{}: ", path.display());
-            let text = text.strip_prefix(&prefix).unwrap_or(&text).to_owned();
-            (text, e.fix())
-        })
+        .map(|e| (strip(&e.to_string()), e.fix()))
         .collect();
     if let Some(m) = &check.metadata {
-        if m.policy_period_s.is_finite()
-            && m.policy_period_s > 0.0
-            && (m.policy_period_s - period_s).abs() > 1e-9
+        let valid = m.policy_period_s.is_finite() && m.policy_period_s > 0.0;
+        if let Some(e) = valid
+            .then(|| inference::loader::wrong_period(path, m.policy_period_s, period_s))
+            .flatten()
         {
             problems.push((
-                format!(
-                    "policy_period_s is {} s, but the configured inference process steps every {period_s} s",
-                    m.policy_period_s
-                ),
+                strip(&e.to_string()),
                 "set training.policy_period_s in the config to the model's period, or export the model at the configured one".into(),
             ));
         }

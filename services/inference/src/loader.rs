@@ -54,16 +54,25 @@ pub fn open_checked(
 pub fn check(mut policy: OrtPolicy, required: &Requirements) -> Result<OrtPolicy, LoadError> {
     policy.check_compatible(required.model_kind, SCHEMA_VERSION)?;
     policy.check_contract()?;
-    let found = policy.metadata().policy_period_s;
-    if (found - required.policy_period_s).abs() > 1e-9 {
-        return Err(LoadError::WrongPeriod {
-            path: policy.path().to_path_buf(),
-            expected: required.policy_period_s,
-            found,
-        });
+    if let Some(e) = wrong_period(
+        policy.path(),
+        policy.metadata().policy_period_s,
+        required.policy_period_s,
+    ) {
+        return Err(e);
     }
     policy.dry_run()?;
     Ok(policy)
+}
+
+/// The refusal of a model at `path` whose policy period `found` (s) is not the period
+/// `expected` (s) the process steps at; `None` when they agree.
+pub fn wrong_period(path: &Path, found: f64, expected: f64) -> Option<LoadError> {
+    ((found - expected).abs() > 1e-9).then(|| LoadError::WrongPeriod {
+        path: path.to_path_buf(),
+        expected,
+        found,
+    })
 }
 
 /// The outcome of one request.
