@@ -329,7 +329,10 @@ fn the_processes_draw_what_the_evaluation_scores_on_the_same_trials() {
     use eval::trial::TrialSettings;
     let _one = support::exclusive();
     let dir = tempfile::tempdir().unwrap();
-    let config = Config::default();
+    // The processes run as deployed: device and control at a real-time priority, pinned. At
+    // normal scheduling the simulated device fell up to 1.8 s behind the clock in an 8 s trial
+    // on this VM, and the commands met a plant younger than the one they were computed for.
+    let config = Config::parse(rig::faults::MATRIX_CONFIG, None).unwrap();
     let models = [model2(), model2().with_file_name("model1.onnx")];
     let plan = Plan {
         policies: suite::policies(&models, false, config.inference.library()).unwrap(),
@@ -359,6 +362,28 @@ fn the_processes_draw_what_the_evaluation_scores_on_the_same_trials() {
     .unwrap();
     let rows = eval::parity::compare(&virtual_time, &through).unwrap();
     println!("{}", eval::parity::markdown(&rows));
+    // The network read, through the processes, the states it reads in virtual time: the last
+    // of every policy period, whenever the inference process woke.
+    let mut episodes = 0;
+    for entry in std::fs::read_dir(dir.path()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "mcap") {
+            continue;
+        }
+        let e = logger::reader::read_episode(&path).unwrap();
+        assert!(e.policy_commands.len() > 300, "{}", path.display());
+        for c in &e.policy_commands {
+            assert!(
+                inference::runner::steps_on(c.state_seq, 20),
+                "{}: command {} read state {}, not a policy period's last",
+                path.display(),
+                c.header.seq,
+                c.state_seq
+            );
+        }
+        episodes += 1;
+    }
+    assert_eq!(episodes, 6);
     for r in &rows {
         let n = r.trials.len();
         assert_eq!(n, 3);

@@ -201,6 +201,15 @@ pub fn run(args: &EvalArgs, config: &Config) -> anyhow::Result<ExitCode> {
             }
         }
     };
+    if (args.parity || args.through_processes) && config.runtime.realtime_priority == 0 {
+        // Measured: at normal scheduling the simulated device fell 0.2-1.8 s behind over 8 s
+        // trials on an idle 2-core VM, and the commands met a plant younger than their moment.
+        tracing::warn!(
+            "the processes run at normal scheduling (runtime.realtime_priority = 0): a busy host \
+             delays the device's ticks, its plant falls behind the clock and the trials are not \
+             the virtual-time ones; the deployment gives device and control 70"
+        );
+    }
     let processes = || {
         crate::eval_processes::Processes::new(
             &args.out.join(format!("{name}-trials")),

@@ -72,7 +72,7 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         .collect();
     let m = measure(world, &samples);
     // From each command's input to the first state that used it.
-    let mut delays = crate::trial::FirstUse::default();
+    let mut delays = crate::trial::FirstUse::new(config.control.period_s);
     for s in &episode.control_states {
         let used = by_seq.get(&s.policy_seq).and_then(|copies| {
             copies
@@ -81,7 +81,7 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
                 .find(|p| p.header.stamp_ns <= s.header.stamp_ns + COPY_SLACK_NS)
         });
         if let Some(p) = used {
-            delays.used(p, s.header.stamp_ns);
+            delays.used(p, s.header.seq, s.header.stamp_ns);
         }
     }
     let stale_ticks = episode
@@ -106,7 +106,7 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         config.control.period_s,
         safety_stops,
         stale_ticks,
-        &delays.ns,
+        &delays,
         trace,
     )
 }

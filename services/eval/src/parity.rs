@@ -25,6 +25,9 @@ pub struct PairedTrial {
     pub clean: (bool, bool),
     /// Median delay from a command's input to its first use (ms), virtual time and processes.
     pub command_delay_ms: (Option<f64>, Option<f64>),
+    /// Commands first used at another control tick than their horizon after their input,
+    /// virtual time and processes (see `TrialOutcome::commands_off_tick`).
+    pub commands_off_tick: (Option<u64>, Option<u64>),
 }
 
 /// One model at one angle, both ways.
@@ -90,6 +93,7 @@ pub fn compare(virtual_time: &Report, processes: &Report) -> Result<Vec<ParityRo
                         a.command_delay_ms.map(|d| d[1]),
                         b.command_delay_ms.map(|d| d[1]),
                     ),
+                    commands_off_tick: (a.commands_off_tick, b.commands_off_tick),
                 });
             }
             let mut d: Vec<f64> = trials.iter().map(|t| t.difference).collect();
@@ -124,7 +128,7 @@ fn verdict(success: bool, clean: bool) -> &'static str {
 pub fn markdown(rows: &[ParityRow]) -> String {
     let angle = |a: Option<f64>| a.map_or("protractor".into(), |a| format!("{a} deg"));
     let mut s = String::from(
-        "| policy | angle | trials | median difference | same paper verdict | same clean verdict | mean drawn, virtual / processes | command used after its input (median of trials), virtual / processes |\n|---|---|---|---|---|---|---|---|\n",
+        "| policy | angle | trials | median difference | same paper verdict | same clean verdict | mean drawn, virtual / processes | command used after its input (median of trials), virtual / processes | commands used off their tick (all trials), virtual / processes |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let n = r.trials.len();
@@ -136,8 +140,10 @@ pub fn markdown(rows: &[ParityRow]) -> String {
             v.get(v.len() / 2)
                 .map_or("-".into(), |d| format!("{d:.1} ms"))
         };
+        let off =
+            |pick: fn(&PairedTrial) -> Option<u64>| r.trials.iter().filter_map(pick).sum::<u64>();
         s += &format!(
-            "| {} | {} | {n} | {:.1} % | {}/{n} | {}/{n} | {:.1} / {:.1} mm | {} / {} |\n",
+            "| {} | {} | {n} | {:.1} % | {}/{n} | {}/{n} | {:.1} / {:.1} mm | {} / {} | {} / {} |\n",
             r.label,
             angle(r.angle_deg),
             r.median_difference * 100.0,
@@ -147,13 +153,15 @@ pub fn markdown(rows: &[ParityRow]) -> String {
             mean(|t| t.processes_mm),
             delay(|t| t.command_delay_ms.0),
             delay(|t| t.command_delay_ms.1),
+            off(|t| t.commands_off_tick.0),
+            off(|t| t.commands_off_tick.1),
         );
     }
-    s += "\n| policy | angle | seed | virtual time | processes | difference |\n|---|---|---|---|---|---|\n";
+    s += "\n| policy | angle | seed | virtual time | processes | difference | commands off their tick, virtual / processes |\n|---|---|---|---|---|---|---|\n";
     for r in rows {
         for t in &r.trials {
             s += &format!(
-                "| {} | {} | {} | {:.1} mm ({}) | {:.1} mm ({}) | {:.1} % |\n",
+                "| {} | {} | {} | {:.1} mm ({}) | {:.1} mm ({}) | {:.1} % | {} / {} |\n",
                 r.label,
                 angle(r.angle_deg),
                 t.seed,
@@ -161,7 +169,9 @@ pub fn markdown(rows: &[ParityRow]) -> String {
                 verdict(t.success.0, t.clean.0),
                 t.processes_mm,
                 verdict(t.success.1, t.clean.1),
-                t.difference * 100.0
+                t.difference * 100.0,
+                t.commands_off_tick.0.map_or("-".into(), |n| n.to_string()),
+                t.commands_off_tick.1.map_or("-".into(), |n| n.to_string()),
             );
         }
     }

@@ -92,6 +92,11 @@ pub struct TrialOutcome {
     /// From each policy command's input (its newest state's stamp) to the first tick that used
     /// it (ms): fewest, median, most; none when no command was used.
     pub command_delay_ms: Option<[f64; 3]>,
+    /// Commands first used at another control tick than their horizon after the state they
+    /// read, counted in ticks (the plant's own time): on a device that keeps its period none
+    /// are, and a real-time run uses each where the virtual-time one does; none when no
+    /// command was used.
+    pub commands_off_tick: Option<u64>,
     /// The record, every 10 ms.
     #[serde(skip)]
     pub trace: Vec<TracePoint>,
@@ -182,9 +187,6 @@ pub fn run_trial(
     let mut latency_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x006c_6174_656e_6379);
     let period = config.control.period_s;
     let ticks = (settings.seconds / period).round() as u64;
-    let step_every = runner.as_ref().map_or(u64::MAX, |r| {
-        ((r.policy().metadata().policy_period_s / period).round() as u64).max(1)
-    });
     let world = &config.simulator.world;
     let kinematics = Kinematics::from(&config.simulator.kinematics);
     // Commands in flight with their arrival time; control uses each at its moment.
@@ -192,7 +194,7 @@ pub fn run_trial(
     let mut stale_ticks = 0;
     let mut trace = Vec::with_capacity((settings.seconds * 100.0) as usize + 1);
     let mut samples = Vec::with_capacity(ticks as usize);
-    let mut delays = FirstUse::default();
+    let mut delays = FirstUse::new(period);
     for k in 0..ticks {
         let now = harness.now_ns();
         pending.retain(|(arrival, p)| {
@@ -207,13 +209,15 @@ pub fn run_trial(
             stale_ticks += 1;
         }
         if let Some(c) = current.filter(|c| c.header.seq == tick.state.policy_seq) {
-            delays.used(&c, tick.state.header.stamp_ns);
+            delays.used(&c, tick.state.header.seq, tick.state.header.stamp_ns);
         }
         if let Some(r) = runner.as_deref_mut() {
             if !frozen || k == 0 {
                 r.observe(&tick.state);
             }
-            if (k + 1) % step_every == 0 {
+            // On the states the inference process steps on (`PolicyRunner::steps_on`).
+            debug_assert_eq!(tick.state.header.seq, k);
+            if r.steps_on(tick.state.header.seq) {
                 // It arrives `latency_s` (± jitter) after its input, the newest state.
                 let command = r.step(harness.now_ns())?;
                 let jitter = if c.latency_jitter_s > 0.0 {
@@ -250,27 +254,47 @@ pub fn run_trial(
         period,
         harness.controller_mut().safety_stops(),
         stale_ticks,
-        &delays.ns,
+        &delays,
         trace,
     ))
 }
 
 /// The delays from each policy command's input to its first use by control.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct FirstUse {
+    /// The control period (ns): a command's horizon in ticks is its horizon over it.
+    period_ns: u64,
     /// The last command seen used: (seq, model identity).
     last: Option<(u64, u64)>,
     /// From input to first use, per command (ns).
     pub ns: Vec<u64>,
+    /// Commands first used at another tick than their horizon after their state.
+    pub off_tick: u64,
 }
 
 impl FirstUse {
-    /// Control used `command` at the tick stamped `tick_ns`.
-    pub fn used(&mut self, command: &PolicyCommand, tick_ns: u64) {
+    /// None seen yet, at a control period of `period_s`.
+    pub fn new(period_s: f64) -> Self {
+        Self {
+            period_ns: shared::units::nanos_from_seconds(period_s).max(1),
+            last: None,
+            ns: Vec::new(),
+            off_tick: 0,
+        }
+    }
+
+    /// Control used `command` at its tick `tick_seq` (the control state's number), stamped
+    /// `tick_ns`.
+    pub fn used(&mut self, command: &PolicyCommand, tick_seq: u64, tick_ns: u64) {
         let id = (command.header.seq, command.model_hash);
         if self.last != Some(id) {
             self.last = Some(id);
             self.ns.push(tick_ns.saturating_sub(command.state_stamp_ns));
+            let horizon = command.due_ns.saturating_sub(command.state_stamp_ns);
+            let ticks = (horizon + self.period_ns / 2) / self.period_ns;
+            if tick_seq.checked_sub(command.state_seq) != Some(ticks) {
+                self.off_tick += 1;
+            }
         }
     }
 }
@@ -294,7 +318,7 @@ pub fn outcome(
     period_s: f64,
     safety_stops: u64,
     stale_ticks: u64,
-    command_delays_ns: &[u64],
+    first_use: &FirstUse,
     trace: Vec<TracePoint>,
 ) -> TrialOutcome {
     let success = m.drawn_m >= world.success_length_m;
@@ -317,7 +341,8 @@ pub fn outcome(
         after_line_stray_m: m.after_line.map(|a| a.1),
         safety_stops,
         stale_ticks,
-        command_delay_ms: spread_ms(command_delays_ns),
+        command_delay_ms: spread_ms(&first_use.ns),
+        commands_off_tick: (!first_use.ns.is_empty()).then_some(first_use.off_tick),
         trace,
     }
 }

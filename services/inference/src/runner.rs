@@ -8,7 +8,10 @@
 //! stamped with the newest state's sequence number and stamp, the moment it is for (that stamp
 //! plus the model's horizon: control applies it then, see `control::policy_schedule`), the
 //! model's identity and kind, and an expiry.
-//! The inference process and the virtual-time evaluation both drive it.
+//! The inference process and the virtual-time evaluation both drive it, and both step it on
+//! the same states: [`PolicyRunner::steps_on`] names them by sequence number (every policy
+//! period's last control state), so the network sees in real time the inputs it was evaluated
+//! on, whenever the inference process happens to wake.
 
 use onnx_policy::{OrtPolicy, RuntimeError};
 use shared::frames::{ControlState, FrameHeader, PolicyCommand};
@@ -41,6 +44,8 @@ pub struct PolicyRunner {
     policy: OrtPolicy,
     identity: u64,
     span: usize,
+    /// Control periods per policy period: the runner steps on every `step_every`-th state.
+    step_every: u64,
     window: Window,
     /// `header.seq` and `header.stamp_ns` of the newest observed state.
     newest_state: Option<(u64, Nanos)>,
@@ -97,6 +102,26 @@ impl Window {
 }
 
 /// Control states averaged into one input.
+/// Whether a policy stepping every `every` control states steps on the state numbered
+/// `state_seq`: the last of each policy period, counted from control's first state (seq 0).
+pub fn steps_on(state_seq: u64, every: u64) -> bool {
+    (state_seq + 1).is_multiple_of(every.max(1))
+}
+
+#[cfg(test)]
+#[test]
+fn the_first_step_reads_a_whole_period() {
+    let named: Vec<u64> = (0..70).filter(|&s| steps_on(s, 20)).collect();
+    assert_eq!(named, [19, 39, 59]);
+    assert!((0..5).all(|s| steps_on(s, 1)));
+    assert!(steps_on(0, 0), "a zero period steps every state");
+}
+
+/// Control periods in a policy period (at least one).
+fn periods_per_step(policy_period_s: f64, control_period_s: f64) -> u64 {
+    ((policy_period_s / control_period_s).round() as u64).max(1)
+}
+
 fn span(mean_over_period: bool, policy_period_s: f64, control_period_s: f64) -> usize {
     if mean_over_period {
         ((policy_period_s / control_period_s).round() as usize).max(1)
@@ -128,6 +153,7 @@ impl PolicyRunner {
         let identity = policy.identity();
         let inputs = meta.inputs.len();
         Self {
+            step_every: periods_per_step(meta.policy_period_s, control_period_s),
             policy,
             identity,
             span,
@@ -154,6 +180,19 @@ impl PolicyRunner {
         self.span
     }
 
+    /// Whether the policy steps on the control state numbered `state_seq`: the last state of
+    /// each policy period, counted from control's first (seq 0), so the first step reads states
+    /// 0 to `step_every - 1`. The virtual-time evaluation steps on these states, and so does
+    /// the inference process, as soon as each arrives.
+    pub fn steps_on(&self, state_seq: u64) -> bool {
+        steps_on(state_seq, self.step_every)
+    }
+
+    /// Control periods per policy step.
+    pub fn step_every(&self) -> u64 {
+        self.step_every
+    }
+
     /// Puts `policy` in charge from the next step, with a zero LSTM state, keeping the command
     /// numbering and the input window (emptied if the new model reads other inputs or averages
     /// over another span); returns the model it replaces.
@@ -165,6 +204,7 @@ impl PolicyRunner {
             meta.policy_period_s,
             control_period_s,
         );
+        self.step_every = periods_per_step(meta.policy_period_s, control_period_s);
         // A model that reads other inputs, or over another span, starts with an empty window.
         if span != self.span || policy.input_map() != self.policy.input_map() {
             self.span = span;
