@@ -9,11 +9,13 @@
 //! saturated torque whatever its inputs. [`split_law`] splits the law between two machines, each
 //! half beside its own arm, with delay compensation of the link by a
 //! [`communication_disturbance_observer`]. [`policy_schedule`] decides which policy command a
-//! tick uses: the one due at its moment, in every loop that runs a policy.
+//! tick uses: the one due at its moment, in every loop that runs a policy; [`chunk_blend`]
+//! turns a chunked policy's overlapping chunks into one smooth command per tick.
 
 pub mod app;
 pub mod arm_observer;
 pub mod bilateral_law;
+pub mod chunk_blend;
 pub mod communication_disturbance_observer;
 pub mod controller;
 pub mod filters;

@@ -1,0 +1,357 @@
+//! Turns overlapping *chunks* of policy commands into one command per control tick: the
+//! runtime side of a chunked policy (issue 30's model 3, ACT's action chunks), which predicts
+//! the next K commands every policy period instead of one.
+//!
+//! Each chunk holds K commands (for the master: angle, velocity, reaction torque per joint, or
+//! any 9 values), one per policy step of `step_ticks` control ticks, the first for the chunk's
+//! `first_tick`. At a tick, every chunk that covers it gives its value there, linearly
+//! interpolated between the two policy steps around the tick (so the reference moves every
+//! tick, not once a policy step), and the values are averaged with ACT's temporal-ensembling
+//! weights `exp(-m * i)`, `i = 0` the oldest chunk still covering the tick: with a small `m` a
+//! new chunk is folded in slowly, so the reference has no step when it arrives. A chunk past
+//! its expiry (the tick's stamp beyond `expiry_ns`) gives nothing; a tick no live chunk covers
+//! gets nothing, and control holds, as it does for an expired single command.
+//!
+//! Pure and fixed-size: no clock (the tick's number and stamp are passed in), no allocation.
+
+use shared::units::Nanos;
+
+/// Commands in a chunk at most.
+pub const MAX_STEPS: usize = 32;
+/// Chunks kept at most; a newer one replaces the oldest when all are taken.
+pub const MAX_CHUNKS: usize = 8;
+
+/// One chunk: `len` commands, `step_ticks` ticks apart, the first for `first_tick`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chunk {
+    /// The control tick (control state number) of the chunk's first command.
+    pub first_tick: u64,
+    /// Control ticks between its commands (the policy period over the control period).
+    pub step_ticks: u64,
+    /// Commands in use (1..=[`MAX_STEPS`]).
+    pub len: usize,
+    /// The commands, in order (SI units, as in a `PolicyCommand`).
+    pub values: [[f64; 9]; MAX_STEPS],
+    /// After this moment the chunk gives nothing (monotonic ns).
+    pub expiry_ns: Nanos,
+}
+
+impl Chunk {
+    /// The last tick the chunk covers.
+    pub fn last_tick(&self) -> u64 {
+        self.first_tick + (self.len.max(1) as u64 - 1) * self.step_ticks
+    }
+
+    /// Its value at `tick`, interpolated between the commands around it; none outside it.
+    pub fn at(&self, tick: u64) -> Option<[f64; 9]> {
+        if self.len == 0 || tick < self.first_tick || tick > self.last_tick() {
+            return None;
+        }
+        let offset = tick - self.first_tick;
+        let step = self.step_ticks.max(1);
+        let i = (offset / step) as usize;
+        let frac = (offset % step) as f64 / step as f64;
+        let a = &self.values[i];
+        if frac == 0.0 {
+            return Some(*a);
+        }
+        let b = &self.values[i + 1];
+        let mut v = [0.0; 9];
+        for k in 0..9 {
+            v[k] = a[k] + (b[k] - a[k]) * frac;
+        }
+        Some(v)
+    }
+}
+
+/// Why a chunk was not taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ChunkError {
+    /// No command, or more than [`MAX_STEPS`].
+    #[error("a chunk holds 1 to {MAX_STEPS} commands, not {0}")]
+    Length(usize),
+    /// Commands zero ticks apart.
+    #[error("a chunk's commands must be at least one control tick apart")]
+    ZeroStep,
+    /// A value is NaN or infinite.
+    #[error("command {step} of the chunk holds a non-finite value")]
+    NonFinite {
+        /// The command's index in the chunk.
+        step: usize,
+    },
+}
+
+/// The chunks received and still of use, and the ensembling weight.
+#[derive(Debug, Clone)]
+pub struct ChunkBlend {
+    /// Kept chunks, oldest first (by arrival); `None` is a free slot at the end.
+    chunks: [Option<Chunk>; MAX_CHUNKS],
+    /// ACT's `m`: weight `exp(-m * i)`, `i = 0` the oldest chunk covering the tick.
+    decay: f64,
+}
+
+impl ChunkBlend {
+    /// An empty blend with ACT's weight decay `decay` (ACT used 0.01; 0 is a plain mean).
+    pub fn new(decay: f64) -> Self {
+        Self {
+            chunks: [None; MAX_CHUNKS],
+            decay: if decay.is_finite() {
+                decay.max(0.0)
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// Takes in a chunk (checked: its length, step and values). When every slot is taken the
+    /// oldest chunk makes room.
+    pub fn offer(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
+        if chunk.len == 0 || chunk.len > MAX_STEPS {
+            return Err(ChunkError::Length(chunk.len));
+        }
+        if chunk.step_ticks == 0 {
+            return Err(ChunkError::ZeroStep);
+        }
+        if let Some(step) = chunk.values[..chunk.len]
+            .iter()
+            .position(|v| !v.iter().all(|x| x.is_finite()))
+        {
+            return Err(ChunkError::NonFinite { step });
+        }
+        if self.chunks[MAX_CHUNKS - 1].is_some() {
+            self.chunks.rotate_left(1);
+            self.chunks[MAX_CHUNKS - 1] = None;
+        }
+        let free = self
+            .chunks
+            .iter()
+            .position(Option::is_none)
+            .expect("a slot was made free");
+        self.chunks[free] = Some(chunk);
+        Ok(())
+    }
+
+    /// The blended command for control tick `tick` stamped `now_ns`, or none when no live
+    /// chunk covers it. Chunks that ended before the tick, or expired, are forgotten.
+    pub fn at(&mut self, tick: u64, now_ns: Nanos) -> Option<[f64; 9]> {
+        self.forget(tick, now_ns);
+        let (mut sum, mut weight) = ([0.0; 9], 0.0);
+        let mut i = 0;
+        for chunk in self.chunks.iter().flatten() {
+            let Some(v) = chunk.at(tick) else { continue };
+            let w = (-self.decay * i as f64).exp();
+            for k in 0..9 {
+                sum[k] += w * v[k];
+            }
+            weight += w;
+            i += 1;
+        }
+        (weight > 0.0).then(|| sum.map(|s| s / weight))
+    }
+
+    /// Chunks kept.
+    pub fn len(&self) -> usize {
+        self.chunks.iter().flatten().count()
+    }
+
+    /// Whether none is kept.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Forgets every chunk (control restarted, a new episode, or a model swap).
+    pub fn clear(&mut self) {
+        self.chunks = [None; MAX_CHUNKS];
+    }
+
+    /// Drops chunks that ended before `tick` or expired by `now_ns`, keeping the order.
+    fn forget(&mut self, tick: u64, now_ns: Nanos) {
+        let mut n = 0;
+        for i in 0..MAX_CHUNKS {
+            if let Some(c) = self.chunks[i] {
+                if c.last_tick() >= tick && c.expiry_ns >= now_ns {
+                    if n != i {
+                        self.chunks[n] = Some(c);
+                    }
+                    n += 1;
+                }
+            }
+        }
+        for slot in &mut self.chunks[n..] {
+            *slot = None;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    /// A chunk for `first_tick`, `len` commands `step` ticks apart, joint 0's angle following
+    /// `f(tick)` and every other value a copy of it; expiring at `expiry_ms`.
+    fn chunk(
+        first_tick: u64,
+        step: u64,
+        len: usize,
+        f: impl Fn(u64) -> f64,
+        expiry_ms: u64,
+    ) -> Chunk {
+        let mut values = [[0.0; 9]; MAX_STEPS];
+        for (i, v) in values.iter_mut().take(len).enumerate() {
+            *v = [f(first_tick + i as u64 * step); 9];
+        }
+        Chunk {
+            first_tick,
+            step_ticks: step,
+            len,
+            values,
+            expiry_ns: expiry_ms * MS,
+        }
+    }
+
+    #[test]
+    fn one_chunk_is_interpolated_between_its_steps() {
+        let mut b = ChunkBlend::new(0.01);
+        b.offer(chunk(100, 10, 5, |t| t as f64, 1_000)).unwrap();
+        assert_eq!(b.at(99, 0), None, "before the chunk");
+        for tick in 100..=140 {
+            assert_eq!(
+                b.at(tick, tick * MS).unwrap()[0],
+                tick as f64,
+                "tick {tick}"
+            );
+        }
+        assert_eq!(b.at(141, 141 * MS), None, "after its last command: hold");
+        assert!(b.is_empty(), "an ended chunk is forgotten");
+    }
+
+    #[test]
+    fn overlapping_chunks_are_weighted_oldest_first() {
+        let mut b = ChunkBlend::new(1.0);
+        b.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
+        b.offer(chunk(10, 10, 8, |_| 2.0, 1_000)).unwrap();
+        // Tick 5: only the first covers it.
+        assert_eq!(b.at(5, 0).unwrap()[0], 1.0);
+        // Tick 20: both, weights 1 and e^-1.
+        let w = (-1.0f64).exp();
+        let expected = (1.0 + 2.0 * w) / (1.0 + w);
+        assert!((b.at(20, 0).unwrap()[0] - expected).abs() < 1e-12);
+        // A plain mean at decay 0.
+        let mut m = ChunkBlend::new(0.0);
+        m.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
+        m.offer(chunk(10, 10, 8, |_| 2.0, 1_000)).unwrap();
+        assert_eq!(m.at(20, 0).unwrap()[0], 1.5);
+    }
+
+    /// A policy every 10 ticks whose chunks disagree with one another by up to 1 (each predicts
+    /// the same ramp shifted by its own offset in [-0.5, 0.5]). Put in charge at once, each new
+    /// chunk steps the reference by its disagreement with the last; blended over the 8 chunks
+    /// that cover a tick, a new chunk and the one it replaces move the mean by about an eighth
+    /// of their disagreement.
+    #[test]
+    fn a_new_chunk_brings_no_step_into_the_reference() {
+        let (step, len, slope) = (10u64, 10usize, 0.001);
+        // Offsets from a fixed linear congruential sequence.
+        let mut state = 12345u64;
+        let mut offsets = Vec::new();
+        for _ in 0..40 {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            offsets.push((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
+        }
+        let largest_step = |blend: bool| {
+            let mut b = ChunkBlend::new(0.01);
+            let (mut previous, mut largest) = (None::<f64>, 0.0f64);
+            for tick in 0..400u64 {
+                if tick % step == 0 {
+                    let shift = offsets[(tick / step) as usize];
+                    if !blend {
+                        b.clear();
+                    }
+                    b.offer(chunk(
+                        tick,
+                        step,
+                        len,
+                        move |t| slope * t as f64 + shift,
+                        10_000,
+                    ))
+                    .unwrap();
+                }
+                let v = b.at(tick, tick * MS).unwrap()[0];
+                // From tick 100 on, once eight chunks cover every tick.
+                if let Some(p) = previous.filter(|_| tick >= 100) {
+                    largest = largest.max((v - p).abs());
+                }
+                previous = Some(v);
+            }
+            largest
+        };
+        let (blended, alone) = (largest_step(true), largest_step(false));
+        assert!(
+            alone > 0.5,
+            "the chunks disagree by {alone} at most: no test"
+        );
+        assert!(
+            blended <= 1.0 / 8.0 * 1.1 + slope,
+            "the blended reference stepped by {blended} (each chunk alone: {alone})"
+        );
+        assert!(blended > slope * 0.5, "it moved");
+    }
+
+    #[test]
+    fn an_expired_chunk_gives_nothing_and_the_tick_falls_back_to_hold() {
+        let mut b = ChunkBlend::new(0.01);
+        b.offer(chunk(0, 10, 10, |_| 3.0, 50)).unwrap();
+        assert_eq!(b.at(40, 40 * MS).unwrap()[0], 3.0);
+        assert_eq!(
+            b.at(51, 51 * MS),
+            None,
+            "expired at 50 ms though it covers tick 51"
+        );
+        assert!(b.is_empty());
+        // A fresh one is used again.
+        b.offer(chunk(60, 10, 10, |_| 4.0, 200)).unwrap();
+        assert_eq!(b.at(60, 60 * MS).unwrap()[0], 4.0);
+    }
+
+    #[test]
+    fn bad_chunks_are_refused_and_change_nothing() {
+        let mut b = ChunkBlend::new(0.01);
+        b.offer(chunk(0, 10, 4, |_| 1.0, 1_000)).unwrap();
+        let mut nan = chunk(0, 10, 4, |_| 9.0, 1_000);
+        nan.values[2][4] = f64::NAN;
+        assert_eq!(b.offer(nan), Err(ChunkError::NonFinite { step: 2 }));
+        assert_eq!(
+            b.offer(chunk(0, 0, 4, |_| 9.0, 1_000)),
+            Err(ChunkError::ZeroStep)
+        );
+        let mut long = chunk(0, 10, 4, |_| 9.0, 1_000);
+        long.len = MAX_STEPS + 1;
+        assert_eq!(b.offer(long), Err(ChunkError::Length(MAX_STEPS + 1)));
+        long.len = 0;
+        assert_eq!(b.offer(long), Err(ChunkError::Length(0)));
+        assert_eq!(b.len(), 1);
+        assert_eq!(b.at(10, 0).unwrap()[0], 1.0);
+        // A NaN past the chunk's length is not looked at.
+        let mut tail = chunk(0, 10, 4, |_| 1.0, 1_000);
+        tail.values[10][0] = f64::NAN;
+        assert_eq!(b.offer(tail), Ok(()));
+    }
+
+    #[test]
+    fn when_every_slot_is_taken_the_oldest_chunk_makes_room() {
+        let mut b = ChunkBlend::new(0.0);
+        for k in 0..MAX_CHUNKS as u64 + 2 {
+            b.offer(chunk(0, 1, 20, move |_| k as f64, 1_000)).unwrap();
+        }
+        assert_eq!(b.len(), MAX_CHUNKS);
+        // Chunks 2..=9 remain: their mean.
+        let mean = (2..MAX_CHUNKS as u64 + 2).sum::<u64>() as f64 / MAX_CHUNKS as f64;
+        assert_eq!(b.at(5, 0).unwrap()[0], mean);
+        b.clear();
+        assert_eq!(b.at(5, 0), None);
+    }
+}
