@@ -70,133 +70,23 @@ fn read(bench: &Bench, name: &str) -> logger::reader::Episode {
 /// the wait for its file, with room to spare.
 const WITNESS_S: f64 = 60.0;
 
-/// A run of device samples control never answered: the first one's sequence number, how many,
-/// and the stamps of the answered samples around it (monotonic ns).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct SkippedRun {
-    first: u64,
-    count: u64,
-    from_ns: u64,
-    to_ns: u64,
-}
-
-/// The runs of samples that `states` (in order) skip, with the stamps from `samples`.
-fn skipped_runs(
-    states: &[shared::frames::ControlState],
-    samples: &[shared::frames::DeviceSample],
-) -> Vec<SkippedRun> {
-    let stamp = |seq: u64| {
-        samples
-            .iter()
-            .find(|s| s.header.seq == seq)
-            .map(|s| s.header.stamp_ns)
-            .unwrap_or_else(|| panic!("the log lacks device sample {seq}, which control answered"))
-    };
-    let mut runs = Vec::new();
-    for w in states.windows(2) {
-        assert!(
-            w[1].sample_seq > w[0].sample_seq,
-            "control answered sample {} after sample {}",
-            w[1].sample_seq,
-            w[0].sample_seq
-        );
-        let count = w[1].sample_seq - w[0].sample_seq - 1;
-        if count > 0 {
-            runs.push(SkippedRun {
-                first: w[0].sample_seq + 1,
-                count,
-                from_ns: stamp(w[0].sample_seq),
-                to_ns: stamp(w[1].sample_seq),
-            });
-        }
-    }
-    runs
-}
-
-/// The verdict "every device sample is answered by a control state, in order, except where the
-/// host held a loop up" on one run: a run of samples control never answered (its backlog
-/// overflowed) is the host's only when a witness on the device's or control's CPU, one priority
-/// above them, was itself late by at least half the run's span at a moment overlapping it
-/// (`support::own_shortfalls`); a run it does not excuse fails, naming it. A run whose witnesses
-/// missed more than `shared::witness::NOISY_SHARE` of their deadlines is not judged.
-fn control_answered_every_sample(
-    e: &logger::reader::Episode,
-    device_cpu: &shared::witness::Record,
-    control_cpu: &shared::witness::Record,
-) -> Result<String, Judged> {
-    let states = &e.control_states;
-    let runs = skipped_runs(states, &e.device_samples);
-    let skipped: u64 = runs.iter().map(|r| r.count).sum();
-    let (own, all) = support::own_shortfalls(
-        &[device_cpu, control_cpu],
-        runs.iter().map(|r| (r.from_ns, r.to_ns)),
-    );
-    let late = |r: &shared::witness::Record| {
-        format!(
-            "{} of {} wake-ups late, max {:.1} ms",
-            r.late(shared::witness::LATE_NS),
-            r.ticks.len(),
-            r.lateness().max_ns as f64 / 1e6
-        )
-    };
-    let summary = format!(
-        "control skipped {skipped} device samples in {all} runs, {own} of them not excused by a \
-         witness late by half as long (device CPU: {}; control CPU: {})",
-        late(device_cpu),
-        late(control_cpu)
-    );
-    let (first, last) = match (e.device_samples.first(), e.device_samples.last()) {
-        (Some(a), Some(b)) => (a.header.stamp_ns, b.header.stamp_ns),
-        _ => return Err(Judged::Failed("no device samples".into())),
-    };
-    support::host_quiet_enough(&[device_cpu, control_cpu], first, last)
-        .map_err(|why| Judged::NotJudged(format!("{why}; {summary}")))?;
-    if own > 0 {
-        return Err(Judged::Failed(format!(
-            "control skipped device samples the witnesses do not excuse: runs (first sample, \
-             count, ms) {:?}; {summary}",
-            runs.iter()
-                .map(|r| (r.first, r.count, (r.to_ns - r.from_ns) as f64 / 1e6))
-                .collect::<Vec<_>>()
-        )));
-    }
-    let n = e.device_samples.len() as i64 - skipped as i64;
-    if (states.len() as i64 - n).abs() > 2 {
-        return Err(Judged::Failed(format!(
-            "{} states for {} samples, {skipped} of them skipped",
-            states.len(),
-            e.device_samples.len()
-        )));
-    }
-    Ok(summary)
-}
-
-/// Why a run was not passed.
-#[derive(Debug)]
-enum Judged {
-    /// The verdict failed, saying why.
-    Failed(String),
-    /// The host was too noisy to judge the run.
-    NotJudged(String),
-}
-
-/// Asserts [`control_answered_every_sample`]: `true` when it held, `false` when the run was not
+/// Asserts [`support::control_answered_every_sample`]: `true` when it held, `false` when the run was not
 /// judged (the caller runs it again, `support::until_judged`); panics when it failed.
 fn assert_no_control_tick_missed(
     e: &logger::reader::Episode,
     witnesses: support::PinnedWitnesses,
 ) -> bool {
     let (device_cpu, control_cpu) = witnesses.finish();
-    match control_answered_every_sample(e, &device_cpu, &control_cpu) {
+    match support::control_answered_every_sample(e, &device_cpu, &control_cpu) {
         Ok(summary) => {
             println!("{summary}");
             true
         }
-        Err(Judged::NotJudged(why)) => {
+        Err(support::Judged::NotJudged(why)) => {
             println!("{why}");
             false
         }
-        Err(Judged::Failed(why)) => panic!("{why}"),
+        Err(support::Judged::Failed(why)) => panic!("{why}"),
     }
 }
 
@@ -221,10 +111,10 @@ fn a_skipped_run_is_the_runtimes_unless_a_witness_was_late_around_it() {
             ..Default::default()
         })
         .collect();
-    let runs = skipped_runs(&states, &samples);
+    let runs = support::skipped_runs(&states, &samples);
     assert_eq!(
         runs,
-        vec![SkippedRun {
+        vec![support::SkippedRun {
             first: 10,
             count: 20,
             from_ns: 19 * MS,
@@ -809,14 +699,14 @@ fn a_300_ms_stall_of_control_fails_the_no_skip_verdict() {
             .expect("control stopped and continued");
         let e = read(&bench, "stall");
         let (device_cpu, control_cpu) = witnesses.finish();
-        match control_answered_every_sample(&e, &device_cpu, &control_cpu) {
+        match support::control_answered_every_sample(&e, &device_cpu, &control_cpu) {
             Ok(summary) => panic!("a 300 ms stall of control passed: {summary}"),
-            Err(Judged::NotJudged(why)) => {
+            Err(support::Judged::NotJudged(why)) => {
                 println!("{why}");
                 None
             }
-            Err(Judged::Failed(why)) => {
-                let longest = skipped_runs(&e.control_states, &e.device_samples)
+            Err(support::Judged::Failed(why)) => {
+                let longest = support::skipped_runs(&e.control_states, &e.device_samples)
                     .iter()
                     .map(|r| r.count)
                     .max()

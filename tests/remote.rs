@@ -32,25 +32,30 @@ fn model2() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2.onnx")
 }
 
-/// A rig of its own running model 2 on the 15-degree ruler (see `support::rig`).
-struct Remote(Rig);
+/// A rig of its own running model 2 on the 15-degree ruler (see `support::rig`), with a timing
+/// witness on each CPU one priority above the rig's loops (which are not pinned), so that a
+/// skipped device sample can be told the host's or control's.
+struct Remote(Rig, Vec<shared::witness::Witness>);
 
 impl Remote {
     /// Starts model 2 on the 15-degree ruler, recording `ticks` device samples as `name`.
     fn start(name: &'static str, link: RemoteLink, ticks: u64) -> Self {
         let model = model2();
-        Self(Rig::start("r", name, |config, episodes, dir, log| {
-            let plan = Plan {
-                mode: "model2",
-                seed: Some(1),
-                angle: Some(15.0),
-                out: Some(episodes),
-                episode: Some((name, ticks)),
-                model: Some(&model),
-                view: false,
-            };
-            RemoteRig::start(config, &plan, link, dir, Some(log))
-        }))
+        Self(
+            Rig::start("r", name, |config, episodes, dir, log| {
+                let plan = Plan {
+                    mode: "model2",
+                    seed: Some(1),
+                    angle: Some(15.0),
+                    out: Some(episodes),
+                    episode: Some((name, ticks)),
+                    model: Some(&model),
+                    view: false,
+                };
+                RemoteRig::start(config, &plan, link, dir, Some(log))
+            }),
+            support::witnesses_on_both_cpus(120.0),
+        )
     }
 
     fn rig(&mut self) -> &mut RemoteRig {
@@ -66,24 +71,17 @@ impl Remote {
         self.0.episode_path()
     }
 
-    /// Waits for the recorded episode, stops everything and reads it.
-    fn finish(mut self) -> logger::reader::Episode {
+    /// Waits for the recorded episode, stops everything and reads it; and whether control's
+    /// no-skip verdict was judged ([`judged_no_skip`]).
+    fn finish(mut self) -> (logger::reader::Episode, bool) {
         let path = self.0.stop_when_recorded(Duration::from_secs(60));
         let e = logger::reader::read_episode(&path).unwrap();
         assert!(e.truncated.is_none(), "{:?}", e.truncated);
         assert_eq!(e.lost_total(), Some("0"), "the lab's logger lost frames");
-        e
+        let records: Vec<_> = self.1.into_iter().map(|w| w.finish()).collect();
+        let judged = support::judged_no_skip(&e, &records);
+        (e, judged)
     }
-}
-
-/// Every device sample was answered by control, in order.
-fn assert_no_control_tick_missed(e: &logger::reader::Episode) {
-    assert!(
-        e.control_states
-            .windows(2)
-            .all(|w| w[1].sample_seq == w[0].sample_seq + 1),
-        "control skipped a device sample"
-    );
 }
 
 /// The ages of the applied commands, with the run's one safety verdict: none as old as the
@@ -232,47 +230,60 @@ fn assert_draws(e: &logger::reader::Episode, what: &str) {
 #[test]
 fn model2_draws_along_a_15_degree_ruler_with_inference_in_the_other_namespace() {
     let _one = support::exclusive();
-    let r = Remote::start(
-        "e2e",
-        RemoteLink::Namespaces {
-            wire: None,
-            clock_offset_ns: 0,
+    support::until_judged(
+        "model2_draws_along_a_15_degree_ruler_with_inference_in_the_other_namespace",
+        |_| {
+            let r = Remote::start(
+                "e2e",
+                RemoteLink::Namespaces {
+                    wire: None,
+                    clock_offset_ns: 0,
+                },
+                8000,
+            );
+            let (e, judged) = r.finish();
+            if !judged {
+                return None;
+            }
+            ages(&e, "veth");
+            assert_policy_drove(&e, "veth");
+            assert_draws(&e, "veth");
+            Some(())
         },
-        8000,
     );
-    let e = r.finish();
-    assert_no_control_tick_missed(&e);
-    ages(&e, "veth");
-    assert_policy_drove(&e, "veth");
-    assert_draws(&e, "veth");
 }
 
 fn offset_run(name: &'static str, offset_ms: i64) {
     let _one = support::exclusive();
-    let mut r = Remote::start(
-        name,
-        RemoteLink::Namespaces {
-            wire: None,
-            clock_offset_ns: offset_ms * MS as i64,
-        },
-        8000,
-    );
-    // The far clock really is off by the offset (less the frames' few-ms delay).
-    let far = r.rig().far_prefix.clone();
-    let measured = far_clock_offset_ns(&far, 10);
-    eprintln!(
-        "{name}: far clock minus lab clock >= {:.2} ms",
-        measured as f64 / 1e6
-    );
-    assert!(
-        (measured - offset_ms * MS as i64).abs() < 10 * MS as i64,
-        "measured offset {measured} ns"
-    );
-    let e = r.finish();
-    assert_no_control_tick_missed(&e);
-    ages(&e, name);
-    assert_policy_drove(&e, name);
-    assert_draws(&e, name);
+    support::until_judged(name, |_| {
+        let mut r = Remote::start(
+            name,
+            RemoteLink::Namespaces {
+                wire: None,
+                clock_offset_ns: offset_ms * MS as i64,
+            },
+            8000,
+        );
+        // The far clock really is off by the offset (less the frames' few-ms delay).
+        let far = r.rig().far_prefix.clone();
+        let measured = far_clock_offset_ns(&far, 10);
+        eprintln!(
+            "{name}: far clock minus lab clock >= {:.2} ms",
+            measured as f64 / 1e6
+        );
+        assert!(
+            (measured - offset_ms * MS as i64).abs() < 10 * MS as i64,
+            "measured offset {measured} ns"
+        );
+        let (e, judged) = r.finish();
+        if !judged {
+            return None;
+        }
+        ages(&e, name);
+        assert_policy_drove(&e, name);
+        assert_draws(&e, name);
+        Some(())
+    });
 }
 
 #[test]
@@ -288,151 +299,172 @@ fn a_far_clock_50_ms_behind_makes_no_fresh_command_look_stale() {
 #[test]
 fn a_5_ms_delay_with_2_ms_jitter_and_1_percent_loss_still_draws() {
     let _one = support::exclusive();
-    let mut r = Remote::start(
-        "delayed",
-        RemoteLink::Namespaces {
-            wire: Some(WireSpec {
-                delay: Duration::from_millis(5),
-                jitter: Duration::from_millis(2),
-                loss: 0.01,
-                seed: 7,
-            }),
-            clock_offset_ns: 0,
+    support::until_judged(
+        "a_5_ms_delay_with_2_ms_jitter_and_1_percent_loss_still_draws",
+        |_| {
+            let mut r = Remote::start(
+                "delayed",
+                RemoteLink::Namespaces {
+                    wire: Some(WireSpec {
+                        delay: Duration::from_millis(5),
+                        jitter: Duration::from_millis(2),
+                        loss: 0.01,
+                        seed: 7,
+                    }),
+                    clock_offset_ns: 0,
+                },
+                8000,
+            );
+            // What the wire carried over the whole run, read before the rig stops.
+            assert!(
+                wait_for_file(&r.episode_path(), Duration::from_secs(60)),
+                "no episode\n{}",
+                r.log_text()
+            );
+            let counts = r.rig().netlab.as_ref().unwrap().wire_counts();
+            let (e, judged) = r.finish();
+            eprintln!("wire: {counts:?}");
+            assert!(counts.delivered > 1000, "{counts:?}");
+            if !judged {
+                return None;
+            }
+            let a = ages(&e, "delayed");
+            // Both legs' 5 ms: no command is used before it could have crossed them.
+            let fastest = a.first_use.iter().min().copied().unwrap_or(0);
+            assert!(
+                fastest >= 6 * MS,
+                "a command was used {fastest} ns after its state"
+            );
+            assert_draws(&e, "delayed");
+            Some(())
         },
-        8000,
     );
-    // What the wire carried over the whole run, read before the rig stops.
-    assert!(
-        wait_for_file(&r.episode_path(), Duration::from_secs(60)),
-        "no episode\n{}",
-        r.log_text()
-    );
-    let counts = r.rig().netlab.as_ref().unwrap().wire_counts();
-    let e = r.finish();
-    eprintln!("wire: {counts:?}");
-    assert!(counts.delivered > 1000, "{counts:?}");
-    assert_no_control_tick_missed(&e);
-    let a = ages(&e, "delayed");
-    // Both legs' 5 ms: no command is used before it could have crossed them.
-    let fastest = a.first_use.iter().min().copied().unwrap_or(0);
-    assert!(
-        fastest >= 6 * MS,
-        "a command was used {fastest} ns after its state"
-    );
-    assert_draws(&e, "delayed");
 }
 
 #[test]
 fn the_link_down_for_2_s_holds_within_the_expiry_and_resumes() {
     let _one = support::exclusive();
-    let mut r = Remote::start(
-        "partition",
-        RemoteLink::Namespaces {
-            wire: None,
-            clock_offset_ns: 0,
+    support::until_judged(
+        "the_link_down_for_2_s_holds_within_the_expiry_and_resumes",
+        |_| {
+            let mut r = Remote::start(
+                "partition",
+                RemoteLink::Namespaces {
+                    wire: None,
+                    clock_offset_ns: 0,
+                },
+                14000,
+            );
+            let prefix = r.rig().lab_prefix.clone();
+            assert!(
+                wait_for_policy(&prefix, Duration::from_secs(10)),
+                "{}",
+                r.log_text()
+            );
+            // Cut the link while the policy is drawing (model 2 reaches the envelope's side bound
+            // after about 5 s of drawing, and the envelope's hold does not end by itself).
+            std::thread::sleep(Duration::from_secs(1));
+            let clock = MonotonicClock::new();
+            let netlab = r.rig().netlab.as_ref().unwrap();
+            // The link is surely down once `ip` has returned, and surely still down until it is
+            // called again: the window between is the cut (a loaded host can take a second to run
+            // `ip`; one run of 20 Dec measured its return 3.3 s after the cut, with the link already
+            // carrying policy commands 0.2 s before that).
+            netlab.set_link(false).unwrap();
+            let down = clock.now();
+            std::thread::sleep(Duration::from_secs(2));
+            let up = clock.now();
+            netlab.set_link(true).unwrap();
+            let (e, judged) = r.finish();
+            if !judged {
+                return None;
+            }
+            ages(&e, "partition");
+            // After the last command that crossed before the cut expired, control holds.
+            let cut = between(&e, down + MAX_AGE_NS + MS, up);
+            assert_ran_through(&cut, up - down - MAX_AGE_NS - MS, "the partition");
+            // No policy command used, and control holding (for want of a fresh command, or because
+            // the safety envelope stopped the slave).
+            let holding = control_flags::POLICY_STALE | control_flags::ENVELOPE_STOP;
+            if let Some(s) = cut
+                .iter()
+                .find(|s| s.policy_seq != u64::MAX || s.flags & holding == 0)
+            {
+                panic!(
+                "a state {:.1} ms after the cut (the link restored from {:.1} ms on) used policy command {} with flags {:#x}",
+                (s.header.stamp_ns - down) as f64 / 1e6,
+                (up - down) as f64 / 1e6,
+                s.policy_seq as i64,
+                s.flags
+            );
+            }
+            // And takes the policy again once the link is back (TCP retransmits within seconds).
+            let resumed = e
+                .control_states
+                .iter()
+                .find(|s| s.header.stamp_ns > up && s.policy_seq != u64::MAX)
+                .map(|s| s.header.stamp_ns - up);
+            let resumed = resumed.unwrap_or_else(|| panic!("the policy never resumed"));
+            eprintln!(
+                "partition: policy resumed {:.0} ms after the link was restored",
+                resumed as f64 / 1e6
+            );
+            Some(())
         },
-        14000,
-    );
-    let prefix = r.rig().lab_prefix.clone();
-    assert!(
-        wait_for_policy(&prefix, Duration::from_secs(10)),
-        "{}",
-        r.log_text()
-    );
-    // Cut the link while the policy is drawing (model 2 reaches the envelope's side bound
-    // after about 5 s of drawing, and the envelope's hold does not end by itself).
-    std::thread::sleep(Duration::from_secs(1));
-    let clock = MonotonicClock::new();
-    let netlab = r.rig().netlab.as_ref().unwrap();
-    // The link is surely down once `ip` has returned, and surely still down until it is
-    // called again: the window between is the cut (a loaded host can take a second to run
-    // `ip`; one run of 20 Dec measured its return 3.3 s after the cut, with the link already
-    // carrying policy commands 0.2 s before that).
-    netlab.set_link(false).unwrap();
-    let down = clock.now();
-    std::thread::sleep(Duration::from_secs(2));
-    let up = clock.now();
-    netlab.set_link(true).unwrap();
-    let e = r.finish();
-    assert_no_control_tick_missed(&e);
-    ages(&e, "partition");
-    // After the last command that crossed before the cut expired, control holds.
-    let cut = between(&e, down + MAX_AGE_NS + MS, up);
-    assert_ran_through(&cut, up - down - MAX_AGE_NS - MS, "the partition");
-    // No policy command used, and control holding (for want of a fresh command, or because
-    // the safety envelope stopped the slave).
-    let holding = control_flags::POLICY_STALE | control_flags::ENVELOPE_STOP;
-    if let Some(s) = cut
-        .iter()
-        .find(|s| s.policy_seq != u64::MAX || s.flags & holding == 0)
-    {
-        panic!(
-            "a state {:.1} ms after the cut (the link restored from {:.1} ms on) used policy command {} with flags {:#x}",
-            (s.header.stamp_ns - down) as f64 / 1e6,
-            (up - down) as f64 / 1e6,
-            s.policy_seq as i64,
-            s.flags
-        );
-    }
-    // And takes the policy again once the link is back (TCP retransmits within seconds).
-    let resumed = e
-        .control_states
-        .iter()
-        .find(|s| s.header.stamp_ns > up && s.policy_seq != u64::MAX)
-        .map(|s| s.header.stamp_ns - up);
-    let resumed = resumed.unwrap_or_else(|| panic!("the policy never resumed"));
-    eprintln!(
-        "partition: policy resumed {:.0} ms after the link was restored",
-        resumed as f64 / 1e6
     );
 }
 
 fn bridge_kill(name: &'static str, victim: Role) {
     let _one = support::exclusive();
-    let mut r = Remote::start(
-        name,
-        RemoteLink::Namespaces {
-            wire: None,
-            clock_offset_ns: 0,
-        },
-        12000,
-    );
-    let prefix = r.rig().lab_prefix.clone();
-    assert!(
-        wait_for_policy(&prefix, Duration::from_secs(10)),
-        "{}",
-        r.log_text()
-    );
-    std::thread::sleep(Duration::from_secs(2));
-    let clock = MonotonicClock::new();
-    r.rig().kill(victim).unwrap();
-    let killed = clock.now();
-    std::thread::sleep(Duration::from_secs(1));
-    r.rig().restart(victim).unwrap();
-    let restarted = clock.now();
-    let e = r.finish();
-    assert_no_control_tick_missed(&e);
-    ages(&e, name);
-    let dead = between(&e, killed + MAX_AGE_NS + MS, restarted);
-    assert_ran_through(
-        &dead,
-        restarted - killed - MAX_AGE_NS - MS,
-        "the bridge's death",
-    );
-    assert!(
-        dead.iter().all(|s| s.policy_seq == u64::MAX),
-        "a policy command was used while the {victim:?} was dead"
-    );
-    let resumed = e
-        .control_states
-        .iter()
-        .find(|s| s.header.stamp_ns > restarted && s.policy_seq != u64::MAX)
-        .map(|s| s.header.stamp_ns - restarted)
-        .unwrap_or_else(|| panic!("the policy never resumed after the {victim:?} restarted"));
-    eprintln!(
-        "{name}: policy resumed {:.0} ms after the restart",
-        resumed as f64 / 1e6
-    );
+    support::until_judged(name, |_| {
+        let mut r = Remote::start(
+            name,
+            RemoteLink::Namespaces {
+                wire: None,
+                clock_offset_ns: 0,
+            },
+            12000,
+        );
+        let prefix = r.rig().lab_prefix.clone();
+        assert!(
+            wait_for_policy(&prefix, Duration::from_secs(10)),
+            "{}",
+            r.log_text()
+        );
+        std::thread::sleep(Duration::from_secs(2));
+        let clock = MonotonicClock::new();
+        r.rig().kill(victim).unwrap();
+        let killed = clock.now();
+        std::thread::sleep(Duration::from_secs(1));
+        r.rig().restart(victim).unwrap();
+        let restarted = clock.now();
+        let (e, judged) = r.finish();
+        if !judged {
+            return None;
+        }
+        ages(&e, name);
+        let dead = between(&e, killed + MAX_AGE_NS + MS, restarted);
+        assert_ran_through(
+            &dead,
+            restarted - killed - MAX_AGE_NS - MS,
+            "the bridge's death",
+        );
+        assert!(
+            dead.iter().all(|s| s.policy_seq == u64::MAX),
+            "a policy command was used while the {victim:?} was dead"
+        );
+        let resumed = e
+            .control_states
+            .iter()
+            .find(|s| s.header.stamp_ns > restarted && s.policy_seq != u64::MAX)
+            .map(|s| s.header.stamp_ns - restarted)
+            .unwrap_or_else(|| panic!("the policy never resumed after the {victim:?} restarted"));
+        eprintln!(
+            "{name}: policy resumed {:.0} ms after the restart",
+            resumed as f64 / 1e6
+        );
+        Some(())
+    });
 }
 
 #[test]
@@ -448,46 +480,54 @@ fn the_far_bridge_sigkilled_holds_within_the_expiry_and_resumes_after_restart() 
 #[test]
 fn model_show_and_load_work_from_either_side_of_the_bridges() {
     let _one = support::exclusive();
-    let mut r = Remote::start(
-        "models",
-        RemoteLink::Namespaces {
-            wire: None,
-            clock_offset_ns: 0,
+    support::until_judged(
+        "model_show_and_load_work_from_either_side_of_the_bridges",
+        |_| {
+            let mut r = Remote::start(
+                "models",
+                RemoteLink::Namespaces {
+                    wire: None,
+                    clock_offset_ns: 0,
+                },
+                6000,
+            );
+            let model = model2();
+            let sides = [
+                ("lab", r.rig().lab_prefix.clone()),
+                ("far", r.rig().far_prefix.clone()),
+            ];
+            for (side, prefix) in sides {
+                let ipc = Ipc::open(&prefix, "model-client").unwrap();
+                let client = ModelClient::open(&ipc).unwrap();
+                // `model show`: the running model, from a client that started after it was loaded.
+                let shown = client
+                    .status(Duration::from_secs(5))
+                    .unwrap_or_else(|| panic!("{side}: no model status\n{}", r.log_text()));
+                assert!(
+                    shown.path().ends_with("model2.onnx"),
+                    "{side}: shows {:?}",
+                    shown.path()
+                );
+                assert_ne!(shown.model_hash, 0, "{side}: no model identity");
+                // `model load`: the request crosses to the far side (or stays there) and is answered.
+                let loaded = client
+                    .load(&model, Duration::from_secs(20))
+                    .unwrap()
+                    .unwrap_or_else(|| panic!("{side}: no answer to the load\n{}", r.log_text()));
+                assert_eq!(
+                    loaded.result,
+                    model_result::LOADED,
+                    "{side}: {}",
+                    loaded.reason()
+                );
+                assert_eq!(loaded.model_hash, shown.model_hash, "{side}: another model");
+            }
+            let (e, judged) = r.finish();
+            if !judged {
+                return None;
+            }
+            ages(&e, "models");
+            Some(())
         },
-        6000,
     );
-    let model = model2();
-    let sides = [
-        ("lab", r.rig().lab_prefix.clone()),
-        ("far", r.rig().far_prefix.clone()),
-    ];
-    for (side, prefix) in sides {
-        let ipc = Ipc::open(&prefix, "model-client").unwrap();
-        let client = ModelClient::open(&ipc).unwrap();
-        // `model show`: the running model, from a client that started after it was loaded.
-        let shown = client
-            .status(Duration::from_secs(5))
-            .unwrap_or_else(|| panic!("{side}: no model status\n{}", r.log_text()));
-        assert!(
-            shown.path().ends_with("model2.onnx"),
-            "{side}: shows {:?}",
-            shown.path()
-        );
-        assert_ne!(shown.model_hash, 0, "{side}: no model identity");
-        // `model load`: the request crosses to the far side (or stays there) and is answered.
-        let loaded = client
-            .load(&model, Duration::from_secs(20))
-            .unwrap()
-            .unwrap_or_else(|| panic!("{side}: no answer to the load\n{}", r.log_text()));
-        assert_eq!(
-            loaded.result,
-            model_result::LOADED,
-            "{side}: {}",
-            loaded.reason()
-        );
-        assert_eq!(loaded.model_hash, shown.model_hash, "{side}: another model");
-    }
-    let e = r.finish();
-    assert_no_control_tick_missed(&e);
-    ages(&e, "models");
 }

@@ -38,141 +38,156 @@ fn split(name: &'static str, ticks: u64, link: RemoteLink) -> Rig {
     })
 }
 
-/// Waits for the episode, stops both sides and returns the pipeline reader's states.
-fn finish(split: &mut Rig) -> Vec<ControlState> {
+/// Waits for the episode, stops both sides and returns the pipeline reader's states, once
+/// control's no-skip verdict has been judged against `witnesses` (`support::judged_no_skip`;
+/// none when the host was too noisy to judge, and the test runs again): a gap the host made
+/// is not the runtime's, and the pipeline's reader refuses any gap.
+fn finish(split: &mut Rig, witnesses: Vec<shared::witness::Witness>) -> Option<Vec<ControlState>> {
     let path = split.stop_when_recorded(Duration::from_secs(90));
-    checked_states(&path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text()))
+    let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
+    let e = logger::reader::read_episode(&path).unwrap();
+    if !support::judged_no_skip(&e, &records) {
+        return None;
+    }
+    Some(checked_states(&path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text())))
 }
 
 #[test]
 fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
     let _one = support::exclusive();
-    let link = RemoteLink::Namespaces {
-        wire: Some(WireSpec {
-            delay: Duration::from_millis(10),
-            jitter: Duration::from_millis(1),
-            loss: 0.0,
-            seed: 3,
-        }),
-        clock_offset_ns: 0,
-    };
-    // The wire and the bridges are normal-priority processes: two witnesses at their priority,
-    // one on each CPU, tell a stall of the host from a loss of the link's own.
-    let witnesses: Vec<_> = (0..2)
-        .map(|cpu| {
-            shared::witness::Witness::start(shared::witness::Settings::new(
-                1_000_000,
-                0,
-                Some(cpu),
-                150.0,
-            ))
-            .unwrap()
-        })
-        .collect();
-    let mut split = split("split", TICKS, link);
-    let path = split.episode_path();
-    assert!(
-        wait_for_file(&path, Duration::from_secs(90)),
-        "no episode\n{}",
-        split.log_text()
-    );
-    let counts = split.rig().netlab.as_ref().unwrap().wire_counts();
-    assert!(
-        split.rig().running(Role::FarControl).is_some(),
-        "the master side's control is gone"
-    );
-    let states = finish(&mut split);
-    eprintln!("wire: {counts:?}");
-    assert!(
-        counts.delivered > 10_000,
-        "the wire carried the run: {counts:?}"
-    );
+    support::until_judged(
+        "a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains",
+        |_| {
+            let link = RemoteLink::Namespaces {
+                wire: Some(WireSpec {
+                    delay: Duration::from_millis(10),
+                    jitter: Duration::from_millis(1),
+                    loss: 0.0,
+                    seed: 3,
+                }),
+                clock_offset_ns: 0,
+            };
+            // The wire and the bridges are normal-priority processes: two witnesses at their priority,
+            // one on each CPU, tell a stall of the host from a loss of the link's own.
+            let witnesses: Vec<_> = (0..2)
+                .map(|cpu| {
+                    shared::witness::Witness::start(shared::witness::Settings::new(
+                        1_000_000,
+                        0,
+                        Some(cpu),
+                        150.0,
+                    ))
+                    .unwrap()
+                })
+                .collect();
+            let control_witnesses = support::witnesses_on_both_cpus(150.0);
+            let mut split = split("split", TICKS, link);
+            let path = split.episode_path();
+            assert!(
+                wait_for_file(&path, Duration::from_secs(90)),
+                "no episode\n{}",
+                split.log_text()
+            );
+            let counts = split.rig().netlab.as_ref().unwrap().wire_counts();
+            assert!(
+                split.rig().running(Role::FarControl).is_some(),
+                "the master side's control is gone"
+            );
+            let states = finish(&mut split, control_witnesses)?;
+            eprintln!("wire: {counts:?}");
+            assert!(
+                counts.delivered > 10_000,
+                "the wire carried the run: {counts:?}"
+            );
 
-    // The pipeline's own reader: complete, no gap, nothing lost; sequences for both models.
-    let config = Config::default();
-    assert_eq!(states.len() as u64, TICKS);
-    for kind in [ModelKind::TorqueReference, ModelKind::MasterCommand] {
-        let s = sequence("split", &states, kind, &config, &path).unwrap();
-        assert!(!s.inputs.is_empty(), "{kind:?}: no training steps");
-    }
+            // The pipeline's own reader: complete, no gap, nothing lost; sequences for both models.
+            let config = Config::default();
+            assert_eq!(states.len() as u64, TICKS);
+            for kind in [ModelKind::TorqueReference, ModelKind::MasterCommand] {
+                let s = sequence("split", &states, kind, &config, &path).unwrap();
+                assert!(!s.inputs.is_empty(), "{kind:?}: no training steps");
+            }
 
-    // The two halves ran coupled: after the first contact, every tick in teleoperation.
-    let first = states
-        .iter()
-        .position(|s| s.mode == ControlMode::Teleoperation as u32)
-        .expect("the slave never heard the master");
-    // A loss of the link after it came up is the host's when a witness woke more than 2 ms
-    // late within the 40 ms before (the host stalled the link's processes longer than the 10 ms
-    // timeout allows for the 10 ms wire's own frames), the link's own otherwise.
-    let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
-    // Where each loss began (tick of the episode), how long it held and whose it was.
-    let mut losses: Vec<(usize, usize, &str)> = Vec::new();
-    for (i, s) in states.iter().enumerate().skip(first) {
-        if s.flags & control_flags::LINK_LOST == 0 {
-            continue;
-        }
-        match losses.last_mut() {
-            Some(last) if last.0 + last.1 == i => last.1 += 1,
-            _ => {
-                let t0 = s.header.stamp_ns;
-                let host = records
-                    .iter()
-                    .any(|r| r.late_during(t0.saturating_sub(40_000_000), t0, 2_000_000));
-                losses.push((i, 1, if host { "host" } else { "own" }));
+            // The two halves ran coupled: after the first contact, every tick in teleoperation.
+            let first = states
+                .iter()
+                .position(|s| s.mode == ControlMode::Teleoperation as u32)
+                .expect("the slave never heard the master");
+            // A loss of the link after it came up is the host's when a witness woke more than 2 ms
+            // late within the 40 ms before (the host stalled the link's processes longer than the 10 ms
+            // timeout allows for the 10 ms wire's own frames), the link's own otherwise.
+            let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
+            // Where each loss began (tick of the episode), how long it held and whose it was.
+            let mut losses: Vec<(usize, usize, &str)> = Vec::new();
+            for (i, s) in states.iter().enumerate().skip(first) {
+                if s.flags & control_flags::LINK_LOST == 0 {
+                    continue;
+                }
+                match losses.last_mut() {
+                    Some(last) if last.0 + last.1 == i => last.1 += 1,
+                    _ => {
+                        let t0 = s.header.stamp_ns;
+                        let host = records
+                            .iter()
+                            .any(|r| r.late_during(t0.saturating_sub(40_000_000), t0, 2_000_000));
+                        losses.push((i, 1, if host { "host" } else { "own" }));
+                    }
+                }
             }
-        }
-    }
-    let held: usize = losses.iter().map(|l| l.1).sum();
-    let host = losses.iter().filter(|l| l.2 == "host").count();
-    let own = losses.len() - host;
-    eprintln!("link lost after it came up: {held} ticks in {} losses of the host's, {own} with the host on time", host);
-    eprintln!(
-        "losses (tick, ticks held, whose) of {} ticks: {losses:?}",
-        states.len()
-    );
-    // Losses with both witnesses on time do happen (11 in one run of 17 Dec, 72 ticks held of
-    // 12000): a pause of the wire or the bridges that the witnesses do not see, not explained
-    // yet. The halves must stay coupled for 99 % of the ticks after first contact, and every
-    // loss must end within 100 ticks (the longest seen is 19): the link comes back. A loss the
-    // episode's end cut off counts as ended when it began within the last 100 ticks (one run of
-    // 17 Dec ended inside its only loss, 16 ticks long).
-    const LONGEST_LOSS: usize = 100;
-    let after = states.len() - first;
-    assert!(
-        held * 100 <= after,
-        "the link was lost for {held} of {after} ticks ({own} losses with the host on time, {host} of the host's)"
-    );
-    for &(tick, ticks, whose) in &losses {
-        assert!(
-            ticks <= LONGEST_LOSS,
-            "the link, lost at tick {tick} ({whose}), stayed lost for {ticks} ticks{}",
-            if tick + ticks == states.len() {
-                ", to the end of the run"
-            } else {
-                ""
-            }
+            let held: usize = losses.iter().map(|l| l.1).sum();
+            let host = losses.iter().filter(|l| l.2 == "host").count();
+            let own = losses.len() - host;
+            eprintln!("link lost after it came up: {held} ticks in {} losses of the host's, {own} with the host on time", host);
+            eprintln!(
+                "losses (tick, ticks held, whose) of {} ticks: {losses:?}",
+                states.len()
+            );
+            // Losses with both witnesses on time do happen (11 in one run of 17 Dec, 72 ticks held of
+            // 12000): a pause of the wire or the bridges that the witnesses do not see, not explained
+            // yet. The halves must stay coupled for 99 % of the ticks after first contact, and every
+            // loss must end within 100 ticks (the longest seen is 19): the link comes back. A loss the
+            // episode's end cut off counts as ended when it began within the last 100 ticks (one run of
+            // 17 Dec ended inside its only loss, 16 ticks long).
+            const LONGEST_LOSS: usize = 100;
+            let after = states.len() - first;
+            assert!(
+            held * 100 <= after,
+            "the link was lost for {held} of {after} ticks ({own} losses with the host on time, {host} of the host's)"
         );
-    }
-    // The master's angles the slave side recorded are the master's moving arm, not a copy of
-    // the slave: they lead it.
-    let lead = states[first..]
-        .iter()
-        .map(|s| (s.master.angle[1] - s.slave.angle[1]).abs())
-        .fold(0.0f64, f64::max);
-    assert!(
-        lead > 1e-3,
-        "the master's angle never differs from the slave's"
-    );
+            for &(tick, ticks, whose) in &losses {
+                assert!(
+                    ticks <= LONGEST_LOSS,
+                    "the link, lost at tick {tick} ({whose}), stayed lost for {ticks} ticks{}",
+                    if tick + ticks == states.len() {
+                        ", to the end of the run"
+                    } else {
+                        ""
+                    }
+                );
+            }
+            // The master's angles the slave side recorded are the master's moving arm, not a copy of
+            // the slave: they lead it.
+            let lead = states[first..]
+                .iter()
+                .map(|s| (s.master.angle[1] - s.slave.angle[1]).abs())
+                .fold(0.0f64, f64::max);
+            assert!(
+                lead > 1e-3,
+                "the master's angle never differs from the slave's"
+            );
 
-    let e = logger::reader::read_episode(&path).unwrap();
-    let mut world = Config::default();
-    world.simulator.world.ruler_angle_deg = ANGLE_DEG;
-    let drawn_mm = eval::episode_trace::outcome(&world, &e, 1).drawn_m * 1e3;
-    eprintln!("drawn {drawn_mm:.1} mm over the split link");
-    assert!(
-        drawn_mm >= 20.0,
-        "drew {drawn_mm:.1} mm\n{}",
-        split.log_text()
+            let e = logger::reader::read_episode(&path).unwrap();
+            let mut world = Config::default();
+            world.simulator.world.ruler_angle_deg = ANGLE_DEG;
+            let drawn_mm = eval::episode_trace::outcome(&world, &e, 1).drawn_m * 1e3;
+            eprintln!("drawn {drawn_mm:.1} mm over the split link");
+            assert!(
+                drawn_mm >= 20.0,
+                "drew {drawn_mm:.1} mm\n{}",
+                split.log_text()
+            );
+            Some(())
+        },
     );
 }
 
@@ -188,101 +203,109 @@ fn a_stopped_bridge_makes_both_sides_safe_and_the_link_resumes_without_a_jump() 
     use shared::ipc::{take_newest, Ipc, CONTROL_STATE, HEALTH};
 
     let _one = support::exclusive();
-    let link = RemoteLink::Namespaces {
-        wire: None,
-        clock_offset_ns: 0,
-    };
-    let mut split = split("cut", 9000, link);
-    let rig = split.rig();
-    let clock = MonotonicClock::new();
-    let far = Ipc::open(&rig.far_prefix, "cut-watch").unwrap();
-    let far_states = far.newest(CONTROL_STATE).unwrap();
-    let far_health = far.recording(HEALTH).unwrap();
-    let mut named_in_health = false;
-    std::thread::sleep(Duration::from_secs(4));
-    let stopped_at = clock.now();
-    rig.signal(Role::FarBridge, Signal::SIGSTOP).unwrap();
-    let mut master_safe_at = None;
-    while clock.now() < stopped_at + 1_000_000_000 {
-        while let Ok(Some(h)) = far_health.receive() {
-            let h: Health = *h.payload();
-            named_in_health |= h.service == service_id::CONTROL && h.state == LINK_LOST_STATE;
-        }
-        if let Some(s) = take_newest(&far_states) {
-            if s.flags & control_flags::LINK_LOST != 0 && master_safe_at.is_none() {
-                master_safe_at = Some(s.header.stamp_ns);
+    support::until_judged(
+        "a_stopped_bridge_makes_both_sides_safe_and_the_link_resumes_without_a_jump",
+        |_| {
+            let link = RemoteLink::Namespaces {
+                wire: None,
+                clock_offset_ns: 0,
+            };
+            let control_witnesses = support::witnesses_on_both_cpus(150.0);
+            let mut split = split("cut", 9000, link);
+            let rig = split.rig();
+            let clock = MonotonicClock::new();
+            let far = Ipc::open(&rig.far_prefix, "cut-watch").unwrap();
+            let far_states = far.newest(CONTROL_STATE).unwrap();
+            let far_health = far.recording(HEALTH).unwrap();
+            let mut named_in_health = false;
+            std::thread::sleep(Duration::from_secs(4));
+            let stopped_at = clock.now();
+            rig.signal(Role::FarBridge, Signal::SIGSTOP).unwrap();
+            let mut master_safe_at = None;
+            while clock.now() < stopped_at + 1_000_000_000 {
+                while let Ok(Some(h)) = far_health.receive() {
+                    let h: Health = *h.payload();
+                    named_in_health |=
+                        h.service == service_id::CONTROL && h.state == LINK_LOST_STATE;
+                }
+                if let Some(s) = take_newest(&far_states) {
+                    if s.flags & control_flags::LINK_LOST != 0 && master_safe_at.is_none() {
+                        master_safe_at = Some(s.header.stamp_ns);
+                    }
+                }
+                std::thread::sleep(Duration::from_millis(2));
             }
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let resumed_at = clock.now();
-    rig.signal(Role::FarBridge, Signal::SIGCONT).unwrap();
-    assert!(
-        named_in_health,
-        "the master side's control never said in its health that the link was lost"
-    );
-    assert_eq!(
-        control::service::describe_mode(LINK_LOST_STATE),
-        "link lost (slave holds, master floats)"
-    );
-    drop(far_health);
-    drop(far_states);
-    drop(far);
-    let states = finish(&mut split);
+            let resumed_at = clock.now();
+            rig.signal(Role::FarBridge, Signal::SIGCONT).unwrap();
+            assert!(
+                named_in_health,
+                "the master side's control never said in its health that the link was lost"
+            );
+            assert_eq!(
+                control::service::describe_mode(LINK_LOST_STATE),
+                "link lost (slave holds, master floats)"
+            );
+            drop(far_health);
+            drop(far_states);
+            drop(far);
+            let states = finish(&mut split, control_witnesses)?;
 
-    const MS: u64 = 1_000_000;
-    let lost = |s: &shared::frames::ControlState| s.flags & control_flags::LINK_LOST != 0;
-    let slave_safe_at = states
-        .iter()
-        .find(|s| s.header.stamp_ns >= stopped_at && lost(s))
-        .map(|s| s.header.stamp_ns)
-        .expect("the slave side never went safe");
-    let master_safe_at = master_safe_at.expect("the master side never went safe");
-    eprintln!(
-        "safe after the stop: slave {:.1} ms, master {:.1} ms",
-        (slave_safe_at - stopped_at) as f64 / 1e6,
-        master_safe_at.saturating_sub(stopped_at) as f64 / 1e6
+            const MS: u64 = 1_000_000;
+            let lost = |s: &shared::frames::ControlState| s.flags & control_flags::LINK_LOST != 0;
+            let slave_safe_at = states
+                .iter()
+                .find(|s| s.header.stamp_ns >= stopped_at && lost(s))
+                .map(|s| s.header.stamp_ns)
+                .expect("the slave side never went safe");
+            let master_safe_at = master_safe_at.expect("the master side never went safe");
+            eprintln!(
+                "safe after the stop: slave {:.1} ms, master {:.1} ms",
+                (slave_safe_at - stopped_at) as f64 / 1e6,
+                master_safe_at.saturating_sub(stopped_at) as f64 / 1e6
+            );
+            // The timeout is 10 ms; a generous bound for the host's scheduling of three processes.
+            assert!(slave_safe_at - stopped_at < 200 * MS);
+            assert!(master_safe_at.saturating_sub(stopped_at) < 200 * MS);
+            let back = states
+                .iter()
+                .find(|s| s.header.stamp_ns > resumed_at && !lost(s))
+                .map(|s| s.header.stamp_ns)
+                .expect("the slave side never resumed");
+            assert!(
+                back - resumed_at < 1000 * MS,
+                "resumed after {} ms",
+                (back - resumed_at) / MS
+            );
+            // Smooth: the slave's motor torque steps at the switches no more than twice the largest
+            // step of the coupled run before the cut.
+            let step = |w: &[shared::frames::ControlState]| {
+                (0..3)
+                    .map(|j| (w[1].slave.motor_torque[j] - w[0].slave.motor_torque[j]).abs())
+                    .fold(0.0f64, f64::max)
+            };
+            let first = states
+                .iter()
+                .position(|s| s.mode == ControlMode::Teleoperation as u32)
+                .unwrap();
+            let coupled = states[first + 200..]
+                .windows(2)
+                .filter(|w| w[1].header.stamp_ns < stopped_at)
+                .map(step)
+                .fold(0.0f64, f64::max);
+            let switching = states
+                .windows(2)
+                .filter(|w| {
+                    let t = w[1].header.stamp_ns;
+                    (stopped_at..stopped_at + 300 * MS).contains(&t)
+                        || (resumed_at..resumed_at + 1300 * MS).contains(&t)
+                })
+                .map(step)
+                .fold(0.0f64, f64::max);
+            eprintln!(
+            "largest slave torque step: {switching:.4} N·m at the switches, {coupled:.4} coupled"
+        );
+            assert!(switching <= 2.0 * coupled.max(1e-3));
+            Some(())
+        },
     );
-    // The timeout is 10 ms; a generous bound for the host's scheduling of three processes.
-    assert!(slave_safe_at - stopped_at < 200 * MS);
-    assert!(master_safe_at.saturating_sub(stopped_at) < 200 * MS);
-    let back = states
-        .iter()
-        .find(|s| s.header.stamp_ns > resumed_at && !lost(s))
-        .map(|s| s.header.stamp_ns)
-        .expect("the slave side never resumed");
-    assert!(
-        back - resumed_at < 1000 * MS,
-        "resumed after {} ms",
-        (back - resumed_at) / MS
-    );
-    // Smooth: the slave's motor torque steps at the switches no more than twice the largest
-    // step of the coupled run before the cut.
-    let step = |w: &[shared::frames::ControlState]| {
-        (0..3)
-            .map(|j| (w[1].slave.motor_torque[j] - w[0].slave.motor_torque[j]).abs())
-            .fold(0.0f64, f64::max)
-    };
-    let first = states
-        .iter()
-        .position(|s| s.mode == ControlMode::Teleoperation as u32)
-        .unwrap();
-    let coupled = states[first + 200..]
-        .windows(2)
-        .filter(|w| w[1].header.stamp_ns < stopped_at)
-        .map(step)
-        .fold(0.0f64, f64::max);
-    let switching = states
-        .windows(2)
-        .filter(|w| {
-            let t = w[1].header.stamp_ns;
-            (stopped_at..stopped_at + 300 * MS).contains(&t)
-                || (resumed_at..resumed_at + 1300 * MS).contains(&t)
-        })
-        .map(step)
-        .fold(0.0f64, f64::max);
-    eprintln!(
-        "largest slave torque step: {switching:.4} N·m at the switches, {coupled:.4} coupled"
-    );
-    assert!(switching <= 2.0 * coupled.max(1e-3));
 }

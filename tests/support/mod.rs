@@ -405,3 +405,151 @@ pub fn bilateral(args: &[&str], limit: Duration) -> std::process::Output {
         .expect("the bilateral binary (cargo builds it with the workspace)");
     run_bounded(std::process::Command::new(bin).args(args), limit)
 }
+
+/// A run of device samples control never answered: the first one's sequence number, how many,
+/// and the stamps of the answered samples around it (monotonic ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SkippedRun {
+    /// The first skipped sample's number.
+    pub first: u64,
+    /// Samples skipped.
+    pub count: u64,
+    /// Stamp of the answered sample before the run (ns).
+    pub from_ns: u64,
+    /// Stamp of the answered sample after it (ns).
+    pub to_ns: u64,
+}
+
+/// The runs of samples that `states` (in order) skip, with the stamps from `samples`.
+pub fn skipped_runs(
+    states: &[shared::frames::ControlState],
+    samples: &[shared::frames::DeviceSample],
+) -> Vec<SkippedRun> {
+    let stamp = |seq: u64| {
+        samples
+            .iter()
+            .find(|s| s.header.seq == seq)
+            .map(|s| s.header.stamp_ns)
+            .unwrap_or_else(|| panic!("the log lacks device sample {seq}, which control answered"))
+    };
+    let mut runs = Vec::new();
+    for w in states.windows(2) {
+        assert!(
+            w[1].sample_seq > w[0].sample_seq,
+            "control answered sample {} after sample {}",
+            w[1].sample_seq,
+            w[0].sample_seq
+        );
+        let count = w[1].sample_seq - w[0].sample_seq - 1;
+        if count > 0 {
+            runs.push(SkippedRun {
+                first: w[0].sample_seq + 1,
+                count,
+                from_ns: stamp(w[0].sample_seq),
+                to_ns: stamp(w[1].sample_seq),
+            });
+        }
+    }
+    runs
+}
+
+/// The verdict "every device sample is answered by a control state, in order, except where the
+/// host held a loop up" on one run: a run of samples control never answered (its backlog
+/// overflowed) is the host's only when a witness on the device's or control's CPU, one priority
+/// above them, was itself late by at least half the run's span at a moment overlapping it
+/// ([`own_shortfalls`]); a run it does not excuse fails, naming it. A run whose witnesses
+/// missed more than `shared::witness::NOISY_SHARE` of their deadlines is not judged.
+pub fn control_answered_every_sample(
+    e: &logger::reader::Episode,
+    device_cpu: &shared::witness::Record,
+    control_cpu: &shared::witness::Record,
+) -> Result<String, Judged> {
+    let states = &e.control_states;
+    let runs = skipped_runs(states, &e.device_samples);
+    let skipped: u64 = runs.iter().map(|r| r.count).sum();
+    let (own, all) = own_shortfalls(
+        &[device_cpu, control_cpu],
+        runs.iter().map(|r| (r.from_ns, r.to_ns)),
+    );
+    let late = |r: &shared::witness::Record| {
+        format!(
+            "{} of {} wake-ups late, max {:.1} ms",
+            r.late(shared::witness::LATE_NS),
+            r.ticks.len(),
+            r.lateness().max_ns as f64 / 1e6
+        )
+    };
+    let summary = format!(
+        "control skipped {skipped} device samples in {all} runs, {own} of them not excused by a \
+         witness late by half as long (device CPU: {}; control CPU: {})",
+        late(device_cpu),
+        late(control_cpu)
+    );
+    let (first, last) = match (e.device_samples.first(), e.device_samples.last()) {
+        (Some(a), Some(b)) => (a.header.stamp_ns, b.header.stamp_ns),
+        _ => return Err(Judged::Failed("no device samples".into())),
+    };
+    host_quiet_enough(&[device_cpu, control_cpu], first, last)
+        .map_err(|why| Judged::NotJudged(format!("{why}; {summary}")))?;
+    if own > 0 {
+        return Err(Judged::Failed(format!(
+            "control skipped device samples the witnesses do not excuse: runs (first sample, \
+             count, ms) {:?}; {summary}",
+            runs.iter()
+                .map(|r| (r.first, r.count, (r.to_ns - r.from_ns) as f64 / 1e6))
+                .collect::<Vec<_>>()
+        )));
+    }
+    let n = e.device_samples.len() as i64 - skipped as i64;
+    if (states.len() as i64 - n).abs() > 2 {
+        return Err(Judged::Failed(format!(
+            "{} states for {} samples, {skipped} of them skipped",
+            states.len(),
+            e.device_samples.len()
+        )));
+    }
+    Ok(summary)
+}
+
+/// Why a run was not passed.
+#[derive(Debug)]
+pub enum Judged {
+    /// The verdict failed, saying why.
+    Failed(String),
+    /// The host was too noisy to judge the run.
+    NotJudged(String),
+}
+
+/// A witness on each of the two CPUs one priority above the loops of [`BENCH_CONFIG`], for
+/// runs of up to `seconds` whose loops are not pinned.
+pub fn witnesses_on_both_cpus(seconds: f64) -> Vec<shared::witness::Witness> {
+    (0..2)
+        .map(|cpu| {
+            shared::witness::Witness::start(shared::witness::Settings::new(
+                1_000_000,
+                shared::witness::Settings::above(BENCH_PRIORITY),
+                Some(cpu),
+                seconds,
+            ))
+            .expect("witness thread")
+        })
+        .collect()
+}
+
+/// Control answered every device sample in order, except where a witness shows the host held
+/// the loops up ([`control_answered_every_sample`]; the loops are not pinned, so either
+/// CPU's witness can excuse): `true` when that held, `false` when the host was too noisy to
+/// judge (the test runs again, [`until_judged`]); panics when it failed.
+pub fn judged_no_skip(e: &logger::reader::Episode, records: &[shared::witness::Record]) -> bool {
+    match control_answered_every_sample(e, &records[0], &records[1]) {
+        Ok(summary) => {
+            println!("{summary}");
+            true
+        }
+        Err(Judged::NotJudged(why)) => {
+            println!("{why}");
+            false
+        }
+        Err(Judged::Failed(why)) => panic!("{why}"),
+    }
+}
