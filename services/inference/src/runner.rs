@@ -101,7 +101,6 @@ impl Window {
     }
 }
 
-/// Control states averaged into one input.
 /// Whether a policy stepping every `every` control states steps on the state numbered
 /// `state_seq`: the last of each policy period, counted from control's first state (seq 0).
 pub fn steps_on(state_seq: u64, every: u64) -> bool {
@@ -122,9 +121,10 @@ fn periods_per_step(policy_period_s: f64, control_period_s: f64) -> u64 {
     ((policy_period_s / control_period_s).round() as u64).max(1)
 }
 
+/// Control states averaged into one input: a whole policy period's, or the newest.
 fn span(mean_over_period: bool, policy_period_s: f64, control_period_s: f64) -> usize {
     if mean_over_period {
-        ((policy_period_s / control_period_s).round() as usize).max(1)
+        periods_per_step(policy_period_s, control_period_s) as usize
     } else {
         1
     }
