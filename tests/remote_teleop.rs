@@ -49,6 +49,20 @@ fn finish(split: &mut Rig, witnesses: Vec<shared::witness::Witness>) -> Option<V
     if !support::judged_no_skip(&e, &records) {
         return None;
     }
+    // Judged and excused: the host held a loop up long enough to skip samples, which the
+    // verdict allows; the demonstration has a hole the pipeline's reader rightly refuses, so the
+    // run cannot carry the rest of the test and is recorded again.
+    let excused: u64 = support::skipped_runs(&e.control_states, &e.device_samples)
+        .iter()
+        .map(|r| r.count)
+        .sum();
+    if excused > 0 {
+        println!(
+            "the host made a hole of {excused} samples in the demonstration (excused above); \
+             the pipeline's reader refuses holes, so the run is not judged"
+        );
+        return None;
+    }
     Some(checked_states(&path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text())))
 }
 

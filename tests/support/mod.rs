@@ -81,17 +81,18 @@ pub fn host_quiet_overall(records: &[&shared::witness::Record]) -> Result<f64, S
     host_quiet_enough(records, from, to)
 }
 
-/// Runs `attempt` until it returns a verdict (`Some`): `None` means the host was too noisy to
-/// judge that run ([`host_quiet_enough`]). Panics, saying so, if no attempt of
+/// Runs `attempt` until it returns a verdict (`Some`): `None` means the host kept that run from
+/// one (too noisy to judge, [`host_quiet_enough`], or a loss it made, excused, that leaves the
+/// rest of the test nothing to check; the attempt says which). Panics, saying so, if no attempt of
 /// [`JUDGE_ATTEMPTS`] was judged: a pass must mean the runtime was seen doing its job.
 pub fn until_judged<T>(what: &str, mut attempt: impl FnMut(usize) -> Option<T>) -> T {
     for i in 1..=JUDGE_ATTEMPTS {
         if let Some(v) = attempt(i) {
             return v;
         }
-        println!("{what}: attempt {i} of {JUDGE_ATTEMPTS} not judged (host too noisy)");
+        println!("{what}: attempt {i} of {JUDGE_ATTEMPTS} not judged (the host's doing, said above)");
     }
-    panic!("{what}: the host was too noisy to judge in {JUDGE_ATTEMPTS} attempts")
+    panic!("{what}: the host allowed no verdict in {JUDGE_ATTEMPTS} attempts")
 }
 
 /// The wake-ups of the device, from its samples: each sample is stamped at the device's
