@@ -2,6 +2,7 @@
 //! episode files, training of the two LSTM policies, their export to ONNX, and (re-exported
 //! from the lean `onnx_policy` crate) loading them through ONNX Runtime.
 
+pub mod chunked;
 pub mod dataset;
 pub mod fixtures;
 pub mod lerobot;

@@ -102,6 +102,7 @@ pub fn train_model(
         data_hash: set.data_hash.clone(),
         hidden_size: t.hidden_size,
         num_layers: t.layers,
+        chunk: None,
     };
     onnx::write(out, &weights, &meta)?;
     let validation_loss = report.validation_loss.last().map_or(f32::NAN, |v| v.1);

@@ -10,7 +10,8 @@
 use serde::{Deserialize, Serialize};
 
 pub use onnx_policy::metadata::{
-    kind_outputs, names, PolicyMetadata, Signal, METADATA_KEY, METADATA_VERSION,
+    kind_outputs, metadata_version_for, names, ChunkShape, PolicyMetadata, Signal,
+    CHUNKED_METADATA_VERSION, METADATA_KEY, METADATA_VERSION,
 };
 
 /// Weights of one LSTM layer.

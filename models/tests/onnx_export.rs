@@ -64,6 +64,7 @@ fn meta_for(w: &PolicyWeights) -> PolicyMetadata {
         data_hash: "0123abcd".into(),
         hidden_size: w.hidden_size,
         num_layers: w.layers.len(),
+        chunk: None,
     }
 }
 

@@ -72,6 +72,7 @@ fn assert_onnx_runtime_matches(
         data_hash: data.data_hash.clone(),
         hidden_size: 100,
         num_layers: 2,
+        chunk: None,
     };
     let path = dir.join("m.onnx");
     models::onnx::write(&path, &a.weights().unwrap(), &meta).unwrap();

@@ -46,7 +46,8 @@ pub struct PolicyMetadata {
         skip_serializing_if = "is_metadata_version"
     )]
     pub metadata_version: u32,
-    /// 1: slave torque reference; 2: master angle/velocity/torque command.
+    /// 1: slave torque reference; 2: master angle/velocity/torque command; 3: a chunk of
+    /// master commands from a window of steps (layout 2, with `chunk`).
     pub model_kind: u32,
     /// Frame schema version of the data it was trained on.
     pub schema_version: u32,
@@ -66,19 +67,51 @@ pub struct PolicyMetadata {
     pub data_hash: String,
     /// Hidden units per layer and layer count, repeated for checks.
     pub hidden_size: usize,
-    /// LSTM layers.
+    /// LSTM layers (model 3: encoder layers).
     pub num_layers: usize,
+    /// Model 3 only (layout 2): the input window and the output chunk, in policy steps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chunk: Option<ChunkShape>,
+}
+
+/// The window a chunked policy (model 3) reads and the chunk it writes, in policy steps: its
+/// graph takes `x` [1, window_steps, inputs], the newest step last, and gives `y`
+/// [1, chunk_steps, outputs], row `k` the command `k + 1` policy periods after the newest input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChunkShape {
+    /// Policy steps of input (H).
+    pub window_steps: usize,
+    /// Policy steps of output (K).
+    pub chunk_steps: usize,
 }
 
 /// Key of the JSON metadata in the ONNX file's `metadata_props`.
 pub const METADATA_KEY: &str = "bilateral.policy";
 
-/// The layout version of [`PolicyMetadata`] this runtime reads; the committed JSON schema
+/// The layout version of [`PolicyMetadata`] the LSTMs (kinds 1 and 2) are written in, and the
+/// one assumed when a record names none; the committed JSON schema
 /// `models/onnx-policy/schema/bilateral.policy.v1.json` describes it.
 pub const METADATA_VERSION: u32 = 1;
 
-/// The committed JSON schema of the metadata record, for outsiders' validators.
+/// The layout that adds model 3 and its `chunk` (`bilateral.policy.v2.json`); this runtime
+/// reads both.
+pub const CHUNKED_METADATA_VERSION: u32 = 2;
+
+/// The layout a record of `kind` is written in.
+pub fn metadata_version_for(kind: u32) -> u32 {
+    if kind == 3 {
+        CHUNKED_METADATA_VERSION
+    } else {
+        METADATA_VERSION
+    }
+}
+
+/// The committed JSON schema of the metadata record (layout 1), for outsiders' validators.
 pub const SCHEMA_JSON: &str = include_str!("../schema/bilateral.policy.v1.json");
+
+/// The committed JSON schema of layout 2 (model 3's records).
+pub const SCHEMA_V2_JSON: &str = include_str!("../schema/bilateral.policy.v2.json");
 
 fn metadata_version() -> u32 {
     METADATA_VERSION
@@ -89,11 +122,12 @@ fn is_metadata_version(v: &u32) -> bool {
 }
 
 /// The output names a model of `kind` must have, in order: model 1 the slave's torque
-/// reference, model 2 the master's angle, velocity and reaction torque; `None` for another kind.
+/// reference, models 2 and 3 the master's angle, velocity and reaction torque (model 3 once per
+/// chunk step); `None` for another kind.
 pub fn kind_outputs(kind: u32) -> Option<Vec<String>> {
     let quantities: &[&str] = match kind {
         1 => &["slave.torque_reference"],
-        2 => &["master.angle", "master.velocity", "master.reaction_torque"],
+        2 | 3 => &["master.angle", "master.velocity", "master.reaction_torque"],
         _ => return None,
     };
     Some(
@@ -116,12 +150,16 @@ pub fn unit_of(name: &str) -> Option<&'static str> {
 /// that name no field ([`UnknownInput`]); each says how to fix it ([`ContractProblem::fix`]).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ContractProblem {
-    /// The record's layout version is not [`METADATA_VERSION`].
-    #[error("metadata_version is {0}, this runtime reads {METADATA_VERSION}")]
+    /// The record's layout version is neither [`METADATA_VERSION`] nor
+    /// [`CHUNKED_METADATA_VERSION`].
+    #[error("metadata_version is {0}, this runtime reads {METADATA_VERSION} and {CHUNKED_METADATA_VERSION}")]
     MetadataVersion(u32),
-    /// The kind is neither 1 nor 2.
-    #[error("model_kind is {0}, not 1 (slave torque reference) or 2 (master command)")]
+    /// The kind is not 1, 2 or 3.
+    #[error("model_kind is {0}, not 1 (slave torque reference), 2 (master command) or 3 (chunked master commands)")]
     UnknownKind(u32),
+    /// A model 3 record without `chunk` or in layout 1, or an LSTM's with `chunk`.
+    #[error("{0}")]
+    Chunk(&'static str),
     /// The outputs are not the kind's, in its order.
     #[error("{}", outputs_mismatch(*kind, expected, found))]
     Outputs {
@@ -179,6 +217,7 @@ pub enum ContractProblem {
 fn outputs_mismatch(kind: u32, expected: &[String], found: &[String]) -> String {
     let want = match kind {
         1 => "slave.torque_reference[0..2]",
+        3 => "master.angle[0..2], master.velocity[0..2], master.reaction_torque[0..2] (per chunk step)",
         _ => "master.angle[0..2], master.velocity[0..2], master.reaction_torque[0..2]",
     };
     if found.len() != expected.len() {
@@ -205,8 +244,9 @@ impl ContractProblem {
     /// What to change so that the file conforms.
     pub fn fix(&self) -> String {
         match self {
-            Self::MetadataVersion(_) => format!("write the record in layout {METADATA_VERSION} (models/onnx-policy/schema/bilateral.policy.v1.json)"),
-            Self::UnknownKind(_) => "set model_kind to 1 or 2, with that kind's outputs".into(),
+            Self::MetadataVersion(_) => format!("write the record in layout {METADATA_VERSION} (models/onnx-policy/schema/bilateral.policy.v1.json), or {CHUNKED_METADATA_VERSION} for model 3 (bilateral.policy.v2.json)"),
+            Self::UnknownKind(_) => "set model_kind to 1, 2 or 3, with that kind's outputs".into(),
+            Self::Chunk(_) => "a model 3 record is layout 2 (metadata_version 2) with chunk {window_steps, chunk_steps}, both at least 1; a model 1 or 2 record has no chunk".into(),
             Self::Outputs { .. } => "name y's values as the kind's outputs, in that order, with the network's outputs in the same order".into(),
             Self::Unit { expected, .. } => format!("convert the range to {expected} (the network must see the values in {expected}) and write unit '{expected}'"),
             Self::Range { .. } => "give the values that normalise to 0 (min) and 1 (max), finite, with min < max".into(),
@@ -222,8 +262,21 @@ impl ContractProblem {
 /// name no field are [`InputMap::new`]'s to report.
 pub fn contract_problems(m: &PolicyMetadata) -> Vec<ContractProblem> {
     let mut out = Vec::new();
-    if m.metadata_version != METADATA_VERSION {
+    if ![METADATA_VERSION, CHUNKED_METADATA_VERSION].contains(&m.metadata_version) {
         out.push(ContractProblem::MetadataVersion(m.metadata_version));
+    }
+    match (m.model_kind, m.chunk) {
+        (3, None) => out.push(ContractProblem::Chunk("model_kind is 3 but the record has no chunk")),
+        (3, Some(_)) if m.metadata_version < CHUNKED_METADATA_VERSION => out.push(
+            ContractProblem::Chunk("model_kind 3 needs layout 2, but metadata_version is 1"),
+        ),
+        (3, Some(c)) if c.window_steps == 0 || c.chunk_steps == 0 => out.push(
+            ContractProblem::Chunk("chunk.window_steps and chunk.chunk_steps must be at least 1"),
+        ),
+        (1 | 2, Some(_)) => out.push(ContractProblem::Chunk(
+            "an LSTM (model_kind 1 or 2) has no chunk; the record has one",
+        )),
+        _ => {}
     }
     match kind_outputs(m.model_kind) {
         None => out.push(ContractProblem::UnknownKind(m.model_kind)),
@@ -480,6 +533,7 @@ mod tests {
             data_hash: "test".into(),
             hidden_size: 4,
             num_layers: 1,
+            chunk: None,
         }
     }
 
@@ -523,6 +577,80 @@ mod tests {
         assert_eq!(schema["properties"]["metadata_version"]["const"], 1);
     }
 
+    fn model3_metadata() -> PolicyMetadata {
+        PolicyMetadata {
+            metadata_version: CHUNKED_METADATA_VERSION,
+            model_kind: 3,
+            policy_period_s: 0.01,
+            horizon_s: 0.01,
+            chunk: Some(ChunkShape {
+                window_steps: 10,
+                chunk_steps: 10,
+            }),
+            ..model2_metadata()
+        }
+    }
+
+    #[test]
+    fn the_layout_2_schema_lists_a_model_3_records_fields() {
+        let schema: serde_json::Value = serde_json::from_str(SCHEMA_V2_JSON).unwrap();
+        let record = serde_json::to_value(model3_metadata()).unwrap();
+        assert_eq!(record["metadata_version"], 2, "layout 2 is written out");
+        let mut written: Vec<String> = record.as_object().unwrap().keys().cloned().collect();
+        written.sort();
+        let mut listed: Vec<String> = schema["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .cloned()
+            .collect();
+        listed.sort();
+        assert_eq!(listed, written);
+        let mut chunk: Vec<&String> = schema["properties"]["chunk"]["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .collect();
+        chunk.sort();
+        assert_eq!(chunk, ["chunk_steps", "window_steps"]);
+        let back: PolicyMetadata = serde_json::from_value(record).unwrap();
+        assert_eq!(back, model3_metadata());
+        assert_eq!(contract_problems(&back), vec![]);
+        // The LSTMs' records stay in layout 1, without chunk.
+        let lstm = serde_json::to_value(model2_metadata()).unwrap();
+        assert!(lstm.get("chunk").is_none() && lstm.get("metadata_version").is_none());
+        assert_eq!(metadata_version_for(2), METADATA_VERSION);
+        assert_eq!(metadata_version_for(3), CHUNKED_METADATA_VERSION);
+    }
+
+    #[test]
+    fn a_chunk_belongs_to_model_3_in_layout_2_only() {
+        type Break = fn(&mut PolicyMetadata);
+        let broken: [(&str, Break); 4] = [
+            ("model_kind is 3 but the record has no chunk", |m| {
+                m.chunk = None
+            }),
+            ("model_kind 3 needs layout 2", |m| m.metadata_version = 1),
+            ("must be at least 1", |m| {
+                m.chunk = Some(ChunkShape {
+                    window_steps: 0,
+                    chunk_steps: 10,
+                })
+            }),
+            ("an LSTM (model_kind 1 or 2) has no chunk", |m| {
+                m.model_kind = 2
+            }),
+        ];
+        for (expect, brk) in broken {
+            let mut m = model3_metadata();
+            brk(&mut m);
+            let found = contract_problems(&m);
+            assert_eq!(found.len(), 1, "{expect}: {found:?}");
+            assert!(found[0].to_string().contains(expect), "{expect}: {}", found[0]);
+            assert!(!found[0].fix().is_empty());
+        }
+    }
+
     #[test]
     fn an_unknown_field_is_refused_rather_than_ignored() {
         let mut v = serde_json::to_value(model2_metadata()).unwrap();
@@ -550,10 +678,10 @@ mod tests {
             ("8 outputs, but a model 2 outputs 9", |m| {
                 m.outputs.pop();
             }),
-            ("model_kind is 3", |m| m.model_kind = 3),
+            ("model_kind is 4", |m| m.model_kind = 4),
             ("policy_period_s is 0 s", |m| m.policy_period_s = 0.0),
             ("hidden_size is 0", |m| m.hidden_size = 0),
-            ("metadata_version is 2", |m| m.metadata_version = 2),
+            ("metadata_version is 3", |m| m.metadata_version = 3),
         ];
         for (expect, brk) in broken {
             let mut m = model2_metadata();

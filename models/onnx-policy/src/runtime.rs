@@ -351,16 +351,31 @@ fn check_graph(session: &Session, m: &PolicyMetadata, path: &Path) -> Result<(),
 /// `m` implies: the names of each side, then each named tensor's type and shape.
 fn graph_problems(session: &Session, m: &PolicyMetadata, path: &Path) -> Vec<RuntimeError> {
     let state = [m.num_layers as i64, 1, m.hidden_size as i64];
-    let inputs = [
-        (names::X, vec![1, 1, m.inputs.len() as i64]),
-        (names::H0, state.to_vec()),
-        (names::C0, state.to_vec()),
-    ];
-    let outputs = [
-        (names::Y, vec![1, m.outputs.len() as i64]),
-        (names::H1, state.to_vec()),
-        (names::C1, state.to_vec()),
-    ];
+    let (inputs, outputs) = match m.chunk {
+        // Model 3: stateless, the window in and the chunk out.
+        Some(c) => (
+            vec![(
+                names::X,
+                vec![1, c.window_steps as i64, m.inputs.len() as i64],
+            )],
+            vec![(
+                names::Y,
+                vec![1, c.chunk_steps as i64, m.outputs.len() as i64],
+            )],
+        ),
+        None => (
+            vec![
+                (names::X, vec![1, 1, m.inputs.len() as i64]),
+                (names::H0, state.to_vec()),
+                (names::C0, state.to_vec()),
+            ],
+            vec![
+                (names::Y, vec![1, m.outputs.len() as i64]),
+                (names::H1, state.to_vec()),
+                (names::C1, state.to_vec()),
+            ],
+        ),
+    };
     let sets = [
         (&inputs, session.inputs(), true),
         (&outputs, session.outputs(), false),
@@ -605,14 +620,14 @@ impl RuntimeError {
             Self::Contract { source, .. } => source.fix(),
             Self::Session { .. } => "make a graph ONNX Runtime 1.31 runs (opset 17 or lower is known to work)".into(),
             Self::WrongInputNames { .. } => format!(
-                "name the graph's inputs {}, {} and {} (bilateral_policy.conform renames them)",
-                names::X, names::H0, names::C0
+                "name the graph's inputs {}, {} and {} (bilateral_policy.conform renames them); model 3's only input is {}",
+                names::X, names::H0, names::C0, names::X
             ),
             Self::WrongOutputNames { .. } => format!(
-                "name the graph's outputs {}, {} and {} (bilateral_policy.conform renames them)",
-                names::Y, names::H1, names::C1
+                "name the graph's outputs {}, {} and {} (bilateral_policy.conform renames them); model 3's only output is {}",
+                names::Y, names::H1, names::C1, names::Y
             ),
-            Self::WrongInputShape { .. } | Self::WrongOutputShape { .. } => "give x [1, 1, inputs], y [1, outputs] and the states [num_layers, 1, hidden_size], float32, static, as the metadata lists them".into(),
+            Self::WrongInputShape { .. } | Self::WrongOutputShape { .. } => "give x [1, 1, inputs], y [1, outputs] and the states [num_layers, 1, hidden_size] (model 3: x [1, window_steps, inputs] and y [1, chunk_steps, outputs]), float32, static, as the metadata lists them".into(),
             Self::WrongKind { .. } => "load a model of the kind the running mode serves (model 1 for --mode autonomous-torque, 2 for --mode autonomous)".into(),
             Self::WrongSchemaVersion { expected, .. } => format!("train it on episodes of frame schema {expected}, and write that schema_version"),
             Self::InputLength { .. } | Self::Run { .. } => "check the graph computes on the shapes it declares".into(),
@@ -666,12 +681,16 @@ impl OrtPolicy {
         bytes: &[u8],
     ) -> Self {
         let sha256 = Sha256::digest(bytes).into();
-        let state_len = meta.num_layers * meta.hidden_size;
+        // Model 3 carries no state; its output is a whole chunk.
+        let (state_len, y_len) = match meta.chunk {
+            Some(c) => (0, c.chunk_steps * meta.outputs.len()),
+            None => (meta.num_layers * meta.hidden_size, meta.outputs.len()),
+        };
         Self {
             session,
             h: vec![0.0; state_len],
             c: vec![0.0; state_len],
-            y: vec![0.0; meta.outputs.len()],
+            y: vec![0.0; y_len],
             inputs,
             meta,
             path: path.to_path_buf(),
@@ -754,10 +773,17 @@ impl OrtPolicy {
         (&self.h, &self.c)
     }
 
-    /// One step on normalised input `x` (length `metadata().inputs.len()`): returns the
-    /// normalised output and carries the LSTM state to the next call.
+    /// Values of one step's input: the inputs, or for model 3 the window of them (oldest step
+    /// first, step-major).
+    pub fn input_len(&self) -> usize {
+        self.meta.inputs.len() * self.meta.chunk.map_or(1, |c| c.window_steps)
+    }
+
+    /// One step on normalised input `x` (length [`OrtPolicy::input_len`]): returns the
+    /// normalised output and carries the LSTM state to the next call. Model 3 takes its window
+    /// and returns its chunk ([`crate::metadata::ChunkShape`]; step-major), carrying nothing.
     pub fn step(&mut self, x: &[f32]) -> Result<&[f32], RuntimeError> {
-        let n_in = self.meta.inputs.len();
+        let n_in = self.input_len();
         if x.len() != n_in {
             return Err(RuntimeError::InputLength {
                 path: self.path.clone(),
@@ -770,6 +796,32 @@ impl OrtPolicy {
             path: path.clone(),
             reason: chain(e),
         };
+        if let Some(c) = self.meta.chunk {
+            let shape = [1usize, c.window_steps, self.meta.inputs.len()];
+            let inputs = ort::inputs![
+                names::X => TensorRef::from_array_view((shape, x)).map_err(|e| run_err(&e))?,
+            ];
+            let outputs = self.session.run(inputs).map_err(|e| run_err(&e))?;
+            let value = outputs.get(names::Y).ok_or_else(|| RuntimeError::Run {
+                path: path.clone(),
+                reason: format!("no output '{}'", names::Y),
+            })?;
+            let (_, data) = value.try_extract_tensor::<f32>().map_err(|e| run_err(&e))?;
+            if data.len() != self.y.len() {
+                return Err(RuntimeError::Run {
+                    path: path.clone(),
+                    reason: format!(
+                        "output '{}' has {} values, expected {}",
+                        names::Y,
+                        data.len(),
+                        self.y.len()
+                    ),
+                });
+            }
+            self.y.copy_from_slice(data);
+            return Ok(&self.y);
+        }
+        let n_in = self.meta.inputs.len();
         let state = [self.meta.num_layers, 1, self.meta.hidden_size];
         let inputs = ort::inputs![
             names::X => TensorRef::from_array_view(([1usize, 1, n_in], x)).map_err(|e| run_err(&e))?,
@@ -807,7 +859,7 @@ impl OrtPolicy {
     /// infinite; the state is zero again afterwards.
     pub fn dry_run(&mut self) -> Result<(), RuntimeError> {
         self.reset();
-        let zeros = vec![0.0f32; self.meta.inputs.len()];
+        let zeros = vec![0.0f32; self.input_len()];
         let result = self.step(&zeros).map(|_| ());
         let bad = [
             (names::Y, &self.y),

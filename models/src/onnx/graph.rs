@@ -29,7 +29,7 @@ pub(super) fn reorder_gates(m: &[f32], rows: usize, cols: usize) -> Vec<f32> {
         .collect()
 }
 
-fn float_tensor(name: &str, dims: &[usize], data: &[f32]) -> TensorProto {
+pub(super) fn float_tensor(name: &str, dims: &[usize], data: &[f32]) -> TensorProto {
     debug_assert_eq!(dims.iter().product::<usize>(), data.len());
     TensorProto {
         name: Some(name.to_owned()),
@@ -40,7 +40,7 @@ fn float_tensor(name: &str, dims: &[usize], data: &[f32]) -> TensorProto {
     }
 }
 
-fn int64_tensor(name: &str, data: &[i64]) -> TensorProto {
+pub(super) fn int64_tensor(name: &str, data: &[i64]) -> TensorProto {
     TensorProto {
         name: Some(name.to_owned()),
         dims: vec![data.len() as i64],
@@ -50,7 +50,7 @@ fn int64_tensor(name: &str, data: &[i64]) -> TensorProto {
     }
 }
 
-fn float_value(name: &str, dims: &[usize]) -> ValueInfoProto {
+pub(super) fn float_value(name: &str, dims: &[usize]) -> ValueInfoProto {
     let dim = dims
         .iter()
         .map(|&d| tensor_shape_proto::Dimension {
@@ -71,7 +71,7 @@ fn float_value(name: &str, dims: &[usize]) -> ValueInfoProto {
     }
 }
 
-fn int_attr(name: &str, i: i64) -> AttributeProto {
+pub(super) fn int_attr(name: &str, i: i64) -> AttributeProto {
     AttributeProto {
         name: Some(name.to_owned()),
         r#type: Some(AttributeType::Int as i32),
@@ -84,7 +84,7 @@ fn refs(v: &[String]) -> Vec<&str> {
     v.iter().map(String::as_str).collect()
 }
 
-fn node(
+pub(super) fn node(
     op: &str,
     name: &str,
     inputs: &[&str],

@@ -7,6 +7,7 @@
 //! `c_out` [layers, 1, hidden] (names in [`crate::policy::names`]). The [`PolicyMetadata`] is
 //! stored as JSON in `metadata_props` under [`METADATA_KEY`].
 
+mod chunk_graph;
 mod graph;
 
 use std::path::{Path, PathBuf};
@@ -15,6 +16,7 @@ use prost::Message;
 
 pub use onnx_policy::onnx::{policy_metadata, proto, read_model, MetadataError, ReadError};
 
+use crate::chunked::ChunkWeights;
 use crate::policy::{PolicyMetadata, PolicyWeights, METADATA_KEY};
 
 /// ONNX operator set the graph is written for.
@@ -79,6 +81,9 @@ pub enum ExportError {
         /// Actual length.
         found: usize,
     },
+    /// Model 3's weights do not fit themselves or the metadata.
+    #[error("{0}")]
+    Chunked(String),
     /// The metadata could not be serialised.
     #[error("serialising the policy metadata: {0}")]
     Metadata(#[from] serde_json::Error),
@@ -192,8 +197,19 @@ pub fn write(
     weights: &PolicyWeights,
     meta: &PolicyMetadata,
 ) -> Result<(), ExportError> {
-    let path = path.as_ref();
-    let bytes = export(weights, meta)?;
+    write_bytes(path.as_ref(), &export(weights, meta)?)
+}
+
+/// Writes [`export_chunked`]'s bytes to `path`, as [`write`] does.
+pub fn write_chunked(
+    path: impl AsRef<Path>,
+    weights: &ChunkWeights,
+    meta: &PolicyMetadata,
+) -> Result<(), ExportError> {
+    write_bytes(path.as_ref(), &export_chunked(weights, meta)?)
+}
+
+fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), ExportError> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".part");
     let tmp = PathBuf::from(tmp);
@@ -201,9 +217,107 @@ pub fn write(
         path: path.to_path_buf(),
         source,
     };
-    std::fs::write(&tmp, &bytes).map_err(err)?;
+    std::fs::write(&tmp, bytes).map_err(err)?;
     std::fs::rename(&tmp, path).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         err(e)
     })
+}
+
+/// Checks that model 3's `weights` are consistent in themselves and with `meta` (kind 3, its
+/// chunk shape, width and layer count, inputs and outputs).
+pub fn check_chunked(weights: &ChunkWeights, meta: &PolicyMetadata) -> Result<(), ExportError> {
+    let w = weights;
+    for (what, n) in [
+        ("input_size", w.input_size),
+        ("output_size", w.output_size),
+        ("window", w.window),
+        ("chunk", w.chunk),
+        ("width", w.width),
+        ("heads", w.heads),
+        ("feed_forward", w.feed_forward),
+        ("the number of encoder layers", w.layers.len()),
+    ] {
+        if n == 0 {
+            return Err(ExportError::Empty { what });
+        }
+    }
+    if w.width % w.heads != 0 {
+        return Err(ExportError::Chunked(format!(
+            "width {} is not a multiple of heads {}",
+            w.width, w.heads
+        )));
+    }
+    let shape = crate::policy::ChunkShape {
+        window_steps: w.window,
+        chunk_steps: w.chunk,
+    };
+    if meta.model_kind != 3 || meta.chunk != Some(shape) {
+        return Err(ExportError::Chunked(format!(
+            "the weights are a model 3 with window {} and chunk {}, but the metadata declares model_kind {} with chunk {:?}",
+            w.window, w.chunk, meta.model_kind, meta.chunk
+        )));
+    }
+    if w.layers.len() != meta.num_layers {
+        return Err(ExportError::LayerCount {
+            weights: w.layers.len(),
+            meta: meta.num_layers,
+        });
+    }
+    if w.width != meta.hidden_size {
+        return Err(ExportError::HiddenSize {
+            weights: w.width,
+            meta: meta.hidden_size,
+        });
+    }
+    if w.input_size != meta.inputs.len() {
+        return Err(ExportError::InputCount {
+            weights: w.input_size,
+            meta: meta.inputs.len(),
+        });
+    }
+    if w.output_size != meta.outputs.len() {
+        return Err(ExportError::OutputCount {
+            weights: w.output_size,
+            meta: meta.outputs.len(),
+        });
+    }
+    for (what, found, expected) in w.expected_lengths() {
+        if found != expected {
+            return Err(ExportError::Length {
+                what,
+                expected,
+                found,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Model 3's ONNX model (stateless: `x` [1, window, inputs] in, `y` [1, chunk, outputs] out)
+/// with `meta` in its metadata.
+pub fn build_chunked_model(
+    weights: &ChunkWeights,
+    meta: &PolicyMetadata,
+) -> Result<proto::ModelProto, ExportError> {
+    check_chunked(weights, meta)?;
+    let json = serde_json::to_string(meta)?;
+    Ok(proto::ModelProto {
+        ir_version: Some(IR_VERSION),
+        opset_import: vec![proto::OperatorSetIdProto { domain: Some(String::new()), version: Some(OPSET) }],
+        producer_name: Some(PRODUCER.to_owned()),
+        producer_version: Some(env!("CARGO_PKG_VERSION").to_owned()),
+        doc_string: Some(format!(
+            "bilateral-control imitation-learning policy (model 3): a window of {} steps of {} inputs -> {}-layer transformer encoder (width {}) -> a chunk of {} steps of {} outputs; metadata JSON under '{METADATA_KEY}'",
+            weights.window, weights.input_size, weights.layers.len(), weights.width, weights.chunk, weights.output_size
+        )),
+        graph: Some(chunk_graph::build(weights)),
+        metadata_props: vec![proto::StringStringEntryProto { key: Some(METADATA_KEY.to_owned()), value: Some(json) }],
+        ..Default::default()
+    })
+}
+
+/// The serialised ONNX model of model 3's `weights` with `meta` in its metadata.
+pub fn export_chunked(weights: &ChunkWeights, meta: &PolicyMetadata) -> Result<Vec<u8>, ExportError> {
+    Ok(build_chunked_model(weights, meta)?.encode_to_vec())
 }
