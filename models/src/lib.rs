@@ -12,6 +12,7 @@ pub mod plot;
 pub mod policy;
 pub mod scaling;
 pub mod train;
+pub mod train_chunked;
 
 /// Loading and stepping exported policies through ONNX Runtime (the lean `onnx_policy` crate's,
 /// which the inference process links without the trainer).

@@ -5,8 +5,9 @@
 use crate::dataset::{self, DatasetError, ModelKind};
 use crate::onnx::{self, ExportError};
 use crate::plot::{self, PlotError};
-use crate::policy::{PolicyMetadata, METADATA_VERSION};
+use crate::policy::{ChunkShape, PolicyMetadata, CHUNKED_METADATA_VERSION, METADATA_VERSION};
 use crate::train::{self, TrainError, TrainReport};
+use crate::train_chunked;
 use indicatif::{ProgressBar, ProgressStyle};
 use shared::Config;
 use std::path::{Path, PathBuf};
@@ -138,6 +139,188 @@ pub fn train_model(
         source,
     })?;
     Ok(outcome)
+}
+
+/// The data set model 3 trains on: model 2's signals sampled at model 3's period, each
+/// target one period ahead (a chunk's first step).
+pub fn chunked_config(config: &Config) -> Config {
+    let mut c = config.clone();
+    let period = config.training.chunked.policy_period_s;
+    c.training.policy_period_s = period;
+    c.training.horizon_s = period;
+    c
+}
+
+/// Trains model 3 on the episodes in `data` and writes `out` (and its figure and card).
+pub fn train_chunked_model(
+    config: &Config,
+    data: &Path,
+    out: &Path,
+    progress: bool,
+) -> Result<Outcome, PipelineError> {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+    let config = chunked_config(config);
+    let set = dataset::load(data, ModelKind::MasterCommand, &config)?;
+    let t = &config.training;
+    let c = &t.chunked;
+    let bar = if progress {
+        ProgressBar::new(c.iterations as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("model {prefix} [{bar:40}] {pos}/{len} {msg} ({eta} left)")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("3");
+    let (net, report) = train_chunked::train(&set, c, t.seed, |step, loss| {
+        bar.set_position(step as u64 + 1);
+        if step % 10 == 0 {
+            bar.set_message(format!("loss {loss:.3e}"));
+        }
+    })?;
+    bar.finish_and_clear();
+    let weights = net.weights()?;
+    let meta = PolicyMetadata {
+        metadata_version: CHUNKED_METADATA_VERSION,
+        model_kind: 3,
+        schema_version: shared::SCHEMA_VERSION,
+        policy_period_s: set.policy_period_s,
+        horizon_s: set.horizon_s,
+        input_mean_over_period: t.average_over_period,
+        inputs: set.inputs.clone(),
+        outputs: set.outputs.clone(),
+        data_hash: set.data_hash.clone(),
+        hidden_size: c.width,
+        num_layers: c.layers,
+        chunk: Some(ChunkShape {
+            window_steps: c.window_steps,
+            chunk_steps: c.chunk_steps,
+        }),
+    };
+    onnx::write_chunked(out, &weights, &meta)?;
+    let validation_loss = report.validation_loss.last().map_or(f32::NAN, |v| v.1);
+    let figure = out.with_extension("loss.png");
+    plot::loss_curves(
+        &figure,
+        "model 3: training and validation loss (whole chunks)",
+        &report.train_loss,
+        &report.validation_loss,
+        report.baseline_loss,
+    )?;
+    let onnx_bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
+    let outcome = Outcome {
+        onnx: out.to_owned(),
+        figure,
+        card: out.with_extension("md"),
+        validation_loss,
+        episodes: (
+            set.train.iter().map(|s| s.name.clone()).collect(),
+            set.validation.name.clone(),
+        ),
+        onnx_bytes,
+        outputs: set.outputs.clone(),
+        report,
+    };
+    let samples = set.validation.inputs.len() as f64;
+    let demo_s = (t.drop_first_s + samples * set.policy_period_s + set.horizon_s).round();
+    let card = chunked_card(&config, data, &outcome, &meta, demo_s);
+    std::fs::write(&outcome.card, card).map_err(|source| PipelineError::Io {
+        path: outcome.card.display().to_string(),
+        source,
+    })?;
+    Ok(outcome)
+}
+
+fn chunked_card(
+    config: &Config,
+    data: &Path,
+    o: &Outcome,
+    meta: &PolicyMetadata,
+    demo_s: f64,
+) -> String {
+    let t = &config.training;
+    let c = &t.chunked;
+    let seen = if t.force_inputs {
+        "the slave's angle, angular velocity and reaction torque"
+    } else {
+        "the slave's angle and angular velocity only (the position-only ablation: no force input)"
+    };
+    let mut train_args = String::new();
+    if c.iterations != shared::config::ChunkedConfig::default().iterations {
+        train_args += &format!(" --iterations {}", c.iterations);
+    }
+    if t.seed != shared::config::TrainingConfig::default().seed {
+        train_args += &format!(" --seed {}", t.seed);
+    }
+    if !t.force_inputs {
+        train_args += " --position-only";
+    }
+    let name = o
+        .onnx
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let period_ms = meta.policy_period_s * 1e3;
+    format!(
+        "# Model card: `{name}` (model 3)\n\n\
+         Generated by `bilateral train` from the run that wrote the model; every number below was\n\
+         measured in that run.\n\n\
+         - **Predicts** a chunk of {k} master commands (angle, angular velocity and reaction torque,\n  \
+         9 values each), {period_ms:.0} ms apart, the first {period_ms:.0} ms ahead, from {seen} over the\n  \
+         last {h} policy steps ({n_in} values each), stepped every {period} s with no carried state.\n\
+         - **Network**: a {layers}-layer pre-norm transformer encoder (width {d}, {heads} heads,\n  \
+         feed-forward {ff}) and a linear chunk head, plus model 2's bilateral prior on the newest step\n  \
+         ({bytes} bytes of ONNX, opset 17, stateless). Inputs and outputs are min-max normalised with\n  \
+         the ranges in the file's `bilateral.policy` metadata (layout 2, the paper's Table III).\n\
+         - **Data**: {n_train} demonstrations for training, 1 held out for validation (`{val}`), from\n  \
+         `{data}`; SHA-256 of the episode files `{hash}`. The first {drop} s of each are dropped.\n\
+         - **Training**: {iters} steps of AdamW (lr {lr} to {lr_final}), batch {batch} random (window,\n  \
+         chunk) pairs, MSE in standardised units (folded into the exported weights), seed {seed}, one\n  \
+         CPU thread: {secs:.0} s.\n\
+         - **Losses** (MSE over whole chunks, normalised units, every window of the held-out\n  \
+         demonstration): validation {val_loss:.4e} (holding the present command {base:.4e}, ratio\n  \
+         {ratio:.2}); training, mean of the last 100 steps, {train_tail:.4e}.{prior} Curves: `{fig}`.\n\n\
+         ## Reproduce\n\n\
+         ```sh\n\
+         bilateral record --fast --angle 0,30,60 --count 5 --seconds {demo_s} --out data/\n\
+         bilateral train --model 3 --data data/ --out {name}{train_args}\n\
+         ```\n",
+        k = c.chunk_steps,
+        h = c.window_steps,
+        n_in = meta.inputs.len(),
+        period = meta.policy_period_s,
+        layers = c.layers,
+        d = c.width,
+        heads = c.heads,
+        ff = c.feed_forward,
+        bytes = o.onnx_bytes,
+        n_train = o.episodes.0.len(),
+        val = o.episodes.1,
+        data = data.display(),
+        hash = meta.data_hash,
+        drop = t.drop_first_s,
+        iters = c.iterations,
+        lr = c.learning_rate,
+        lr_final = c.learning_rate_final,
+        batch = c.batch,
+        seed = t.seed,
+        secs = o.report.seconds,
+        val_loss = o.validation_loss,
+        base = o.report.baseline_loss,
+        ratio = o.validation_loss / o.report.baseline_loss,
+        train_tail = {
+            let last: Vec<f32> = o.report.train_loss.iter().rev().take(100).copied().collect();
+            last.iter().sum::<f32>() / last.len().max(1) as f32
+        },
+        prior = o.report.prior_loss.map_or(String::new(), |p| format!(
+            " The bilateral prior alone (master = slave now): {p:.4e}."
+        )),
+        fig = o.figure.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+    )
 }
 
 fn model_card(

@@ -39,6 +39,12 @@ pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)
     let mode = match meta.model_kind {
         1 => "model1",
         2 => "model2",
+        3 => anyhow::bail!(
+            "{}: model 3 (chunked master commands) runs in the virtual-time evaluation only \
+             (`bilateral eval --model {}`); the processes do not carry chunks yet",
+            model.display(),
+            model.display()
+        ),
         k => anyhow::bail!("{}: unknown model kind {k}", model.display()),
     };
     Ok((std::path::absolute(model)?, mode))

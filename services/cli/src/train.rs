@@ -1,4 +1,4 @@
-//! `bilateral train --model 1|2 --data DIR --out FILE.onnx`: trains a policy on the episodes in
+//! `bilateral train --model 1|2|3 --data DIR --out FILE.onnx`: trains a policy on the episodes in
 //! DIR (or the LeRobot dataset there) and writes the ONNX model with its loss curves and model card beside it.
 
 use clap::Args;
@@ -11,8 +11,9 @@ use std::process::ExitCode;
 /// Arguments of `bilateral train`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// 1: slave torque reference; 2: master angle/velocity/torque command.
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=2))]
+    /// 1: slave torque reference; 2: master angle/velocity/torque command; 3: chunks of master
+    /// commands from a window of steps (`[training.chunked]`).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=3))]
     pub model: u32,
     /// Directory of episode files (`bilateral record` writes them), or a LeRobot dataset
     /// `bilateral export lerobot` wrote (docs/lerobot.md).
@@ -21,7 +22,7 @@ pub struct TrainArgs {
     /// The ONNX file to write; FILE.loss.png and FILE.md are written beside it.
     #[arg(long)]
     pub out: PathBuf,
-    /// Training steps; overrides `training.iterations`.
+    /// Training steps; overrides `training.iterations` (model 3: `training.chunked.iterations`).
     #[arg(long)]
     pub iterations: Option<usize>,
     /// Seed; overrides `training.seed`.
@@ -36,7 +37,11 @@ pub struct TrainArgs {
 /// Runs `bilateral train`.
 pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
     if let Some(n) = args.iterations {
-        config.training.iterations = n;
+        if args.model == 3 {
+            config.training.chunked.iterations = n;
+        } else {
+            config.training.iterations = n;
+        }
     }
     if let Some(s) = args.seed {
         config.training.seed = s;
@@ -45,18 +50,21 @@ pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
         config.training.force_inputs = false;
     }
     config.validate()?;
-    let kind = ModelKind::from_number(args.model).expect("clap checked 1..=2");
-    let o = models::pipeline::train_model(
-        &config,
-        kind,
-        &args.data,
-        &args.out,
-        std::io::stderr().is_terminal(),
-    )?;
+    let progress = std::io::stderr().is_terminal();
+    let (o, steps) = match ModelKind::from_number(args.model) {
+        Some(kind) => (
+            models::pipeline::train_model(&config, kind, &args.data, &args.out, progress)?,
+            config.training.iterations,
+        ),
+        None => (
+            models::pipeline::train_chunked_model(&config, &args.data, &args.out, progress)?,
+            config.training.chunked.iterations,
+        ),
+    };
     println!(
         "model {}: {} steps in {:.0} s; validation MSE {:.4e} (hold-last-value baseline {:.4e}) on {}",
         args.model,
-        config.training.iterations,
+        steps,
         o.report.seconds,
         o.validation_loss,
         o.report.baseline_loss,

@@ -14,6 +14,7 @@
 //!
 //! Pure and fixed-size: no clock (the tick's number and stamp are passed in), no allocation.
 
+use shared::frames::{model_kind, FrameHeader, PolicyCommand};
 use shared::units::Nanos;
 
 /// Commands in a chunk at most.
@@ -34,6 +35,24 @@ pub struct Chunk {
     pub values: [[f64; 9]; MAX_STEPS],
     /// After this moment the chunk gives nothing (monotonic ns).
     pub expiry_ns: Nanos,
+    /// Which step of the policy made it: the step's number, the control state it read (number
+    /// and stamp) and the model's identity, as in a `PolicyCommand`.
+    pub source: ChunkSource,
+}
+
+/// The policy step a chunk came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ChunkSource {
+    /// The step's number (count).
+    pub seq: u64,
+    /// When the policy stepped (monotonic ns).
+    pub stamp_ns: Nanos,
+    /// `header.seq` of the control state it read (count).
+    pub state_seq: u64,
+    /// That state's stamp (ns).
+    pub state_stamp_ns: Nanos,
+    /// First 8 bytes of the model file's hash (identity).
+    pub model_hash: u64,
 }
 
 impl Chunk {
@@ -149,6 +168,31 @@ impl ChunkBlend {
         (weight > 0.0).then(|| sum.map(|s| s / weight))
     }
 
+    /// [`ChunkBlend::at`] as the master command control applies at the tick: model 2's kind,
+    /// due now, with the identity and expiry of the newest chunk that covers the tick, so
+    /// control's law, its freshness rule and the safety envelope treat it as any other.
+    pub fn command_at(&mut self, tick: u64, now_ns: Nanos) -> Option<PolicyCommand> {
+        let values = self.at(tick, now_ns)?;
+        let newest = self
+            .chunks
+            .iter()
+            .flatten()
+            .filter(|c| c.at(tick).is_some())
+            .last()?;
+        let s = newest.source;
+        Some(PolicyCommand {
+            header: FrameHeader::new(s.seq, s.stamp_ns),
+            state_seq: s.state_seq,
+            state_stamp_ns: s.state_stamp_ns,
+            due_ns: now_ns,
+            expiry_ns: newest.expiry_ns,
+            model_hash: s.model_hash,
+            model_kind: model_kind::MASTER_COMMAND,
+            reserved: 0,
+            values,
+        })
+    }
+
     /// Chunks kept.
     pub fn len(&self) -> usize {
         self.chunks.iter().flatten().count()
@@ -208,7 +252,23 @@ mod tests {
             len,
             values,
             expiry_ns: expiry_ms * MS,
+            source: ChunkSource {
+                seq: first_tick,
+                ..ChunkSource::default()
+            },
         }
+    }
+
+    #[test]
+    fn the_tick_command_is_model_2s_kind_due_now_from_the_newest_chunk() {
+        let mut b = ChunkBlend::new(0.0);
+        b.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
+        b.offer(chunk(10, 10, 8, |_| 3.0, 900)).unwrap();
+        let c = b.command_at(15, 15 * MS).unwrap();
+        assert_eq!(c.model_kind, model_kind::MASTER_COMMAND);
+        assert_eq!((c.due_ns, c.expiry_ns, c.header.seq), (15 * MS, 900 * MS, 10));
+        assert_eq!(c.values, [2.0; 9]);
+        assert!(b.command_at(200, 200 * MS).is_none());
     }
 
     #[test]

@@ -20,6 +20,8 @@ use device::sim::edge::{Edge, EdgeCoverage};
 use device::sim::kinematics::Kinematics;
 use device::sim::Driver;
 use harness::Harness;
+use control::chunk_blend::{Chunk, ChunkSource};
+use inference::runner::ChunkStep;
 use inference::{PolicyRunner, StepError};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -191,6 +193,8 @@ pub fn run_trial(
     let kinematics = Kinematics::from(&config.simulator.kinematics);
     // Commands in flight with their arrival time; control uses each at its moment.
     let mut pending: Vec<(u64, PolicyCommand)> = Vec::new();
+    // A chunked policy's chunks in flight, likewise.
+    let mut pending_chunks: Vec<(u64, Chunk)> = Vec::new();
     let mut stale_ticks = 0;
     let mut trace = Vec::with_capacity((settings.seconds * 100.0) as usize + 1);
     let mut samples = Vec::with_capacity(ticks as usize);
@@ -204,6 +208,19 @@ pub fn run_trial(
             }
             !arrived
         });
+        let mut refused = None;
+        pending_chunks.retain(|(arrival, c)| {
+            let arrived = *arrival <= now;
+            if arrived {
+                if let Err(e) = harness.offer_chunk(*c) {
+                    refused = Some(e);
+                }
+            }
+            !arrived
+        });
+        if let Some(e) = refused {
+            return Err(StepError::Chunk(e.to_string()));
+        }
         let (tick, current) = harness.step_with_policies();
         if tick.state.flags & control_flags::POLICY_STALE != 0 {
             stale_ticks += 1;
@@ -219,14 +236,20 @@ pub fn run_trial(
             debug_assert_eq!(tick.state.header.seq, k);
             if r.steps_on(tick.state.header.seq) {
                 // It arrives `latency_s` (± jitter) after its input, the newest state.
-                let command = r.step(harness.now_ns())?;
                 let jitter = if c.latency_jitter_s > 0.0 {
                     latency_rng.gen_range(-c.latency_jitter_s..=c.latency_jitter_s)
                 } else {
                     0.0
                 };
                 let latency = nanos_from_seconds((c.latency_s + jitter).max(0.0));
-                pending.push((command.state_stamp_ns + latency, command));
+                if r.chunked() {
+                    let step = r.step_chunk(harness.now_ns())?;
+                    let chunk = chunk_of(&step);
+                    pending_chunks.push((step.command.state_stamp_ns + latency, chunk));
+                } else {
+                    let command = r.step(harness.now_ns())?;
+                    pending.push((command.state_stamp_ns + latency, command));
+                }
             }
         }
         samples.push((tick.truth.pencil_tip, tick.truth.pencil_on_paper != 0));
@@ -344,6 +367,29 @@ pub fn outcome(
         command_delay_ms: spread_ms(&first_use.ns),
         commands_off_tick: (!first_use.ns.is_empty()).then_some(first_use.off_tick),
         trace,
+    }
+}
+
+/// Control's chunk for a chunked policy's step: its first command for the tick one policy
+/// period after the state it read, expiring as that step's command would.
+pub fn chunk_of(step: &ChunkStep) -> Chunk {
+    let c = &step.command;
+    let mut values = [[0.0; 9]; control::chunk_blend::MAX_STEPS];
+    let len = step.len.min(values.len());
+    values[..len].copy_from_slice(&step.values[..len]);
+    Chunk {
+        first_tick: c.state_seq + step.step_every,
+        step_ticks: step.step_every,
+        len,
+        values,
+        expiry_ns: c.expiry_ns,
+        source: ChunkSource {
+            seq: c.header.seq,
+            stamp_ns: c.header.stamp_ns,
+            state_seq: c.state_seq,
+            state_stamp_ns: c.state_stamp_ns,
+            model_hash: c.model_hash,
+        },
     }
 }
 

@@ -12,6 +12,7 @@ pub mod teleop;
 pub use metrics::Report;
 pub use teleop::run;
 
+use control::chunk_blend::{Chunk, ChunkBlend, ChunkError};
 use control::{Controller, PolicySchedule};
 use device::sim::operator::Phase;
 use device::sim::{Driver, Simulator};
@@ -73,6 +74,7 @@ pub struct Harness {
     seq: u64,
     applied: TorqueCommand,
     policies: PolicySchedule,
+    chunks: ChunkBlend,
 }
 
 impl Harness {
@@ -89,6 +91,7 @@ impl Harness {
             seq: 0,
             applied: TorqueCommand::default(),
             policies: PolicySchedule::new(nanos_from_seconds(period)),
+            chunks: ChunkBlend::new(config.control.chunk_ensemble_decay),
         }
     }
 
@@ -113,10 +116,24 @@ impl Harness {
         self.policies.offer(command);
     }
 
+    /// Hands a chunk of a chunked policy (model 3) to control, as its arrival: while any
+    /// chunk is live, [`Harness::step_with_policies`] uses the blend of the chunks covering the
+    /// tick ([`ChunkBlend::command_at`]) instead of single commands. Refused, changing nothing,
+    /// if the chunk is malformed.
+    pub fn offer_chunk(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
+        self.chunks.offer(chunk)
+    }
+
     /// One tick with the policy command due now among those offered (the control process's
-    /// rule, [`PolicySchedule`]); returns the tick and the command it used.
+    /// rule, [`PolicySchedule`]), or the blend of the live chunks; returns the tick and the
+    /// command it used.
     pub fn step_with_policies(&mut self) -> (Tick, Option<PolicyCommand>) {
-        let policy = self.policies.at(self.clock.now()).copied();
+        let now = self.clock.now();
+        let policy = if self.chunks.is_empty() {
+            self.policies.at(now).copied()
+        } else {
+            self.chunks.command_at(self.seq, now)
+        };
         (self.step(policy.as_ref()), policy)
     }
 

@@ -23,6 +23,12 @@ pub enum StepError {
     /// No control state has been observed since the start or the last reset.
     #[error("no control state observed yet")]
     NoInput,
+    /// [`PolicyRunner::step_chunk`] on a model that gives one command a step.
+    #[error("the model is not chunked (model 3); step it one command at a time")]
+    NotChunked,
+    /// Control refused a chunk (the virtual-time evaluation's blend).
+    #[error("control refused the chunk: {0}")]
+    Chunk(String),
     /// The input (mean of the observed states) is not finite.
     #[error("the control states hold a non-finite value")]
     NonFiniteInput,
@@ -52,6 +58,28 @@ pub struct PolicyRunner {
     x: Vec<f32>,
     seq: u64,
     expiry_ns: Nanos,
+    /// Model 3: the normalised inputs of its last `window_steps` steps, oldest first.
+    history: Vec<f32>,
+    /// Steps in `history` so far (before the first, it is padded with the first step's input).
+    history_filled: usize,
+}
+
+/// Commands in a chunk at most (model 3's `chunk_steps`), as control's blend keeps.
+pub const MAX_CHUNK_STEPS: usize = 32;
+
+/// One step of a chunked policy (model 3): its first command as a `PolicyCommand` (identity,
+/// input, expiry; `due_ns` one policy period after the input) and the whole chunk.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChunkStep {
+    /// The chunk's first command, with the step's identity and timing.
+    pub command: PolicyCommand,
+    /// The chunk's commands, `step_every` control ticks apart, the first for the tick
+    /// `command.state_seq + step_every` (SI units, as in a `PolicyCommand`).
+    pub values: [[f64; 9]; MAX_CHUNK_STEPS],
+    /// Commands in use.
+    pub len: usize,
+    /// Control ticks between them.
+    pub step_every: u64,
 }
 
 /// The inputs of the last `span` control states, in a ring of fixed size (no allocation per
@@ -117,6 +145,11 @@ fn the_first_step_reads_a_whole_period() {
 }
 
 /// Control periods in a policy period (at least one).
+/// Values of model 3's input window (none for an LSTM).
+fn history_len(meta: &onnx_policy::PolicyMetadata) -> usize {
+    meta.chunk.map_or(0, |c| c.window_steps * meta.inputs.len())
+}
+
 fn periods_per_step(policy_period_s: f64, control_period_s: f64) -> u64 {
     ((policy_period_s / control_period_s).round() as u64).max(1)
 }
@@ -152,6 +185,7 @@ impl PolicyRunner {
         );
         let identity = policy.identity();
         let inputs = meta.inputs.len();
+        let history = vec![0.0; history_len(meta)];
         Self {
             step_every: periods_per_step(meta.policy_period_s, control_period_s),
             policy,
@@ -162,6 +196,8 @@ impl PolicyRunner {
             x: vec![0.0; inputs],
             seq: 0,
             expiry_ns: nanos_from_seconds(expiry_s),
+            history,
+            history_filled: 0,
         }
     }
 
@@ -212,6 +248,8 @@ impl PolicyRunner {
             self.newest_state = None;
         }
         self.x = vec![0.0; meta.inputs.len()];
+        self.history = vec![0.0; history_len(meta)];
+        self.history_filled = 0;
         self.identity = policy.identity();
         std::mem::replace(&mut self.policy, policy)
     }
@@ -221,7 +259,84 @@ impl PolicyRunner {
     pub fn reset(&mut self) {
         self.window.clear();
         self.newest_state = None;
+        self.history_filled = 0;
         self.policy.reset();
+    }
+
+    /// Whether the model is chunked (model 3): step it with [`PolicyRunner::step_chunk`].
+    pub fn chunked(&self) -> bool {
+        self.policy.metadata().chunk.is_some()
+    }
+
+    /// One step of a chunked policy at `now_ns`: the step's input (as [`PolicyRunner::step`]
+    /// makes it) joins the window of the last `window_steps` steps (padded with the first
+    /// step's input until that many were taken), and the network's chunk is returned in SI
+    /// units. Errors as [`PolicyRunner::step`] does; a model that is not chunked is refused.
+    pub fn step_chunk(&mut self, now_ns: Nanos) -> Result<ChunkStep, StepError> {
+        let (state_seq, state_stamp_ns) = self.newest_state.ok_or(StepError::NoInput)?;
+        let meta = self.policy.metadata();
+        let Some(shape) = meta.chunk else {
+            return Err(StepError::NotChunked);
+        };
+        let n = meta.inputs.len();
+        for (i, signal) in meta.inputs.iter().enumerate() {
+            self.x[i] = signal.normalise(self.window.mean(i)) as f32;
+        }
+        if !self.x.iter().all(|v| v.is_finite()) {
+            return Err(StepError::NonFiniteInput);
+        }
+        if self.history_filled == 0 {
+            for row in self.history.chunks_mut(n) {
+                row.copy_from_slice(&self.x);
+            }
+        } else {
+            self.history.copy_within(n.., 0);
+            let at = self.history.len() - n;
+            self.history[at..].copy_from_slice(&self.x);
+        }
+        self.history_filled = (self.history_filled + 1).min(shape.window_steps);
+        let period_ns = nanos_from_seconds(meta.policy_period_s);
+        let kind = meta.model_kind;
+        let len = shape.chunk_steps.min(MAX_CHUNK_STEPS);
+        let mut buffer = [0.0f32; MAX_CHUNK_STEPS * 9];
+        let out = {
+            let out = self.policy.step(&self.history)?;
+            let n = out.len().min(buffer.len());
+            buffer[..n].copy_from_slice(&out[..n]);
+            &buffer[..n]
+        };
+        if let Some(index) = out.iter().position(|v| !v.is_finite()) {
+            return Err(StepError::NonFiniteOutput {
+                index,
+                value: out[index],
+            });
+        }
+        let outputs = &self.policy.metadata().outputs;
+        let m = outputs.len();
+        let mut values = [[0.0; 9]; MAX_CHUNK_STEPS];
+        for (k, row) in values.iter_mut().take(len).enumerate() {
+            for (j, signal) in outputs.iter().enumerate().take(9) {
+                row[j] = signal.denormalise(f64::from(out[k * m + j]));
+            }
+        }
+        let command = PolicyCommand {
+            header: FrameHeader::new(self.seq, now_ns),
+            state_seq,
+            state_stamp_ns,
+            due_ns: state_stamp_ns.saturating_add(period_ns),
+            expiry_ns: now_ns.saturating_add(self.expiry_ns),
+            model_hash: self.identity,
+            model_kind: kind,
+            reserved: 0,
+            values: values[0],
+        };
+        self.seq += 1;
+        Ok(ChunkStep {
+            command,
+            values,
+            len,
+            step_every: self.step_every,
+        })
     }
 
     /// Takes in one control state (call it for every state, in order).

@@ -48,6 +48,11 @@ pub struct ControlConfig {
     /// references blend linearly from the old mode's to the new one's over this time, so the
     /// motors see no jump (s); 0 switches at once.
     pub mode_blend_s: f64,
+    /// A chunked policy's (model 3's) chunks are blended into one master command per tick by
+    /// ACT's temporal ensembling: every live chunk covering the tick gives its value there
+    /// (interpolated between its policy steps), weighted `exp(-m i)` with `i = 0` the oldest;
+    /// this is `m`. 0 is a plain mean; ACT used 0.01.
+    pub chunk_ensemble_decay: f64,
     /// The safety envelope of autonomous modes.
     pub envelope: EnvelopeConfig,
     /// Master and slave on two machines: the split law's link timeout and delay compensation.
@@ -160,6 +165,7 @@ impl Default for ControlConfig {
             gravity_compensation: true,
             friction_compensation: true,
             mode_blend_s: 0.1,
+            chunk_ensemble_decay: 0.01,
             envelope: EnvelopeConfig::default(),
             remote: RemoteTeleopConfig::default(),
             master: ArmNominalConfig::default(),
@@ -229,6 +235,12 @@ impl ControlConfig {
             return invalid(
                 "control.mode_blend_s",
                 format!("must be within 0..=2 s, got {}", self.mode_blend_s),
+            );
+        }
+        if !(self.chunk_ensemble_decay.is_finite() && (0.0..=10.0).contains(&self.chunk_ensemble_decay)) {
+            return invalid(
+                "control.chunk_ensemble_decay",
+                format!("must be within 0..=10, got {}", self.chunk_ensemble_decay),
             );
         }
         self.envelope.validate()?;

@@ -25,6 +25,7 @@ mod operator;
 mod remote_teleop;
 mod runtime;
 mod simulator;
+mod chunked;
 mod training;
 mod view;
 
@@ -40,6 +41,7 @@ pub use operator::OperatorConfig;
 pub use remote_teleop::{DelayCompensation, RemoteTeleopConfig, TeleopSide};
 pub use runtime::{RuntimeConfig, WaitStrategy};
 pub use simulator::{EdgeKind, KinematicsConfig, PlantConfig, SimulatorConfig, WorldConfig};
+pub use chunked::ChunkedConfig;
 pub use training::TrainingConfig;
 pub use view::{ViewConfig, ViewRates};
 

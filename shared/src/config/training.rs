@@ -50,6 +50,8 @@ pub struct TrainingConfig {
     /// trains the position-only ablation: the slave's angle and velocity only, same network,
     /// data and steps (model 2's bilateral prior then has no torque to mirror: zero torque).
     pub force_inputs: bool,
+    /// Model 3 (`[training.chunked]`).
+    pub chunked: super::ChunkedConfig,
 }
 
 impl Default for TrainingConfig {
@@ -71,6 +73,7 @@ impl Default for TrainingConfig {
             seed: 1,
             validation_episode: String::new(),
             force_inputs: true,
+            chunked: super::ChunkedConfig::default(),
         }
     }
 }
@@ -100,6 +103,7 @@ impl TrainingConfig {
         at_least_one("training.iterations", self.iterations as u64)?;
         at_least_one("training.hidden_size", self.hidden_size as u64)?;
         at_least_one("training.layers", self.layers as u64)?;
+        self.chunked.validate(control_period_s)?;
         for (key, v) in [
             ("training.policy_period_s", self.policy_period_s),
             ("training.horizon_s", self.horizon_s),
