@@ -115,3 +115,34 @@ fn committed_models_match_their_data_and_beat_the_baselines_they_can_run() {
         );
     }
 }
+
+/// Model 3 (`models/model3.onnx`) against the same demonstrations at its own period: its data
+/// hash matches theirs, and over every window of the held-out demonstration its chunks beat
+/// holding the slave's state as the master command for the whole chunk (the prior alone).
+#[test]
+fn committed_model_3_matches_the_data_and_beats_holding_the_slave() {
+    let dir = tempfile::tempdir().unwrap();
+    fifteen_demonstrations(dir.path());
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let config = models::pipeline::chunked_config(&Config::default());
+    let set = dataset::load(dir.path(), ModelKind::MasterCommand, &config).unwrap();
+    let mut policy = OrtPolicy::open(root.join("model3.onnx"), None).unwrap();
+    policy.check_contract().unwrap();
+    let meta = policy.metadata().clone();
+    assert_eq!(meta.model_kind, 3);
+    assert_eq!(meta.data_hash, set.data_hash, "model3.onnx was trained on other data");
+    let shape = meta.chunk.unwrap();
+    let (h, k) = (shape.window_steps, shape.chunk_steps);
+    let prior = Skip::bilateral_prior(&set.inputs, &set.outputs).unwrap();
+    let v = &set.validation;
+    let (mut pred, mut held, mut target) = (Vec::new(), Vec::new(), Vec::new());
+    for t in h - 1..=v.inputs.len() - k {
+        let y = policy.step(&v.inputs[t + 1 - h..=t].concat()).unwrap().to_vec();
+        pred.extend(y.chunks(9).map(<[f32]>::to_vec));
+        held.extend(std::iter::repeat_n(prior.apply(&v.inputs[t]), k));
+        target.extend(v.targets[t..t + k].iter().cloned());
+    }
+    let (model, slave) = (mse(&pred, &target), mse(&held, &target));
+    eprintln!("model3.onnx on {}: chunk MSE {model:.4e}; slave state held {slave:.4e}", v.name);
+    assert!(model < slave, "model 3: {model:e} does not beat holding the slave's state ({slave:e})");
+}

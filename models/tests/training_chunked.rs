@@ -33,7 +33,7 @@ fn same_seed_same_weights_the_loss_falls_and_onnx_runtime_gives_the_trainers_chu
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let dir = tempfile::tempdir().unwrap();
     small_data(dir.path());
-    let config = settings(60);
+    let config = settings(300);
     let data = dataset::load(dir.path(), ModelKind::MasterCommand, &config).unwrap();
     assert_eq!(data.policy_period_s, 0.01);
     let c = &config.training.chunked;
@@ -42,15 +42,15 @@ fn same_seed_same_weights_the_loss_falls_and_onnx_runtime_gives_the_trainers_chu
     assert_eq!(a.weights().unwrap(), b.weights().unwrap(), "same seed, same weights");
     let (other, _) = train_chunked::train(&data, c, 6, |_, _| {}).unwrap();
     assert_ne!(a.weights().unwrap(), other.weights().unwrap());
-    assert_eq!(report.train_loss.len(), 60);
-    let first: f32 = report.train_loss[..10].iter().sum::<f32>() / 10.0;
-    let last: f32 = report.train_loss[50..].iter().sum::<f32>() / 10.0;
+    assert_eq!(report.train_loss.len(), 300);
+    let first: f32 = report.train_loss[..30].iter().sum::<f32>() / 30.0;
+    let last: f32 = report.train_loss[270..].iter().sum::<f32>() / 30.0;
     assert!(last < first, "training did not lower the loss: {first} -> {last}");
     assert!(report.prior_loss.is_some());
 
     // The folded plain weights, the trainer and ONNX Runtime agree on every window.
     let out = dir.path().join("m3.onnx");
-    let o = models::pipeline::train_chunked_model(&settings(60), dir.path(), &out, false).unwrap();
+    let o = models::pipeline::train_chunked_model(&config, dir.path(), &out, false).unwrap();
     assert!(o.figure.exists() && o.card.exists());
     let card = std::fs::read_to_string(&o.card).unwrap();
     assert!(card.contains("model 3") && card.contains("chunk of 10 master commands"), "{card}");

@@ -66,8 +66,8 @@ fn bad_arguments_exit_2_in_every_subcommand_that_takes_them() {
         (&["doctor", "--root", "/nonexistent/root"], "--root"),
         (&["status", "--wait=-1"], "--wait"),
         (
-            &["train", "--model", "3", "--data", "d", "--out", "o.onnx"],
-            "3",
+            &["train", "--model", "4", "--data", "d", "--out", "o.onnx"],
+            "4",
         ),
         (
             &[

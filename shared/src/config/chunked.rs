@@ -38,14 +38,14 @@ impl Default for ChunkedConfig {
     fn default() -> Self {
         Self {
             policy_period_s: 0.01,
-            window_steps: 10,
+            window_steps: 20,
             chunk_steps: 10,
             width: 32,
             heads: 4,
             layers: 2,
             feed_forward: 64,
             batch: 32,
-            iterations: 3000,
+            iterations: 10000,
             learning_rate: 1e-3,
             learning_rate_final: 1e-4,
         }
