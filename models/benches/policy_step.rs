@@ -17,7 +17,9 @@ fn main() {
         let mut p = OrtPolicy::open(root.join(file), None)
             .unwrap_or_else(|e| panic!("{file}: {e} (bash deploy/fetch-onnxruntime.sh)"));
         let n = p.input_len();
-        let x: Vec<f32> = (0..n).map(|i| 0.3 + 0.4 * ((i * 7 % 11) as f32 / 11.0)).collect();
+        let x: Vec<f32> = (0..n)
+            .map(|i| 0.3 + 0.4 * ((i * 7 % 11) as f32 / 11.0))
+            .collect();
         let mut w = Window::new();
         for k in 0..21_000 {
             let t = Instant::now();
@@ -27,10 +29,6 @@ fn main() {
                 w.record(t.elapsed().as_nanos() as u64);
             }
         }
-        println!(
-            "{file}: {} inputs a step, {}",
-            n,
-            format_us(&w.stats())
-        );
+        println!("{file}: {} inputs a step, {}", n, format_us(&w.stats()));
     }
 }

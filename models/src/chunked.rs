@@ -106,7 +106,13 @@ fn affine(m: &[f32], b: &[f32], x: &[f32]) -> Vec<f32> {
     let n = x.len();
     b.iter()
         .enumerate()
-        .map(|(r, b)| b + m[r * n..(r + 1) * n].iter().zip(x).map(|(a, v)| a * v).sum::<f32>())
+        .map(|(r, b)| {
+            b + m[r * n..(r + 1) * n]
+                .iter()
+                .zip(x)
+                .map(|(a, v)| a * v)
+                .sum::<f32>()
+        })
         .collect()
 }
 
@@ -132,7 +138,12 @@ impl ChunkWeights {
     /// after the newest input. The reference the trainer's and ONNX Runtime's outputs are
     /// checked against.
     pub fn forward(&self, window: &[Vec<f32>]) -> Vec<Vec<f32>> {
-        assert_eq!(window.len(), self.window, "a window of {} steps", self.window);
+        assert_eq!(
+            window.len(),
+            self.window,
+            "a window of {} steps",
+            self.window
+        );
         let (d, dh) = (self.width, self.head_width());
         let mut e: Vec<Vec<f32>> = window
             .iter()
@@ -188,7 +199,10 @@ impl ChunkWeights {
             .flat_map(|r| normalise_row(&self.final_norm, r))
             .collect();
         let y = affine(&self.head_w, &self.head_b, &flat);
-        let prior = self.skip.as_ref().map(|s| s.apply(&window[self.window - 1]));
+        let prior = self
+            .skip
+            .as_ref()
+            .map(|s| s.apply(&window[self.window - 1]));
         y.chunks(self.output_size)
             .map(|step| match &prior {
                 Some(p) => step.iter().zip(p).map(|(a, b)| a + b).collect(),
@@ -209,7 +223,11 @@ impl ChunkWeights {
             ("embed_w".to_owned(), self.embed_w.len(), d * n_in),
             ("position".to_owned(), self.position.len(), self.window * d),
             ("final_norm.gain".to_owned(), self.final_norm.gain.len(), d),
-            ("final_norm.offset".to_owned(), self.final_norm.offset.len(), d),
+            (
+                "final_norm.offset".to_owned(),
+                self.final_norm.offset.len(),
+                d,
+            ),
             (
                 "head_w".to_owned(),
                 self.head_w.len(),
@@ -329,7 +347,9 @@ mod tests {
         let w = ChunkWeights::pseudo_random(9, 9, 5, 4, 8, 2, 2, 1);
         let y = w.forward(&window(&w, 0.0));
         assert_eq!(y.len(), 4);
-        assert!(y.iter().all(|r| r.len() == 9 && r.iter().all(|v| v.is_finite())));
+        assert!(y
+            .iter()
+            .all(|r| r.len() == 9 && r.iter().all(|v| v.is_finite())));
         for (name, len, want) in w.expected_lengths() {
             assert_eq!(len, want, "{name}");
         }
@@ -347,7 +367,9 @@ mod tests {
         }
         // An identity-like prior on the newest input only shifts every chunk step by it.
         w.skip = Some(Skip {
-            weight: (0..81).map(|i| if i % 10 == 0 { 1.0 } else { 0.0 }).collect(),
+            weight: (0..81)
+                .map(|i| if i % 10 == 0 { 1.0 } else { 0.0 })
+                .collect(),
             bias: vec![0.0; 9],
         });
         let with = w.forward(&x);

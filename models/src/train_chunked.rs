@@ -126,25 +126,31 @@ impl ChunkNet {
         let dev = Device::Cpu;
         let (d, f, h, k) = (c.width, c.feed_forward, c.window_steps, c.chunk_steps);
         let mut vars = Vec::new();
-        let mut add = |name: String, shape: Vec<usize>, values: Vec<f32>| -> Result<(), TrainError> {
-            let t = Tensor::from_vec(values, shape, &dev)?;
-            vars.push((name, Var::from_tensor(&t)?));
-            Ok(())
-        };
-        let linear = |add: &mut dyn FnMut(String, Vec<usize>, Vec<f32>) -> Result<(), TrainError>,
-                          rng: &mut ChaCha8Rng,
-                          name: &str,
-                          rows: usize,
-                          cols: usize,
-                          bias: bool|
-         -> Result<(), TrainError> {
-            let bound = 1.0 / (cols as f32).sqrt();
-            add(format!("{name}.w"), vec![rows, cols], uniform(rng, rows * cols, bound))?;
-            if bias {
-                add(format!("{name}.b"), vec![rows], uniform(rng, rows, bound))?;
-            }
-            Ok(())
-        };
+        let mut add =
+            |name: String, shape: Vec<usize>, values: Vec<f32>| -> Result<(), TrainError> {
+                let t = Tensor::from_vec(values, shape, &dev)?;
+                vars.push((name, Var::from_tensor(&t)?));
+                Ok(())
+            };
+        let linear =
+            |add: &mut dyn FnMut(String, Vec<usize>, Vec<f32>) -> Result<(), TrainError>,
+             rng: &mut ChaCha8Rng,
+             name: &str,
+             rows: usize,
+             cols: usize,
+             bias: bool|
+             -> Result<(), TrainError> {
+                let bound = 1.0 / (cols as f32).sqrt();
+                add(
+                    format!("{name}.w"),
+                    vec![rows, cols],
+                    uniform(rng, rows * cols, bound),
+                )?;
+                if bias {
+                    add(format!("{name}.b"), vec![rows], uniform(rng, rows, bound))?;
+                }
+                Ok(())
+            };
         let norm = |add: &mut dyn FnMut(String, Vec<usize>, Vec<f32>) -> Result<(), TrainError>,
                     name: &str|
          -> Result<(), TrainError> {
@@ -256,7 +262,9 @@ impl ChunkNet {
             let p = format!("layer{l}");
             let a = self.norm(&e, &format!("{p}.norm1"))?;
             let split = |t: Tensor| -> Result<Tensor, TrainError> {
-                Ok(t.reshape((b, h, heads, dh))?.transpose(1, 2)?.contiguous()?)
+                Ok(t.reshape((b, h, heads, dh))?
+                    .transpose(1, 2)?
+                    .contiguous()?)
             };
             let q = split(self.linear(&a, &format!("{p}.q"), true)?)?;
             let k = split(self.linear(&a, &format!("{p}.k"), true)?)?;

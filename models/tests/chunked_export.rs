@@ -91,7 +91,10 @@ fn onnx_runtime_computes_the_reference_chunk() {
             assert_eq!(p.step(&flat).unwrap(), &y[..]);
         }
         println!("model {k}: largest difference from the reference {worst:e}");
-        assert!(worst < 1e-4, "ONNX Runtime differs from the reference by {worst}");
+        assert!(
+            worst < 1e-4,
+            "ONNX Runtime differs from the reference by {worst}"
+        );
         let short = vec![0.0f32; w.input_size];
         assert!(p.step(&short).is_err(), "one step is not a window");
     }
@@ -161,11 +164,16 @@ fn onnx_checker_accepts_model_3() {
         .args(["-c", script])
         .arg(&path)
         .output()
-        .unwrap_or_else(|e| panic!("this test needs python3 with onnx (`python3 -m pip install onnx==1.17.0`): {e}"));
+        .unwrap_or_else(|e| {
+            panic!("this test needs python3 with onnx (`python3 -m pip install onnx==1.17.0`): {e}")
+        });
     assert!(
         out.status.success(),
         "onnx.checker rejected model 3 (or python3 lacks onnx: `python3 -m pip install onnx==1.17.0`):\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert_eq!(String::from_utf8_lossy(&out.stdout).trim(), "bilateral 17 8 1");
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).trim(),
+        "bilateral 17 8 1"
+    );
 }

@@ -130,19 +130,31 @@ fn committed_model_3_matches_the_data_and_beats_holding_the_slave() {
     policy.check_contract().unwrap();
     let meta = policy.metadata().clone();
     assert_eq!(meta.model_kind, 3);
-    assert_eq!(meta.data_hash, set.data_hash, "model3.onnx was trained on other data");
+    assert_eq!(
+        meta.data_hash, set.data_hash,
+        "model3.onnx was trained on other data"
+    );
     let shape = meta.chunk.unwrap();
     let (h, k) = (shape.window_steps, shape.chunk_steps);
     let prior = Skip::bilateral_prior(&set.inputs, &set.outputs).unwrap();
     let v = &set.validation;
     let (mut pred, mut held, mut target) = (Vec::new(), Vec::new(), Vec::new());
     for t in h - 1..=v.inputs.len() - k {
-        let y = policy.step(&v.inputs[t + 1 - h..=t].concat()).unwrap().to_vec();
+        let y = policy
+            .step(&v.inputs[t + 1 - h..=t].concat())
+            .unwrap()
+            .to_vec();
         pred.extend(y.chunks(9).map(<[f32]>::to_vec));
         held.extend(std::iter::repeat_n(prior.apply(&v.inputs[t]), k));
         target.extend(v.targets[t..t + k].iter().cloned());
     }
     let (model, slave) = (mse(&pred, &target), mse(&held, &target));
-    eprintln!("model3.onnx on {}: chunk MSE {model:.4e}; slave state held {slave:.4e}", v.name);
-    assert!(model < slave, "model 3: {model:e} does not beat holding the slave's state ({slave:e})");
+    eprintln!(
+        "model3.onnx on {}: chunk MSE {model:.4e}; slave state held {slave:.4e}",
+        v.name
+    );
+    assert!(
+        model < slave,
+        "model 3: {model:e} does not beat holding the slave's state ({slave:e})"
+    );
 }

@@ -39,13 +39,20 @@ fn same_seed_same_weights_the_loss_falls_and_onnx_runtime_gives_the_trainers_chu
     let c = &config.training.chunked;
     let (a, report) = train_chunked::train(&data, c, 5, |_, _| {}).unwrap();
     let (b, _) = train_chunked::train(&data, c, 5, |_, _| {}).unwrap();
-    assert_eq!(a.weights().unwrap(), b.weights().unwrap(), "same seed, same weights");
+    assert_eq!(
+        a.weights().unwrap(),
+        b.weights().unwrap(),
+        "same seed, same weights"
+    );
     let (other, _) = train_chunked::train(&data, c, 6, |_, _| {}).unwrap();
     assert_ne!(a.weights().unwrap(), other.weights().unwrap());
     assert_eq!(report.train_loss.len(), 300);
     let first: f32 = report.train_loss[..30].iter().sum::<f32>() / 30.0;
     let last: f32 = report.train_loss[270..].iter().sum::<f32>() / 30.0;
-    assert!(last < first, "training did not lower the loss: {first} -> {last}");
+    assert!(
+        last < first,
+        "training did not lower the loss: {first} -> {last}"
+    );
     assert!(report.prior_loss.is_some());
 
     // The folded plain weights, the trainer and ONNX Runtime agree on every window.
@@ -53,7 +60,10 @@ fn same_seed_same_weights_the_loss_falls_and_onnx_runtime_gives_the_trainers_chu
     let o = models::pipeline::train_chunked_model(&config, dir.path(), &out, false).unwrap();
     assert!(o.figure.exists() && o.card.exists());
     let card = std::fs::read_to_string(&o.card).unwrap();
-    assert!(card.contains("model 3") && card.contains("chunk of 10 master commands"), "{card}");
+    assert!(
+        card.contains("model 3") && card.contains("chunk of 10 master commands"),
+        "{card}"
+    );
     let net = {
         let (n, _) = train_chunked::train(&data, c, config.training.seed, |_, _| {}).unwrap();
         n
@@ -74,6 +84,11 @@ fn same_seed_same_weights_the_loss_falls_and_onnx_runtime_gives_the_trainers_chu
             worst_ort = worst_ort.max((a - c).abs());
         }
     }
-    println!("largest difference from the trainer: plain {worst_plain:e}, ONNX Runtime {worst_ort:e}");
-    assert!(worst_plain < 1e-4 && worst_ort < 1e-4, "plain {worst_plain}, ONNX Runtime {worst_ort}");
+    println!(
+        "largest difference from the trainer: plain {worst_plain:e}, ONNX Runtime {worst_ort:e}"
+    );
+    assert!(
+        worst_plain < 1e-4 && worst_ort < 1e-4,
+        "plain {worst_plain}, ONNX Runtime {worst_ort}"
+    );
 }

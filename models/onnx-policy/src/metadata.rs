@@ -266,7 +266,9 @@ pub fn contract_problems(m: &PolicyMetadata) -> Vec<ContractProblem> {
         out.push(ContractProblem::MetadataVersion(m.metadata_version));
     }
     match (m.model_kind, m.chunk) {
-        (3, None) => out.push(ContractProblem::Chunk("model_kind is 3 but the record has no chunk")),
+        (3, None) => out.push(ContractProblem::Chunk(
+            "model_kind is 3 but the record has no chunk",
+        )),
         (3, Some(_)) if m.metadata_version < CHUNKED_METADATA_VERSION => out.push(
             ContractProblem::Chunk("model_kind 3 needs layout 2, but metadata_version is 1"),
         ),
@@ -646,7 +648,11 @@ mod tests {
             brk(&mut m);
             let found = contract_problems(&m);
             assert_eq!(found.len(), 1, "{expect}: {found:?}");
-            assert!(found[0].to_string().contains(expect), "{expect}: {}", found[0]);
+            assert!(
+                found[0].to_string().contains(expect),
+                "{expect}: {}",
+                found[0]
+            );
             assert!(!found[0].fix().is_empty());
         }
     }

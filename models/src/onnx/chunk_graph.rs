@@ -87,7 +87,8 @@ impl Builder {
             format!("{name}.out"),
         );
         self.init.push(float_tensor(&g, &[n.gain.len()], &n.gain));
-        self.init.push(float_tensor(&b, &[n.offset.len()], &n.offset));
+        self.init
+            .push(float_tensor(&b, &[n.offset.len()], &n.offset));
         self.nodes.push(node(
             "LayerNormalization",
             name,
@@ -118,9 +119,17 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
     let mut b = Builder::default();
     let split = b.shape("split_heads_shape", &[1, hi, heads as i64, dh as i64]);
     let merged = b.shape("merge_heads_shape", &[1, hi, di]);
-    b.init.push(float_tensor("attention_scale", &[], &[1.0 / (dh as f32).sqrt()]));
+    b.init.push(float_tensor(
+        "attention_scale",
+        &[],
+        &[1.0 / (dh as f32).sqrt()],
+    ));
 
-    b.init.push(float_tensor("embed.wt", &[n_in, d], &transposed(&w.embed_w, d, n_in)));
+    b.init.push(float_tensor(
+        "embed.wt",
+        &[n_in, d],
+        &transposed(&w.embed_w, d, n_in),
+    ));
     b.init.push(float_tensor("position", &[h, d], &w.position));
     let embedded = b.op("MatMul", "embed", &[names::X, "embed.wt"], vec![]);
     let mut e = b.op("Add", "embed_position", &[&embedded, "position"], vec![]);
@@ -132,7 +141,12 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
         let key = b.linear(&format!("{p}.k"), &a, &layer.wk, &layer.bk, d);
         let v = b.linear(&format!("{p}.v"), &a, &layer.wv, &layer.bv, d);
         let heads_of = |b: &mut Builder, t: &str, what: &str, perm: &[i64]| {
-            let r = b.op("Reshape", &format!("{p}.{what}_split"), &[t, &split], vec![]);
+            let r = b.op(
+                "Reshape",
+                &format!("{p}.{what}_split"),
+                &[t, &split],
+                vec![],
+            );
             b.op(
                 "Transpose",
                 &format!("{p}.{what}_heads"),
@@ -145,7 +159,12 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
         let kh = heads_of(&mut b, &key, "k", &[0, 2, 3, 1]);
         let vh = heads_of(&mut b, &v, "v", &[0, 2, 1, 3]);
         let scores = b.op("MatMul", &format!("{p}.scores"), &[&qh, &kh], vec![]);
-        let scaled = b.op("Mul", &format!("{p}.scaled"), &[&scores, "attention_scale"], vec![]);
+        let scaled = b.op(
+            "Mul",
+            &format!("{p}.scaled"),
+            &[&scores, "attention_scale"],
+            vec![],
+        );
         let weights = b.op(
             "Softmax",
             &format!("{p}.softmax"),
@@ -163,7 +182,13 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
         let attended = b.linear(&format!("{p}.o"), &joined, &layer.wo, &layer.bo, d);
         let r = b.op("Add", &format!("{p}.residual1"), &[&e, &attended], vec![]);
         let n2 = b.norm(&format!("{p}.norm2"), &r, &layer.norm2);
-        let f1 = b.linear(&format!("{p}.ff1"), &n2, &layer.w1, &layer.b1, w.feed_forward);
+        let f1 = b.linear(
+            &format!("{p}.ff1"),
+            &n2,
+            &layer.w1,
+            &layer.b1,
+            w.feed_forward,
+        );
         let relu = b.op("Relu", &format!("{p}.relu"), &[&f1], vec![]);
         let f2 = b.linear(&format!("{p}.ff2"), &relu, &layer.w2, &layer.b2, d);
         e = b.op("Add", &format!("{p}.residual2"), &[&r, &f2], vec![]);
@@ -172,7 +197,8 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
     let last = b.norm("final_norm", &e, &w.final_norm);
     let flat_shape = b.shape("flat_shape", &[1, hi * di]);
     let flat = b.op("Reshape", "flatten", &[&last, &flat_shape], vec![]);
-    b.init.push(float_tensor("head.w", &[k * n_out, h * d], &w.head_w));
+    b.init
+        .push(float_tensor("head.w", &[k * n_out, h * d], &w.head_w));
     b.init.push(float_tensor("head.b", &[k * n_out], &w.head_b));
     let head = b.op(
         "Gemm",
@@ -183,7 +209,13 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
     let chunk_shape = b.shape("chunk_shape", &[1, k as i64, n_out as i64]);
     match &w.skip {
         None => {
-            b.nodes.push(node("Reshape", "chunk", &[&head, &chunk_shape], &[names::Y], vec![]));
+            b.nodes.push(node(
+                "Reshape",
+                "chunk",
+                &[&head, &chunk_shape],
+                &[names::Y],
+                vec![],
+            ));
         }
         Some(skip) => {
             // y[k] += skip_w x[H-1] + skip_b: model 2's bilateral prior on the newest step.
@@ -197,7 +229,8 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
             );
             let newest_shape = b.shape("newest_shape", &[1, n_in as i64]);
             let newest_flat = b.op("Reshape", "newest_flat", &[&newest, &newest_shape], vec![]);
-            b.init.push(float_tensor("skip.w", &[n_out, n_in], &skip.weight));
+            b.init
+                .push(float_tensor("skip.w", &[n_out, n_in], &skip.weight));
             b.init.push(float_tensor("skip.b", &[n_out], &skip.bias));
             let prior = b.op(
                 "Gemm",
@@ -207,7 +240,13 @@ pub(super) fn build(w: &ChunkWeights) -> GraphProto {
             );
             let prior_shape = b.shape("prior_shape", &[1, 1, n_out as i64]);
             let prior3 = b.op("Reshape", "prior_row", &[&prior, &prior_shape], vec![]);
-            b.nodes.push(node("Add", "with_prior", &[&chunk, &prior3], &[names::Y], vec![]));
+            b.nodes.push(node(
+                "Add",
+                "with_prior",
+                &[&chunk, &prior3],
+                &[names::Y],
+                vec![],
+            ));
         }
     }
 

@@ -242,7 +242,7 @@ pub fn check_chunked(weights: &ChunkWeights, meta: &PolicyMetadata) -> Result<()
             return Err(ExportError::Empty { what });
         }
     }
-    if w.width % w.heads != 0 {
+    if !w.width.is_multiple_of(w.heads) {
         return Err(ExportError::Chunked(format!(
             "width {} is not a multiple of heads {}",
             w.width, w.heads
@@ -318,6 +318,9 @@ pub fn build_chunked_model(
 }
 
 /// The serialised ONNX model of model 3's `weights` with `meta` in its metadata.
-pub fn export_chunked(weights: &ChunkWeights, meta: &PolicyMetadata) -> Result<Vec<u8>, ExportError> {
+pub fn export_chunked(
+    weights: &ChunkWeights,
+    meta: &PolicyMetadata,
+) -> Result<Vec<u8>, ExportError> {
     Ok(build_chunked_model(weights, meta)?.encode_to_vec())
 }
