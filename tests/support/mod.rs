@@ -90,7 +90,9 @@ pub fn until_judged<T>(what: &str, mut attempt: impl FnMut(usize) -> Option<T>) 
         if let Some(v) = attempt(i) {
             return v;
         }
-        println!("{what}: attempt {i} of {JUDGE_ATTEMPTS} not judged (the host's doing, said above)");
+        println!(
+            "{what}: attempt {i} of {JUDGE_ATTEMPTS} not judged (the host's doing, said above)"
+        );
     }
     panic!("{what}: the host allowed no verdict in {JUDGE_ATTEMPTS} attempts")
 }

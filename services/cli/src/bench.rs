@@ -26,7 +26,8 @@ use std::time::{Duration, Instant};
 pub enum BenchCommand {
     /// Round trip and loop timing over iceoryx2 and over a Unix datagram socket.
     Ipc(IpcArgs),
-    /// Per-step latency of a policy through ONNX Runtime (one step with carried state).
+    /// Per-step latency of a policy through ONNX Runtime (one step with carried state; model 3:
+    /// a whole window in, a chunk out).
     Policy {
         /// The ONNX model.
         #[arg(long)]
@@ -122,7 +123,7 @@ pub fn run(
         } => {
             let pause = Duration::from_secs_f64(pause_ms.clamp(0.0, 1000.0) / 1e3);
             let mut policy = models::runtime::OrtPolicy::open(&model, None)?;
-            let n_in = policy.metadata().inputs.len();
+            let n_in = policy.input_len();
             let mut w = Window::new();
             let opened = Instant::now();
             policy.dry_run()?;

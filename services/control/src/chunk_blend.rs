@@ -176,9 +176,9 @@ impl ChunkBlend {
         let newest = self
             .chunks
             .iter()
+            .rev()
             .flatten()
-            .filter(|c| c.at(tick).is_some())
-            .last()?;
+            .find(|c| c.at(tick).is_some())?;
         let s = newest.source;
         Some(PolicyCommand {
             header: FrameHeader::new(s.seq, s.stamp_ns),
@@ -266,7 +266,10 @@ mod tests {
         b.offer(chunk(10, 10, 8, |_| 3.0, 900)).unwrap();
         let c = b.command_at(15, 15 * MS).unwrap();
         assert_eq!(c.model_kind, model_kind::MASTER_COMMAND);
-        assert_eq!((c.due_ns, c.expiry_ns, c.header.seq), (15 * MS, 900 * MS, 10));
+        assert_eq!(
+            (c.due_ns, c.expiry_ns, c.header.seq),
+            (15 * MS, 900 * MS, 10)
+        );
         assert_eq!(c.values, [2.0; 9]);
         assert!(b.command_at(200, 200 * MS).is_none());
     }

@@ -16,11 +16,11 @@
 //! included, and the length of pencil marks farther than `edge_tolerance_m` from the edge.
 
 use crate::conditions::{draw, Conditions, Draws};
+use control::chunk_blend::{Chunk, ChunkSource};
 use device::sim::edge::{Edge, EdgeCoverage};
 use device::sim::kinematics::Kinematics;
 use device::sim::Driver;
 use harness::Harness;
-use control::chunk_blend::{Chunk, ChunkSource};
 use inference::runner::ChunkStep;
 use inference::{PolicyRunner, StepError};
 use nalgebra::Vector3;

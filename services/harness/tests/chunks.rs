@@ -62,7 +62,8 @@ fn blended_chunks_move_the_arm_without_a_step_and_an_expired_chunk_falls_back_to
         if tick % STEP == 0 && tick <= last_chunk {
             let o = offset();
             offsets.push(o);
-            h.offer_chunk(chunk(tick, start, start[0], slope, o)).unwrap();
+            h.offer_chunk(chunk(tick, start, start[0], slope, o))
+                .unwrap();
         }
         // A chunk begins to count 10 ticks after it is made (at a multiple of 10) and stops
         // after its expiry (one tick past a multiple of 10).
@@ -96,7 +97,10 @@ fn blended_chunks_move_the_arm_without_a_step_and_an_expired_chunk_falls_back_to
     println!(
         "reference change per tick: at a chunk's start or end {largest_at_arrival:.2e} rad, between {largest_between:.2e} rad; each chunk alone would step {alone:.2e} rad"
     );
-    assert!(alone > 0.015, "the chunks disagree by {alone} at most: no test");
+    assert!(
+        alone > 0.015,
+        "the chunks disagree by {alone} at most: no test"
+    );
     assert!(
         largest_at_arrival < alone / 4.0,
         "a chunk's start or end stepped the reference by {largest_at_arrival} rad (alone: {alone})"

@@ -78,7 +78,7 @@ impl ChunkedConfig {
         ] {
             at_least_one(key, v as u64)?;
         }
-        if self.width % self.heads != 0 {
+        if !self.width.is_multiple_of(self.heads) {
             return invalid(
                 "training.chunked.heads",
                 format!(

@@ -237,7 +237,9 @@ impl ControlConfig {
                 format!("must be within 0..=2 s, got {}", self.mode_blend_s),
             );
         }
-        if !(self.chunk_ensemble_decay.is_finite() && (0.0..=10.0).contains(&self.chunk_ensemble_decay)) {
+        if !(self.chunk_ensemble_decay.is_finite()
+            && (0.0..=10.0).contains(&self.chunk_ensemble_decay))
+        {
             return invalid(
                 "control.chunk_ensemble_decay",
                 format!("must be within 0..=10, got {}", self.chunk_ensemble_decay),

@@ -14,6 +14,7 @@
 
 pub mod bridge;
 mod check;
+mod chunked;
 mod control;
 mod device;
 mod envelope;
@@ -25,11 +26,11 @@ mod operator;
 mod remote_teleop;
 mod runtime;
 mod simulator;
-mod chunked;
 mod training;
 mod view;
 
 pub use bridge::BridgeConfig;
+pub use chunked::ChunkedConfig;
 pub use control::{ArmNominal, ArmNominalConfig, ArmRole, ControlConfig};
 pub use device::{DeviceBackend, DeviceConfig, TouchConfig};
 pub use envelope::EnvelopeConfig;
@@ -41,7 +42,6 @@ pub use operator::OperatorConfig;
 pub use remote_teleop::{DelayCompensation, RemoteTeleopConfig, TeleopSide};
 pub use runtime::{RuntimeConfig, WaitStrategy};
 pub use simulator::{EdgeKind, KinematicsConfig, PlantConfig, SimulatorConfig, WorldConfig};
-pub use chunked::ChunkedConfig;
 pub use training::TrainingConfig;
 pub use view::{ViewConfig, ViewRates};
 
