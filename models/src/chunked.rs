@@ -276,16 +276,7 @@ impl ChunkWeights {
         layers: usize,
         seed: u64,
     ) -> Self {
-        let mut state = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 33) as f32 / (1u64 << 31) as f32 - 0.5) * 0.4
-        };
-        let mut gen = |n: usize| (0..n).map(|_| next()).collect::<Vec<f32>>();
+        let mut gen = crate::policy::pseudo_random_values(seed);
         let (d, f) = (width, 2 * width);
         let norm = |gen: &mut dyn FnMut(usize) -> Vec<f32>| Norm {
             gain: gen(d).into_iter().map(|v| 1.0 + v).collect(),

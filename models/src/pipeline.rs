@@ -58,6 +58,22 @@ pub struct Outcome {
     pub outputs: Vec<crate::policy::Signal>,
 }
 
+/// Training's progress bar for model `model` over `steps` (hidden without `progress`).
+fn progress_bar(progress: bool, steps: usize, model: u32) -> ProgressBar {
+    let bar = if progress {
+        ProgressBar::new(steps as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("model {prefix} [{bar:40}] {pos}/{len} {msg} ({eta} left)")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(model.to_string());
+    bar
+}
+
 /// Trains `kind` on the episodes in `data` and writes `out` (and its figure and card).
 pub fn train_model(
     config: &Config,
@@ -72,17 +88,7 @@ pub fn train_model(
     }
     let set = dataset::load(data, kind, config)?;
     let t = &config.training;
-    let bar = if progress {
-        ProgressBar::new(t.iterations as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("model {prefix} [{bar:40}] {pos}/{len} {msg} ({eta} left)")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix((kind as u32).to_string());
+    let bar = progress_bar(progress, t.iterations, kind as u32);
     let (net, report) = train::train(&set, t, |step, loss| {
         bar.set_position(step as u64 + 1);
         if step % 10 == 0 {
@@ -165,17 +171,7 @@ pub fn train_chunked_model(
     let set = dataset::load(data, ModelKind::MasterCommand, &config)?;
     let t = &config.training;
     let c = &t.chunked;
-    let bar = if progress {
-        ProgressBar::new(c.iterations as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("model {prefix} [{bar:40}] {pos}/{len} {msg} ({eta} left)")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix("3");
+    let bar = progress_bar(progress, c.iterations, 3);
     let (net, report) = train_chunked::train(&set, c, t.seed, |step, loss| {
         bar.set_position(step as u64 + 1);
         if step % 10 == 0 {

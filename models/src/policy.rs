@@ -176,6 +176,24 @@ impl PolicyState {
     }
 }
 
+/// `n` small deterministic pseudo-random values in [-0.2, 0.2) per call, from a linear
+/// congruential sequence seeded by `seed` (test weights of the exporter and runtime).
+pub(crate) fn pseudo_random_values(seed: u64) -> impl FnMut(usize) -> Vec<f32> {
+    let mut state = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    move |n| {
+        (0..n)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((state >> 33) as f32 / (1u64 << 31) as f32 - 0.5) * 0.4
+            })
+            .collect()
+    }
+}
+
 impl PolicyWeights {
     /// Small deterministic pseudo-random weights (for tests of the exporter and runtime).
     pub fn pseudo_random(
@@ -185,16 +203,7 @@ impl PolicyWeights {
         output_size: usize,
         seed: u64,
     ) -> Self {
-        let mut state = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        let mut next = move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((state >> 33) as f32 / (1u64 << 31) as f32 - 0.5) * 0.4
-        };
-        let mut gen = |n: usize| (0..n).map(|_| next()).collect::<Vec<f32>>();
+        let mut gen = pseudo_random_values(seed);
         let layers = (0..layers)
             .map(|k| {
                 let n_in = if k == 0 { input_size } else { hidden_size };

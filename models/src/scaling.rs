@@ -53,6 +53,13 @@ fn mean_std(rows: impl Iterator<Item = Vec<f32>>, n: usize) -> (Vec<f32>, Vec<f3
 impl Scaling {
     /// The statistics of the training sequences; with `skip`, of the residual target.
     pub fn from_data(train: &[Sequence], skip: Option<&Skip>) -> Self {
+        Self::from_chunks(train, skip, 1)
+    }
+
+    /// [`Scaling::from_data`] for a chunked policy (model 3): each output's learned term is
+    /// pooled over the `chunk` targets from every step on, each less the prior of that step's
+    /// input; a chunk of 1 is [`Scaling::from_data`].
+    pub fn from_chunks(train: &[Sequence], skip: Option<&Skip>, chunk: usize) -> Self {
         let n_in = train
             .first()
             .and_then(|s| s.inputs.first())
@@ -64,9 +71,14 @@ impl Scaling {
         let inputs = train.iter().flat_map(|s| s.inputs.iter().cloned());
         let (input_mean, input_std) = mean_std(inputs, n_in);
         let residuals = train.iter().flat_map(|s| {
-            s.inputs.iter().zip(&s.targets).map(|(x, y)| match skip {
-                Some(k) => y.iter().zip(k.apply(x)).map(|(t, p)| t - p).collect(),
-                None => y.clone(),
+            (0..s.inputs.len()).flat_map(move |t| {
+                let prior = skip.map(|k| k.apply(&s.inputs[t]));
+                s.targets[t..(t + chunk).min(s.targets.len())]
+                    .iter()
+                    .map(move |y| match &prior {
+                        Some(p) => y.iter().zip(p).map(|(a, b)| a - b).collect(),
+                        None => y.clone(),
+                    })
             })
         });
         let (output_mean, output_std) = mean_std(residuals, n_out);

@@ -10,6 +10,7 @@
 use crate::chunked::{ChunkWeights, EncoderLayer, Norm, NORM_EPSILON};
 use crate::dataset::{Dataset, Sequence};
 use crate::policy::Skip;
+use crate::scaling::Scaling;
 use crate::train::{mse, mse_per_output, TrainError, TrainReport};
 use candle_core::{Device, Tensor, Var, D};
 use candle_nn::Optimizer;
@@ -31,71 +32,6 @@ fn window_ends(len: usize, window: usize, chunk: usize) -> std::ops::RangeInclus
     (window - 1)..=(len.saturating_sub(chunk))
 }
 
-/// Per-value mean and spread (standard deviation; 1 for a constant).
-fn mean_std(rows: &[&[f32]], n: usize) -> (Vec<f32>, Vec<f32>) {
-    let (mut sum, mut sq) = (vec![0.0f64; n], vec![0.0f64; n]);
-    for r in rows {
-        for (i, v) in r.iter().enumerate() {
-            sum[i] += f64::from(*v);
-            sq[i] += f64::from(*v).powi(2);
-        }
-    }
-    let c = rows.len().max(1) as f64;
-    let mean: Vec<f64> = sum.iter().map(|s| s / c).collect();
-    let std = sq
-        .iter()
-        .zip(&mean)
-        .map(|(q, m)| {
-            let s = (q / c - m * m).max(0.0).sqrt();
-            (if s < 1e-6 { 1.0 } else { s }) as f32
-        })
-        .collect();
-    (mean.iter().map(|m| *m as f32).collect(), std)
-}
-
-/// The standardisation: inputs, and each output's residual over the prior (pooled over the
-/// chunk's steps).
-#[derive(Debug, Clone)]
-struct Standard {
-    input_mean: Vec<f32>,
-    input_std: Vec<f32>,
-    output_mean: Vec<f32>,
-    output_std: Vec<f32>,
-}
-
-impl Standard {
-    fn from_data(train: &[Sequence], skip: Option<&Skip>, chunk: usize) -> Self {
-        let n_in = train[0].inputs[0].len();
-        let n_out = train[0].targets[0].len();
-        let inputs: Vec<&[f32]> = train
-            .iter()
-            .flat_map(|s| s.inputs.iter().map(Vec::as_slice))
-            .collect();
-        let (input_mean, input_std) = mean_std(&inputs, n_in);
-        let mut residuals = Vec::new();
-        for s in train {
-            for t in 0..s.inputs.len() {
-                let prior = skip.map(|k| k.apply(&s.inputs[t]));
-                for k in 0..chunk.min(s.targets.len() - t) {
-                    let y = &s.targets[t + k];
-                    residuals.push(match &prior {
-                        Some(p) => y.iter().zip(p).map(|(a, b)| a - b).collect(),
-                        None => y.clone(),
-                    });
-                }
-            }
-        }
-        let rows: Vec<&[f32]> = residuals.iter().map(Vec::as_slice).collect();
-        let (output_mean, output_std) = mean_std(&rows, n_out);
-        Self {
-            input_mean,
-            input_std,
-            output_mean,
-            output_std,
-        }
-    }
-}
-
 /// Model 3 in candle: every weight a variable of [`ChunkWeights`]'s layout.
 pub struct ChunkNet {
     /// The sizes (its weight vectors empty until [`ChunkNet::weights`]).
@@ -103,7 +39,7 @@ pub struct ChunkNet {
     layers: usize,
     vars: Vec<(String, Var)>,
     skip: Option<(Skip, Tensor, Tensor)>,
-    standard: Standard,
+    standard: Scaling,
     t_input_mean: Tensor,
     t_input_inv_std: Tensor,
     t_output_std: Tensor,
@@ -120,7 +56,7 @@ impl ChunkNet {
         n_out: usize,
         c: &ChunkedConfig,
         skip: Option<Skip>,
-        standard: Standard,
+        standard: Scaling,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self, TrainError> {
         let dev = Device::Cpu;
@@ -415,7 +351,7 @@ pub fn train(
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (n_in, n_out) = (data.inputs.len(), data.outputs.len());
     let skip = Skip::bilateral_prior(&data.inputs, &data.outputs);
-    let standard = Standard::from_data(&data.train, skip.as_ref(), k);
+    let standard = Scaling::from_chunks(&data.train, skip.as_ref(), k);
     let net = ChunkNet::new(n_in, n_out, c, skip.clone(), standard, &mut rng)?;
     let vars: Vec<Var> = net.vars.iter().map(|(_, v)| v.clone()).collect();
     let params = candle_nn::ParamsAdamW {
