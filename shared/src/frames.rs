@@ -308,6 +308,57 @@ pub mod model_kind {
     pub const TORQUE_REFERENCE: u32 = 1;
     /// Model 2: `values` are master angle (rad), velocity (rad/s) and reaction torque (N·m).
     pub const MASTER_COMMAND: u32 = 2;
+    /// Model 3: a chunk of model 2's commands a step ([`super::PolicyChunk`]).
+    pub const CHUNKED_MASTER_COMMAND: u32 = 3;
+
+    /// The kind of command a model of `kind` gives control: its own, model 2's for model 3
+    /// (control blends its chunks into model 2's commands); `None` for an unknown kind.
+    pub fn commands_of(kind: u32) -> Option<u32> {
+        match kind {
+            TORQUE_REFERENCE => Some(TORQUE_REFERENCE),
+            MASTER_COMMAND | CHUNKED_MASTER_COMMAND => Some(MASTER_COMMAND),
+            _ => None,
+        }
+    }
+}
+
+/// Commands a [`PolicyChunk`] holds at most.
+pub const MAX_CHUNK_STEPS: usize = 32;
+
+/// One step of a chunked policy (model 3): the next `len` master commands, `step_ticks` control
+/// ticks apart, the first for control tick `first_tick`. Control blends every live chunk that
+/// covers a tick into that tick's command (`control::chunk_blend`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[type_name("bilateral.PolicyChunk.v1")]
+pub struct PolicyChunk {
+    /// Sequence number (the policy's step), timestamp (when it stepped), schema version.
+    pub header: FrameHeader,
+    /// `header.seq` of the control state the policy read (its newest input) (count).
+    pub state_seq: u64,
+    /// `header.stamp_ns` of that control state (ns).
+    pub state_stamp_ns: Nanos,
+    /// The control tick (control state number) the first command is for (count).
+    pub first_tick: u64,
+    /// Control ticks between the commands (count, at least 1).
+    pub step_ticks: u64,
+    /// Monotonic time after which no command of the chunk may be used (ns).
+    pub expiry_ns: Nanos,
+    /// First 8 bytes of the model file's hash, as a little-endian integer (identity).
+    pub model_hash: u64,
+    /// One of [`model_kind`]: the model's ([`model_kind::CHUNKED_MASTER_COMMAND`]) (enumeration).
+    pub model_kind: u32,
+    /// Commands in use, 1 to [`MAX_CHUNK_STEPS`] (count).
+    pub len: u32,
+    /// The commands in order, each as model 2's `PolicyCommand::values`: master angle (rad),
+    /// angular velocity (rad/s), reaction torque (N·m), three joints each; zeros past `len`.
+    pub values: [[f64; 9]; MAX_CHUNK_STEPS],
+}
+
+impl Default for PolicyChunk {
+    fn default() -> Self {
+        Zeroable::zeroed()
+    }
 }
 
 /// One output of the policy, denormalised to SI units.
@@ -657,6 +708,7 @@ mod tests {
         assert_eq!(size_of::<ArmState>(), 5 * 24);
         assert_eq!(size_of::<ControlState>(), 24 + 16 + 8 + 2 * 120);
         assert_eq!(size_of::<PolicyCommand>(), 24 + 8 + 24 + 16 + 72);
+        assert_eq!(size_of::<PolicyChunk>(), 24 + 6 * 8 + 8 + 32 * 72);
         assert_eq!(size_of::<SimTruth>(), 24 + 8 * 24 + 8);
         assert_eq!(size_of::<Health>(), 24 + 8 + 24 + 4 * 32);
         assert_eq!(size_of::<LoopProfile>(), 24 + 24 + 16 + 5 * 32);

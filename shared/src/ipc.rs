@@ -23,8 +23,8 @@
 //!   of dead nodes when they start.
 
 use crate::frames::{
-    ControlState, DeviceSample, EpisodeRequest, Health, LoopProfile, PolicyCommand, RemoteArm,
-    SimTruth, TorqueCommand,
+    ControlState, DeviceSample, EpisodeRequest, Health, LoopProfile, PolicyChunk, PolicyCommand,
+    RemoteArm, SimTruth, TorqueCommand,
 };
 use crate::model_frames::{ModelRequest, ModelStatus};
 use iceoryx2::port::listener::Listener;
@@ -144,6 +144,10 @@ pub const CONTROL_STATE: Topic<ControlState> = Topic::new("bilateral/control/sta
 /// Policy commands, at the policy period (50 Hz), from inference: 5 s of buffer.
 pub const POLICY_COMMAND: Topic<PolicyCommand> =
     Topic::with_capacity("bilateral/inference/policy_command", 256);
+/// Chunks of a chunked policy (model 3), at its period (100 Hz), from inference: 2.5 s of
+/// buffer.
+pub const POLICY_CHUNK: Topic<PolicyChunk> =
+    Topic::with_capacity("bilateral/inference/policy_chunk", 256);
 /// Health of every service, about 10 Hz each: 5 s of five services' frames.
 pub const HEALTH: Topic<Health> = Topic::with_capacity("bilateral/health", 256);
 /// Loop profiles of the device and control, with their health.

@@ -29,22 +29,22 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
     model_and_mode_of(&model)
 }
 
-/// The absolute path of `model` and the control mode its kind needs.
-pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)> {
+/// The kind of the policy at `model` (`bilateral.policy`'s `model_kind`).
+pub fn model_kind_of(model: &Path) -> anyhow::Result<u32> {
     let bytes = std::fs::read(model).with_context(|| format!("cannot read {}", model.display()))?;
     let meta = read_model(&bytes)
         .map_err(anyhow::Error::msg)
         .and_then(|m| policy_metadata(&m).map_err(anyhow::Error::msg))
         .with_context(|| format!("{} is not a policy", model.display()))?;
-    let mode = match meta.model_kind {
+    Ok(meta.model_kind)
+}
+
+/// The absolute path of `model` and the control mode its kind needs.
+pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)> {
+    let mode = match model_kind_of(model)? {
         1 => "model1",
-        2 => "model2",
-        3 => anyhow::bail!(
-            "{}: model 3 (chunked master commands) runs in the virtual-time evaluation only \
-             (`bilateral eval --model {}`); the processes do not carry chunks yet",
-            model.display(),
-            model.display()
-        ),
+        // Model 3's chunks are blended into model 2's master commands.
+        2 | 3 => "model2",
         k => anyhow::bail!("{}: unknown model kind {k}", model.display()),
     };
     Ok((std::path::absolute(model)?, mode))
@@ -94,6 +94,11 @@ fn evaluation_spread(
 /// Runs the autonomous bench.
 pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow::Result<ExitCode> {
     let (model, mode) = model_and_mode(args, config)?;
+    // What the run is called: the mode's model, or model 3 (which runs in model 2's mode).
+    let label = match model_kind_of(&model)? {
+        3 => "model3",
+        _ => mode,
+    };
     let mut run_config = config.clone();
     if let Some(a) = args.angle {
         run_config.simulator.world.ruler_angle_deg = a;
@@ -106,7 +111,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         .unwrap_or_else(|| PathBuf::from(&config.logger.episode_dir));
     // A named episode is never overwritten; the default name takes the first free number.
     let name = args.episode.clone().unwrap_or_else(|| {
-        let base = format!("autonomous-{mode}-{angle}deg-seed{seed}");
+        let base = format!("autonomous-{label}-{angle}deg-seed{seed}");
         (1..)
             .map(|n| format!("{base}-run{n}"))
             .find(|n| !out.join(format!("{n}.mcap")).exists())
@@ -241,7 +246,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         format!("; {restarts}")
     };
     println!(
-        "{mode} drew {:.1} mm along the {angle} degree ruler through the real processes \
+        "{label} drew {:.1} mm along the {angle} degree ruler through the real processes \
          ({} device samples, {} without a usable policy command, {lost} frames lost){after}{stops}{restarts} -> {}{beside}",
         outcome.drawn_m * 1e3,
         episode.device_samples.len(),

@@ -41,7 +41,7 @@ pub fn run(cmd: ModelCommand, prefix: &str, config: &shared::Config) -> anyhow::
     if let ModelCommand::Check { file } = &cmd {
         let check =
             onnx_policy::check_file(file, config.inference.library(), shared::SCHEMA_VERSION)?;
-        let (text, passed) = report(file, &check, config.training.policy_period_s);
+        let (text, passed) = report(file, &check, config.control.period_s);
         print!("{text}");
         return Ok(if passed {
             ExitCode::SUCCESS
@@ -91,7 +91,7 @@ pub fn run(cmd: ModelCommand, prefix: &str, config: &shared::Config) -> anyhow::
 }
 
 /// `bilateral model check`'s report of `check` (the file at `path`, for an inference process
-/// stepping every `period_s`), and whether the file passed: the verdict, each problem with its
+/// whose control loop ticks every `period_s`), and whether the file passed: the verdict, each problem with its
 /// fix, then the contract fields that could be read.
 pub fn report(
     path: &std::path::Path,
@@ -114,7 +114,8 @@ pub fn report(
         {
             problems.push((
                 strip(&e.to_string()),
-                "set training.policy_period_s in the config to the model's period, or export the model at the configured one".into(),
+                "export the model at a policy period of whole control periods (control.period_s)"
+                    .into(),
             ));
         }
     }

@@ -14,73 +14,43 @@
 //!
 //! Pure and fixed-size: no clock (the tick's number and stamp are passed in), no allocation.
 
-use shared::frames::{model_kind, FrameHeader, PolicyCommand};
+use crate::policy_schedule::PolicySchedule;
+use shared::frames::{model_kind, FrameHeader, PolicyChunk, PolicyCommand, MAX_CHUNK_STEPS};
 use shared::units::Nanos;
 
 /// Commands in a chunk at most.
-pub const MAX_STEPS: usize = 32;
+pub const MAX_STEPS: usize = MAX_CHUNK_STEPS;
 /// Chunks kept at most; a newer one replaces the oldest when all are taken.
 pub const MAX_CHUNKS: usize = 8;
 
-/// One chunk: `len` commands, `step_ticks` ticks apart, the first for `first_tick`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Chunk {
-    /// The control tick (control state number) of the chunk's first command.
-    pub first_tick: u64,
-    /// Control ticks between its commands (the policy period over the control period).
-    pub step_ticks: u64,
-    /// Commands in use (1..=[`MAX_STEPS`]).
-    pub len: usize,
-    /// The commands, in order (SI units, as in a `PolicyCommand`).
-    pub values: [[f64; 9]; MAX_STEPS],
-    /// After this moment the chunk gives nothing (monotonic ns).
-    pub expiry_ns: Nanos,
-    /// Which step of the policy made it: the step's number, the control state it read (number
-    /// and stamp) and the model's identity, as in a `PolicyCommand`.
-    pub source: ChunkSource,
+/// One chunk, as the inference process publishes it: `len` commands, `step_ticks` ticks apart,
+/// the first for `first_tick`, with the policy step that made it in its header.
+pub type Chunk = PolicyChunk;
+
+/// The last tick `chunk` covers.
+pub fn last_tick(chunk: &Chunk) -> u64 {
+    chunk.first_tick + (u64::from(chunk.len).max(1) - 1) * chunk.step_ticks
 }
 
-/// The policy step a chunk came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct ChunkSource {
-    /// The step's number (count).
-    pub seq: u64,
-    /// When the policy stepped (monotonic ns).
-    pub stamp_ns: Nanos,
-    /// `header.seq` of the control state it read (count).
-    pub state_seq: u64,
-    /// That state's stamp (ns).
-    pub state_stamp_ns: Nanos,
-    /// First 8 bytes of the model file's hash (identity).
-    pub model_hash: u64,
-}
-
-impl Chunk {
-    /// The last tick the chunk covers.
-    pub fn last_tick(&self) -> u64 {
-        self.first_tick + (self.len.max(1) as u64 - 1) * self.step_ticks
+/// `chunk`'s value at `tick`, interpolated between the commands around it; none outside it.
+pub fn value_at(chunk: &Chunk, tick: u64) -> Option<[f64; 9]> {
+    if chunk.len == 0 || tick < chunk.first_tick || tick > last_tick(chunk) {
+        return None;
     }
-
-    /// Its value at `tick`, interpolated between the commands around it; none outside it.
-    pub fn at(&self, tick: u64) -> Option<[f64; 9]> {
-        if self.len == 0 || tick < self.first_tick || tick > self.last_tick() {
-            return None;
-        }
-        let offset = tick - self.first_tick;
-        let step = self.step_ticks.max(1);
-        let i = (offset / step) as usize;
-        let frac = (offset % step) as f64 / step as f64;
-        let a = &self.values[i];
-        if frac == 0.0 {
-            return Some(*a);
-        }
-        let b = &self.values[i + 1];
-        let mut v = [0.0; 9];
-        for k in 0..9 {
-            v[k] = a[k] + (b[k] - a[k]) * frac;
-        }
-        Some(v)
+    let offset = tick - chunk.first_tick;
+    let step = chunk.step_ticks.max(1);
+    let i = (offset / step) as usize;
+    let frac = (offset % step) as f64 / step as f64;
+    let a = &chunk.values[i];
+    if frac == 0.0 {
+        return Some(*a);
     }
+    let b = &chunk.values[i + 1];
+    let mut v = [0.0; 9];
+    for k in 0..9 {
+        v[k] = a[k] + (b[k] - a[k]) * frac;
+    }
+    Some(v)
 }
 
 /// Why a chunk was not taken.
@@ -125,13 +95,14 @@ impl ChunkBlend {
     /// Takes in a chunk (checked: its length, step and values). When every slot is taken the
     /// oldest chunk makes room.
     pub fn offer(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
-        if chunk.len == 0 || chunk.len > MAX_STEPS {
-            return Err(ChunkError::Length(chunk.len));
+        let len = chunk.len as usize;
+        if len == 0 || len > MAX_STEPS {
+            return Err(ChunkError::Length(len));
         }
         if chunk.step_ticks == 0 {
             return Err(ChunkError::ZeroStep);
         }
-        if let Some(step) = chunk.values[..chunk.len]
+        if let Some(step) = chunk.values[..len]
             .iter()
             .position(|v| !v.iter().all(|x| x.is_finite()))
         {
@@ -157,7 +128,9 @@ impl ChunkBlend {
         let (mut sum, mut weight) = ([0.0; 9], 0.0);
         let mut i = 0;
         for chunk in self.chunks.iter().flatten() {
-            let Some(v) = chunk.at(tick) else { continue };
+            let Some(v) = value_at(chunk, tick) else {
+                continue;
+            };
             let w = (-self.decay * i as f64).exp();
             for k in 0..9 {
                 sum[k] += w * v[k];
@@ -178,15 +151,14 @@ impl ChunkBlend {
             .iter()
             .rev()
             .flatten()
-            .find(|c| c.at(tick).is_some())?;
-        let s = newest.source;
+            .find(|c| value_at(c, tick).is_some())?;
         Some(PolicyCommand {
-            header: FrameHeader::new(s.seq, s.stamp_ns),
-            state_seq: s.state_seq,
-            state_stamp_ns: s.state_stamp_ns,
+            header: FrameHeader::new(newest.header.seq, newest.header.stamp_ns),
+            state_seq: newest.state_seq,
+            state_stamp_ns: newest.state_stamp_ns,
             due_ns: now_ns,
             expiry_ns: newest.expiry_ns,
-            model_hash: s.model_hash,
+            model_hash: newest.model_hash,
             model_kind: model_kind::MASTER_COMMAND,
             reserved: 0,
             values,
@@ -213,7 +185,7 @@ impl ChunkBlend {
         let mut n = 0;
         for i in 0..MAX_CHUNKS {
             if let Some(c) = self.chunks[i] {
-                if c.last_tick() >= tick && c.expiry_ns >= now_ns {
+                if last_tick(&c) >= tick && c.expiry_ns >= now_ns {
                     if n != i {
                         self.chunks[n] = Some(c);
                     }
@@ -224,6 +196,66 @@ impl ChunkBlend {
         for slot in &mut self.chunks[n..] {
             *slot = None;
         }
+    }
+}
+
+/// Everything a loop running a policy receives from it, and the command of each tick: single
+/// commands each used at its moment ([`PolicySchedule`]) and chunks blended ([`ChunkBlend`]).
+/// A tick uses the blend when a live chunk covers it, unless a single command newer than the
+/// newest such chunk has fallen due (a model of single commands was swapped in: the chunks are
+/// forgotten, as a single command older than the chunks is); otherwise the single command in
+/// use. So a swap from single commands to chunks
+/// keeps the last command until the first chunk's first tick, and a swap back keeps the chunks
+/// until the first new command falls due: no tick lacks a command for the swap. The control
+/// process, the harness and the virtual-time evaluation all go through this one type.
+#[derive(Debug, Clone)]
+pub struct PolicyFeed {
+    schedule: PolicySchedule,
+    chunks: ChunkBlend,
+}
+
+impl PolicyFeed {
+    /// An empty feed for a loop of period `period_ns`, chunks weighted with `decay`
+    /// (`control.chunk_ensemble_decay`).
+    pub fn new(period_ns: Nanos, decay: f64) -> Self {
+        Self {
+            schedule: PolicySchedule::new(period_ns),
+            chunks: ChunkBlend::new(decay),
+        }
+    }
+
+    /// Takes in a received single command.
+    pub fn offer_command(&mut self, command: PolicyCommand) {
+        self.schedule.offer(command);
+    }
+
+    /// Takes in a received chunk; refused, changing nothing, if it is malformed.
+    pub fn offer_chunk(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
+        self.chunks.offer(chunk)
+    }
+
+    /// The command for control tick `tick` stamped `stamp_ns` (see the type's rule).
+    pub fn at(&mut self, tick: u64, stamp_ns: Nanos) -> Option<PolicyCommand> {
+        let single = self.schedule.at(stamp_ns).copied();
+        let blended = self.chunks.command_at(tick, stamp_ns);
+        match (single, blended) {
+            (Some(s), Some(b)) if s.header.stamp_ns > b.header.stamp_ns => {
+                self.chunks.clear();
+                Some(s)
+            }
+            (Some(_), Some(b)) => {
+                // Superseded by the chunks: never used again.
+                self.schedule.forget_current();
+                Some(b)
+            }
+            (single, blended) => blended.or(single),
+        }
+    }
+
+    /// Forgets every command and chunk (the loop restarted its observers or its tick count).
+    pub fn clear(&mut self) {
+        self.schedule.clear();
+        self.chunks.clear();
     }
 }
 
@@ -247,15 +279,13 @@ mod tests {
             *v = [f(first_tick + i as u64 * step); 9];
         }
         Chunk {
+            header: FrameHeader::new(first_tick, first_tick * MS),
             first_tick,
             step_ticks: step,
-            len,
+            len: len as u32,
             values,
             expiry_ns: expiry_ms * MS,
-            source: ChunkSource {
-                seq: first_tick,
-                ..ChunkSource::default()
-            },
+            ..Chunk::default()
         }
     }
 
@@ -392,7 +422,7 @@ mod tests {
             Err(ChunkError::ZeroStep)
         );
         let mut long = chunk(0, 10, 4, |_| 9.0, 1_000);
-        long.len = MAX_STEPS + 1;
+        long.len = MAX_STEPS as u32 + 1;
         assert_eq!(b.offer(long), Err(ChunkError::Length(MAX_STEPS + 1)));
         long.len = 0;
         assert_eq!(b.offer(long), Err(ChunkError::Length(0)));
@@ -416,5 +446,59 @@ mod tests {
         assert_eq!(b.at(5, 0).unwrap()[0], mean);
         b.clear();
         assert_eq!(b.at(5, 0), None);
+    }
+
+    fn single(seq: u64, stamp_ms: u64, due_ms: u64, value: f64) -> PolicyCommand {
+        PolicyCommand {
+            header: FrameHeader::new(seq, stamp_ms * MS),
+            due_ns: due_ms * MS,
+            expiry_ns: (due_ms + 100) * MS,
+            model_kind: model_kind::MASTER_COMMAND,
+            values: [value; 9],
+            ..PolicyCommand::default()
+        }
+    }
+
+    #[test]
+    fn a_swap_between_single_commands_and_chunks_leaves_no_tick_without_a_command() {
+        let mut f = PolicyFeed::new(MS, 0.01);
+        // Model 2's command, made at 19 ms for 39 ms.
+        f.offer_command(single(0, 19, 39, 1.0));
+        assert!(f.at(38, 38 * MS).is_none(), "not due yet");
+        assert_eq!(f.at(39, 39 * MS).unwrap().values[0], 1.0);
+        // Swapped to chunks: the first, made at 45 ms, covers ticks 50 to 140. Until then
+        // model 2's last command stays in use.
+        f.offer_chunk(chunk(50, 10, 10, |_| 2.0, 1_000)).unwrap();
+        for tick in 40..50 {
+            assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 1.0, "tick {tick}");
+        }
+        for tick in 50..=140 {
+            assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 2.0, "tick {tick}");
+        }
+        // Back to single commands: a command made at 130 ms for 150 ms; the chunk (made at
+        // 50 ms in this helper) is used until it falls due, then forgotten.
+        f.offer_chunk(chunk(100, 10, 10, |_| 3.0, 1_000)).unwrap();
+        f.offer_command(single(1, 130, 150, 4.0));
+        for tick in 141..150 {
+            assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 3.0, "tick {tick}");
+        }
+        for tick in 150..250 {
+            assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 4.0, "tick {tick}");
+        }
+        f.clear();
+        assert!(f.at(250, 250 * MS).is_none());
+    }
+
+    #[test]
+    fn an_older_single_command_does_not_displace_the_chunks() {
+        let mut f = PolicyFeed::new(MS, 0.01);
+        f.offer_command(single(0, 5, 25, 1.0));
+        f.offer_chunk(chunk(20, 10, 10, |_| 2.0, 1_000)).unwrap();
+        // The command falls due at 25 ms, while the chunk (made at 20 ms) covers the ticks.
+        for tick in 20..=110 {
+            assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 2.0, "tick {tick}");
+        }
+        // After the chunk nothing: the older command was superseded, control holds.
+        assert!(f.at(111, 111 * MS).is_none());
     }
 }

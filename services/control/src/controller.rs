@@ -14,7 +14,8 @@
 //! latches safe hold until a mode is requested again. Every motor torque leaving `step` is
 //! finite and within the configured limits. Whenever the mode in effect changes, the torque
 //! references blend from the old mode's to the new one's over `mode_blend_s` (bumpless
-//! transfer); only a non-finite measurement cuts to zero at once.
+//! transfer), and so they do when another model's commands take over in the same mode (a
+//! model swap); only a non-finite measurement cuts to zero at once.
 //!
 //! The safety envelope (`control.envelope`) bounds autonomous modes whatever the policy outputs:
 //! when the slave's pencil tip leaves the configured box or a slave joint moves faster than its
@@ -61,13 +62,13 @@ pub struct Controller {
     safety_stops: u64,
 }
 
-/// Bumpless transfer of one arm's torque reference: when the mode in effect (any `u32` key)
-/// changes, the reference moves linearly from the last one given out to the new mode's over a
+/// Bumpless transfer of one arm's torque reference: when the mode in effect (any `u64` key:
+/// the controller's holds the mode and the policy model's identity) changes, the reference moves linearly from the last one given out to the new mode's over a
 /// fixed number of ticks.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Bumpless {
     ticks: u32,
-    mode: Option<u32>,
+    mode: Option<u64>,
     last: Joint3,
     blend: Option<(Joint3, u32)>,
 }
@@ -84,14 +85,14 @@ impl Bumpless {
     }
 
     /// Forgets the blend and the last reference: the next tick in `mode` starts from zero.
-    pub(crate) fn cut_to_zero(&mut self, mode: u32) {
+    pub(crate) fn cut_to_zero(&mut self, mode: u64) {
         self.mode = Some(mode);
         self.last = [0.0; 3];
         self.blend = None;
     }
 
     /// The reference to give out this tick in `mode`, whose own reference is `target`.
-    pub(crate) fn apply(&mut self, mode: u32, target: Joint3) -> Joint3 {
+    pub(crate) fn apply(&mut self, mode: u64, target: Joint3) -> Joint3 {
         if self.mode.is_some_and(|m| m != mode) && self.ticks > 0 {
             self.blend = Some((self.last, 0));
         }
@@ -199,6 +200,11 @@ impl Controller {
         self.envelope_stopped
     }
 
+    /// The number of the next tick (its control state's `header.seq`): ticks run so far.
+    pub fn ticks(&self) -> u64 {
+        self.seq
+    }
+
     /// The requested mode (the mode of a step may be safe hold instead, see the module doc).
     pub fn requested_mode(&self) -> ControlMode {
         self.requested
@@ -226,8 +232,10 @@ impl Controller {
             self.slave.reset();
             self.requested = ControlMode::SafeHold;
             self.hold = None;
-            self.master_blend.cut_to_zero(ControlMode::SafeHold as u32);
-            self.slave_blend.cut_to_zero(ControlMode::SafeHold as u32);
+            self.master_blend
+                .cut_to_zero(blend_key(ControlMode::SafeHold, None));
+            self.slave_blend
+                .cut_to_zero(blend_key(ControlMode::SafeHold, None));
             state.mode = ControlMode::SafeHold as u32;
             state.flags = control_flags::NON_FINITE_INPUT;
             return Output {
@@ -300,8 +308,11 @@ impl Controller {
             }
         };
 
-        let master_ref = self.master_blend.apply(mode as u32, master_ref);
-        let slave_ref = self.slave_blend.apply(mode as u32, slave_ref);
+        // A new mode, or a new model in the same mode (a swap, model 2 to model 3 and back),
+        // blends like a mode switch.
+        let key = blend_key(mode, usable);
+        let master_ref = self.master_blend.apply(key, master_ref);
+        let slave_ref = self.slave_blend.apply(key, slave_ref);
         let (master_motor, master_clipped) = self.motor(&self.master, &m, master_ref);
         let (slave_motor, slave_clipped) = self.motor(&self.slave, &s, slave_ref);
         if master_clipped || slave_clipped {
@@ -349,6 +360,12 @@ impl Controller {
             slave_torque: slave,
         }
     }
+}
+
+/// What the torque blend follows: the mode in effect and the identity of the model whose
+/// command the tick uses (none outside autonomous modes).
+fn blend_key(mode: ControlMode, policy: Option<&PolicyCommand>) -> u64 {
+    (policy.map_or(0, |p| p.model_hash) << 8) | u64::from(mode as u32)
 }
 
 /// The policy command if it can be used now: right kind and schema, not expired, finite.

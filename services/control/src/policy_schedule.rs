@@ -89,6 +89,11 @@ impl PolicySchedule {
         self.waiting.iter().flatten().count()
     }
 
+    /// Forgets the command in use (superseded by a chunk); waiting ones still fall due.
+    pub fn forget_current(&mut self) {
+        self.current = None;
+    }
+
     /// Forgets everything (the control loop restarted its observers, or a new episode).
     pub fn clear(&mut self) {
         self.waiting = [None; CAPACITY];

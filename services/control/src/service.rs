@@ -8,7 +8,7 @@
 //! command due at that sample's time ([`PolicySchedule`]: the one the evaluation would use at
 //! that tick; never waiting for one), publishing the torque command to the device
 //! (and waking it), then the same command and the full control state for the observers, and
-//! then reading the newest policy command for the next sample: everything a peer's start can
+//! then reading the newest policy command and every new chunk for the next sample: everything a peer's start can
 //! slow (iceoryx2 connects a new peer in a port's next send or receive) comes after the
 //! device's answer. It measures its period, compute time, lateness (sample stamp to command
 //! published) and the device ticks it missed, and publishes them in health frames.
@@ -19,8 +19,8 @@
 //! zenoh bridge carries both), and the torque command drives only its arm (the other's torque
 //! is 0). The control state holds this arm as measured and the other as received.
 
+use crate::chunk_blend::PolicyFeed;
 use crate::controller::{Controller, Output};
-use crate::policy_schedule::PolicySchedule;
 use crate::split_law::{LinkState, Side, SideController};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -29,12 +29,12 @@ use iceoryx2::service::ipc::Service as Shm;
 use shared::clock::Clock;
 use shared::config::{Config, ControlConfig, TeleopSide, WaitStrategy};
 use shared::frames::{
-    control_flags, ControlMode, ControlState, DeviceSample, FrameHeader, PolicyCommand, RemoteArm,
-    TorqueCommand,
+    control_flags, ControlMode, ControlState, DeviceSample, FrameHeader, PolicyChunk,
+    PolicyCommand, RemoteArm, TorqueCommand,
 };
 use shared::ipc::{
     self, Ipc, IpcError, COMMAND_READY, COMMAND_TO_DEVICE, CONTROL_STATE, LOOP_BACKLOG, MASTER_ARM,
-    POLICY_COMMAND, SAMPLE_READY, SAMPLE_TO_CONTROL, SLAVE_ARM, TORQUE_COMMAND,
+    POLICY_CHUNK, POLICY_COMMAND, SAMPLE_READY, SAMPLE_TO_CONTROL, SLAVE_ARM, TORQUE_COMMAND,
 };
 use shared::loop_report::{Counters, LoopReport};
 use shared::service::Context;
@@ -43,6 +43,10 @@ use std::time::Duration;
 
 /// Device samples control can fall behind by and still answer each in order.
 const SAMPLE_BACKLOG: usize = LOOP_BACKLOG;
+
+/// Chunks control takes in between two ticks at most (a chunked policy publishes one every
+/// policy period, 10 ms for model 3; more would mean the loop was stopped).
+const CHUNK_BACKLOG: usize = 8;
 
 /// Longest sleep on the sample event before the loop looks at its shutdown flag again.
 const IDLE_WAIT: Duration = Duration::from_millis(20);
@@ -93,6 +97,7 @@ pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Su
     let mut ports = Ports {
         samples: ipc.buffered(SAMPLE_TO_CONTROL, SAMPLE_BACKLOG)?,
         policies: ipc.newest(POLICY_COMMAND)?,
+        chunks: ipc.buffered(POLICY_CHUNK, CHUNK_BACKLOG)?,
         to_device: ipc.publisher(COMMAND_TO_DEVICE)?,
         commands: ipc.publisher(TORQUE_COMMAND)?,
         states: ipc.publisher(CONTROL_STATE)?,
@@ -122,7 +127,7 @@ pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Su
         summary: Summary::default(),
         last_seq: None,
         last_start: None,
-        policies: PolicySchedule::new(period),
+        policies: PolicyFeed::new(period, config.control.chunk_ensemble_decay),
         current_mode: ControlMode::SafeHold as u32,
         next_deadline: None,
         period,
@@ -178,6 +183,8 @@ struct Ports {
     /// The device's samples, control their only reader.
     samples: Subscriber<Shm, DeviceSample, ()>,
     policies: Subscriber<Shm, PolicyCommand, ()>,
+    /// A chunked policy's chunks, every one in order.
+    chunks: Subscriber<Shm, PolicyChunk, ()>,
     /// The answer to the device, its only reader.
     to_device: Publisher<Shm, TorqueCommand, ()>,
     /// The same commands for the observers (logger, viewer, bridge, recorder).
@@ -291,8 +298,8 @@ struct Ticker<'a> {
     summary: Summary,
     last_seq: Option<u64>,
     last_start: Option<u64>,
-    /// The policy commands received, each used at its moment.
-    policies: PolicySchedule,
+    /// The policy commands and chunks received, each used at its moment.
+    policies: PolicyFeed,
     current_mode: u32,
     /// The device's next deadline, from the newest sample's stamp and wake-up lateness.
     next_deadline: Option<u64>,
@@ -319,6 +326,8 @@ impl Ticker<'_> {
                     // The device restarted: start the observers afresh.
                     self.summary.device_restarts += 1;
                     self.law = Law::new(&self.config.control, self.mode);
+                    // Chunks are for ticks of the old count.
+                    self.policies.clear();
                 }
                 Some(last) => self.summary.missed_ticks += seq - last - 1,
                 None => {}
@@ -329,7 +338,10 @@ impl Ticker<'_> {
                 report.period.record(start - last);
             }
             self.last_start = Some(start);
-            let policy = self.policies.at(sample.header.stamp_ns).copied();
+            let policy = match &self.law {
+                Law::Both(c) => self.policies.at(c.ticks(), sample.header.stamp_ns),
+                Law::Side(_) => None,
+            };
             let out = self
                 .law
                 .step(&sample, policy.as_ref(), start, ports.remote.as_mut());
@@ -346,7 +358,12 @@ impl Ticker<'_> {
             let _ = ports.commands.send_copy(out.command);
             let _ = ports.states.send_copy(out.state);
             if let Some(p) = ipc::take_newest(&ports.policies) {
-                self.policies.offer(p);
+                self.policies.offer_command(p);
+            }
+            while let Ok(Some(chunk)) = ports.chunks.receive() {
+                // A malformed chunk is not used (the inference process checks what it sends;
+                // this guards the motors against anything else on the topic).
+                let _ = self.policies.offer_chunk(*chunk.payload());
             }
             let published = clock.now();
             if !self.notify_at_once {

@@ -114,8 +114,8 @@ impl SideOutput {
 }
 
 /// Keys of the blended modes.
-const SAFE: u32 = 0;
-const LAW: u32 = 1;
+const SAFE: u64 = 0;
+const LAW: u64 = 1;
 
 /// One arm's half of the 4-channel law, beside its own device.
 #[derive(Debug, Clone)]

@@ -16,12 +16,11 @@
 //! included, and the length of pencil marks farther than `edge_tolerance_m` from the edge.
 
 use crate::conditions::{draw, Conditions, Draws};
-use control::chunk_blend::{Chunk, ChunkSource};
+use control::chunk_blend::Chunk;
 use device::sim::edge::{Edge, EdgeCoverage};
 use device::sim::kinematics::Kinematics;
 use device::sim::Driver;
 use harness::Harness;
-use inference::runner::ChunkStep;
 use inference::{PolicyRunner, StepError};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -243,9 +242,8 @@ pub fn run_trial(
                 };
                 let latency = nanos_from_seconds((c.latency_s + jitter).max(0.0));
                 if r.chunked() {
-                    let step = r.step_chunk(harness.now_ns())?;
-                    let chunk = chunk_of(&step);
-                    pending_chunks.push((step.command.state_stamp_ns + latency, chunk));
+                    let chunk = r.step_chunk(harness.now_ns())?;
+                    pending_chunks.push((chunk.state_stamp_ns + latency, chunk));
                 } else {
                     let command = r.step(harness.now_ns())?;
                     pending.push((command.state_stamp_ns + latency, command));
@@ -367,29 +365,6 @@ pub fn outcome(
         command_delay_ms: spread_ms(&first_use.ns),
         commands_off_tick: (!first_use.ns.is_empty()).then_some(first_use.off_tick),
         trace,
-    }
-}
-
-/// Control's chunk for a chunked policy's step: its first command for the tick one policy
-/// period after the state it read, expiring as that step's command would.
-pub fn chunk_of(step: &ChunkStep) -> Chunk {
-    let c = &step.command;
-    let mut values = [[0.0; 9]; control::chunk_blend::MAX_STEPS];
-    let len = step.len.min(values.len());
-    values[..len].copy_from_slice(&step.values[..len]);
-    Chunk {
-        first_tick: c.state_seq + step.step_every,
-        step_ticks: step.step_every,
-        len,
-        values,
-        expiry_ns: c.expiry_ns,
-        source: ChunkSource {
-            seq: c.header.seq,
-            stamp_ns: c.header.stamp_ns,
-            state_seq: c.state_seq,
-            state_stamp_ns: c.state_stamp_ns,
-            model_hash: c.model_hash,
-        },
     }
 }
 

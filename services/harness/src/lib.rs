@@ -12,8 +12,8 @@ pub mod teleop;
 pub use metrics::Report;
 pub use teleop::run;
 
-use control::chunk_blend::{Chunk, ChunkBlend, ChunkError};
-use control::{Controller, PolicySchedule};
+use control::chunk_blend::{Chunk, ChunkError, PolicyFeed};
+use control::Controller;
 use device::sim::operator::Phase;
 use device::sim::{Driver, Simulator};
 use shared::clock::{Clock, VirtualClock};
@@ -73,8 +73,7 @@ pub struct Harness {
     period_ns: u64,
     seq: u64,
     applied: TorqueCommand,
-    policies: PolicySchedule,
-    chunks: ChunkBlend,
+    policies: PolicyFeed,
 }
 
 impl Harness {
@@ -90,8 +89,10 @@ impl Harness {
             period_ns: nanos_from_seconds(period),
             seq: 0,
             applied: TorqueCommand::default(),
-            policies: PolicySchedule::new(nanos_from_seconds(period)),
-            chunks: ChunkBlend::new(config.control.chunk_ensemble_decay),
+            policies: PolicyFeed::new(
+                nanos_from_seconds(period),
+                config.control.chunk_ensemble_decay,
+            ),
         }
     }
 
@@ -113,27 +114,22 @@ impl Harness {
     /// Hands a policy command to control, as its arrival from the inference process: it is used
     /// at its moment by [`Harness::step_with_policies`], as the control process would.
     pub fn offer_policy(&mut self, command: PolicyCommand) {
-        self.policies.offer(command);
+        self.policies.offer_command(command);
     }
 
-    /// Hands a chunk of a chunked policy (model 3) to control, as its arrival: while any
-    /// chunk is live, [`Harness::step_with_policies`] uses the blend of the chunks covering the
-    /// tick ([`ChunkBlend::command_at`]) instead of single commands. Refused, changing nothing,
-    /// if the chunk is malformed.
+    /// Hands a chunk of a chunked policy (model 3) to control, as its arrival: the ticks it
+    /// covers use the blend of the live chunks ([`PolicyFeed`]'s rule). Refused, changing
+    /// nothing, if the chunk is malformed.
     pub fn offer_chunk(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
-        self.chunks.offer(chunk)
+        self.policies.offer_chunk(chunk)
     }
 
-    /// One tick with the policy command due now among those offered (the control process's
-    /// rule, [`PolicySchedule`]), or the blend of the live chunks; returns the tick and the
-    /// command it used.
+    /// One tick with the command the control process would use now among those offered
+    /// ([`PolicyFeed`]: the single command due, or the blend of the live chunks); returns the
+    /// tick and the command it used.
     pub fn step_with_policies(&mut self) -> (Tick, Option<PolicyCommand>) {
         let now = self.clock.now();
-        let policy = if self.chunks.is_empty() {
-            self.policies.at(now).copied()
-        } else {
-            self.chunks.command_at(self.seq, now)
-        };
+        let policy = self.policies.at(self.seq, now);
         (self.step(policy.as_ref()), policy)
     }
 

@@ -3,7 +3,7 @@
 //! interpolation between policy steps gives when a chunk arrives, the arm follows the blended
 //! reference, and once the last chunk expires control holds, flagging the policy stale.
 
-use control::chunk_blend::{Chunk, ChunkSource, MAX_STEPS};
+use control::chunk_blend::{Chunk, MAX_STEPS};
 use device::sim::{start_pose, Driver};
 use harness::Harness;
 use shared::frames::{control_flags, ControlMode};
@@ -24,15 +24,13 @@ fn chunk(made: u64, start: [f64; 3], from: f64, slope: f64, offset: f64) -> Chun
         v[0] = from + slope * tick as f64 + offset;
     }
     Chunk {
+        header: shared::frames::FrameHeader::new(made / STEP, made * MS),
         first_tick: first,
         step_ticks: STEP,
         len: 10,
         values,
         expiry_ns: (made + 60) * MS,
-        source: ChunkSource {
-            seq: made / STEP,
-            ..ChunkSource::default()
-        },
+        ..Chunk::default()
     }
 }
 

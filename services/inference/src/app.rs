@@ -12,7 +12,8 @@ use shared::Config;
 use std::path::Path;
 
 /// Opens the model the process starts with: `model` if given, else `inference.model`, checked
-/// like every later swap (kind `kind` if given, the configured policy period, a dry run).
+/// like every later swap (commands of kind `kind` if given, else of its own; a policy period of
+/// whole control periods; a dry run).
 pub fn initial_model(
     config: &Config,
     model: Option<&Path>,
@@ -28,9 +29,11 @@ pub fn initial_model(
     let library = config.inference.library();
     let policy = OrtPolicy::open(&path, library)
         .with_context(|| format!("cannot start with model {}", path.display()))?;
+    let own = shared::frames::model_kind::commands_of(policy.metadata().model_kind);
     let required = Requirements {
-        model_kind: kind.unwrap_or(policy.metadata().model_kind),
-        policy_period_s: config.training.policy_period_s,
+        // An unknown kind is refused by the check, naming the kind.
+        commands: kind.or(own).unwrap_or(u32::MAX),
+        control_period_s: config.control.period_s,
     };
     check(policy, &required).with_context(|| format!("cannot start with model {}", path.display()))
 }

@@ -1,12 +1,13 @@
 //! Loading and checking models off the policy's path. A [`Loader`] thread opens each requested
-//! file in ONNX Runtime and checks it (graph names and shapes, metadata, the kind the process
-//! serves, the frame schema version, the policy period, a dry run with finite outputs); the
+//! file in ONNX Runtime and checks it (graph names and shapes, metadata, commands of the kind
+//! the control mode applies (model 2 and model 3 both give master commands), the frame schema
+//! version, a policy period of whole control periods, a dry run with finite outputs); the
 //! inference loop only ever receives a model that passed, and swaps it in at a step boundary.
 //! Replaced models are handed back to the thread to be dropped there, so the loop never waits
 //! for ONNX Runtime to free a session either.
 
 use onnx_policy::{OrtPolicy, RuntimeError};
-use shared::SCHEMA_VERSION;
+use shared::{frames, SCHEMA_VERSION};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::thread::JoinHandle;
@@ -18,25 +19,51 @@ pub enum LoadError {
     /// ONNX Runtime or the file refused it (each kind of bad file has its own variant).
     #[error(transparent)]
     Runtime(#[from] RuntimeError),
-    /// Its policy period is not the one the process runs at.
-    #[error("{path}: policy period {found} s, but this process steps every {expected} s")]
+    /// Its policy period is not a whole number of control periods.
+    #[error(
+        "{path}: policy period {found} s is not a whole number of control periods ({control} s)"
+    )]
     WrongPeriod {
         /// The file.
         path: PathBuf,
-        /// The running period (s).
-        expected: f64,
+        /// The control period (s).
+        control: f64,
         /// The model's (s).
         found: f64,
     },
+    /// Its commands are not of the kind the running control mode applies.
+    #[error(
+        "{path}: model kind {found} gives {}, but control runs a mode for {}",
+        commands_name(frames::model_kind::commands_of(*found)),
+        commands_name(Some(*serves))
+    )]
+    WrongCommands {
+        /// The file.
+        path: PathBuf,
+        /// `frames::model_kind` of the commands the mode applies.
+        serves: u32,
+        /// The model's kind.
+        found: u32,
+    },
+}
+
+/// What a kind of commands is called in refusals.
+fn commands_name(kind: Option<u32>) -> &'static str {
+    match kind {
+        Some(frames::model_kind::TORQUE_REFERENCE) => "slave torque references (model 1)",
+        Some(frames::model_kind::MASTER_COMMAND) => "master commands (models 2 and 3)",
+        _ => "no command this runtime knows",
+    }
 }
 
 /// What the process serves, that every model must match.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Requirements {
-    /// `frames::model_kind` of the commands the control mode expects.
-    pub model_kind: u32,
-    /// The period the loop steps at (s).
-    pub policy_period_s: f64,
+    /// `frames::model_kind` of the commands the control mode applies: 1 (model 1's torque
+    /// references) or 2 (master commands, which model 2 gives one a step and model 3 in chunks).
+    pub commands: u32,
+    /// The control period (s): a model steps every whole number of them.
+    pub control_period_s: f64,
 }
 
 /// Opens and checks the model at `path` against `required`.
@@ -48,16 +75,24 @@ pub fn open_checked(
     check(OrtPolicy::open(path, library)?, required)
 }
 
-/// Checks an opened model against `required`: kind, schema version, the rest of the policy
-/// contract (units, ranges, the kind's outputs, timing), policy period, and a dry run with
-/// finite outputs.
+/// Checks an opened model against `required`: its commands' kind, schema version, the rest of
+/// the policy contract (units, ranges, the kind's outputs, timing), policy period, and a dry
+/// run with finite outputs.
 pub fn check(mut policy: OrtPolicy, required: &Requirements) -> Result<OrtPolicy, LoadError> {
-    policy.check_compatible(required.model_kind, SCHEMA_VERSION)?;
+    let kind = policy.metadata().model_kind;
+    if frames::model_kind::commands_of(kind) != Some(required.commands) {
+        return Err(LoadError::WrongCommands {
+            path: policy.path().to_path_buf(),
+            serves: required.commands,
+            found: kind,
+        });
+    }
+    policy.check_compatible(kind, SCHEMA_VERSION)?;
     policy.check_contract()?;
     if let Some(e) = wrong_period(
         policy.path(),
         policy.metadata().policy_period_s,
-        required.policy_period_s,
+        required.control_period_s,
     ) {
         return Err(e);
     }
@@ -65,12 +100,14 @@ pub fn check(mut policy: OrtPolicy, required: &Requirements) -> Result<OrtPolicy
     Ok(policy)
 }
 
-/// The refusal of a model at `path` whose policy period `found` (s) is not the period
-/// `expected` (s) the process steps at; `None` when they agree.
-pub fn wrong_period(path: &Path, found: f64, expected: f64) -> Option<LoadError> {
-    ((found - expected).abs() > 1e-9).then(|| LoadError::WrongPeriod {
+/// The refusal of a model at `path` whose policy period `found` (s) is not a whole number of
+/// control periods `control` (s); `None` when it is.
+pub fn wrong_period(path: &Path, found: f64, control: f64) -> Option<LoadError> {
+    let periods = found / control;
+    let whole = periods.round() >= 1.0 && (periods - periods.round()).abs() * control <= 1e-9;
+    (!whole).then(|| LoadError::WrongPeriod {
         path: path.to_path_buf(),
-        expected,
+        control,
         found,
     })
 }

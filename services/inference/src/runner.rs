@@ -14,7 +14,7 @@
 //! on, whenever the inference process happens to wake.
 
 use onnx_policy::{OrtPolicy, RuntimeError};
-use shared::frames::{ControlState, FrameHeader, PolicyCommand};
+use shared::frames::{ControlState, FrameHeader, PolicyChunk, PolicyCommand};
 use shared::units::{all_finite, nanos_from_seconds, Nanos};
 
 /// Why a step gave no command.
@@ -64,23 +64,8 @@ pub struct PolicyRunner {
     history_filled: usize,
 }
 
-/// Commands in a chunk at most (model 3's `chunk_steps`), as control's blend keeps.
-pub const MAX_CHUNK_STEPS: usize = 32;
-
-/// One step of a chunked policy (model 3): its first command as a `PolicyCommand` (identity,
-/// input, expiry; `due_ns` one policy period after the input) and the whole chunk.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ChunkStep {
-    /// The chunk's first command, with the step's identity and timing.
-    pub command: PolicyCommand,
-    /// The chunk's commands, `step_every` control ticks apart, the first for the tick
-    /// `command.state_seq + step_every` (SI units, as in a `PolicyCommand`).
-    pub values: [[f64; 9]; MAX_CHUNK_STEPS],
-    /// Commands in use.
-    pub len: usize,
-    /// Control ticks between them.
-    pub step_every: u64,
-}
+/// Commands in a chunk at most (model 3's `chunk_steps`), as a [`PolicyChunk`] holds.
+pub const MAX_CHUNK_STEPS: usize = shared::frames::MAX_CHUNK_STEPS;
 
 /// The inputs of the last `span` control states, in a ring of fixed size (no allocation per
 /// state).
@@ -271,8 +256,9 @@ impl PolicyRunner {
     /// One step of a chunked policy at `now_ns`: the step's input (as [`PolicyRunner::step`]
     /// makes it) joins the window of the last `window_steps` steps (padded with the first
     /// step's input until that many were taken), and the network's chunk is returned in SI
-    /// units. Errors as [`PolicyRunner::step`] does; a model that is not chunked is refused.
-    pub fn step_chunk(&mut self, now_ns: Nanos) -> Result<ChunkStep, StepError> {
+    /// units, its first command for the tick one policy period after the newest state's.
+    /// Errors as [`PolicyRunner::step`] does; a model that is not chunked is refused.
+    pub fn step_chunk(&mut self, now_ns: Nanos) -> Result<PolicyChunk, StepError> {
         let (state_seq, state_stamp_ns) = self.newest_state.ok_or(StepError::NoInput)?;
         let meta = self.policy.metadata();
         let Some(shape) = meta.chunk else {
@@ -295,7 +281,6 @@ impl PolicyRunner {
             self.history[at..].copy_from_slice(&self.x);
         }
         self.history_filled = (self.history_filled + 1).min(shape.window_steps);
-        let period_ns = nanos_from_seconds(meta.policy_period_s);
         let kind = meta.model_kind;
         let len = shape.chunk_steps.min(MAX_CHUNK_STEPS);
         let mut buffer = [0.0f32; MAX_CHUNK_STEPS * 9];
@@ -319,24 +304,20 @@ impl PolicyRunner {
                 row[j] = signal.denormalise(f64::from(out[k * m + j]));
             }
         }
-        let command = PolicyCommand {
+        let chunk = PolicyChunk {
             header: FrameHeader::new(self.seq, now_ns),
             state_seq,
             state_stamp_ns,
-            due_ns: state_stamp_ns.saturating_add(period_ns),
+            first_tick: state_seq + self.step_every,
+            step_ticks: self.step_every,
             expiry_ns: now_ns.saturating_add(self.expiry_ns),
             model_hash: self.identity,
             model_kind: kind,
-            reserved: 0,
-            values: values[0],
+            len: len as u32,
+            values,
         };
         self.seq += 1;
-        Ok(ChunkStep {
-            command,
-            values,
-            len,
-            step_every: self.step_every,
-        })
+        Ok(chunk)
     }
 
     /// Takes in one control state (call it for every state, in order).

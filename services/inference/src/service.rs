@@ -3,7 +3,10 @@
 //! after each is due (polling every control period until it has come), takes in every control
 //! state published since the last wake-up and publishes one expiring
 //! [`shared::frames::PolicyCommand`] per step. A wake-up later than a whole policy period steps
-//! on the newest such state only, and counts the others as missed periods. Nothing here can
+//! on the newest such state only, and counts the others as missed periods. A chunked policy
+//! (model 3) publishes one [`shared::frames::PolicyChunk`] per step instead, which control
+//! blends; a swap may change the kind (model 2 to 3 and back) and the period, as both give
+//! master commands. Nothing here can
 //! make control wait: control reads the newest command without blocking and falls back to safe
 //! hold when it expires. Model requests go to the [`Loader`] thread; a model that passed its
 //! checks is swapped in right after a step with a zero LSTM state (so that it reads the whole
@@ -72,14 +75,15 @@ pub fn run(ctx: &mut Context, policy: OrtPolicy, clock: &dyn Clock) -> Result<Su
     let shutdown = ctx.shutdown.clone();
     let states = ipc.buffered(CONTROL_STATE, STATE_BACKLOG)?;
     let commands = ipc.publisher(ipc::POLICY_COMMAND)?;
+    let chunks = ipc.publisher(ipc::POLICY_CHUNK)?;
     let requests = ipc.buffered(MODEL_REQUEST, 8)?;
     let status_pub = ipc.publisher(MODEL_STATUS)?;
 
     let control_period = config.control.period_s;
     let meta = policy.metadata().clone();
     let required = Requirements {
-        model_kind: meta.model_kind,
-        policy_period_s: meta.policy_period_s,
+        commands: shared::frames::model_kind::commands_of(meta.model_kind).unwrap_or(u32::MAX),
+        control_period_s: control_period,
     };
     let library = config.inference.library().map(PathBuf::from);
     let loader = Loader::spawn(library, required).map_err(|e| IpcError::Open {
@@ -174,9 +178,17 @@ pub fn run(ctx: &mut Context, policy: OrtPolicy, clock: &dyn Clock) -> Result<Su
                 continue;
             }
             let start = clock.now();
-            match runner.step(start) {
-                Ok(command) => {
+            let stepped = if runner.chunked() {
+                runner.step_chunk(start).map(|chunk| {
+                    let _ = chunks.send_copy(chunk);
+                })
+            } else {
+                runner.step(start).map(|command| {
                     let _ = commands.send_copy(command);
+                })
+            };
+            match stepped {
+                Ok(()) => {
                     summary.steps += 1;
                     state_now = inference_state::RUNNING;
                 }
