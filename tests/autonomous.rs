@@ -8,7 +8,8 @@
 //! resumes the policy after SIGCONT; every kind of bad model is refused with its own reason
 //! (not a word of its file's name) while the running model stays in charge; a policy that
 //! drives the arm out of the workspace on purpose (a fixture model) is stopped by control's
-//! safety envelope and the arm held at its bounds.
+//! safety envelope and the arm held at its bounds; a swap from model 2 to the chunked model 3
+//! and back misses no tick and every step of the log is its model's.
 
 mod support;
 
@@ -453,6 +454,178 @@ fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_afte
         .iter()
         .filter(|s| s.flags & control_flags::POLICY_STALE != 0)
         .count();
+    assert_eq!(stale, 0, "{stale} ticks without a usable command");
+}
+
+/// What a policy published at one step, as the log has it: model 1's or 2's command, or
+/// model 3's chunk.
+#[derive(Debug, Clone, Copy)]
+enum Published {
+    Command(shared::frames::PolicyCommand),
+    Chunk(shared::frames::PolicyChunk),
+}
+
+impl Published {
+    fn seq(&self) -> u64 {
+        match self {
+            Published::Command(c) => c.header.seq,
+            Published::Chunk(c) => c.header.seq,
+        }
+    }
+    fn state_seq(&self) -> u64 {
+        match self {
+            Published::Command(c) => c.state_seq,
+            Published::Chunk(c) => c.state_seq,
+        }
+    }
+    fn model_hash(&self) -> u64 {
+        match self {
+            Published::Command(c) => c.model_hash,
+            Published::Chunk(c) => c.model_hash,
+        }
+    }
+    fn stamp_ns(&self) -> u64 {
+        match self {
+            Published::Command(c) => c.header.stamp_ns,
+            Published::Chunk(c) => c.header.stamp_ns,
+        }
+    }
+    /// Its values: the command's 9, or the chunk's `len` rows of 9.
+    fn values(&self) -> Vec<f64> {
+        match self {
+            Published::Command(c) => c.values.to_vec(),
+            Published::Chunk(c) => c.values[..c.len as usize].concat(),
+        }
+    }
+}
+
+/// Model 2 to model 3 and back while the arm runs: a swap across kinds (one command every
+/// 20 ms to a chunk of 10 every 10 ms), periods and input windows. No control tick lacks a
+/// usable command, the identities change twice, and every command and chunk of the log,
+/// replayed offline through the inference process's core on the logged control states with the
+/// models swapped where the log's identity changes, is the replay's to 1e-9: model 2's before
+/// the first swap and after the second, model 3's between.
+#[test]
+fn a_swap_from_model_2_to_model_3_and_back_misses_no_tick_and_each_step_is_its_models() {
+    let _one = support::exclusive();
+    let model3 = model2().with_file_name("model3.onnx");
+    let (e, statuses) = support::until_judged("a swap to model 3 and back", |_| {
+        let mut bench = Bench::pinned_full_precision("swap3");
+        let witnesses = support::pinned_witnesses(WITNESS_S);
+        start(&mut bench, &model2(), Some(("swap3", 8000)), "15");
+        std::thread::sleep(Duration::from_secs(2));
+        let to3 = load(&bench, &model3);
+        assert_eq!(to3.result, model_result::LOADED, "{}", to3.reason());
+        assert_eq!(to3.model_kind, 3);
+        std::thread::sleep(Duration::from_secs(2));
+        let back = load(&bench, &model2());
+        assert_eq!(back.result, model_result::LOADED, "{}", back.reason());
+        let e = read(&bench, "swap3");
+        assert_no_control_tick_missed(&e, witnesses).then_some((e, [to3, back]))
+    });
+
+    let mut published: Vec<Published> = e
+        .policy_commands
+        .iter()
+        .map(|c| Published::Command(*c))
+        .chain(e.policy_chunks.iter().map(|c| Published::Chunk(*c)))
+        .collect();
+    published.sort_by_key(Published::seq);
+    assert!(
+        published.windows(2).all(|w| w[1].seq() == w[0].seq() + 1),
+        "the log lacks policy steps"
+    );
+    let hashes: Vec<u64> = published.iter().map(Published::model_hash).collect();
+    let changes: Vec<usize> = (1..hashes.len())
+        .filter(|&k| hashes[k] != hashes[k - 1])
+        .collect();
+    assert_eq!(changes.len(), 2, "identity changed at steps {changes:?}");
+    let (to3, back) = (changes[0], changes[1]);
+    assert_eq!(hashes[to3], statuses[0].model_hash);
+    assert_eq!(hashes[back], statuses[1].model_hash);
+    assert_eq!(hashes[0], hashes[back], "not model 2 again");
+    assert!(
+        published[..to3]
+            .iter()
+            .chain(&published[back..])
+            .all(|p| matches!(p, Published::Command(_))),
+        "model 2 published a chunk"
+    );
+    assert!(
+        published[to3..back]
+            .iter()
+            .all(|p| matches!(p, Published::Chunk(_))),
+        "model 3 published a single command"
+    );
+    assert!(back - to3 > 100, "{} chunks of model 3", back - to3);
+
+    // The replay, on the inference process's own core.
+    let config = Config::default();
+    let (period, expiry) = (config.control.period_s, config.inference.expiry_s);
+    let open =
+        |p: &Path| models::runtime::OrtPolicy::open(p, None).unwrap_or_else(|e| panic!("{e}"));
+    let mut runner = PolicyRunner::new(open(&model2()), period, expiry);
+    let states = &e.control_states;
+    assert_eq!(
+        states[0].header.seq, 0,
+        "the log lacks control's first states"
+    );
+    let last_state = states.last().unwrap().header.seq;
+    let (mut next, mut replayed, mut worst) = (0, 0, 0.0f64);
+    for (k, p) in published.iter().enumerate() {
+        if p.state_seq() > last_state {
+            break; // the logger stopped before the state this step read
+        }
+        if k == to3 {
+            runner.replace_policy(open(&model3), period);
+        } else if k == back {
+            runner.replace_policy(open(&model2()), period);
+        }
+        while next < states.len() && states[next].header.seq <= p.state_seq() {
+            runner.observe(&states[next]);
+            next += 1;
+        }
+        let mine = if runner.chunked() {
+            Published::Chunk(runner.step_chunk(p.stamp_ns()).unwrap())
+        } else {
+            Published::Command(runner.step(p.stamp_ns()).unwrap())
+        };
+        assert_eq!(mine.model_hash(), p.model_hash(), "step {k}");
+        assert_eq!(mine.state_seq(), p.state_seq(), "step {k}");
+        let (a, b) = (mine.values(), p.values());
+        assert_eq!(a.len(), b.len(), "step {k}");
+        let d = a
+            .iter()
+            .zip(&b)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            d < 1e-9,
+            "step {k} (swaps at {to3} and {back}) differs by {d:e} from the replay"
+        );
+        worst = worst.max(d);
+        replayed += 1;
+    }
+    assert!(
+        replayed > back + 50,
+        "{replayed} steps replayed, the swap back at {back}"
+    );
+
+    // Once the policy runs, control never lacks a usable command, across both swaps.
+    let running = e
+        .control_states
+        .iter()
+        .position(|s| s.mode == ControlMode::AutonomousModel2 as u32)
+        .expect("the policy took over");
+    let stale = e.control_states[running..]
+        .iter()
+        .filter(|s| s.flags & control_flags::POLICY_STALE != 0)
+        .count();
+    println!(
+        "{} steps ({} chunks of model 3 between steps {to3} and {back}), {replayed} replayed to {worst:e}; {stale} ticks without a usable command",
+        published.len(),
+        back - to3
+    );
     assert_eq!(stale, 0, "{stale} ticks without a usable command");
 }
 

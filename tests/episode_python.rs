@@ -62,6 +62,7 @@ fn counts_of(e: &Episode) -> BTreeMap<String, u64> {
         (Channel::ControlState, e.control_states.len()),
         (Channel::PolicyCommand, e.policy_commands.len()),
         (Channel::Health, e.health.len()),
+        (Channel::PolicyChunk, e.policy_chunks.len()),
     ];
     n.into_iter()
         .filter(|(_, k)| *k > 0)

@@ -1,7 +1,8 @@
 //! Model files that must be refused, one per way a model can be wrong, built from a good model
 //! (its metadata and sizes): for the tests of run-time model swaps and for trying
 //! `bilateral model load` by hand. Also [`variant`], a copy of a good model whose file (and so
-//! identity) differs while it computes exactly the same.
+//! identity) differs while it computes exactly the same, and [`at_period`], one stepped at
+//! another rate.
 
 use crate::onnx::{self, proto::ModelProto};
 use crate::policy::{PolicyMetadata, PolicyWeights, Signal, METADATA_KEY};
@@ -86,6 +87,24 @@ fn with_metadata(weights: &PolicyWeights, meta: &PolicyMetadata) -> Result<Vec<u
 pub fn variant(good: &Path, out: &Path) -> Result<(), FixtureError> {
     let (_, mut model, mut meta) = good_parts(good)?;
     meta.data_hash = format!("variant of {}", meta.data_hash);
+    for p in &mut model.metadata_props {
+        if p.key.as_deref() == Some(METADATA_KEY) {
+            p.value = Some(serde_json::to_string(&meta).expect("metadata serialises"));
+        }
+    }
+    std::fs::write(out, model.encode_to_vec())?;
+    Ok(())
+}
+
+/// Writes a copy of `good` to `out` that declares `period_s` as its policy period (and its
+/// horizon scaled alike): the same network, stepped at another rate. For timing the step at
+/// rates the model was not trained for (`bilateral bench inference --period`); what the arm
+/// does with it is not what the model learnt.
+pub fn at_period(good: &Path, out: &Path, period_s: f64) -> Result<(), FixtureError> {
+    let (_, mut model, mut meta) = good_parts(good)?;
+    meta.horizon_s *= period_s / meta.policy_period_s;
+    meta.policy_period_s = period_s;
+    meta.data_hash = format!("{} at {period_s} s", meta.data_hash);
     for p in &mut model.metadata_props {
         if p.key.as_deref() == Some(METADATA_KEY) {
             p.value = Some(serde_json::to_string(&meta).expect("metadata serialises"));

@@ -329,7 +329,9 @@ pub const MAX_CHUNK_STEPS: usize = 32;
 /// ticks apart, the first for control tick `first_tick`. Control blends every live chunk that
 /// covers a tick into that tick's command (`control::chunk_blend`).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize, JsonSchema, Pod, Zeroable,
+)]
 #[type_name("bilateral.PolicyChunk.v1")]
 pub struct PolicyChunk {
     /// Sequence number (the policy's step), timestamp (when it stepped), schema version.

@@ -23,9 +23,14 @@ use std::time::{Duration, Instant};
 /// Arguments of `bilateral bench inference`.
 #[derive(Debug, Args)]
 pub struct InferenceArgs {
-    /// The ONNX model (model 1 or 2).
+    /// The ONNX model (model 1, 2 or 3).
     #[arg(long)]
     pub model: PathBuf,
+    /// Step the model at this policy period instead of its own (s; a whole number of control
+    /// periods): a copy declaring it, the same network. The step costs what it costs at the
+    /// trained rate; the arm's motion is not the trained one's.
+    #[arg(long)]
+    pub period: Option<f64>,
     /// Length of the run (s).
     #[arg(long, default_value_t = 30.0)]
     pub seconds: f64,
@@ -49,7 +54,15 @@ pub fn run(
         anyhow::bail!("--seconds must be at least 2 and --swap-every at least 0.5");
     }
     let scratch = tempfile::tempdir()?;
-    let model = std::path::absolute(&args.model)?;
+    let mut model = std::path::absolute(&args.model)?;
+    if let Some(period) = args.period {
+        if let Some(e) = inference::loader::wrong_period(&model, period, config.control.period_s) {
+            anyhow::bail!("--period: {e}");
+        }
+        let at = scratch.path().join("at-period.onnx");
+        models::fixtures::at_period(&model, &at, period)?;
+        model = at;
+    }
     let variant = scratch.path().join("variant.onnx");
     models::fixtures::variant(&model, &variant)?;
     let stats_file = scratch.path().join("inference-stats.json");
@@ -90,8 +103,12 @@ pub fn run(
     })?;
     let stats: RunStats = serde_json::from_str(&text)?;
     println!(
-        "bench inference: {} in its own process, {:.0} s real-time autonomous run, 15 deg ruler",
-        model.display(),
+        "bench inference: {} in its own process{}, {:.0} s real-time autonomous run, 15 deg ruler",
+        args.model.display(),
+        args.period.map_or(String::new(), |p| format!(
+            " at a {:.0} Hz policy rate",
+            1.0 / p
+        )),
         args.seconds
     );
     println!(

@@ -7,10 +7,14 @@
 //! `first_tick`. At a tick, every chunk that covers it gives its value there, linearly
 //! interpolated between the two policy steps around the tick (so the reference moves every
 //! tick, not once a policy step), and the values are averaged with ACT's temporal-ensembling
-//! weights `exp(-m * i)`, `i = 0` the oldest chunk still covering the tick: with a small `m` a
-//! new chunk is folded in slowly, so the reference has no step when it arrives. A chunk past
-//! its expiry (the tick's stamp beyond `expiry_ns`) gives nothing; a tick no live chunk covers
-//! gets nothing, and control holds, as it does for an expired single command.
+//! weights `exp(-m * i)`, `i = 0` the oldest chunk still covering the tick, each times a fade:
+//! a chunk's weight rises linearly over its first policy step (from `1 / step_ticks` at its first
+//! tick) and falls over its last step before its end or its expiry, whichever comes first. So
+//! no chunk enters or leaves the mean at once: where one begins or ends to count, the reference
+//! moves by at most the chunks' disagreement over one policy step, as interpolating between two
+//! commands that far apart would, and not by a share of it in one tick. A chunk past its
+//! expiry (the tick's stamp beyond `expiry_ns`) gives nothing; a tick no live chunk covers gets
+//! nothing, and control holds, as it does for an expired single command.
 //!
 //! Pure and fixed-size: no clock (the tick's number and stamp are passed in), no allocation.
 
@@ -20,8 +24,9 @@ use shared::units::Nanos;
 
 /// Commands in a chunk at most.
 pub const MAX_STEPS: usize = MAX_CHUNK_STEPS;
-/// Chunks kept at most; a newer one replaces the oldest when all are taken.
-pub const MAX_CHUNKS: usize = 8;
+/// Chunks kept at most; a newer one replaces the oldest when all are taken (a chunk of 10
+/// commands every policy step covers 10 policy steps, and expires sooner at 100 Hz).
+pub const MAX_CHUNKS: usize = 16;
 
 /// One chunk, as the inference process publishes it: `len` commands, `step_ticks` ticks apart,
 /// the first for `first_tick`, with the policy step that made it in its header.
@@ -77,11 +82,14 @@ pub struct ChunkBlend {
     chunks: [Option<Chunk>; MAX_CHUNKS],
     /// ACT's `m`: weight `exp(-m * i)`, `i = 0` the oldest chunk covering the tick.
     decay: f64,
+    /// The control period (ns): a chunk fades out over its last policy step before expiry.
+    period_ns: Nanos,
 }
 
 impl ChunkBlend {
-    /// An empty blend with ACT's weight decay `decay` (ACT used 0.01; 0 is a plain mean).
-    pub fn new(decay: f64) -> Self {
+    /// An empty blend with ACT's weight decay `decay` (ACT used 0.01; 0 is a plain mean) for a
+    /// loop ticking every `period_ns`.
+    pub fn new(decay: f64, period_ns: Nanos) -> Self {
         Self {
             chunks: [None; MAX_CHUNKS],
             decay: if decay.is_finite() {
@@ -89,7 +97,19 @@ impl ChunkBlend {
             } else {
                 0.0
             },
+            period_ns: period_ns.max(1),
         }
+    }
+
+    /// The fade of `chunk` at `tick` stamped `now_ns`, in (0, 1]: rising over its first policy
+    /// step, falling over its last before its end or its expiry.
+    fn fade(&self, chunk: &Chunk, tick: u64, now_ns: Nanos) -> f64 {
+        let step = chunk.step_ticks.max(1) as f64;
+        let since_start = (tick - chunk.first_tick + 1) as f64 / step;
+        let to_end = (last_tick(chunk) - tick + 1) as f64 / step;
+        let to_expiry = (chunk.expiry_ns.saturating_sub(now_ns) + self.period_ns) as f64
+            / (step * self.period_ns as f64);
+        since_start.min(to_end).min(to_expiry).min(1.0)
     }
 
     /// Takes in a chunk (checked: its length, step and values). When every slot is taken the
@@ -131,7 +151,7 @@ impl ChunkBlend {
             let Some(v) = value_at(chunk, tick) else {
                 continue;
             };
-            let w = (-self.decay * i as f64).exp();
+            let w = (-self.decay * i as f64).exp() * self.fade(chunk, tick, now_ns);
             for k in 0..9 {
                 sum[k] += w * v[k];
             }
@@ -220,7 +240,7 @@ impl PolicyFeed {
     pub fn new(period_ns: Nanos, decay: f64) -> Self {
         Self {
             schedule: PolicySchedule::new(period_ns),
-            chunks: ChunkBlend::new(decay),
+            chunks: ChunkBlend::new(decay, period_ns),
         }
     }
 
@@ -291,14 +311,14 @@ mod tests {
 
     #[test]
     fn the_tick_command_is_model_2s_kind_due_now_from_the_newest_chunk() {
-        let mut b = ChunkBlend::new(0.0);
+        let mut b = ChunkBlend::new(0.0, MS);
         b.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
         b.offer(chunk(10, 10, 8, |_| 3.0, 900)).unwrap();
-        let c = b.command_at(15, 15 * MS).unwrap();
+        let c = b.command_at(25, 25 * MS).unwrap();
         assert_eq!(c.model_kind, model_kind::MASTER_COMMAND);
         assert_eq!(
             (c.due_ns, c.expiry_ns, c.header.seq),
-            (15 * MS, 900 * MS, 10)
+            (25 * MS, 900 * MS, 10)
         );
         assert_eq!(c.values, [2.0; 9]);
         assert!(b.command_at(200, 200 * MS).is_none());
@@ -306,15 +326,12 @@ mod tests {
 
     #[test]
     fn one_chunk_is_interpolated_between_its_steps() {
-        let mut b = ChunkBlend::new(0.01);
+        let mut b = ChunkBlend::new(0.01, MS);
         b.offer(chunk(100, 10, 5, |t| t as f64, 1_000)).unwrap();
         assert_eq!(b.at(99, 0), None, "before the chunk");
         for tick in 100..=140 {
-            assert_eq!(
-                b.at(tick, tick * MS).unwrap()[0],
-                tick as f64,
-                "tick {tick}"
-            );
+            let v = b.at(tick, tick * MS).unwrap()[0];
+            assert!((v - tick as f64).abs() < 1e-9, "tick {tick}: {v}");
         }
         assert_eq!(b.at(141, 141 * MS), None, "after its last command: hold");
         assert!(b.is_empty(), "an ended chunk is forgotten");
@@ -322,7 +339,7 @@ mod tests {
 
     #[test]
     fn overlapping_chunks_are_weighted_oldest_first() {
-        let mut b = ChunkBlend::new(1.0);
+        let mut b = ChunkBlend::new(1.0, MS);
         b.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
         b.offer(chunk(10, 10, 8, |_| 2.0, 1_000)).unwrap();
         // Tick 5: only the first covers it.
@@ -332,7 +349,7 @@ mod tests {
         let expected = (1.0 + 2.0 * w) / (1.0 + w);
         assert!((b.at(20, 0).unwrap()[0] - expected).abs() < 1e-12);
         // A plain mean at decay 0.
-        let mut m = ChunkBlend::new(0.0);
+        let mut m = ChunkBlend::new(0.0, MS);
         m.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
         m.offer(chunk(10, 10, 8, |_| 2.0, 1_000)).unwrap();
         assert_eq!(m.at(20, 0).unwrap()[0], 1.5);
@@ -340,9 +357,10 @@ mod tests {
 
     /// A policy every 10 ticks whose chunks disagree with one another by up to 1 (each predicts
     /// the same ramp shifted by its own offset in [-0.5, 0.5]). Put in charge at once, each new
-    /// chunk steps the reference by its disagreement with the last; blended over the 8 chunks
-    /// that cover a tick, a new chunk and the one it replaces move the mean by about an eighth
-    /// of their disagreement.
+    /// chunk steps the reference by its disagreement with the last; blended, with each chunk
+    /// fading in over its first step and out over its last, the reference moves no more in a
+    /// tick than interpolating between two commands that far apart, one policy step apart,
+    /// would move it (the disagreement over 10 ticks), plus the ramp.
     #[test]
     fn a_new_chunk_brings_no_step_into_the_reference() {
         let (step, len, slope) = (10u64, 10usize, 0.001);
@@ -356,7 +374,7 @@ mod tests {
             offsets.push((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5);
         }
         let largest_step = |blend: bool| {
-            let mut b = ChunkBlend::new(0.01);
+            let mut b = ChunkBlend::new(0.01, MS);
             let (mut previous, mut largest) = (None::<f64>, 0.0f64);
             for tick in 0..400u64 {
                 if tick % step == 0 {
@@ -374,7 +392,7 @@ mod tests {
                     .unwrap();
                 }
                 let v = b.at(tick, tick * MS).unwrap()[0];
-                // From tick 100 on, once eight chunks cover every tick.
+                // From tick 100 on, once ten chunks cover every tick.
                 if let Some(p) = previous.filter(|_| tick >= 100) {
                     largest = largest.max((v - p).abs());
                 }
@@ -383,20 +401,43 @@ mod tests {
             largest
         };
         let (blended, alone) = (largest_step(true), largest_step(false));
+        let disagreement = offsets.iter().copied().fold(f64::MIN, f64::max)
+            - offsets.iter().copied().fold(f64::MAX, f64::min);
         assert!(
             alone > 0.5,
             "the chunks disagree by {alone} at most: no test"
         );
+        let interpolation = disagreement / step as f64 + slope;
         assert!(
-            blended <= 1.0 / 8.0 * 1.1 + slope,
-            "the blended reference stepped by {blended} (each chunk alone: {alone})"
+            blended <= interpolation,
+            "the blended reference stepped by {blended}, more than interpolation's {interpolation} (each chunk alone: {alone})"
         );
         assert!(blended > slope * 0.5, "it moved");
     }
 
     #[test]
+    fn a_chunk_fades_in_over_its_first_step_and_out_before_its_expiry() {
+        let mut b = ChunkBlend::new(0.0, MS);
+        b.offer(chunk(0, 10, 10, |_| 0.0, 1_000)).unwrap();
+        b.offer(chunk(10, 10, 10, |_| 1.0, 55)).unwrap();
+        // Its first tick: weight 1/10 beside 1.
+        let at = |b: &mut ChunkBlend, tick: u64| b.at(tick, tick * MS).unwrap()[0];
+        assert!((at(&mut b, 10) - 0.1 / 1.1).abs() < 1e-12);
+        assert!((at(&mut b, 14) - 0.5 / 1.5).abs() < 1e-12);
+        assert_eq!(at(&mut b, 19), 0.5);
+        // 55 ms expiry: from 45 ms its weight falls, 1/10 at the expiry's tick itself.
+        assert_eq!(at(&mut b, 45), 0.5);
+        assert!((at(&mut b, 50) - 0.6 / 1.6).abs() < 1e-12);
+        assert!((at(&mut b, 55) - 0.1 / 1.1).abs() < 1e-12);
+        assert_eq!(at(&mut b, 56), 0.0, "expired");
+        // Towards the end of what it covers (tick 90), the first one fades too: alone, its
+        // value is used whatever its weight.
+        assert_eq!(at(&mut b, 90), 0.0);
+    }
+
+    #[test]
     fn an_expired_chunk_gives_nothing_and_the_tick_falls_back_to_hold() {
-        let mut b = ChunkBlend::new(0.01);
+        let mut b = ChunkBlend::new(0.01, MS);
         b.offer(chunk(0, 10, 10, |_| 3.0, 50)).unwrap();
         assert_eq!(b.at(40, 40 * MS).unwrap()[0], 3.0);
         assert_eq!(
@@ -412,7 +453,7 @@ mod tests {
 
     #[test]
     fn bad_chunks_are_refused_and_change_nothing() {
-        let mut b = ChunkBlend::new(0.01);
+        let mut b = ChunkBlend::new(0.01, MS);
         b.offer(chunk(0, 10, 4, |_| 1.0, 1_000)).unwrap();
         let mut nan = chunk(0, 10, 4, |_| 9.0, 1_000);
         nan.values[2][4] = f64::NAN;
@@ -436,7 +477,7 @@ mod tests {
 
     #[test]
     fn when_every_slot_is_taken_the_oldest_chunk_makes_room() {
-        let mut b = ChunkBlend::new(0.0);
+        let mut b = ChunkBlend::new(0.0, MS);
         for k in 0..MAX_CHUNKS as u64 + 2 {
             b.offer(chunk(0, 1, 20, move |_| k as f64, 1_000)).unwrap();
         }

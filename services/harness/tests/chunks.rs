@@ -1,7 +1,8 @@
 //! A chunked policy's chunks in virtual time, through the controller as the arms would get
 //! them: overlapping chunks become one master command per tick with no step beyond what
-//! interpolation between policy steps gives when a chunk arrives, the arm follows the blended
-//! reference, and once the last chunk expires control holds, flagging the policy stale.
+//! interpolation between policy steps gives (where a chunk starts or stops counting, or
+//! between), the arm follows the blended reference, and once the last chunk expires control
+//! holds, flagging the policy stale.
 
 use control::chunk_blend::{Chunk, MAX_STEPS};
 use device::sim::{start_pose, Driver};
@@ -87,7 +88,9 @@ fn blended_chunks_move_the_arm_without_a_step_and_an_expired_chunk_falls_back_to
         }
     }
     // Put in charge at once, each chunk would step the reference by its disagreement with the
-    // last; blended over the five or six live chunks, a switch moves it by a fifth of that.
+    // last; blended, each chunk fading in over its first policy step and out over its last,
+    // no tick moves it more than interpolating across that disagreement over one policy step
+    // (10 ticks) would, plus the ramp.
     let alone = offsets
         .windows(2)
         .map(|w| (w[1] - w[0]).abs())
@@ -99,9 +102,11 @@ fn blended_chunks_move_the_arm_without_a_step_and_an_expired_chunk_falls_back_to
         alone > 0.015,
         "the chunks disagree by {alone} at most: no test"
     );
+    let interpolation = alone / STEP as f64 + slope;
     assert!(
-        largest_at_arrival < alone / 4.0,
-        "a chunk's start or end stepped the reference by {largest_at_arrival} rad (alone: {alone})"
+        largest_at_arrival.max(largest_between) <= interpolation,
+        "the reference stepped by {largest_at_arrival} rad where a chunk starts or ends and \
+         {largest_between} rad between, more than interpolation's {interpolation} rad (alone: {alone})"
     );
     assert!(largest_between > 0.0, "the reference moved");
     // The arm followed the ramp (1.5 s at 2e-5 rad a tick: 0.03 rad).

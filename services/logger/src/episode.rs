@@ -11,7 +11,9 @@ use mcap::records::{MessageHeader, Metadata};
 use mcap::{Compression, WriteOptions, Writer};
 use schemars::JsonSchema;
 use serde::Serialize;
-use shared::frames::{ControlState, DeviceSample, Health, PolicyCommand, SimTruth, TorqueCommand};
+use shared::frames::{
+    ControlState, DeviceSample, Health, PolicyChunk, PolicyCommand, SimTruth, TorqueCommand,
+};
 use shared::ipc::{self, Topic};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -57,17 +59,23 @@ pub enum Channel {
     PolicyCommand = 4,
     /// [`Health`]
     Health = 5,
+    /// [`PolicyChunk`] (model 3's chunks; absent from files written before it existed).
+    PolicyChunk = 6,
 }
 
 impl Channel {
-    /// Every channel.
-    pub const ALL: [Channel; 6] = [
+    /// How many channels there are.
+    pub const COUNT: usize = 7;
+
+    /// Every channel, in the order of their ids (`channel as usize`).
+    pub const ALL: [Channel; Channel::COUNT] = [
         Channel::DeviceSample,
         Channel::SimTruth,
         Channel::TorqueCommand,
         Channel::ControlState,
         Channel::PolicyCommand,
         Channel::Health,
+        Channel::PolicyChunk,
     ];
 
     /// The topic (and MCAP channel) name.
@@ -79,6 +87,7 @@ impl Channel {
             Channel::ControlState => ipc::CONTROL_STATE.name,
             Channel::PolicyCommand => ipc::POLICY_COMMAND.name,
             Channel::Health => ipc::HEALTH.name,
+            Channel::PolicyChunk => ipc::POLICY_CHUNK.name,
         }
     }
 
@@ -96,6 +105,7 @@ impl Channel {
             Channel::ControlState => ControlState::NAME,
             Channel::PolicyCommand => PolicyCommand::NAME,
             Channel::Health => Health::NAME,
+            Channel::PolicyChunk => PolicyChunk::NAME,
         }
     }
 
@@ -110,6 +120,7 @@ impl Channel {
             Channel::ControlState => ("bilateral.ControlState.v1", of(ipc::CONTROL_STATE)),
             Channel::PolicyCommand => ("bilateral.PolicyCommand.v1", of(ipc::POLICY_COMMAND)),
             Channel::Health => ("bilateral.Health.v1", of(ipc::HEALTH)),
+            Channel::PolicyChunk => ("bilateral.PolicyChunk.v1", of(ipc::POLICY_CHUNK)),
         }
     }
 }
@@ -147,6 +158,7 @@ recordable!(SimTruth, Channel::SimTruth);
 recordable!(TorqueCommand, Channel::TorqueCommand);
 recordable!(ControlState, Channel::ControlState);
 recordable!(PolicyCommand, Channel::PolicyCommand);
+recordable!(PolicyChunk, Channel::PolicyChunk);
 
 impl Recordable for Health {
     const CHANNEL: Channel = Channel::Health;
@@ -175,9 +187,9 @@ pub struct SummaryFacts {
     /// When it stopped (ns).
     pub stopped_ns: u64,
     /// Frames lost per channel.
-    pub lost: [u64; 6],
+    pub lost: [u64; Channel::COUNT],
     /// Publisher restarts per channel.
-    pub restarts: [u64; 6],
+    pub restarts: [u64; Channel::COUNT],
     /// How it was recorded: `real-time` or `virtual-time`.
     pub clock: &'static str,
 }
@@ -244,8 +256,8 @@ impl WriterSettings {
 /// Writes frames into an MCAP stream.
 pub struct EpisodeWriter<W: Write + Seek> {
     writer: Writer<W>,
-    channel_ids: [u16; 6],
-    counts: [u64; 6],
+    channel_ids: [u16; Channel::COUNT],
+    counts: [u64; Channel::COUNT],
     label: String,
     encoding: Encoding,
     buf: Vec<u8>,
@@ -275,7 +287,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             .profile("")
             .library(concat!("bilateral-logger ", env!("CARGO_PKG_VERSION")));
         let mut writer = Writer::with_options(out, options).map_err(mcap_err)?;
-        let mut channel_ids = [0u16; 6];
+        let mut channel_ids = [0u16; Channel::COUNT];
         for channel in Channel::ALL {
             let schema_id = match settings.encoding {
                 Encoding::Protobuf => writer.add_schema(
@@ -301,7 +313,7 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         Ok(Self {
             writer,
             channel_ids,
-            counts: [0; 6],
+            counts: [0; Channel::COUNT],
             label: label.to_owned(),
             encoding: settings.encoding,
             buf: Vec::with_capacity(1024),

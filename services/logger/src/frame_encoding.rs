@@ -4,8 +4,8 @@
 //! why nothing that training or evaluation reads is lost); integers and times are exact.
 
 use shared::frames::{
-    ArmState, ControlState, DeviceSample, FrameHeader, Health, PolicyCommand, SimTruth,
-    TimingStats, TorqueCommand,
+    ArmState, ControlState, DeviceSample, FrameHeader, Health, PolicyChunk, PolicyCommand,
+    SimTruth, TimingStats, TorqueCommand, MAX_CHUNK_STEPS,
 };
 use shared::units::Joint3;
 
@@ -285,6 +285,43 @@ impl ProtoFrame for PolicyCommand {
     }
 }
 
+/// Values of one command of a [`PolicyChunk`] (as [`PolicyCommand::values`]).
+const CHUNK_ROW: usize = 9;
+
+impl ProtoFrame for PolicyChunk {
+    type Message = proto::PolicyChunk;
+    const NAME: &'static str = "PolicyChunk";
+    fn to_message(&self) -> Self::Message {
+        proto::PolicyChunk {
+            header: header_to(&self.header),
+            state_seq: self.state_seq,
+            state_stamp_ns: self.state_stamp_ns,
+            first_tick: self.first_tick,
+            step_ticks: self.step_ticks,
+            expiry_ns: self.expiry_ns,
+            model_hash: self.model_hash,
+            model_kind: self.model_kind,
+            len: self.len,
+            values: narrow(self.values.as_flattened()),
+        }
+    }
+    fn from_message(m: Self::Message) -> Result<Self, DecodeError> {
+        let flat: [f64; MAX_CHUNK_STEPS * CHUNK_ROW] = widen("values", &m.values)?;
+        Ok(PolicyChunk {
+            header: header_from(m.header)?,
+            state_seq: m.state_seq,
+            state_stamp_ns: m.state_stamp_ns,
+            first_tick: m.first_tick,
+            step_ticks: m.step_ticks,
+            expiry_ns: m.expiry_ns,
+            model_hash: m.model_hash,
+            model_kind: m.model_kind,
+            len: m.len,
+            values: std::array::from_fn(|r| std::array::from_fn(|c| flat[r * CHUNK_ROW + c])),
+        })
+    }
+}
+
 impl ProtoFrame for Health {
     type Message = proto::Health;
     const NAME: &'static str = "Health";
@@ -362,6 +399,58 @@ mod tests {
         );
     }
 
+    /// A chunk of 5 commands whose values differ in every row and column, zeros past `len`.
+    fn chunk() -> PolicyChunk {
+        let mut c = PolicyChunk {
+            header: FrameHeader::new(11, 987_654_321_000),
+            state_seq: 4_321,
+            state_stamp_ns: 987_600_000_000,
+            first_tick: 4_330,
+            step_ticks: 2,
+            expiry_ns: 987_754_321_000,
+            model_hash: 0xfedc_ba98_7654_3210,
+            model_kind: shared::frames::model_kind::CHUNKED_MASTER_COMMAND,
+            len: 5,
+            ..PolicyChunk::default()
+        };
+        for (r, row) in c.values.iter_mut().take(5).enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (r as f64 + 1.0) * 0.1 + j as f64 / 3.0 - 1e-7 * (r * 9 + j) as f64;
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn a_policy_chunk_keeps_its_rows_in_order_and_its_values_within_32_bit_rounding() {
+        let c = chunk();
+        let mut buf = Vec::new();
+        c.encode_into(&mut buf);
+        let back = PolicyChunk::decode(&buf).unwrap();
+        let mut want = c;
+        for v in want.values.as_flattened_mut() {
+            *v = f64::from(*v as f32);
+        }
+        assert_eq!(back, want, "integers exact, values as PolicyCommand's");
+        for (a, b) in c
+            .values
+            .as_flattened()
+            .iter()
+            .zip(back.values.as_flattened())
+        {
+            assert!((a - b).abs() <= a.abs() * 6e-8, "{a} -> {b}");
+        }
+        assert!(back.values[5..].iter().flatten().all(|&v| v == 0.0));
+        // JSON keeps the 64-bit values exactly.
+        let json = serde_json::to_vec(&c).unwrap();
+        assert_eq!(serde_json::from_slice::<PolicyChunk>(&json).unwrap(), c);
+        // A chunk short of values is refused.
+        let mut m = c.to_message();
+        m.values.truncate(5 * 9);
+        let e = PolicyChunk::decode(&m.encode_to_vec()).unwrap_err();
+        assert!(e.to_string().contains("values"), "{e}");
+    }
+
     #[test]
     fn a_message_of_the_wrong_shape_is_refused_naming_the_field() {
         let mut m = sample().to_message();
@@ -392,6 +481,7 @@ mod tests {
             ControlState::NAME,
             PolicyCommand::NAME,
             Health::NAME,
+            PolicyChunk::NAME,
         ] {
             assert!(names.contains(&n), "{n} not in {names:?}");
         }

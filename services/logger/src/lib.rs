@@ -12,6 +12,7 @@ pub mod service;
 /// MCAP channel (topic) names, the iceoryx2 topic names.
 pub mod channel {
     pub use shared::ipc::{
-        CONTROL_STATE, DEVICE_SAMPLE, HEALTH, POLICY_COMMAND, SIM_TRUTH, TORQUE_COMMAND,
+        CONTROL_STATE, DEVICE_SAMPLE, HEALTH, POLICY_CHUNK, POLICY_COMMAND, SIM_TRUTH,
+        TORQUE_COMMAND,
     };
 }

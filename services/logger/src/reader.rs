@@ -7,7 +7,9 @@ use crate::episode::{Channel, Encoding, SUMMARY_METADATA};
 use crate::frame_encoding::ProtoFrame;
 use mcap::read::ChunkFlattener;
 use mcap::records::Record;
-use shared::frames::{ControlState, DeviceSample, Health, PolicyCommand, SimTruth, TorqueCommand};
+use shared::frames::{
+    ControlState, DeviceSample, Health, PolicyChunk, PolicyCommand, SimTruth, TorqueCommand,
+};
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
@@ -59,6 +61,8 @@ pub struct Episode {
     pub policy_commands: Vec<PolicyCommand>,
     /// Health frames.
     pub health: Vec<Health>,
+    /// Policy chunks (model 3); empty for files written before the logger recorded them.
+    pub policy_chunks: Vec<PolicyChunk>,
     /// The summary the logger wrote when it closed the episode (absent if it was cut short).
     pub summary: Option<BTreeMap<String, String>>,
     /// Why reading stopped early, if the file is cut short.
@@ -173,6 +177,7 @@ fn decode(
         Channel::ControlState => e.control_states.push(parse(encoding, data)?),
         Channel::PolicyCommand => e.policy_commands.push(parse(encoding, data)?),
         Channel::Health => e.health.push(parse(encoding, data)?),
+        Channel::PolicyChunk => e.policy_chunks.push(parse(encoding, data)?),
     }
     Ok(())
 }
@@ -259,6 +264,98 @@ mod tests {
             bytes.len(),
             json.len()
         );
+    }
+
+    /// Policy chunk `seq`: `len` commands whose values differ in every row and column.
+    fn policy_chunk(seq: u64, len: u32) -> PolicyChunk {
+        let mut c = PolicyChunk {
+            header: FrameHeader::new(seq, 10_000_000 * seq),
+            state_seq: 10 * seq,
+            state_stamp_ns: 10_000_000 * seq - 1_000,
+            first_tick: 10 * seq + 1,
+            step_ticks: 2,
+            expiry_ns: 10_000_000 * seq + 100_000_000,
+            model_hash: 0x0123_4567_89ab_cdef,
+            model_kind: shared::frames::model_kind::CHUNKED_MASTER_COMMAND,
+            len,
+            ..PolicyChunk::default()
+        };
+        for (r, row) in c.values.iter_mut().take(len as usize).enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = seq as f64 + r as f64 / 7.0 - j as f64 * 0.3;
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn policy_chunks_read_back_in_both_encodings() {
+        let chunks: Vec<_> = (1..=40)
+            .map(|seq| policy_chunk(seq, 1 + (seq % 32) as u32))
+            .collect();
+        for encoding in [Encoding::Protobuf, Encoding::Json] {
+            let mut w =
+                EpisodeWriter::new(Cursor::new(Vec::new()), settings(encoding), "test").unwrap();
+            for (i, c) in chunks.iter().enumerate() {
+                w.write(&state(i as u64), i as u64).unwrap();
+                w.write(c, i as u64).unwrap();
+            }
+            assert_eq!(w.count(Channel::PolicyChunk), 40);
+            let bytes = w.finish(BTreeMap::new()).unwrap().into_inner();
+            let e = read_episode_bytes(&bytes, "mem").unwrap();
+            assert!(e.truncated.is_none());
+            assert_eq!(e.control_states.len(), 40);
+            let want: Vec<_> = match encoding {
+                // JSON keeps the 64-bit values; protobuf keeps them as PolicyCommand's, 32-bit.
+                Encoding::Json => chunks.clone(),
+                Encoding::Protobuf => chunks
+                    .iter()
+                    .map(|c| {
+                        let mut c = *c;
+                        for v in c.values.as_flattened_mut() {
+                            *v = f64::from(*v as f32);
+                        }
+                        c
+                    })
+                    .collect(),
+            };
+            assert_eq!(e.policy_chunks, want, "{encoding:?}");
+            assert!(e.topics.iter().any(|t| t == Channel::PolicyChunk.topic()));
+        }
+    }
+
+    #[test]
+    fn a_file_without_the_policy_chunk_channel_reads_no_chunks() {
+        // An episode of an earlier version: its channels do not include the chunks'.
+        let mut w = mcap::Writer::new(Cursor::new(Vec::new())).unwrap();
+        let name = format!("{}.{}", crate::frame_encoding::PACKAGE, ControlState::NAME);
+        let schema = w
+            .add_schema(&name, "protobuf", crate::frame_encoding::DESCRIPTOR_SET)
+            .unwrap();
+        let id = w
+            .add_channel(
+                schema,
+                Channel::ControlState.topic(),
+                "protobuf",
+                &BTreeMap::new(),
+            )
+            .unwrap();
+        let mut buf = Vec::new();
+        state(3).encode_into(&mut buf);
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: 3,
+            log_time: 3,
+            publish_time: 3,
+        };
+        w.write_to_known_channel(&header, &buf).unwrap();
+        w.finish().unwrap();
+        let bytes = w.into_inner().into_inner();
+        let e = read_episode_bytes(&bytes, "old").unwrap();
+        assert!(e.truncated.is_none());
+        assert_eq!(e.control_states.len(), 1);
+        assert!(e.policy_chunks.is_empty());
+        assert!(!e.topics.iter().any(|t| t == Channel::PolicyChunk.topic()));
     }
 
     #[test]

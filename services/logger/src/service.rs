@@ -55,15 +55,15 @@ pub struct Summary {
     /// Episodes finished, in order.
     pub episodes: Vec<PathBuf>,
     /// Frames lost per channel (sequence gaps), over the whole run.
-    pub lost: [u64; 6],
+    pub lost: [u64; Channel::COUNT],
 }
 
 /// Sequence-gap accounting per channel (and per publishing service on the health topic).
 #[derive(Debug, Clone, Default)]
 struct Gaps {
     last: BTreeMap<(Channel, u32), u64>,
-    lost: [u64; 6],
-    restarts: [u64; 6],
+    lost: [u64; Channel::COUNT],
+    restarts: [u64; Channel::COUNT],
 }
 
 impl Gaps {
@@ -90,8 +90,8 @@ struct Open {
     first: Option<u64>,
     done_at: Option<u64>,
     answered_last: bool,
-    lost_at_start: [u64; 6],
-    restarts_at_start: [u64; 6],
+    lost_at_start: [u64; Channel::COUNT],
+    restarts_at_start: [u64; Channel::COUNT],
     started_ns: u64,
 }
 
@@ -162,7 +162,7 @@ impl Logger<'_> {
             clock: "real-time",
             ..SummaryFacts::default()
         };
-        for i in 0..6 {
+        for i in 0..Channel::COUNT {
             facts.lost[i] = self.gaps.lost[i] - open.lost_at_start[i];
             facts.restarts[i] = self.gaps.restarts[i] - open.restarts_at_start[i];
         }
@@ -242,6 +242,7 @@ pub fn run(
     let commands = ipc.recording(ipc::TORQUE_COMMAND)?;
     let states = ipc.recording(ipc::CONTROL_STATE)?;
     let policies = ipc.recording(ipc::POLICY_COMMAND)?;
+    let chunks = ipc.recording(ipc::POLICY_CHUNK)?;
     let healths = ipc.recording(ipc::HEALTH)?;
     let requests = ipc.recording(ipc::EPISODE_REQUEST)?;
 
@@ -298,6 +299,7 @@ pub fn run(
             Some((f.sample_seq, false))
         })?;
         logger.take(&policies, ipc::POLICY_COMMAND, now, |_| None)?;
+        logger.take(&chunks, ipc::POLICY_CHUNK, now, |_| None)?;
         logger.take(&healths, ipc::HEALTH, now, |_| None)?;
         if logger.open.as_ref().is_some_and(|o| o.should_close(now)) || stopping {
             logger.stop(now)?;

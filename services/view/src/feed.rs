@@ -58,7 +58,7 @@ impl Thinning {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Sent {
     /// Frames forwarded per recorded topic, in [`Topic::ALL`]'s order.
-    pub frames: [u64; 6],
+    pub frames: [u64; Topic::COUNT],
     /// Scene updates (moving parts) sent.
     pub scenes: u64,
 }
@@ -66,7 +66,7 @@ pub struct Sent {
 /// The viewer's channels and scene.
 pub struct Feed {
     channels: Vec<Arc<RawChannel>>,
-    thinning: [Thinning; 6],
+    thinning: [Thinning; Topic::COUNT],
     scene_channel: Channel<SceneUpdate>,
     transforms_channel: Channel<FrameTransforms>,
     scene: SceneBuilder,
@@ -90,7 +90,8 @@ fn rate_of(rates: &ViewRates, topic: Topic) -> f64 {
         Topic::SimTruth => rates.sim_truth,
         Topic::TorqueCommand => rates.torque_command,
         Topic::ControlState => rates.control_state,
-        Topic::PolicyCommand => rates.policy_command,
+        // A chunked policy's chunks come at its period, as single commands do at theirs.
+        Topic::PolicyCommand | Topic::PolicyChunk => rates.policy_command,
         Topic::Health => rates.health,
     }
 }
