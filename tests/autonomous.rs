@@ -466,12 +466,6 @@ enum Published {
 }
 
 impl Published {
-    fn seq(&self) -> u64 {
-        match self {
-            Published::Command(c) => c.header.seq,
-            Published::Chunk(c) => c.header.seq,
-        }
-    }
     fn state_seq(&self) -> u64 {
         match self {
             Published::Command(c) => c.state_seq,
@@ -530,11 +524,33 @@ fn a_swap_from_model_2_to_model_3_and_back_misses_no_tick_and_each_step_is_its_m
         .map(|c| Published::Command(*c))
         .chain(e.policy_chunks.iter().map(|c| Published::Chunk(*c)))
         .collect();
-    published.sort_by_key(Published::seq);
+    // In step order: each step reads a later state. Each topic numbers its own frames.
+    published.sort_by_key(Published::state_seq);
     assert!(
-        published.windows(2).all(|w| w[1].seq() == w[0].seq() + 1),
-        "the log lacks policy steps"
+        published
+            .windows(2)
+            .all(|w| w[1].stamp_ns() > w[0].stamp_ns()),
+        "steps out of order"
     );
+    for (what, seqs) in [
+        (
+            "command",
+            e.policy_commands
+                .iter()
+                .map(|c| c.header.seq)
+                .collect::<Vec<_>>(),
+        ),
+        (
+            "chunk",
+            e.policy_chunks.iter().map(|c| c.header.seq).collect(),
+        ),
+    ] {
+        assert!(
+            seqs.iter().enumerate().all(|(i, s)| *s == i as u64),
+            "the log lacks a {what}: {:?}",
+            &seqs[..seqs.len().min(10)]
+        );
+    }
     let hashes: Vec<u64> = published.iter().map(Published::model_hash).collect();
     let changes: Vec<usize> = (1..hashes.len())
         .filter(|&k| hashes[k] != hashes[k - 1])

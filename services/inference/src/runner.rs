@@ -56,7 +56,9 @@ pub struct PolicyRunner {
     /// `header.seq` and `header.stamp_ns` of the newest observed state.
     newest_state: Option<(u64, Nanos)>,
     x: Vec<f32>,
+    /// Number of the next command, and of the next chunk (each topic counts its own frames).
     seq: u64,
+    chunk_seq: u64,
     expiry_ns: Nanos,
     /// Model 3: the normalised inputs of its last `window_steps` steps, oldest first.
     history: Vec<f32>,
@@ -180,6 +182,7 @@ impl PolicyRunner {
             newest_state: None,
             x: vec![0.0; inputs],
             seq: 0,
+            chunk_seq: 0,
             expiry_ns: nanos_from_seconds(expiry_s),
             history,
             history_filled: 0,
@@ -305,7 +308,7 @@ impl PolicyRunner {
             }
         }
         let chunk = PolicyChunk {
-            header: FrameHeader::new(self.seq, now_ns),
+            header: FrameHeader::new(self.chunk_seq, now_ns),
             state_seq,
             state_stamp_ns,
             first_tick: state_seq + self.step_every,
@@ -316,7 +319,7 @@ impl PolicyRunner {
             len: len as u32,
             values,
         };
-        self.seq += 1;
+        self.chunk_seq += 1;
         Ok(chunk)
     }
 
