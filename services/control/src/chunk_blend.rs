@@ -8,8 +8,9 @@
 //! interpolated between the two policy steps around the tick (so the reference moves every
 //! tick, not once a policy step), and the values are averaged with ACT's temporal-ensembling
 //! weights `exp(-m * i)`, `i = 0` the oldest chunk still covering the tick, each times a fade:
-//! a chunk's weight rises linearly over its first policy step (from `1 / step_ticks` at its first
-//! tick) and falls over its last step before its end or its expiry, whichever comes first. So
+//! a chunk's weight rises linearly over the policy step from the first tick it counts at (its
+//! first tick, or the tick it arrived at if it came late; from `1 / step_ticks` there) and falls
+//! over its last step before its end or its expiry, whichever comes first. So
 //! no chunk enters or leaves the mean at once: where one begins or ends to count, the reference
 //! moves by at most the chunks' disagreement over one policy step, as interpolating between two
 //! commands that far apart would, and not by a share of it in one tick. A chunk past its
@@ -80,6 +81,8 @@ pub enum ChunkError {
 pub struct ChunkBlend {
     /// Kept chunks, oldest first (by arrival); `None` is a free slot at the end.
     chunks: [Option<Chunk>; MAX_CHUNKS],
+    /// The first tick each kept chunk counts at: its first, or the next after its arrival.
+    counted_from: [u64; MAX_CHUNKS],
     /// ACT's `m`: weight `exp(-m * i)`, `i = 0` the oldest chunk covering the tick.
     decay: f64,
     /// The control period (ns): a chunk fades out over its last policy step before expiry.
@@ -92,6 +95,7 @@ impl ChunkBlend {
     pub fn new(decay: f64, period_ns: Nanos) -> Self {
         Self {
             chunks: [None; MAX_CHUNKS],
+            counted_from: [0; MAX_CHUNKS],
             decay: if decay.is_finite() {
                 decay.max(0.0)
             } else {
@@ -101,20 +105,21 @@ impl ChunkBlend {
         }
     }
 
-    /// The fade of `chunk` at `tick` stamped `now_ns`, in (0, 1]: rising over its first policy
-    /// step, falling over its last before its end or its expiry.
-    fn fade(&self, chunk: &Chunk, tick: u64, now_ns: Nanos) -> f64 {
+    /// The fade of `chunk` at `tick` stamped `now_ns`, in (0, 1]: rising over the policy step
+    /// from `counted_from` (the first tick it counted at: its first tick, or its arrival if it
+    /// came later), falling over its last before its end or its expiry.
+    fn fade(&self, chunk: &Chunk, counted_from: u64, tick: u64, now_ns: Nanos) -> f64 {
         let step = chunk.step_ticks.max(1) as f64;
-        let since_start = (tick - chunk.first_tick + 1) as f64 / step;
+        let since_start = (tick.saturating_sub(counted_from) + 1) as f64 / step;
         let to_end = (last_tick(chunk) - tick + 1) as f64 / step;
         let to_expiry = (chunk.expiry_ns.saturating_sub(now_ns) + self.period_ns) as f64
             / (step * self.period_ns as f64);
         since_start.min(to_end).min(to_expiry).min(1.0)
     }
 
-    /// Takes in a chunk (checked: its length, step and values). When every slot is taken the
-    /// oldest chunk makes room.
-    pub fn offer(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
+    /// Takes in a chunk (checked: its length, step and values) that arrived before control
+    /// tick `next_tick`. When every slot is taken the oldest chunk makes room.
+    pub fn offer(&mut self, chunk: Chunk, next_tick: u64) -> Result<(), ChunkError> {
         let len = chunk.len as usize;
         if len == 0 || len > MAX_STEPS {
             return Err(ChunkError::Length(len));
@@ -130,6 +135,7 @@ impl ChunkBlend {
         }
         if self.chunks[MAX_CHUNKS - 1].is_some() {
             self.chunks.rotate_left(1);
+            self.counted_from.rotate_left(1);
             self.chunks[MAX_CHUNKS - 1] = None;
         }
         let free = self
@@ -137,6 +143,7 @@ impl ChunkBlend {
             .iter()
             .position(Option::is_none)
             .expect("a slot was made free");
+        self.counted_from[free] = chunk.first_tick.max(next_tick);
         self.chunks[free] = Some(chunk);
         Ok(())
     }
@@ -147,11 +154,15 @@ impl ChunkBlend {
         self.forget(tick, now_ns);
         let (mut sum, mut weight) = ([0.0; 9], 0.0);
         let mut i = 0;
-        for chunk in self.chunks.iter().flatten() {
-            let Some(v) = value_at(chunk, tick) else {
+        for slot in 0..MAX_CHUNKS {
+            let Some(chunk) = self.chunks[slot] else {
                 continue;
             };
-            let w = (-self.decay * i as f64).exp() * self.fade(chunk, tick, now_ns);
+            let Some(v) = value_at(&chunk, tick) else {
+                continue;
+            };
+            let w = (-self.decay * i as f64).exp()
+                * self.fade(&chunk, self.counted_from[slot], tick, now_ns);
             for k in 0..9 {
                 sum[k] += w * v[k];
             }
@@ -198,6 +209,7 @@ impl ChunkBlend {
     /// Forgets every chunk (control restarted, a new episode, or a model swap).
     pub fn clear(&mut self) {
         self.chunks = [None; MAX_CHUNKS];
+        self.counted_from = [0; MAX_CHUNKS];
     }
 
     /// Drops chunks that ended before `tick` or expired by `now_ns`, keeping the order.
@@ -208,13 +220,15 @@ impl ChunkBlend {
                 if last_tick(&c) >= tick && c.expiry_ns >= now_ns {
                     if n != i {
                         self.chunks[n] = Some(c);
+                        self.counted_from[n] = self.counted_from[i];
                     }
                     n += 1;
                 }
             }
         }
-        for slot in &mut self.chunks[n..] {
-            *slot = None;
+        for slot in n..MAX_CHUNKS {
+            self.chunks[slot] = None;
+            self.counted_from[slot] = 0;
         }
     }
 }
@@ -249,9 +263,10 @@ impl PolicyFeed {
         self.schedule.offer(command);
     }
 
-    /// Takes in a received chunk; refused, changing nothing, if it is malformed.
-    pub fn offer_chunk(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
-        self.chunks.offer(chunk)
+    /// Takes in a chunk received before control tick `next_tick`; refused, changing nothing,
+    /// if it is malformed.
+    pub fn offer_chunk(&mut self, chunk: Chunk, next_tick: u64) -> Result<(), ChunkError> {
+        self.chunks.offer(chunk, next_tick)
     }
 
     /// The command for control tick `tick` stamped `stamp_ns` (see the type's rule).
@@ -312,8 +327,8 @@ mod tests {
     #[test]
     fn the_tick_command_is_model_2s_kind_due_now_from_the_newest_chunk() {
         let mut b = ChunkBlend::new(0.0, MS);
-        b.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
-        b.offer(chunk(10, 10, 8, |_| 3.0, 900)).unwrap();
+        b.offer(chunk(0, 10, 8, |_| 1.0, 1_000), 0).unwrap();
+        b.offer(chunk(10, 10, 8, |_| 3.0, 900), 0).unwrap();
         let c = b.command_at(25, 25 * MS).unwrap();
         assert_eq!(c.model_kind, model_kind::MASTER_COMMAND);
         assert_eq!(
@@ -327,7 +342,7 @@ mod tests {
     #[test]
     fn one_chunk_is_interpolated_between_its_steps() {
         let mut b = ChunkBlend::new(0.01, MS);
-        b.offer(chunk(100, 10, 5, |t| t as f64, 1_000)).unwrap();
+        b.offer(chunk(100, 10, 5, |t| t as f64, 1_000), 0).unwrap();
         assert_eq!(b.at(99, 0), None, "before the chunk");
         for tick in 100..=140 {
             let v = b.at(tick, tick * MS).unwrap()[0];
@@ -340,8 +355,8 @@ mod tests {
     #[test]
     fn overlapping_chunks_are_weighted_oldest_first() {
         let mut b = ChunkBlend::new(1.0, MS);
-        b.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
-        b.offer(chunk(10, 10, 8, |_| 2.0, 1_000)).unwrap();
+        b.offer(chunk(0, 10, 8, |_| 1.0, 1_000), 0).unwrap();
+        b.offer(chunk(10, 10, 8, |_| 2.0, 1_000), 0).unwrap();
         // Tick 5: only the first covers it.
         assert_eq!(b.at(5, 0).unwrap()[0], 1.0);
         // Tick 20: both, weights 1 and e^-1.
@@ -350,8 +365,8 @@ mod tests {
         assert!((b.at(20, 0).unwrap()[0] - expected).abs() < 1e-12);
         // A plain mean at decay 0.
         let mut m = ChunkBlend::new(0.0, MS);
-        m.offer(chunk(0, 10, 8, |_| 1.0, 1_000)).unwrap();
-        m.offer(chunk(10, 10, 8, |_| 2.0, 1_000)).unwrap();
+        m.offer(chunk(0, 10, 8, |_| 1.0, 1_000), 0).unwrap();
+        m.offer(chunk(10, 10, 8, |_| 2.0, 1_000), 0).unwrap();
         assert_eq!(m.at(20, 0).unwrap()[0], 1.5);
     }
 
@@ -382,13 +397,10 @@ mod tests {
                     if !blend {
                         b.clear();
                     }
-                    b.offer(chunk(
-                        tick,
-                        step,
-                        len,
-                        move |t| slope * t as f64 + shift,
-                        10_000,
-                    ))
+                    b.offer(
+                        chunk(tick, step, len, move |t| slope * t as f64 + shift, 10_000),
+                        0,
+                    )
                     .unwrap();
                 }
                 let v = b.at(tick, tick * MS).unwrap()[0];
@@ -418,8 +430,8 @@ mod tests {
     #[test]
     fn a_chunk_fades_in_over_its_first_step_and_out_before_its_expiry() {
         let mut b = ChunkBlend::new(0.0, MS);
-        b.offer(chunk(0, 10, 10, |_| 0.0, 1_000)).unwrap();
-        b.offer(chunk(10, 10, 10, |_| 1.0, 55)).unwrap();
+        b.offer(chunk(0, 10, 10, |_| 0.0, 1_000), 0).unwrap();
+        b.offer(chunk(10, 10, 10, |_| 1.0, 55), 0).unwrap();
         // Its first tick: weight 1/10 beside 1.
         let at = |b: &mut ChunkBlend, tick: u64| b.at(tick, tick * MS).unwrap()[0];
         assert!((at(&mut b, 10) - 0.1 / 1.1).abs() < 1e-12);
@@ -436,9 +448,21 @@ mod tests {
     }
 
     #[test]
+    fn a_chunk_that_arrives_late_fades_in_from_its_arrival() {
+        let mut b = ChunkBlend::new(0.0, MS);
+        b.offer(chunk(0, 10, 10, |_| 0.0, 1_000), 0).unwrap();
+        let at = |b: &mut ChunkBlend, tick: u64| b.at(tick, tick * MS).unwrap()[0];
+        assert_eq!(at(&mut b, 24), 0.0);
+        // For tick 10 on, but offered at tick 25: weight 1/10 there, as on time at its first.
+        b.offer(chunk(10, 10, 10, |_| 1.0, 1_000), 25).unwrap();
+        assert!((at(&mut b, 25) - 0.1 / 1.1).abs() < 1e-12);
+        assert_eq!(at(&mut b, 34), 0.5);
+    }
+
+    #[test]
     fn an_expired_chunk_gives_nothing_and_the_tick_falls_back_to_hold() {
         let mut b = ChunkBlend::new(0.01, MS);
-        b.offer(chunk(0, 10, 10, |_| 3.0, 50)).unwrap();
+        b.offer(chunk(0, 10, 10, |_| 3.0, 50), 0).unwrap();
         assert_eq!(b.at(40, 40 * MS).unwrap()[0], 3.0);
         assert_eq!(
             b.at(51, 51 * MS),
@@ -447,39 +471,40 @@ mod tests {
         );
         assert!(b.is_empty());
         // A fresh one is used again.
-        b.offer(chunk(60, 10, 10, |_| 4.0, 200)).unwrap();
+        b.offer(chunk(60, 10, 10, |_| 4.0, 200), 0).unwrap();
         assert_eq!(b.at(60, 60 * MS).unwrap()[0], 4.0);
     }
 
     #[test]
     fn bad_chunks_are_refused_and_change_nothing() {
         let mut b = ChunkBlend::new(0.01, MS);
-        b.offer(chunk(0, 10, 4, |_| 1.0, 1_000)).unwrap();
+        b.offer(chunk(0, 10, 4, |_| 1.0, 1_000), 0).unwrap();
         let mut nan = chunk(0, 10, 4, |_| 9.0, 1_000);
         nan.values[2][4] = f64::NAN;
-        assert_eq!(b.offer(nan), Err(ChunkError::NonFinite { step: 2 }));
+        assert_eq!(b.offer(nan, 0), Err(ChunkError::NonFinite { step: 2 }));
         assert_eq!(
-            b.offer(chunk(0, 0, 4, |_| 9.0, 1_000)),
+            b.offer(chunk(0, 0, 4, |_| 9.0, 1_000), 0),
             Err(ChunkError::ZeroStep)
         );
         let mut long = chunk(0, 10, 4, |_| 9.0, 1_000);
         long.len = MAX_STEPS as u32 + 1;
-        assert_eq!(b.offer(long), Err(ChunkError::Length(MAX_STEPS + 1)));
+        assert_eq!(b.offer(long, 0), Err(ChunkError::Length(MAX_STEPS + 1)));
         long.len = 0;
-        assert_eq!(b.offer(long), Err(ChunkError::Length(0)));
+        assert_eq!(b.offer(long, 0), Err(ChunkError::Length(0)));
         assert_eq!(b.len(), 1);
         assert_eq!(b.at(10, 0).unwrap()[0], 1.0);
         // A NaN past the chunk's length is not looked at.
         let mut tail = chunk(0, 10, 4, |_| 1.0, 1_000);
         tail.values[10][0] = f64::NAN;
-        assert_eq!(b.offer(tail), Ok(()));
+        assert_eq!(b.offer(tail, 0), Ok(()));
     }
 
     #[test]
     fn when_every_slot_is_taken_the_oldest_chunk_makes_room() {
         let mut b = ChunkBlend::new(0.0, MS);
         for k in 0..MAX_CHUNKS as u64 + 2 {
-            b.offer(chunk(0, 1, 20, move |_| k as f64, 1_000)).unwrap();
+            b.offer(chunk(0, 1, 20, move |_| k as f64, 1_000), 0)
+                .unwrap();
         }
         assert_eq!(b.len(), MAX_CHUNKS);
         // Chunks 2..=9 remain: their mean.
@@ -509,7 +534,7 @@ mod tests {
         assert_eq!(f.at(39, 39 * MS).unwrap().values[0], 1.0);
         // Swapped to chunks: the first, made at 45 ms, covers ticks 50 to 140. Until then
         // model 2's last command stays in use.
-        f.offer_chunk(chunk(50, 10, 10, |_| 2.0, 1_000)).unwrap();
+        f.offer_chunk(chunk(50, 10, 10, |_| 2.0, 1_000), 0).unwrap();
         for tick in 40..50 {
             assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 1.0, "tick {tick}");
         }
@@ -518,7 +543,8 @@ mod tests {
         }
         // Back to single commands: a command made at 130 ms for 150 ms; the chunk (made at
         // 50 ms in this helper) is used until it falls due, then forgotten.
-        f.offer_chunk(chunk(100, 10, 10, |_| 3.0, 1_000)).unwrap();
+        f.offer_chunk(chunk(100, 10, 10, |_| 3.0, 1_000), 0)
+            .unwrap();
         f.offer_command(single(1, 130, 150, 4.0));
         for tick in 141..150 {
             assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 3.0, "tick {tick}");
@@ -534,7 +560,7 @@ mod tests {
     fn an_older_single_command_does_not_displace_the_chunks() {
         let mut f = PolicyFeed::new(MS, 0.01);
         f.offer_command(single(0, 5, 25, 1.0));
-        f.offer_chunk(chunk(20, 10, 10, |_| 2.0, 1_000)).unwrap();
+        f.offer_chunk(chunk(20, 10, 10, |_| 2.0, 1_000), 0).unwrap();
         // The command falls due at 25 ms, while the chunk (made at 20 ms) covers the ticks.
         for tick in 20..=110 {
             assert_eq!(f.at(tick, tick * MS).unwrap().values[0], 2.0, "tick {tick}");

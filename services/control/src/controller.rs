@@ -499,6 +499,42 @@ mod tests {
         assert!(smooth < jump / 20.0, "blended {smooth} vs abrupt {jump}");
     }
 
+    /// A swap in model 2's mode (model 2 to model 3, or any other network): the commands'
+    /// identity changes, the mode does not. The slave's torque reference blends to the new
+    /// model's as at a mode switch, and steps at once without the blend.
+    #[test]
+    fn another_models_commands_in_the_same_mode_blend_like_a_mode_switch() {
+        let q = INSIDE;
+        let run = |blend_s: f64| {
+            let mut c = Controller::new(&ControlConfig {
+                mode_blend_s: blend_s,
+                ..ControlConfig::default()
+            });
+            c.set_mode(ControlMode::AutonomousModel2);
+            let mut largest = 0.0f64;
+            let mut last: Option<Joint3> = None;
+            for k in 0..400u64 {
+                // The old model asks for the pose, the new one for 50 mrad beside it.
+                let mut p = model2_command(k, q);
+                if k >= 300 {
+                    p.model_hash = 0xbeef;
+                    p.values[0] = q[0] + 0.05;
+                }
+                let out = c.step(&sample(k, q, q), Some(&p), 0);
+                assert_eq!(out.state.mode, ControlMode::AutonomousModel2 as u32);
+                let r = out.state.slave.torque_reference;
+                if let Some(l) = last.filter(|_| k >= 290) {
+                    largest = largest.max((r[0] - l[0]).abs());
+                }
+                last = Some(r);
+            }
+            largest
+        };
+        let (smooth, jump) = (run(0.1), run(0.0));
+        assert!(jump > 5e-3, "the swap should ask for a step: {jump}");
+        assert!(smooth < jump / 20.0, "blended {smooth} vs abrupt {jump}");
+    }
+
     #[test]
     fn autonomous_mode_uses_only_fresh_commands_of_its_kind() {
         let mut c = Controller::new(&ControlConfig {

@@ -360,10 +360,14 @@ impl Ticker<'_> {
             if let Some(p) = ipc::take_newest(&ports.policies) {
                 self.policies.offer_command(p);
             }
+            let next_tick = match &self.law {
+                Law::Both(c) => c.ticks(),
+                Law::Side(_) => 0,
+            };
             while let Ok(Some(chunk)) = ports.chunks.receive() {
                 // A malformed chunk is not used (the inference process checks what it sends;
                 // this guards the motors against anything else on the topic).
-                let _ = self.policies.offer_chunk(*chunk.payload());
+                let _ = self.policies.offer_chunk(*chunk.payload(), next_tick);
             }
             let published = clock.now();
             if !self.notify_at_once {

@@ -344,14 +344,13 @@ pub fn run(
                 path: f.display().to_string(),
                 model_hash: format!("{:016x}", policy.identity()),
             };
-            runners.push((
-                PolicyRunner::new(
-                    policy,
-                    base.control.period_s,
-                    plan.settings.conditions.expiry_s,
-                ),
-                info,
-            ));
+            let mut runner = PolicyRunner::new(
+                policy,
+                base.control.period_s,
+                plan.settings.conditions.expiry_s,
+            );
+            runner.set_chunk_start(base.inference.chunk_start_s, base.control.period_s);
+            runners.push((runner, info));
         }
         let mut rows = Vec::new();
         for &angle in &plan.angles {

@@ -121,7 +121,7 @@ impl Harness {
     /// covers use the blend of the live chunks ([`PolicyFeed`]'s rule). Refused, changing
     /// nothing, if the chunk is malformed.
     pub fn offer_chunk(&mut self, chunk: Chunk) -> Result<(), ChunkError> {
-        self.policies.offer_chunk(chunk)
+        self.policies.offer_chunk(chunk, self.seq)
     }
 
     /// One tick with the command the control process would use now among those offered

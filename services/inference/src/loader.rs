@@ -200,3 +200,80 @@ impl Drop for Loader {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn committed(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../models")
+            .join(name)
+    }
+
+    fn serving(commands: u32) -> Requirements {
+        Requirements {
+            commands,
+            control_period_s: 0.001,
+        }
+    }
+
+    #[test]
+    fn model_2s_mode_takes_model_2_and_model_3_and_refuses_model_1() {
+        let master = serving(frames::model_kind::MASTER_COMMAND);
+        for name in ["model2.onnx", "model3.onnx"] {
+            let p = open_checked(&committed(name), None, &master)
+                .unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(p.metadata().policy_period_s > 0.0);
+        }
+        let e = open_checked(&committed("model1.onnx"), None, &master).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                LoadError::WrongCommands {
+                    serves: 2,
+                    found: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let text = e.to_string();
+        assert!(text.contains("slave torque references (model 1)"), "{text}");
+        assert!(text.contains("master commands (models 2 and 3)"), "{text}");
+        // And model 1's mode refuses model 3.
+        let torque = serving(frames::model_kind::TORQUE_REFERENCE);
+        let e = open_checked(&committed("model3.onnx"), None, &torque).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                LoadError::WrongCommands {
+                    serves: 1,
+                    found: 3,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_policy_period_must_be_whole_control_periods() {
+        let p = Path::new("m.onnx");
+        assert!(wrong_period(p, 0.02, 0.001).is_none());
+        assert!(wrong_period(p, 0.01, 0.001).is_none());
+        assert!(wrong_period(p, 0.001, 0.001).is_none());
+        assert!(wrong_period(p, 0.004, 0.001).is_none());
+        let e = wrong_period(p, 0.0125, 0.001).expect("12.5 periods");
+        assert!(
+            e.to_string()
+                .contains("not a whole number of control periods"),
+            "{e}"
+        );
+        assert!(
+            wrong_period(p, 0.0004, 0.001).is_some(),
+            "less than one period"
+        );
+        assert!(wrong_period(p, 0.0, 0.001).is_some());
+    }
+}

@@ -60,10 +60,21 @@ pub struct PolicyRunner {
     seq: u64,
     chunk_seq: u64,
     expiry_ns: Nanos,
+    /// Control ticks after its input from which a chunk counts (see
+    /// [`PolicyRunner::set_chunk_start`]).
+    chunk_start_ticks: u64,
     /// Model 3: the normalised inputs of its last `window_steps` steps, oldest first.
     history: Vec<f32>,
     /// Steps in `history` so far (before the first, it is padded with the first step's input).
     history_filled: usize,
+}
+
+/// How long after its input a chunk counts unless set otherwise (`inference.chunk_start_s`'s
+/// default) (s).
+pub const DEFAULT_CHUNK_START_S: f64 = 0.02;
+
+fn chunk_start_ticks(seconds: f64, control_period_s: f64) -> u64 {
+    (seconds / control_period_s).round().max(0.0) as u64
 }
 
 /// Commands in a chunk at most (model 3's `chunk_steps`), as a [`PolicyChunk`] holds.
@@ -184,9 +195,17 @@ impl PolicyRunner {
             seq: 0,
             chunk_seq: 0,
             expiry_ns: nanos_from_seconds(expiry_s),
+            chunk_start_ticks: chunk_start_ticks(DEFAULT_CHUNK_START_S, control_period_s),
             history,
             history_filled: 0,
         }
+    }
+
+    /// Chunks count from `seconds` after their input (`inference.chunk_start_s`): the rows of
+    /// a chunk for earlier moments are dropped. Keep it at the moment the evaluation's steps
+    /// arrive, so that both blend each chunk from the same tick.
+    pub fn set_chunk_start(&mut self, seconds: f64, control_period_s: f64) {
+        self.chunk_start_ticks = chunk_start_ticks(seconds, control_period_s);
     }
 
     /// The model.
@@ -259,7 +278,8 @@ impl PolicyRunner {
     /// One step of a chunked policy at `now_ns`: the step's input (as [`PolicyRunner::step`]
     /// makes it) joins the window of the last `window_steps` steps (padded with the first
     /// step's input until that many were taken), and the network's chunk is returned in SI
-    /// units, its first command for the tick one policy period after the newest state's.
+    /// units, its first command for the tick one policy period after the newest state's, or
+    /// from the chunk start on ([`PolicyRunner::set_chunk_start`]), the earlier rows dropped.
     /// Errors as [`PolicyRunner::step`] does; a model that is not chunked is refused.
     pub fn step_chunk(&mut self, now_ns: Nanos) -> Result<PolicyChunk, StepError> {
         let (state_seq, state_stamp_ns) = self.newest_state.ok_or(StepError::NoInput)?;
@@ -301,17 +321,23 @@ impl PolicyRunner {
         }
         let outputs = &self.policy.metadata().outputs;
         let m = outputs.len();
+        // Row k is for (k + 1) policy periods after the input; the chunk starts at the first
+        // row at or after the chunk start (the last row at least).
+        let every = self.step_every;
+        let skip = (self.chunk_start_ticks.div_ceil(every).max(1) - 1)
+            .min((len as u64).saturating_sub(1)) as usize;
+        let len = len - skip;
         let mut values = [[0.0; 9]; MAX_CHUNK_STEPS];
         for (k, row) in values.iter_mut().take(len).enumerate() {
             for (j, signal) in outputs.iter().enumerate().take(9) {
-                row[j] = signal.denormalise(f64::from(out[k * m + j]));
+                row[j] = signal.denormalise(f64::from(out[(k + skip) * m + j]));
             }
         }
         let chunk = PolicyChunk {
             header: FrameHeader::new(self.chunk_seq, now_ns),
             state_seq,
             state_stamp_ns,
-            first_tick: state_seq + self.step_every,
+            first_tick: state_seq + (skip as u64 + 1) * every,
             step_ticks: self.step_every,
             expiry_ns: now_ns.saturating_add(self.expiry_ns),
             model_hash: self.identity,
@@ -386,5 +412,43 @@ impl PolicyRunner {
         };
         self.seq += 1;
         Ok(command)
+    }
+}
+
+#[cfg(test)]
+mod chunk_start_tests {
+    use super::*;
+
+    #[test]
+    fn a_chunk_starts_at_the_chunk_start_with_the_earlier_rows_dropped() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/model3.onnx");
+        let open = || OrtPolicy::open(&path, None).unwrap_or_else(|e| panic!("{e}"));
+        let (mut all, mut late) = (
+            PolicyRunner::new(open(), 0.001, 0.06),
+            PolicyRunner::new(open(), 0.001, 0.06),
+        );
+        // From one period on: every row; from 20 ms (the default): row 0 dropped.
+        all.set_chunk_start(0.01, 0.001);
+        let mut state = ControlState::default();
+        for seq in 0..10 {
+            state.header.seq = seq;
+            state.header.stamp_ns = seq * 1_000_000;
+            state.slave.angle = [0.01 * seq as f64, 0.3, 0.3];
+            all.observe(&state);
+            late.observe(&state);
+        }
+        let (a, b) = (all.step_chunk(0).unwrap(), late.step_chunk(0).unwrap());
+        assert_eq!((a.first_tick, a.len), (19, 10));
+        assert_eq!((b.first_tick, b.len), (29, 9));
+        assert_eq!(a.step_ticks, 10);
+        assert_eq!(&a.values[1..10], &b.values[..9]);
+        assert_eq!(b.values[9], [0.0; 9], "zeros past len");
+        // Never past the last row.
+        all.set_chunk_start(0.5, 0.001);
+        all.reset();
+        all.observe(&state);
+        let c = all.step_chunk(0).unwrap();
+        assert_eq!((c.first_tick, c.len), (9 + 100, 1));
     }
 }

@@ -92,6 +92,7 @@ pub fn run(ctx: &mut Context, policy: OrtPolicy, clock: &dyn Clock) -> Result<Su
         reason: e.to_string(),
     })?;
     let mut runner = PolicyRunner::new(policy, control_period, config.inference.expiry_s);
+    runner.set_chunk_start(config.inference.chunk_start_s, control_period);
     let mut status = running_status(&runner, clock.now());
     let _ = status_pub.send_copy(status);
     tracing::info!(

@@ -12,7 +12,9 @@ use foxglove::{
 use logger::episode::{Channel as Topic, Recordable};
 use logger::frame_encoding::{DESCRIPTOR_SET, PACKAGE};
 use shared::config::{Config, ViewRates};
-use shared::frames::{ControlState, DeviceSample, Health, PolicyCommand, SimTruth, TorqueCommand};
+use shared::frames::{
+    ControlState, DeviceSample, Health, PolicyChunk, PolicyCommand, SimTruth, TorqueCommand,
+};
 use std::sync::Arc;
 
 /// The topic of the scene's `SceneUpdate`s.
@@ -178,6 +180,11 @@ impl Feed {
 
     /// A policy command: forwarded.
     pub fn policy_command(&mut self, f: &PolicyCommand) {
+        self.forward(f);
+    }
+
+    /// A chunk of a chunked policy (model 3): forwarded.
+    pub fn policy_chunk(&mut self, f: &PolicyChunk) {
         self.forward(f);
     }
 

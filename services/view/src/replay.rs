@@ -42,6 +42,7 @@ enum Frame<'a> {
     Torque(&'a shared::frames::TorqueCommand),
     State(&'a shared::frames::ControlState),
     Policy(&'a shared::frames::PolicyCommand),
+    Chunk(&'a shared::frames::PolicyChunk),
     Health(&'a shared::frames::Health),
 }
 
@@ -70,6 +71,11 @@ fn in_order(e: &Episode) -> Vec<(u64, Frame<'_>)> {
             .map(|f| (f.header.stamp_ns, 3, Frame::Policy(f))),
     );
     out.extend(
+        e.policy_chunks
+            .iter()
+            .map(|f| (f.header.stamp_ns, 3, Frame::Chunk(f))),
+    );
+    out.extend(
         e.health
             .iter()
             .map(|f| (f.header.stamp_ns, 4, Frame::Health(f))),
@@ -90,6 +96,7 @@ fn feed_one(feed: &mut Feed, f: Frame<'_>) {
         Frame::Torque(f) => feed.torque_command(f),
         Frame::State(f) => feed.control_state(f),
         Frame::Policy(f) => feed.policy_command(f),
+        Frame::Chunk(f) => feed.policy_chunk(f),
         Frame::Health(f) => feed.health(f),
     }
 }

@@ -133,6 +133,7 @@ pub fn run(
     let commands = ipc.buffered(ipc::TORQUE_COMMAND, BUFFER_FRAMES)?;
     let states = ipc.buffered(ipc::CONTROL_STATE, BUFFER_FRAMES)?;
     let policies = ipc.buffered(ipc::POLICY_COMMAND, BUFFER_FRAMES)?;
+    let chunks = ipc.buffered(ipc::POLICY_CHUNK, BUFFER_FRAMES)?;
     let healths = ipc.buffered(ipc::HEALTH, BUFFER_FRAMES)?;
     let server = Server::start(addr, "bilateral")?;
     let mut feed = Feed::new(&server.context, &config, &config.view.rates_hz)
@@ -178,6 +179,7 @@ pub fn run(
         drain!(states, control_state);
         drain!(commands, torque_command);
         drain!(policies, policy_command);
+        drain!(chunks, policy_chunk);
         drain!(healths, health);
         drain!(device, device_sample);
         polls += 1;

@@ -19,6 +19,11 @@ pub struct InferenceConfig {
     /// Time after its step at which a policy command expires and control stops using it (s).
     /// Three policy periods by default: one late step is bridged, a stalled process is not.
     pub expiry_s: f64,
+    /// How long after its input a chunked policy's (model 3's) chunk starts to count (s): rows
+    /// for earlier moments are dropped. The evaluation delivers every policy step 20 ms after
+    /// its input (`eval::conditions`), so at 20 ms the processes, whose chunks arrive within a
+    /// millisecond, blend each chunk from the moment the evaluation's does.
+    pub chunk_start_s: f64,
 }
 
 impl Default for InferenceConfig {
@@ -27,6 +32,7 @@ impl Default for InferenceConfig {
             model: String::new(),
             onnxruntime_library: String::new(),
             expiry_s: 0.06,
+            chunk_start_s: 0.02,
         }
     }
 }
@@ -45,6 +51,18 @@ impl InferenceConfig {
             return invalid(
                 "inference.expiry_s",
                 format!("must be above 0 and at most 1 s, got {}", self.expiry_s),
+            );
+        }
+        if !(self.chunk_start_s.is_finite()
+            && self.chunk_start_s >= 0.0
+            && self.chunk_start_s < self.expiry_s)
+        {
+            return invalid(
+                "inference.chunk_start_s",
+                format!(
+                    "must be at least 0 and below inference.expiry_s ({} s), got {}",
+                    self.expiry_s, self.chunk_start_s
+                ),
             );
         }
         Ok(())
