@@ -212,8 +212,10 @@ fn model2_draws_along_a_15_degree_ruler_through_the_processes() {
 
 /// The same trials (seeds, worlds, start poses, noise) in virtual time and through the real
 /// processes at the README's settings: each trial's length within 10 % (median), the same
-/// verdicts, and every command used at its moment in both. The full table is the documented
-/// `bilateral eval --parity` command (docs/learning.md); this runs three trials of each model.
+/// verdicts, and every command used at its moment in both (models 1 and 2: 20 ms after its
+/// input, their horizon; model 3's chunks from 20 ms after theirs, `inference.chunk_start_s`).
+/// The full table is the documented `bilateral eval --parity` command (docs/learning.md); this
+/// runs three trials of each model.
 #[test]
 fn the_processes_draw_what_the_evaluation_scores_on_the_same_trials() {
     use eval::suite::{self, Plan};
@@ -224,7 +226,11 @@ fn the_processes_draw_what_the_evaluation_scores_on_the_same_trials() {
     // normal scheduling the simulated device fell up to 1.8 s behind the clock in an 8 s trial
     // on this VM, and the commands met a plant younger than the one they were computed for.
     let config = Config::parse(rig::faults::MATRIX_CONFIG, None).unwrap();
-    let models = [model2(), model2().with_file_name("model1.onnx")];
+    let models = [
+        model2(),
+        model2().with_file_name("model1.onnx"),
+        model2().with_file_name("model3.onnx"),
+    ];
     let plan = Plan {
         policies: suite::policies(&models, false, config.inference.library()).unwrap(),
         angles: vec![15.0],
@@ -262,19 +268,28 @@ fn the_processes_draw_what_the_evaluation_scores_on_the_same_trials() {
             continue;
         }
         let e = logger::reader::read_episode(&path).unwrap();
-        assert!(e.policy_commands.len() > 300, "{}", path.display());
-        for c in &e.policy_commands {
+        // Models 1 and 2 every 20 ms, model 3's chunks every 10 ms.
+        let read: Vec<(u64, u64, u64)> = e
+            .policy_commands
+            .iter()
+            .map(|c| (c.header.seq, c.state_seq, 20))
+            .chain(
+                e.policy_chunks
+                    .iter()
+                    .map(|c| (c.header.seq, c.state_seq, 10)),
+            )
+            .collect();
+        assert!(read.len() > 300, "{}: {} steps", path.display(), read.len());
+        for (seq, state, every) in read {
             assert!(
-                inference::runner::steps_on(c.state_seq, 20),
-                "{}: command {} read state {}, not a policy period's last",
+                inference::runner::steps_on(state, every),
+                "{}: step {seq} read state {state}, not a policy period's last",
                 path.display(),
-                c.header.seq,
-                c.state_seq
             );
         }
         episodes += 1;
     }
-    assert_eq!(episodes, 6);
+    assert_eq!(episodes, 9);
     for r in &rows {
         let n = r.trials.len();
         assert_eq!(n, 3);
@@ -460,6 +475,7 @@ fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_afte
 /// What a policy published at one step, as the log has it: model 1's or 2's command, or
 /// model 3's chunk.
 #[derive(Debug, Clone, Copy)]
+#[allow(clippy::large_enum_variant)] // a test's list of a few hundred steps
 enum Published {
     Command(shared::frames::PolicyCommand),
     Chunk(shared::frames::PolicyChunk),
