@@ -38,6 +38,15 @@ pub fn last_tick(chunk: &Chunk) -> u64 {
     chunk.first_tick + (u64::from(chunk.len).max(1) - 1) * chunk.step_ticks
 }
 
+/// The moment of `chunk`'s first command: its input's stamp plus the ticks from its input to
+/// its first tick, at `period_ns` a tick.
+pub fn start_ns(chunk: &Chunk, period_ns: Nanos) -> Nanos {
+    let ticks = chunk.first_tick.saturating_sub(chunk.state_seq);
+    chunk
+        .state_stamp_ns
+        .saturating_add(ticks.saturating_mul(period_ns))
+}
+
 /// `chunk`'s value at `tick`, interpolated between the commands around it; none outside it.
 pub fn value_at(chunk: &Chunk, tick: u64) -> Option<[f64; 9]> {
     if chunk.len == 0 || tick < chunk.first_tick || tick > last_tick(chunk) {
@@ -173,8 +182,10 @@ impl ChunkBlend {
     }
 
     /// [`ChunkBlend::at`] as the master command control applies at the tick: model 2's kind,
-    /// due now, with the identity and expiry of the newest chunk that covers the tick, so
-    /// control's law, its freshness rule and the safety envelope treat it as any other.
+    /// with the identity, expiry and input of the newest chunk that covers the tick, so
+    /// control's law, its freshness rule and the safety envelope treat it as any other; its
+    /// `due_ns` is that chunk's first moment ([`start_ns`]), so a command's first use can be
+    /// checked against it as for single commands.
     pub fn command_at(&mut self, tick: u64, now_ns: Nanos) -> Option<PolicyCommand> {
         let values = self.at(tick, now_ns)?;
         let newest = self
@@ -187,7 +198,7 @@ impl ChunkBlend {
             header: FrameHeader::new(newest.header.seq, newest.header.stamp_ns),
             state_seq: newest.state_seq,
             state_stamp_ns: newest.state_stamp_ns,
-            due_ns: now_ns,
+            due_ns: start_ns(newest, self.period_ns),
             expiry_ns: newest.expiry_ns,
             model_hash: newest.model_hash,
             model_kind: model_kind::MASTER_COMMAND,
@@ -325,15 +336,16 @@ mod tests {
     }
 
     #[test]
-    fn the_tick_command_is_model_2s_kind_due_now_from_the_newest_chunk() {
+    fn the_tick_command_is_model_2s_kind_from_the_newest_chunk_due_at_its_start() {
         let mut b = ChunkBlend::new(0.0, MS);
         b.offer(chunk(0, 10, 8, |_| 1.0, 1_000), 0).unwrap();
         b.offer(chunk(10, 10, 8, |_| 3.0, 900), 0).unwrap();
         let c = b.command_at(25, 25 * MS).unwrap();
         assert_eq!(c.model_kind, model_kind::MASTER_COMMAND);
+        // The helper's chunks read state 0, stamped 0: the newest starts at tick 10.
         assert_eq!(
             (c.due_ns, c.expiry_ns, c.header.seq),
-            (25 * MS, 900 * MS, 10)
+            (10 * MS, 900 * MS, 10)
         );
         assert_eq!(c.values, [2.0; 9]);
         assert!(b.command_at(200, 200 * MS).is_none());

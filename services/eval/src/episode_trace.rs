@@ -1,7 +1,8 @@
 //! An autonomous run recorded by the logger, turned into the same [`TrialOutcome`] the
 //! virtual-time trials give, so real-time runs are measured and drawn the same way: the pencil
 //! path from the simulator's ground truth, the forces from the control states and the policy
-//! command each state says control used (`policy_seq`).
+//! command each state says control used (`policy_seq`; for a chunked policy, the newest chunk
+//! covering the tick, its command there standing for the blend in the force trace).
 
 use crate::trial::{
     commanded_torque, measure, outcome as trial_outcome, tip_force, TracePoint, TrialOutcome,
@@ -9,6 +10,7 @@ use crate::trial::{
 use device::sim::kinematics::Kinematics;
 use logger::reader::Episode;
 use shared::config::Config;
+use shared::frames::{PolicyChunk, PolicyCommand};
 use std::collections::HashMap;
 
 /// The outcome of the run in `episode` under `config` (its world is the run's).
@@ -23,10 +25,24 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         .collect();
     let start = episode.sim_truth.first().map_or(0, |t| t.header.stamp_ns);
     // Commands by number; a restarted inference process numbers from 0 again, so the copy a
-    // state used is the newest with its number that had arrived by then.
-    let mut by_seq: HashMap<u64, Vec<&shared::frames::PolicyCommand>> = HashMap::new();
+    // state used is the newest with its number that had arrived by then. Chunks (model 3) are
+    // numbered apart: in a run that swapped between the kinds, the newer of the two wins.
+    let period_ns = shared::units::nanos_from_seconds(config.control.period_s);
+    let mut by_seq: HashMap<u64, Vec<Used<'_>>> = HashMap::new();
     for p in &episode.policy_commands {
-        by_seq.entry(p.header.seq).or_default().push(p);
+        by_seq.entry(p.header.seq).or_default().push(Used {
+            command: *p,
+            chunk: None,
+        });
+    }
+    for c in &episode.policy_chunks {
+        by_seq.entry(c.header.seq).or_default().push(Used {
+            command: as_command(c, period_ns),
+            chunk: Some(c),
+        });
+    }
+    for copies in by_seq.values_mut() {
+        copies.sort_by_key(|u| u.command.header.stamp_ns);
     }
     let mut trace = Vec::new();
     for (k, t) in episode.sim_truth.iter().enumerate() {
@@ -41,14 +57,14 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
                 copies
                     .iter()
                     .rev()
-                    .find(|p| p.header.stamp_ns <= t.header.stamp_ns)
-                    .copied()
+                    .find(|u| u.command.header.stamp_ns <= t.header.stamp_ns)
+                    .map(|u| u.at(s.header.seq))
             })
         });
         let (force_command, force_response) = match state {
             Some(s) => {
                 let q = s.slave.angle;
-                let tau = command.map_or([0.0; 3], commanded_torque);
+                let tau = command.as_ref().map_or([0.0; 3], commanded_torque);
                 (
                     tip_force(&kinematics, &q, &tau),
                     tip_force(&kinematics, &q, &s.slave.reaction_torque),
@@ -78,10 +94,10 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
             copies
                 .iter()
                 .rev()
-                .find(|p| p.header.stamp_ns <= s.header.stamp_ns + COPY_SLACK_NS)
+                .find(|u| u.command.header.stamp_ns <= s.header.stamp_ns + COPY_SLACK_NS)
         });
-        if let Some(p) = used {
-            delays.used(p, s.header.seq, s.header.stamp_ns);
+        if let Some(u) = used {
+            delays.used(&u.command, s.header.seq, s.header.stamp_ns);
         }
     }
     let stale_ticks = episode
@@ -114,3 +130,39 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
 /// How long after a state's stamp control may have read the command it used: its tick starts
 /// after the sample's stamp, late on a stalled host (ns).
 const COPY_SLACK_NS: u64 = 5_000_000;
+
+/// A command of the log as a state may have used it: a single command, or a chunk's.
+struct Used<'a> {
+    /// The command (a chunk's: its first row, due at its start, as control's blend gives it).
+    command: PolicyCommand,
+    chunk: Option<&'a PolicyChunk>,
+}
+
+impl Used<'_> {
+    /// The command at control tick `tick`: a chunk's interpolated there.
+    fn at(&self, tick: u64) -> PolicyCommand {
+        let mut c = self.command;
+        if let Some(v) = self
+            .chunk
+            .and_then(|k| control::chunk_blend::value_at(k, tick))
+        {
+            c.values = v;
+        }
+        c
+    }
+}
+
+/// A chunk as the command control's blend reports for it (`ChunkBlend::command_at`).
+fn as_command(c: &PolicyChunk, period_ns: u64) -> PolicyCommand {
+    PolicyCommand {
+        header: c.header,
+        state_seq: c.state_seq,
+        state_stamp_ns: c.state_stamp_ns,
+        due_ns: control::chunk_blend::start_ns(c, period_ns),
+        expiry_ns: c.expiry_ns,
+        model_hash: c.model_hash,
+        model_kind: shared::frames::model_kind::MASTER_COMMAND,
+        reserved: 0,
+        values: c.values[0],
+    }
+}
