@@ -33,9 +33,10 @@ pub enum LoadError {
     },
     /// Its commands are not of the kind the running control mode applies.
     #[error(
-        "{path}: model kind {found} gives {}, but control runs a mode for {}",
-        commands_name(frames::model_kind::commands_of(*found)),
-        commands_name(Some(*serves))
+        "{path}: model_kind is {found}, expected {} (control runs a mode for {}; kind {found} gives {})",
+        kinds_giving(*serves),
+        commands_name(Some(*serves)),
+        commands_name(frames::model_kind::commands_of(*found))
     )]
     WrongCommands {
         /// The file.
@@ -45,6 +46,15 @@ pub enum LoadError {
         /// The model's kind.
         found: u32,
     },
+}
+
+/// The model kinds that give commands of kind `commands`, as refusals name them.
+fn kinds_giving(commands: u32) -> &'static str {
+    match commands {
+        frames::model_kind::TORQUE_REFERENCE => "1",
+        frames::model_kind::MASTER_COMMAND => "2 or 3",
+        _ => "none this runtime knows",
+    }
 }
 
 /// What a kind of commands is called in refusals.
@@ -239,6 +249,7 @@ mod tests {
             "{e}"
         );
         let text = e.to_string();
+        assert!(text.contains("model_kind is 1, expected 2 or 3"), "{text}");
         assert!(text.contains("slave torque references (model 1)"), "{text}");
         assert!(text.contains("master commands (models 2 and 3)"), "{text}");
         // And model 1's mode refuses model 3.
