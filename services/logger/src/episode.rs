@@ -78,6 +78,14 @@ impl Channel {
         Channel::PolicyChunk,
     ];
 
+    /// Whether the channel is declared in a file only with its first frame (and its summary
+    /// keys written only if it had a frame, a loss or a restart): model 3's chunks, so that an
+    /// episode without any (every demonstration) is byte for byte what the logger wrote before
+    /// they existed, and the training data keeps its hash.
+    pub fn declared_with_first_frame(self) -> bool {
+        self == Channel::PolicyChunk
+    }
+
     /// The topic (and MCAP channel) name.
     pub fn topic(self) -> &'static str {
         match self {
@@ -214,6 +222,14 @@ pub fn summary_metadata(
     meta.insert("stopped_ns".into(), facts.stopped_ns.to_string());
     for c in Channel::ALL {
         let i = c as usize;
+        if c.declared_with_first_frame()
+            && counts(c) == 0
+            && facts.lost[i] == 0
+            && facts.restarts[i] == 0
+        {
+            // Not in the file at all: an episode without it is what it was before it existed.
+            continue;
+        }
         meta.insert(format!("frames.{}", c.topic()), counts(c).to_string());
         meta.insert(format!("lost.{}", c.topic()), facts.lost[i].to_string());
         meta.insert(
@@ -256,7 +272,8 @@ impl WriterSettings {
 /// Writes frames into an MCAP stream.
 pub struct EpisodeWriter<W: Write + Seek> {
     writer: Writer<W>,
-    channel_ids: [u16; Channel::COUNT],
+    /// Each channel's MCAP id, once declared.
+    channel_ids: [Option<u16>; Channel::COUNT],
     counts: [u64; Channel::COUNT],
     label: String,
     encoding: Encoding,
@@ -273,8 +290,8 @@ impl<W: Write + Seek> std::fmt::Debug for EpisodeWriter<W> {
 }
 
 impl<W: Write + Seek> EpisodeWriter<W> {
-    /// Starts an MCAP stream on `out`, with every channel and its schema declared; `label`
-    /// names the stream in errors.
+    /// Starts an MCAP stream on `out`, with every channel and its schema declared (but those
+    /// [`Channel::declared_with_first_frame`]); `label` names the stream in errors.
     pub fn new(out: W, settings: WriterSettings, label: &str) -> Result<Self, EpisodeError> {
         let mcap_err = |source| EpisodeError::Mcap {
             path: label.to_owned(),
@@ -287,28 +304,12 @@ impl<W: Write + Seek> EpisodeWriter<W> {
             .profile("")
             .library(concat!("bilateral-logger ", env!("CARGO_PKG_VERSION")));
         let mut writer = Writer::with_options(out, options).map_err(mcap_err)?;
-        let mut channel_ids = [0u16; Channel::COUNT];
+        let mut channel_ids = [None; Channel::COUNT];
         for channel in Channel::ALL {
-            let schema_id = match settings.encoding {
-                Encoding::Protobuf => writer.add_schema(
-                    &format!("{PACKAGE}.{}", channel.message_name()),
-                    "protobuf",
-                    DESCRIPTOR_SET,
-                ),
-                Encoding::Json => {
-                    let (schema_name, schema) = channel.json_schema();
-                    writer.add_schema(schema_name, "jsonschema", schema.as_bytes())
-                }
+            if !channel.declared_with_first_frame() {
+                channel_ids[channel as usize] =
+                    Some(declare(&mut writer, channel, settings.encoding).map_err(mcap_err)?);
             }
-            .map_err(mcap_err)?;
-            channel_ids[channel as usize] = writer
-                .add_channel(
-                    schema_id,
-                    channel.topic(),
-                    settings.encoding.message_encoding(),
-                    &BTreeMap::new(),
-                )
-                .map_err(mcap_err)?;
         }
         Ok(Self {
             writer,
@@ -333,8 +334,23 @@ impl<W: Write + Seek> EpisodeWriter<W> {
                 serde_json::to_writer(&mut self.buf, frame).expect("frames serialise")
             }
         }
+        let slot = T::CHANNEL as usize;
+        let channel_id = match self.channel_ids[slot] {
+            Some(id) => id,
+            None => {
+                let id =
+                    declare(&mut self.writer, T::CHANNEL, self.encoding).map_err(|source| {
+                        EpisodeError::Mcap {
+                            path: self.label.clone(),
+                            source,
+                        }
+                    })?;
+                self.channel_ids[slot] = Some(id);
+                id
+            }
+        };
         let header = MessageHeader {
-            channel_id: self.channel_ids[T::CHANNEL as usize],
+            channel_id,
             sequence: frame.seq() as u32,
             log_time: log_time_ns,
             publish_time: frame.stamp_ns(),
@@ -379,6 +395,31 @@ impl<W: Write + Seek> EpisodeWriter<W> {
         self.writer.finish().map_err(mcap_err)?;
         Ok(self.writer.into_inner())
     }
+}
+
+/// Declares `channel` and its schema in `writer`; its MCAP channel id.
+fn declare<W: Write + Seek>(
+    writer: &mut Writer<W>,
+    channel: Channel,
+    encoding: Encoding,
+) -> Result<u16, mcap::McapError> {
+    let schema_id = match encoding {
+        Encoding::Protobuf => writer.add_schema(
+            &format!("{PACKAGE}.{}", channel.message_name()),
+            "protobuf",
+            DESCRIPTOR_SET,
+        ),
+        Encoding::Json => {
+            let (schema_name, schema) = channel.json_schema();
+            writer.add_schema(schema_name, "jsonschema", schema.as_bytes())
+        }
+    }?;
+    writer.add_channel(
+        schema_id,
+        channel.topic(),
+        encoding.message_encoding(),
+        &BTreeMap::new(),
+    )
 }
 
 /// An episode being written to `DIR/NAME.mcap.part`.
