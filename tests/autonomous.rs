@@ -460,16 +460,22 @@ fn a_swap_mid_run_misses_no_tick_and_the_new_network_computes_every_command_afte
     );
 
     // Once the policy runs, control never lacks a usable command, swap or not.
+    let stale = stale_once_running(&e);
+    assert_eq!(stale, 0, "{stale} ticks without a usable command");
+}
+
+/// Control ticks flagged without a usable policy command from the first tick in model 2's mode
+/// (the policy in charge) to the end of the log.
+fn stale_once_running(e: &logger::reader::Episode) -> usize {
     let running = e
         .control_states
         .iter()
         .position(|s| s.mode == ControlMode::AutonomousModel2 as u32)
         .expect("the policy took over");
-    let stale = e.control_states[running..]
+    e.control_states[running..]
         .iter()
         .filter(|s| s.flags & control_flags::POLICY_STALE != 0)
-        .count();
-    assert_eq!(stale, 0, "{stale} ticks without a usable command");
+        .count()
 }
 
 /// What a policy published at one step, as the log has it: model 1's or 2's command, or
@@ -644,15 +650,7 @@ fn a_swap_from_model_2_to_model_3_and_back_misses_no_tick_and_each_step_is_its_m
     );
 
     // Once the policy runs, control never lacks a usable command, across both swaps.
-    let running = e
-        .control_states
-        .iter()
-        .position(|s| s.mode == ControlMode::AutonomousModel2 as u32)
-        .expect("the policy took over");
-    let stale = e.control_states[running..]
-        .iter()
-        .filter(|s| s.flags & control_flags::POLICY_STALE != 0)
-        .count();
+    let stale = stale_once_running(&e);
     println!(
         "{} steps ({} chunks of model 3 between steps {to3} and {back}), {replayed} replayed to {worst:e}; {stale} ticks without a usable command",
         published.len(),

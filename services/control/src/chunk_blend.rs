@@ -164,14 +164,15 @@ impl ChunkBlend {
         let (mut sum, mut weight) = ([0.0; 9], 0.0);
         let mut i = 0;
         for slot in 0..MAX_CHUNKS {
-            let Some(chunk) = self.chunks[slot] else {
+            // By reference: a chunk is 2.4 kB, and this runs every tick.
+            let Some(chunk) = &self.chunks[slot] else {
                 continue;
             };
-            let Some(v) = value_at(&chunk, tick) else {
+            let Some(v) = value_at(chunk, tick) else {
                 continue;
             };
             let w = (-self.decay * i as f64).exp()
-                * self.fade(&chunk, self.counted_from[slot], tick, now_ns);
+                * self.fade(chunk, self.counted_from[slot], tick, now_ns);
             for k in 0..9 {
                 sum[k] += w * v[k];
             }
@@ -227,14 +228,15 @@ impl ChunkBlend {
     fn forget(&mut self, tick: u64, now_ns: Nanos) {
         let mut n = 0;
         for i in 0..MAX_CHUNKS {
-            if let Some(c) = self.chunks[i] {
-                if last_tick(&c) >= tick && c.expiry_ns >= now_ns {
-                    if n != i {
-                        self.chunks[n] = Some(c);
-                        self.counted_from[n] = self.counted_from[i];
-                    }
-                    n += 1;
+            let live = self.chunks[i]
+                .as_ref()
+                .is_some_and(|c| last_tick(c) >= tick && c.expiry_ns >= now_ns);
+            if live {
+                if n != i {
+                    self.chunks[n] = self.chunks[i].take();
+                    self.counted_from[n] = self.counted_from[i];
                 }
+                n += 1;
             }
         }
         for slot in n..MAX_CHUNKS {

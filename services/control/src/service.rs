@@ -221,6 +221,15 @@ impl Law {
         Law::Side(SideController::new(side, config))
     }
 
+    /// The number of the next tick a policy command is for: the controller's; none for one
+    /// side of the split law, which runs no policy.
+    fn policy_tick(&self) -> Option<u64> {
+        match self {
+            Law::Both(c) => Some(c.ticks()),
+            Law::Side(_) => None,
+        }
+    }
+
     /// One tick on `sample`.
     fn step(
         &mut self,
@@ -338,10 +347,10 @@ impl Ticker<'_> {
                 report.period.record(start - last);
             }
             self.last_start = Some(start);
-            let policy = match &self.law {
-                Law::Both(c) => self.policies.at(c.ticks(), sample.header.stamp_ns),
-                Law::Side(_) => None,
-            };
+            let policy = self
+                .law
+                .policy_tick()
+                .and_then(|tick| self.policies.at(tick, sample.header.stamp_ns));
             let out = self
                 .law
                 .step(&sample, policy.as_ref(), start, ports.remote.as_mut());
@@ -360,14 +369,13 @@ impl Ticker<'_> {
             if let Some(p) = ipc::take_newest(&ports.policies) {
                 self.policies.offer_command(p);
             }
-            let next_tick = match &self.law {
-                Law::Both(c) => c.ticks(),
-                Law::Side(_) => 0,
-            };
+            let next_tick = self.law.policy_tick();
             while let Ok(Some(chunk)) = ports.chunks.receive() {
                 // A malformed chunk is not used (the inference process checks what it sends;
                 // this guards the motors against anything else on the topic).
-                let _ = self.policies.offer_chunk(*chunk.payload(), next_tick);
+                if let Some(tick) = next_tick {
+                    let _ = self.policies.offer_chunk(*chunk.payload(), tick);
+                }
             }
             let published = clock.now();
             if !self.notify_at_once {
