@@ -423,19 +423,28 @@ fn fast_path_run() -> Option<()> {
         polled > fell_back,
         "control did not return to the fast path: {polled} ticks polled, {fell_back} through events"
     );
-    // Every sample after the fallback is answered in time, but those a witness excuses (late by
-    // half the 2 ms before it then) and a few of control's own.
+    // Every sample after the fallback is answered in time, but those a witness excuses and a
+    // few of control's own. Sample k+1 says whether the answer to sample k came within the
+    // device's wait: the shortfall spans that wait from sample k's stamp, as the fault matrix
+    // judges it (`rig::faults::verdict`), so a witness late by half the wait excuses it. (Until
+    // 23 Dec this test took the 2 ms before sample k+1, which only a witness 1 ms late could
+    // excuse: a 0.4-1 ms stall of the host failed it, 8 of 1499 samples with 1.13 % of the
+    // witnesses' deadlines late.)
     let first = resumed
         .iter()
         .position(|s| s.round_trip_ns > 0)
         .expect("control answers after SIGCONT");
+    let wait = (1_000_000.0 * shared::config::DeviceConfig::default().command_wait_fraction) as u64;
     let (own, unanswered) = support::own_shortfalls(
         &[&device_after, &control_after],
         resumed[first..]
-            .iter()
-            .skip(1)
-            .filter(|s| s.round_trip_ns == 0)
-            .map(|s| (s.header.stamp_ns - 2_000_000, s.header.stamp_ns)),
+            .windows(2)
+            .filter(|w| w[1].header.seq == w[0].header.seq + 1 && w[1].round_trip_ns == 0)
+            .map(|w| (w[0].header.stamp_ns, w[0].header.stamp_ns + wait)),
+    );
+    println!(
+        "after the fallback: {unanswered} of {} samples answered late, {own} of them with the witnesses on time",
+        resumed.len()
     );
     // At most 5 per 1000 of control's own, as the fault matrix allows it (quiet runs here
     // leave 0-1 of about 1500).
