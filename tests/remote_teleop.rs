@@ -38,6 +38,87 @@ fn split(name: &'static str, ticks: u64, link: RemoteLink) -> Rig {
     })
 }
 
+/// The kernel's network counters of both namespaces, every 200 ms while the run lasts (bounded
+/// at 150 s), stamped on `CLOCK_MONOTONIC` as the episode is: whether the transport lost or
+/// retransmitted a packet where the link was lost (issue 29: the losses with the host on time).
+struct TransportSampler {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<Vec<(u64, Counters)>>,
+}
+
+type Counters = std::collections::BTreeMap<String, u64>;
+
+/// The counters that tell a transport's own loss: retransmissions, loss probes, timeouts,
+/// recoveries, drops and discards anywhere in the stack.
+fn telling(name: &str) -> bool {
+    ["Retrans", "Loss", "Drop", "Timeout", "Discard", "Recovery", "Reorder", "Probe", "Undo", "Prune", "Collapse", "Overflow", "Dsack", "DSACK", "Errors"]
+        .iter()
+        .any(|w| name.contains(w))
+}
+
+impl TransportSampler {
+    fn start(namespaces: [String; 2]) -> Self {
+        use shared::clock::Clock;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = std::sync::Arc::clone(&stop);
+        let thread = std::thread::spawn(move || {
+            let clock = shared::clock::MonotonicClock::new();
+            let mut samples = Vec::new();
+            for _ in 0..750 {
+                if flag.load(std::sync::atomic::Ordering::Relaxed) {
+                    break;
+                }
+                let t = clock.now();
+                let mut all = Counters::new();
+                for (side, ns) in ["lab", "far"].iter().zip(&namespaces) {
+                    if let Ok(c) = bridge::netlab::kernel_counters(ns) {
+                        all.extend(c.into_iter().filter(|(n, _)| telling(n)).map(|(n, v)| (format!("{side}.{n}"), v)));
+                    }
+                }
+                samples.push((t, all));
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            samples
+        });
+        Self { stop, thread }
+    }
+
+    fn finish(self) -> Vec<(u64, Counters)> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread.join().unwrap_or_default()
+    }
+}
+
+/// What changed between two samples: name → increase.
+fn increases(before: &Counters, after: &Counters) -> Vec<(String, u64)> {
+    after
+        .iter()
+        .filter_map(|(n, v)| {
+            let d = v.saturating_sub(*before.get(n).unwrap_or(&0));
+            (d > 0).then(|| (n.clone(), d))
+        })
+        .collect()
+}
+
+/// The counters' increases over the whole run and, for each loss (its first tick's stamp), over
+/// the 200 ms samples around it (from the sample before it to the second after it).
+fn transport_report(samples: &[(u64, Counters)], losses: &[(u64, &str)]) -> String {
+    let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
+        return "transport: no sample".into();
+    };
+    let mut out = format!("transport over the run ({} samples): {:?}", samples.len(), increases(&first.1, &last.1));
+    for (t0, whose) in losses {
+        let i = samples.iter().rposition(|(t, _)| t <= t0).unwrap_or(0);
+        let j = (i + 2).min(samples.len() - 1);
+        out.push_str(&format!(
+            "\n  loss at {:.3} s ({whose}): {:?}",
+            (*t0 - first.0) as f64 / 1e9,
+            increases(&samples[i].1, &samples[j].1)
+        ));
+    }
+    out
+}
+
 /// Waits for the episode, stops both sides and returns the pipeline reader's states, once
 /// control's no-skip verdict has been judged against `witnesses` (`support::judged_no_skip`;
 /// none when the host was too noisy to judge, and the test runs again): a gap the host made
@@ -96,6 +177,10 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
                 .collect();
             let control_witnesses = support::witnesses_on_both_cpus(150.0);
             let mut split = split("split", TICKS, link);
+            let sampler = {
+                let lab = split.rig().netlab.as_ref().unwrap();
+                TransportSampler::start([lab.lab.clone(), lab.far.clone()])
+            };
             let path = split.episode_path();
             assert!(
                 wait_for_file(&path, Duration::from_secs(90)),
@@ -107,7 +192,9 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
                 split.rig().running(Role::FarControl).is_some(),
                 "the master side's control is gone"
             );
-            let states = finish(&mut split, control_witnesses)?;
+            let states = finish(&mut split, control_witnesses);
+            let transport = sampler.finish();
+            let states = states?;
             eprintln!("wire: {counts:?}");
             assert!(
                 counts.delivered > 10_000,
@@ -156,6 +243,8 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
                 "losses (tick, ticks held, whose) of {} ticks: {losses:?}",
                 states.len()
             );
+            let starts: Vec<(u64, &str)> = losses.iter().map(|l| (states[l.0].header.stamp_ns, l.2)).collect();
+            eprintln!("{}", transport_report(&transport, &starts));
             // Losses with both witnesses on time do happen (11 in one run of 17 Dec, 72 ticks held of
             // 12000): a pause of the wire or the bridges that the witnesses do not see, not explained
             // yet. The halves must stay coupled for 99 % of the ticks after first contact, and every

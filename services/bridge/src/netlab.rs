@@ -82,6 +82,41 @@ fn ip(args: &[&str]) -> Result<(), NetLabError> {
     }
 }
 
+/// The kernel's network counters of namespace `netns` (`nstat -asz`: absolute values, every
+/// counter, no history file touched), by name (`TcpRetransSegs`, `TcpExtTCPLossProbes`, ...).
+/// For telling a loss of the transport (a retransmission, a drop in the kernel) from a pause
+/// of the processes. Needs iproute2's `ip` and `nstat`.
+pub fn kernel_counters(netns: &str) -> Result<std::collections::BTreeMap<String, u64>, NetLabError> {
+    let args = ["netns", "exec", netns, "nstat", "-asz"];
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| NetLabError::Ip {
+            args: args.join(" "),
+            reason: format!("cannot run ip (iproute2): {e}"),
+        })?;
+    if !out.status.success() {
+        return Err(NetLabError::Ip {
+            args: args.join(" "),
+            reason: String::from_utf8_lossy(&out.stderr).trim().to_owned(),
+        });
+    }
+    Ok(parse_counters(&String::from_utf8_lossy(&out.stdout)))
+}
+
+/// `nstat`'s lines (`#kernel`, then `Name value rate`) as name → value.
+fn parse_counters(text: &str) -> std::collections::BTreeMap<String, u64> {
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .filter_map(|l| {
+            let mut words = l.split_whitespace();
+            let name = words.next()?;
+            let value = words.next()?.parse().ok()?;
+            Some((name.to_owned(), value))
+        })
+        .collect()
+}
+
 /// One of the two machines.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Side {
@@ -502,6 +537,14 @@ fn carry(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nstat_lines_are_read_as_counters() {
+        let c = parse_counters("#kernel\nIpInReceives 3120 0.0\nTcpRetransSegs 7 0.0\nbad\n");
+        assert_eq!(c.get("IpInReceives"), Some(&3120));
+        assert_eq!(c.get("TcpRetransSegs"), Some(&7));
+        assert_eq!(c.len(), 2);
+    }
 
     #[test]
     fn offsets_lines_keep_nanoseconds_positive() {
