@@ -197,6 +197,10 @@ pub enum ControlMode {
     /// Autonomous, model 2: a policy gives master angle, velocity and torque commands that
     /// replace the master in the slave's bilateral law.
     AutonomousModel2 = 3,
+    /// Assisted autonomy: teleoperation in which the policy's master command (model 2 or 3)
+    /// pulls the master compliantly, so the operator feels what the policy does and wins by
+    /// pushing against it (`control.assist`).
+    Assist = 4,
 }
 
 impl ControlMode {
@@ -207,6 +211,7 @@ impl ControlMode {
             1 => Some(Self::Teleoperation),
             2 => Some(Self::AutonomousModel1),
             3 => Some(Self::AutonomousModel2),
+            4 => Some(Self::Assist),
             _ => None,
         }
     }
@@ -218,6 +223,7 @@ impl ControlMode {
             Self::Teleoperation => "teleoperation",
             Self::AutonomousModel1 => "autonomous-model1",
             Self::AutonomousModel2 => "autonomous-model2",
+            Self::Assist => "assist",
         }
     }
 }
@@ -267,6 +273,10 @@ pub mod control_flags {
     /// Master and slave on two machines: nothing (new) from the other side within
     /// `control.remote.link_timeout_ms`; the slave holds its pose, the master floats.
     pub const LINK_LOST: u32 = 1 << 4;
+    /// Assisted autonomy: the operator is correcting the policy (pushing against its pull
+    /// beyond `control.assist.intervene_force_n`, until released), the tick belongs to a
+    /// correction span.
+    pub const OPERATOR_INTERVENED: u32 = 1 << 5;
 }
 
 /// The controller's full state after one tick: what the logger records and the policy reads.

@@ -4,7 +4,7 @@
 //! that arm only, so a file without those tables means what it meant before they existed.
 
 use super::check::{invalid, non_negative, non_negative3, positive, positive3};
-use super::{ConfigError, EnvelopeConfig, RemoteTeleopConfig};
+use super::{AssistConfig, ConfigError, EnvelopeConfig, RemoteTeleopConfig};
 use crate::units::Joint3;
 use serde::{Deserialize, Serialize};
 
@@ -53,8 +53,10 @@ pub struct ControlConfig {
     /// (interpolated between its policy steps), weighted `exp(-m i)` with `i = 0` the oldest;
     /// this is `m`. 0 is a plain mean; ACT used 0.01.
     pub chunk_ensemble_decay: f64,
-    /// The safety envelope of autonomous modes.
+    /// The safety envelope of autonomous modes (and of assisted autonomy).
     pub envelope: EnvelopeConfig,
+    /// Assisted autonomy: the policy's pull on the master and the intervention detector.
+    pub assist: AssistConfig,
     /// Master and slave on two machines: the split law's link timeout and delay compensation.
     pub remote: RemoteTeleopConfig,
     /// The master's own nominal parameters, where they differ from the shared ones above
@@ -167,6 +169,7 @@ impl Default for ControlConfig {
             mode_blend_s: 0.1,
             chunk_ensemble_decay: 0.01,
             envelope: EnvelopeConfig::default(),
+            assist: AssistConfig::default(),
             remote: RemoteTeleopConfig::default(),
             master: ArmNominalConfig::default(),
             slave: ArmNominalConfig::default(),
@@ -246,6 +249,7 @@ impl ControlConfig {
             );
         }
         self.envelope.validate()?;
+        self.assist.validate(&self.torque_limit_nm)?;
         self.remote.validate(self.period_s)?;
         if self.cutoff_rad_s * self.period_s >= 1.0 {
             return invalid(

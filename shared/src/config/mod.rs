@@ -12,6 +12,7 @@
 //! section's module, check it in that section's `validate`, and add it to
 //! `tests/config/valid/defaults.toml` (a test compares that file with the defaults).
 
+mod assist;
 pub mod bridge;
 mod check;
 mod chunked;
@@ -29,6 +30,7 @@ mod simulator;
 mod training;
 mod view;
 
+pub use assist::AssistConfig;
 pub use bridge::BridgeConfig;
 pub use chunked::ChunkedConfig;
 pub use control::{ArmNominal, ArmNominalConfig, ArmRole, ControlConfig};

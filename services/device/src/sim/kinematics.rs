@@ -41,24 +41,11 @@ impl Kinematics {
         Vector3::from(shared::kinematics::tip(self.links(), q))
     }
 
-    /// Jacobian d tip / d q; column j is the tip's velocity per unit velocity of joint j.
+    /// Jacobian d tip / d q; column j is the tip's velocity per unit velocity of joint j
+    /// ([`shared::kinematics::jacobian`]).
     pub fn jacobian(&self, q: &Joint3) -> Matrix3<f64> {
-        let (s1, c1) = q[0].sin_cos();
-        let (s2, c2) = q[1].sin_cos();
-        let (s3, c3) = q[2].sin_cos();
-        let rho = self.reach(q);
-        let (l1, l2) = (self.upper_arm, self.forearm);
-        Matrix3::new(
-            -rho * s1,
-            -l1 * s2 * c1,
-            l2 * c3 * c1, //
-            rho * c1,
-            -l1 * s2 * s1,
-            l2 * c3 * s1, //
-            0.0,
-            l1 * c2,
-            l2 * s3,
-        )
+        let j = shared::kinematics::jacobian(self.links(), q);
+        Matrix3::from_fn(|r, c| j[r][c])
     }
 
     /// Joint angles that put the tip at `p`, elbow above the wrist (the Touch's only
