@@ -761,6 +761,7 @@ mod tests {
             ControlMode::Teleoperation,
             ControlMode::AutonomousModel1,
             ControlMode::AutonomousModel2,
+            ControlMode::Assist,
         ] {
             assert_eq!(ControlMode::from_u32(mode as u32), Some(mode));
         }

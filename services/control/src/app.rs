@@ -13,9 +13,10 @@ pub fn parse_mode(name: &str) -> Result<ControlMode, String> {
         "teleop" | "teleoperation" => Ok(ControlMode::Teleoperation),
         "model1" => Ok(ControlMode::AutonomousModel1),
         "model2" => Ok(ControlMode::AutonomousModel2),
+        "assist" => Ok(ControlMode::Assist),
         "hold" | "safe-hold" => Ok(ControlMode::SafeHold),
         other => Err(format!(
-            "unknown mode {other:?}: expected teleop, model1, model2 or hold"
+            "unknown mode {other:?}: expected teleop, model1, model2, assist or hold"
         )),
     }
 }

@@ -5,6 +5,11 @@
 //! - autonomous, model 1: the policy's torque reference drives the slave;
 //! - autonomous, model 2: the policy's master angle/velocity/torque replace the master in the
 //!   slave's law;
+//! - assist: teleoperation (the 4-channel law between master and slave) with the policy's
+//!   master command (model 2 or 3) pulling the master compliantly ([`crate::assist`]): the
+//!   operator feels the policy and corrects it by pushing back; the detected correction lowers
+//!   the policy's authority and flags the tick `OPERATOR_INTERVENED`. Without a fresh command the
+//!   pull stops at once (flag `POLICY_STALE`) and the arms are in plain teleoperation;
 //! - safe hold: both arms hold the pose they had when it began.
 //!
 //! In autonomous modes the master follows the slave (position control only), so it shows what
@@ -17,16 +22,18 @@
 //! transfer), and so they do when another model's commands take over in the same mode (a
 //! model swap); only a non-finite measurement cuts to zero at once.
 //!
-//! The safety envelope (`control.envelope`) bounds autonomous modes whatever the policy outputs:
+//! The safety envelope (`control.envelope`) bounds autonomous modes and assist whatever the
+//! policy outputs:
 //! when the slave's pencil tip leaves the configured box or a slave joint moves faster than its
 //! bound, the controller latches safe hold at the pose of that tick (blended like any change of
 //! mode), flags every tick of that hold `ENVELOPE_STOP` and counts the stop
 //! ([`Controller::safety_stops`]); requesting a mode again ends the latch.
 
 use crate::arm_observer::{ArmEstimate, ArmObserver};
+use crate::assist::{self, Authority, InterventionDetector};
 use crate::bilateral_law::{self, ArmCommand, Gains};
 use crate::nominal_model::NominalModel;
-use shared::config::{ArmRole, ControlConfig, EnvelopeConfig};
+use shared::config::{ArmRole, AssistConfig, ControlConfig, EnvelopeConfig};
 use shared::frames::{
     control_flags, model_kind, ArmState, ControlMode, ControlState, DeviceSample, FrameHeader,
     PolicyCommand, TorqueCommand,
@@ -60,6 +67,18 @@ pub struct Controller {
     envelope: EnvelopeConfig,
     envelope_stopped: bool,
     safety_stops: u64,
+    assist: AssistState,
+}
+
+/// Assist's own state: the pull's settings, the intervention detector, the policy's authority
+/// and the model whose commands pull (a swap restarts the authority from 0).
+#[derive(Debug, Clone)]
+struct AssistState {
+    config: AssistConfig,
+    links: [f64; 2],
+    detector: InterventionDetector,
+    authority: Authority,
+    model: Option<u64>,
 }
 
 /// Bumpless transfer of one arm's torque reference: when the mode in effect (any `u64` key:
@@ -181,13 +200,34 @@ impl Controller {
             envelope: config.envelope.clone(),
             envelope_stopped: false,
             safety_stops: 0,
+            assist: AssistState {
+                config: config.assist.clone(),
+                links: config.envelope.link_lengths_m,
+                detector: InterventionDetector::new(&config.assist, config.period_s),
+                authority: Authority::new(&config.assist, config.period_s),
+                model: None,
+            },
         }
     }
 
     /// Requests a mode; it takes effect at the next step (and ends a safety stop).
     pub fn set_mode(&mut self, mode: ControlMode) {
+        if mode == ControlMode::Assist && self.requested != ControlMode::Assist {
+            self.assist.detector.reset();
+            self.assist.model = None;
+        }
         self.requested = mode;
         self.envelope_stopped = false;
+    }
+
+    /// Interventions of the operator detected in assist since this controller was made.
+    pub fn interventions(&self) -> u64 {
+        self.assist.detector.interventions()
+    }
+
+    /// The policy's authority over the pull in assist now (0..=1).
+    pub fn assist_authority(&self) -> f64 {
+        self.assist.authority.value()
     }
 
     /// Times the safety envelope stopped an autonomous mode since this controller was made.
@@ -249,7 +289,7 @@ impl Controller {
 
         let autonomous = matches!(
             self.requested,
-            ControlMode::AutonomousModel1 | ControlMode::AutonomousModel2
+            ControlMode::AutonomousModel1 | ControlMode::AutonomousModel2 | ControlMode::Assist
         );
         if autonomous && self.envelope.enabled && !inside(&self.envelope, &s) {
             self.requested = ControlMode::SafeHold;
@@ -264,9 +304,14 @@ impl Controller {
 
         let usable = match self.requested {
             ControlMode::AutonomousModel1 => fresh(policy, model_kind::TORQUE_REFERENCE, now_ns),
-            ControlMode::AutonomousModel2 => fresh(policy, model_kind::MASTER_COMMAND, now_ns),
+            ControlMode::AutonomousModel2 | ControlMode::Assist => {
+                fresh(policy, model_kind::MASTER_COMMAND, now_ns)
+            }
             _ => None,
         };
+        if self.requested == ControlMode::Assist && usable.is_none() {
+            state.flags |= control_flags::POLICY_STALE;
+        }
         let mode = match self.requested {
             ControlMode::AutonomousModel1 | ControlMode::AutonomousModel2 if usable.is_none() => {
                 state.flags |= control_flags::POLICY_STALE;
@@ -284,6 +329,35 @@ impl Controller {
                 self.hold = None;
                 bilateral_law::four_channel(g, gs, &m, &s)
             }
+            (ControlMode::Assist, _) => {
+                self.hold = None;
+                let (mut master_ref, slave_ref) = bilateral_law::four_channel(g, gs, &m, &s);
+                let a = &mut self.assist;
+                let intervening = a.detector.step(assist::hand_force_n(a.links, &m));
+                if intervening {
+                    state.flags |= control_flags::OPERATOR_INTERVENED;
+                }
+                match usable {
+                    Some(p) => {
+                        if a.model != Some(p.model_hash) {
+                            // A new model (or the first command): its pull rises from 0.
+                            a.model = Some(p.model_hash);
+                            a.authority.cut();
+                        }
+                        let authority = a.authority.step(intervening);
+                        let pull = assist::pull(&a.config, &master_command(p), &m, authority);
+                        for i in 0..3 {
+                            master_ref[i] += pull[i];
+                        }
+                    }
+                    None => {
+                        // No fresh command: the pull stops at once; it rises again from 0.
+                        a.authority.cut();
+                        a.model = None;
+                    }
+                }
+                (master_ref, slave_ref)
+            }
             (ControlMode::AutonomousModel1, Some(p)) => {
                 self.hold = None;
                 let v = &p.values;
@@ -291,15 +365,9 @@ impl Controller {
             }
             (ControlMode::AutonomousModel2, Some(p)) => {
                 self.hold = None;
-                let v = &p.values;
-                let cmd = ArmCommand {
-                    angle: [v[0], v[1], v[2]],
-                    velocity: [v[3], v[4], v[5]],
-                    reaction: [v[6], v[7], v[8]],
-                };
                 (
                     follow(g, &s, &m),
-                    bilateral_law::slave_reference(gs, &cmd, &s),
+                    bilateral_law::slave_reference(gs, &master_command(p), &s),
                 )
             }
             _ => {
@@ -309,8 +377,13 @@ impl Controller {
         };
 
         // A new mode, or a new model in the same mode (a swap, model 2 to model 3 and back),
-        // blends like a mode switch.
-        let key = blend_key(mode, usable);
+        // blends like a mode switch. In assist the authority ramps the pull instead, and a
+        // stale command stops it at once.
+        let key = if mode == ControlMode::Assist {
+            blend_key(mode, None)
+        } else {
+            blend_key(mode, usable)
+        };
         let master_ref = self.master_blend.apply(key, master_ref);
         let slave_ref = self.slave_blend.apply(key, slave_ref);
         let (master_motor, master_clipped) = self.motor(&self.master, &m, master_ref);
@@ -366,6 +439,16 @@ impl Controller {
 /// command the tick uses (none outside autonomous modes).
 fn blend_key(mode: ControlMode, policy: Option<&PolicyCommand>) -> u64 {
     (policy.map_or(0, |p| p.model_hash) << 8) | u64::from(mode as u32)
+}
+
+/// Model 2's (and model 3's) command: the master's angle, velocity and reaction torque.
+fn master_command(p: &PolicyCommand) -> ArmCommand {
+    let v = &p.values;
+    ArmCommand {
+        angle: [v[0], v[1], v[2]],
+        velocity: [v[3], v[4], v[5]],
+        reaction: [v[6], v[7], v[8]],
+    }
 }
 
 /// The policy command if it can be used now: right kind and schema, not expired, finite.
@@ -571,6 +654,65 @@ mod tests {
         // None at all.
         let out = c.step(&sample(4, q, q), None, 5);
         assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+    }
+
+    /// Assist is teleoperation plus the policy's pull on the master: with the arms at rest at
+    /// one pose, the slave's reference is teleoperation's and the master's differs by the pull
+    /// towards the command, rising from 0 with the authority; an expired command stops the
+    /// pull at once, flagged, and the arms stay coupled.
+    #[test]
+    fn assist_pulls_the_master_towards_the_policy_and_stops_at_once_without_it() {
+        let config = ControlConfig::default();
+        let mut assist = Controller::new(&config);
+        let mut teleop = Controller::new(&config);
+        assist.set_mode(ControlMode::Assist);
+        teleop.set_mode(ControlMode::Teleoperation);
+        let q = INSIDE;
+        let mut p = model2_command(1, [q[0] + 0.02, q[1], q[2]]);
+        p.expiry_ns = 1000;
+        let mut pulls = Vec::new();
+        for k in 0..1000u64 {
+            let a = assist.step(&sample(k, q, q), Some(&p), k);
+            let t = teleop.step(&sample(k, q, q), None, k);
+            assert_eq!(a.state.mode, ControlMode::Assist as u32);
+            assert_eq!(a.state.flags & control_flags::POLICY_STALE, 0);
+            assert_eq!(a.state.flags & control_flags::OPERATOR_INTERVENED, 0);
+            assert_eq!(a.state.policy_seq, 1);
+            assert_eq!(a.state.slave.torque_reference, t.state.slave.torque_reference);
+            pulls.push(a.state.master.torque_reference[0] - t.state.master.torque_reference[0]);
+        }
+        // The authority rises over 500 ms from 0: 1 N·m/rad over 20 mrad, 20 mN·m at full.
+        assert!(pulls[0] > 0.0 && pulls[0] < 1e-3, "{}", pulls[0]);
+        assert!((pulls[249] - 0.01).abs() < 1e-3, "{}", pulls[249]);
+        assert!((pulls[999] - 0.02).abs() < 1e-9, "{}", pulls[999]);
+        assert!(pulls.windows(2).all(|w| (w[1] - w[0]).abs() < 1e-4), "no step");
+        // Expired: teleoperation exactly, at once.
+        for k in 1000..1010u64 {
+            let a = assist.step(&sample(k, q, q), Some(&p), k);
+            let t = teleop.step(&sample(k, q, q), None, k);
+            assert_eq!(a.state.mode, ControlMode::Assist as u32);
+            assert_ne!(a.state.flags & control_flags::POLICY_STALE, 0);
+            assert_eq!(a.state.master.torque_reference, t.state.master.torque_reference);
+        }
+        // A command again: the pull rises from 0.
+        p.expiry_ns = u64::MAX;
+        let a = assist.step(&sample(1010, q, q), Some(&p), 1010);
+        let t = teleop.step(&sample(1010, q, q), None, 1010);
+        let pull = a.state.master.torque_reference[0] - t.state.master.torque_reference[0];
+        assert!(pull > 0.0 && pull < 1e-3, "{pull}");
+    }
+
+    /// The envelope bounds assist as it does an autonomous mode.
+    #[test]
+    fn the_envelope_stops_assist() {
+        let mut c = Controller::new(&ControlConfig::default());
+        c.set_mode(ControlMode::Assist);
+        let p = model2_command(1, INSIDE);
+        let high = [0.0, 0.9, 0.2];
+        let out = c.step(&sample(0, high, high), Some(&p), 0);
+        assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
+        assert_ne!(out.state.flags & control_flags::ENVELOPE_STOP, 0);
+        assert_eq!(c.safety_stops(), 1);
     }
 
     fn model2_command(seq: u64, angle: Joint3) -> PolicyCommand {

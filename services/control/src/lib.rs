@@ -10,10 +10,12 @@
 //! half beside its own arm, with delay compensation of the link by a
 //! [`communication_disturbance_observer`]. [`policy_schedule`] decides which policy command a
 //! tick uses: the one due at its moment, in every loop that runs a policy; [`chunk_blend`]
-//! turns a chunked policy's overlapping chunks into one smooth command per tick.
+//! turns a chunked policy's overlapping chunks into one smooth command per tick; [`assist`]
+//! renders a policy on the master for an operator to correct.
 
 pub mod app;
 pub mod arm_observer;
+pub mod assist;
 pub mod bilateral_law;
 pub mod chunk_blend;
 pub mod communication_disturbance_observer;

@@ -67,7 +67,7 @@ pub struct Summary {
 }
 
 /// Control's health state while one side of a split teleoperation has lost the other (the
-/// control modes are 0 to 3).
+/// control modes are 0 to 4).
 pub const LINK_LOST_STATE: u32 = 16;
 
 /// Describes the control health state (the mode) for logs.
