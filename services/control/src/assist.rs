@@ -113,12 +113,14 @@ impl InterventionDetector {
     }
 }
 
-/// The policy's authority over the pull, 0..=1: falls linearly to 0 over `authority_fall_s`
-/// while the operator intervenes, rises linearly to 1 over `authority_rise_s` otherwise; cut
-/// to 0 at once when the policy's command is missing or expired.
+/// The policy's authority over the pull, 0..=1: falls linearly from 1 to `authority_floor`
+/// over `authority_fall_s` while the operator intervenes, rises linearly back to 1 over
+/// `authority_rise_s` otherwise; cut to 0 at once when the policy's command is missing or
+/// expired (and rising from there).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Authority {
     value: f64,
+    floor: f64,
     fall: f64,
     rise: f64,
 }
@@ -126,9 +128,11 @@ pub struct Authority {
 impl Authority {
     /// Full authority, ramps of `config` at control period `period_s`.
     pub fn new(config: &AssistConfig, period_s: f64) -> Self {
-        let per_tick = |s: f64| if s > 0.0 { period_s / s } else { 1.0 };
+        let span = 1.0 - config.authority_floor;
+        let per_tick = |s: f64| if s > 0.0 { span * period_s / s } else { 1.0 };
         Self {
             value: 1.0,
+            floor: config.authority_floor,
             fall: per_tick(config.authority_fall_s),
             rise: per_tick(config.authority_rise_s),
         }
@@ -137,7 +141,12 @@ impl Authority {
     /// One tick; returns the authority for it.
     pub fn step(&mut self, intervening: bool) -> f64 {
         self.value = if intervening {
-            (self.value - self.fall).max(0.0)
+            if self.value > self.floor {
+                (self.value - self.fall).max(self.floor)
+            } else {
+                // Below the floor after a cut: rises to it.
+                (self.value + self.rise).min(self.floor)
+            }
         } else {
             (self.value + self.rise).min(1.0)
         };
@@ -169,7 +178,12 @@ mod tests {
 
     fn detector() -> InterventionDetector {
         // 1 N on after 20 ms, 0.4 N off after 300 ms, at 1 kHz.
-        InterventionDetector::new(&AssistConfig::default(), 0.001)
+        let config = AssistConfig {
+            intervene_force_n: 1.0,
+            release_force_n: 0.4,
+            ..AssistConfig::default()
+        };
+        InterventionDetector::new(&config, 0.001)
     }
 
     fn feed(d: &mut InterventionDetector, force: f64, ticks: usize) -> Vec<bool> {
@@ -216,22 +230,31 @@ mod tests {
     }
 
     #[test]
-    fn authority_ramps_without_a_step_and_a_cut_is_at_once() {
+    fn authority_ramps_to_its_floor_and_back_without_a_step_and_a_cut_is_at_once() {
         let cfg = AssistConfig::default();
         let mut a = Authority::new(&cfg, 0.001);
         let mut last = a.value();
         let mut largest = 0.0f64;
+        let mut lowest = 1.0f64;
         for k in 0..2000 {
             let v = a.step((100..400).contains(&k));
             largest = largest.max((v - last).abs());
+            lowest = lowest.min(v);
             last = v;
         }
-        // 50 ms down, 500 ms up: at most 1/50 a tick.
-        assert!((largest - 0.02).abs() < 1e-12, "{largest}");
+        // 1 to 0.25 in 50 ms, back in 500 ms: at most 0.75/50 a tick.
+        assert!((largest - 0.015).abs() < 1e-12, "{largest}");
+        assert!((lowest - 0.25).abs() < 1e-12, "{lowest}");
         assert_eq!(a.value(), 1.0);
         a.cut();
         assert_eq!(a.value(), 0.0);
-        assert!((a.step(false) - 0.002).abs() < 1e-12);
+        assert!((a.step(false) - 0.0015).abs() < 1e-12);
+        // Cut while intervening: it rises to the floor, not beyond.
+        a.cut();
+        for _ in 0..1000 {
+            a.step(true);
+        }
+        assert!((a.value() - 0.25).abs() < 1e-12);
     }
 
     #[test]
@@ -247,11 +270,11 @@ mod tests {
             reaction: [0.0, 0.0, 0.05],
         };
         let p = pull(&cfg, &cmd, &master, 1.0);
-        assert!((p[0] - 0.01).abs() < 1e-12, "1 N·m/rad over 10 mrad");
-        assert!((p[1] - 0.03).abs() < 1e-12, "0.03 N·m·s/rad at 1 rad/s");
+        assert!((p[0] - 0.02).abs() < 1e-12, "2 N·m/rad over 10 mrad");
+        assert!((p[1] - 0.05).abs() < 1e-12, "0.05 N·m·s/rad at 1 rad/s");
         assert_eq!(p[2], 0.1, "clamped at the pull limit");
         let half = pull(&cfg, &cmd, &master, 0.5);
-        assert!((half[0] - 0.005).abs() < 1e-12);
+        assert!((half[0] - 0.01).abs() < 1e-12);
         assert_eq!(pull(&cfg, &cmd, &master, 0.0), [0.0; 3]);
         // The hand's torque: minus the reaction the policy asks for.
         let still = ArmCommand {

@@ -656,50 +656,66 @@ mod tests {
         assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
     }
 
-    /// Assist is teleoperation plus the policy's pull on the master: with the arms at rest at
-    /// one pose, the slave's reference is teleoperation's and the master's differs by the pull
-    /// towards the command, rising from 0 with the authority; an expired command stops the
-    /// pull at once, flagged, and the arms stay coupled.
+    /// Assist is teleoperation plus the policy's pull on the master: the slave's reference is
+    /// the 4-channel law's on the tick's estimates and the master's differs from the law's by
+    /// the pull towards the command, rising from 0 with the authority; an expired command stops
+    /// the pull at once, flagged, and the arms stay coupled. (Without the disturbance
+    /// observer, so that arms held still do not wind it up.)
     #[test]
     fn assist_pulls_the_master_towards_the_policy_and_stops_at_once_without_it() {
-        let config = ControlConfig::default();
-        let mut assist = Controller::new(&config);
-        let mut teleop = Controller::new(&config);
-        assist.set_mode(ControlMode::Assist);
-        teleop.set_mode(ControlMode::Teleoperation);
+        let config = ControlConfig {
+            disturbance_observer: false,
+            ..ControlConfig::default()
+        };
+        let (g, gs) = (
+            Gains::for_arm(&config, ArmRole::Master),
+            Gains::for_arm(&config, ArmRole::Slave),
+        );
+        let estimate = |a: &ArmState| ArmEstimate {
+            angle: a.angle,
+            velocity: a.velocity,
+            reaction: a.reaction_torque,
+            disturbance: [0.0; 3],
+        };
+        // The pull of a tick: the master's reference less the law's; the slave's must be the law's.
+        let pull_of = |out: &Output| {
+            let (m, s) = (estimate(&out.state.master), estimate(&out.state.slave));
+            let (mr, sr) = bilateral_law::four_channel(&g, &gs, &m, &s);
+            assert_eq!(out.state.slave.torque_reference, sr);
+            out.state.master.torque_reference[0] - mr[0]
+        };
+        let mut c = Controller::new(&config);
+        c.set_mode(ControlMode::Assist);
         let q = INSIDE;
         let mut p = model2_command(1, [q[0] + 0.02, q[1], q[2]]);
         p.expiry_ns = 1000;
         let mut pulls = Vec::new();
         for k in 0..1000u64 {
-            let a = assist.step(&sample(k, q, q), Some(&p), k);
-            let t = teleop.step(&sample(k, q, q), None, k);
-            assert_eq!(a.state.mode, ControlMode::Assist as u32);
-            assert_eq!(a.state.flags & control_flags::POLICY_STALE, 0);
-            assert_eq!(a.state.flags & control_flags::OPERATOR_INTERVENED, 0);
-            assert_eq!(a.state.policy_seq, 1);
-            assert_eq!(a.state.slave.torque_reference, t.state.slave.torque_reference);
-            pulls.push(a.state.master.torque_reference[0] - t.state.master.torque_reference[0]);
+            let out = c.step(&sample(k, q, q), Some(&p), k);
+            assert_eq!(out.state.mode, ControlMode::Assist as u32);
+            assert_eq!(out.state.flags & control_flags::POLICY_STALE, 0);
+            assert_eq!(out.state.flags & control_flags::OPERATOR_INTERVENED, 0);
+            assert_eq!(out.state.policy_seq, 1);
+            pulls.push(pull_of(&out));
         }
-        // The authority rises over 500 ms from 0: 1 N·m/rad over 20 mrad, 20 mN·m at full.
+        // The authority rises from 0 by 0.75/500 a tick: 2 N·m/rad over 20 mrad, 40 mN·m at full.
         assert!(pulls[0] > 0.0 && pulls[0] < 1e-3, "{}", pulls[0]);
-        assert!((pulls[249] - 0.01).abs() < 1e-3, "{}", pulls[249]);
-        assert!((pulls[999] - 0.02).abs() < 1e-9, "{}", pulls[999]);
+        assert!((pulls[332] - 0.02).abs() < 1e-3, "{}", pulls[332]);
+        assert!((pulls[999] - 0.04).abs() < 1e-9, "{}", pulls[999]);
         assert!(pulls.windows(2).all(|w| (w[1] - w[0]).abs() < 1e-4), "no step");
-        // Expired: teleoperation exactly, at once.
+        assert_eq!(c.assist_authority(), 1.0);
+        // Expired: the law alone, at once.
         for k in 1000..1010u64 {
-            let a = assist.step(&sample(k, q, q), Some(&p), k);
-            let t = teleop.step(&sample(k, q, q), None, k);
-            assert_eq!(a.state.mode, ControlMode::Assist as u32);
-            assert_ne!(a.state.flags & control_flags::POLICY_STALE, 0);
-            assert_eq!(a.state.master.torque_reference, t.state.master.torque_reference);
+            let out = c.step(&sample(k, q, q), Some(&p), k);
+            assert_eq!(out.state.mode, ControlMode::Assist as u32);
+            assert_ne!(out.state.flags & control_flags::POLICY_STALE, 0);
+            assert!(pull_of(&out).abs() < 1e-15);
         }
         // A command again: the pull rises from 0.
         p.expiry_ns = u64::MAX;
-        let a = assist.step(&sample(1010, q, q), Some(&p), 1010);
-        let t = teleop.step(&sample(1010, q, q), None, 1010);
-        let pull = a.state.master.torque_reference[0] - t.state.master.torque_reference[0];
+        let pull = pull_of(&c.step(&sample(1010, q, q), Some(&p), 1010));
         assert!(pull > 0.0 && pull < 1e-3, "{pull}");
+        assert_eq!(c.interventions(), 0);
     }
 
     /// The envelope bounds assist as it does an autonomous mode.

@@ -6,13 +6,16 @@
 //! `pull_limit_nm[i]`: a spring and damper towards the policy's master angle θ* and velocity ω*,
 //! plus (with `feed_forward`) the torque the demonstrating hand exerted, `-τ*` from the policy's
 //! master reaction torque, so a hand that merely goes along need not press for the pencil to.
-//! α, the policy's authority, falls to 0 over `authority_fall_s` when the operator intervenes
+//! α, the policy's authority, falls to `authority_floor` over `authority_fall_s` when the
+//! operator intervenes
 //! (the force of the hand at the stylus above `intervene_force_n` for `intervene_after_s`) and
 //! rises back over `authority_rise_s` once released (below `release_force_n` for
 //! `release_after_s`): the hysteresis and the dwell keep a tremor from toggling it, the ramps
-//! keep the motors from a step.
+//! keep the motors from a step. The floor keeps a weak pull on the hand while it corrects: the
+//! operator still feels where the policy would go, and the hand's force still tells holding
+//! against it (the intervention goes on) from letting go (the release).
 //!
-//! The defaults: about 90 N/m at the stylus on joint 2 (1.6 N·m/rad over the 133 mm upper arm)
+//! The defaults: about 170 N/m at the stylus on joint 2 (3 N·m/rad over the 133 mm upper arm)
 //! and at most half of each motor's limit, 100/175/100 mN·m, about 0.75-1.3 N at the stylus,
 //! within the Touch's 0.88 N continuous and 3.3 N peak force.
 
@@ -46,23 +49,26 @@ pub struct AssistConfig {
     pub release_after_s: f64,
     /// The policy's authority falls from 1 to 0 over this time once the operator intervenes (s).
     pub authority_fall_s: f64,
-    /// ... and rises from 0 to 1 over this time after the release (s).
+    /// ... and rises from the floor to 1 over this time after the release (s).
     pub authority_rise_s: f64,
+    /// The authority the pull keeps while the operator intervenes (0..1).
+    pub authority_floor: f64,
 }
 
 impl Default for AssistConfig {
     fn default() -> Self {
         Self {
-            stiffness_nm_per_rad: [1.0, 1.6, 1.0],
-            damping_nms_per_rad: [0.02, 0.03, 0.02],
+            stiffness_nm_per_rad: [2.0, 3.0, 2.0],
+            damping_nms_per_rad: [0.03, 0.05, 0.03],
             pull_limit_nm: [0.1, 0.175, 0.1],
             feed_forward: true,
-            intervene_force_n: 1.0,
-            release_force_n: 0.4,
+            intervene_force_n: 0.3,
+            release_force_n: 0.12,
             intervene_after_s: 0.02,
             release_after_s: 0.3,
             authority_fall_s: 0.05,
             authority_rise_s: 0.5,
+            authority_floor: 0.25,
         }
     }
 }
@@ -109,6 +115,12 @@ impl AssistConfig {
                 );
             }
         }
+        if !(self.authority_floor.is_finite() && (0.0..1.0).contains(&self.authority_floor)) {
+            return invalid(
+                "control.assist.authority_floor",
+                format!("must be within 0..1, got {}", self.authority_floor),
+            );
+        }
         Ok(())
     }
 }
@@ -122,7 +134,7 @@ mod tests {
         let limit = [0.2, 0.35, 0.2];
         AssistConfig::default().validate(&limit).unwrap();
         let mut c = AssistConfig {
-            release_force_n: 1.0,
+            release_force_n: 0.3,
             ..AssistConfig::default()
         };
         let e = c.validate(&limit).unwrap_err().to_string();
