@@ -1,10 +1,11 @@
-//! The simulated device: two Touch arms, the slave's world and, optionally, a virtual operator
-//! on the master. A pure step function: [`Simulator::read`] gives the quantised angles of the
+//! The simulated device: two Touch arms, the slave's world and, optionally, a hand on the
+//! master: the virtual operator of a demonstration, or the virtual corrector of an assisted run. A pure step function: [`Simulator::read`] gives the quantised angles of the
 //! current state, [`Simulator::write`] applies torques for one control period (integrated in
 //! `substeps` smaller steps). No clock, no I/O: the device service paces it in real time, the
 //! harness in virtual time.
 
 pub mod arm;
+pub mod corrector;
 pub mod edge;
 pub mod kinematics;
 pub mod operator;
@@ -12,6 +13,7 @@ pub mod world;
 
 use crate::{Backend, DeviceError, Reading};
 use arm::Arm;
+use corrector::{Corrector, Pencil};
 use edge::EdgeCoverage;
 use kinematics::Kinematics;
 use nalgebra::Vector3;
@@ -68,6 +70,16 @@ pub enum Driver {
         /// Initial joint angles of both arms (rad).
         start: Joint3,
     },
+    /// The virtual corrector holds the master through an assisted run
+    /// ([`corrector::Corrector`]); both arms start at `start`.
+    Corrector {
+        /// The operator's ranges (the corrector's intended line and grip).
+        config: OperatorConfig,
+        /// Seed of those draws.
+        seed: u64,
+        /// Initial joint angles of both arms (rad).
+        start: Joint3,
+    },
 }
 
 /// The simulated Touch pair and the slave's world.
@@ -77,6 +89,7 @@ pub struct Simulator {
     slave: Arm,
     world: World,
     operator: Option<Operator>,
+    corrector: Option<Corrector>,
     quantum: f64,
     noise: Option<(Normal<f64>, ChaCha8Rng)>,
     period_s: f64,
@@ -94,7 +107,7 @@ impl Simulator {
     pub fn new(config: &SimulatorConfig, period_s: f64, driver: Driver) -> Self {
         let kinematics = Kinematics::from(&config.kinematics);
         let world = World::new(&config.world);
-        let (operator, master_q, slave_q) = match driver {
+        let (operator, corrector, master_q, slave_q) = match driver {
             Driver::Operator { config: op, seed } => {
                 let demo = Demonstration::draw(&op, &config.world, seed);
                 let q = kinematics.inverse(&demo.start).unwrap_or(FALLBACK_POSE);
@@ -102,9 +115,19 @@ impl Simulator {
                 for i in 0..3 {
                     slave[i] += SLAVE_START_OFFSET_RAD[i];
                 }
-                (Some(Operator::new(demo, &op, &config.world)), q, slave)
+                (Some(Operator::new(demo, &op, &config.world)), None, q, slave)
             }
-            Driver::Nobody { start } => (None, start, start),
+            Driver::Nobody { start } => (None, None, start, start),
+            Driver::Corrector {
+                config: op,
+                seed,
+                start,
+            } => (
+                None,
+                Some(Corrector::new(&op, &config.world, seed)),
+                start,
+                start,
+            ),
         };
         let coverage = EdgeCoverage::new(world.edge(), config.world.edge_contact_m);
         Self {
@@ -112,6 +135,7 @@ impl Simulator {
             slave: Arm::new(&config.slave, kinematics, slave_q),
             world,
             operator,
+            corrector,
             quantum: config.angle_quantum_rad,
             noise: encoder_noise(config.encoder_noise_rad, config.encoder_noise_seed),
             period_s,
@@ -138,6 +162,11 @@ impl Simulator {
     /// The virtual operator, if one holds the master.
     pub fn operator(&self) -> Option<&Operator> {
         self.operator.as_ref()
+    }
+
+    /// The virtual corrector, if it holds the master.
+    pub fn corrector(&self) -> Option<&Corrector> {
+        self.corrector.as_ref()
     }
 
     /// The operator's current step, if there is an operator.
@@ -204,12 +233,21 @@ impl Simulator {
             let (x, v) = tip_state(&kin, &self.master);
             op.update(t_next, self.period_s, &x, &v);
         }
+        if let Some(c) = self.corrector.as_mut() {
+            let (x, v) = tip_state(&kin, &self.master);
+            let pencil = Pencil {
+                tip: kin.tip(&self.slave.state.q),
+                marking: self.contact.paper_normal > self.world.config().trace_force_n,
+            };
+            c.update(t_next, self.period_s, &pencil, &x, &v);
+        }
         let dt = self.period_s / self.substeps as f64;
         for _ in 0..self.substeps {
             let (xm, vm) = tip_state(&kin, &self.master);
-            self.hand_force = match &self.operator {
-                Some(op) => op.hand_force(&xm, &vm),
-                None => Vector3::zeros(),
+            self.hand_force = match (&self.operator, &self.corrector) {
+                (Some(op), _) => op.hand_force(&xm, &vm),
+                (None, Some(c)) => c.hand_force(&xm, &vm),
+                (None, None) => Vector3::zeros(),
             };
             self.master_external = kin.jacobian(&self.master.state.q).transpose() * self.hand_force;
             let (xs, vs) = tip_state(&kin, &self.slave);

@@ -1,0 +1,412 @@
+//! The virtual corrector: the simulated operator's hand on the master during an assisted run
+//! (`ControlMode::Assist`), doing what a person at the bench would: going along with the
+//! policy's pull while it does the task, taking over, by force through the same master, when it
+//! sees the pencil go wrong, and letting go once the pencil is back.
+//!
+//! It sees only what a person sees: the pencil's tip (the slave's), whether it marks the paper,
+//! and the ruler. Never the policy. Its rules:
+//!
+//! - **Going along.** The hand follows the stylus with a soft grip: a spring of
+//!   [`FOLLOW_STIFFNESS_N_PER_M`] to a point that trails the stylus by [`FOLLOW_LAG_S`], and a
+//!   light damper, so it resists the pull by a few hundredths of a newton.
+//! - **The line.** It has begun when the pencil first touches the edge (within
+//!   [`TOUCH_M`]); it is done once the pencil has marked the paper along the edge over the
+//!   demonstration's intended length from there (`operator.line_length_m`, drawn per seed).
+//! - **Taking over**, once the line has begun, when the pencil
+//!   1. leaves the edge by more than [`OFF_EDGE_M`] (before or after the line is done),
+//!   2. lifts off the paper by more than [`LIFT_M`] before the line is done, or
+//!   3. strays after the line: more than [`STRAY_M`] from where the line ended.
+//! - **The correction.** The hand grips (its stiffness rises to the demonstration's
+//!   `operator.stiffness_n_per_m` over [`GRIP_S`]) and moves the stylus, along a minimum-jerk
+//!   path over [`CORRECTION_MOVE_S`], to the edge at the pencil's place along it (within the
+//!   line; after the line, to where the line ended), [`PRESS_EDGE_M`] into the edge and
+//!   [`PRESS_DOWN_M`] under the paper, so that it presses as a demonstrating hand does.
+//! - **Letting go** when the pencil has been back, on the paper and within [`BACK_M`] of that
+//!   point, for [`BACK_FOR_S`], or after [`GIVE_UP_S`] whatever happened: the grip softens over
+//!   [`GRIP_S`] and the hand goes along again.
+
+use crate::sim::edge::Edge;
+use crate::sim::operator::{minimum_jerk, Demonstration};
+use nalgebra::Vector3;
+use shared::config::{OperatorConfig, WorldConfig};
+
+/// Stiffness of the hand going along (N/m).
+pub const FOLLOW_STIFFNESS_N_PER_M: f64 = 40.0;
+/// Damping of the hand going along (N·s/m).
+pub const FOLLOW_DAMPING_N_S_PER_M: f64 = 0.5;
+/// Lag of the point the going-along hand trails the stylus with (s).
+pub const FOLLOW_LAG_S: f64 = 0.1;
+/// The pencil touches the edge within this (m).
+pub const TOUCH_M: f64 = 0.001;
+/// Farther than this from the edge is off it (m).
+pub const OFF_EDGE_M: f64 = 0.002;
+/// Higher than this above the paper is lifted (m).
+pub const LIFT_M: f64 = 0.002;
+/// After the line, farther than this from where it ended is a stray (m).
+pub const STRAY_M: f64 = 0.003;
+/// Time over which the grip tightens or softens (s).
+pub const GRIP_S: f64 = 0.1;
+/// Time of the corrective move (s).
+pub const CORRECTION_MOVE_S: f64 = 0.3;
+/// How far into the edge the correcting hand aims (m).
+pub const PRESS_EDGE_M: f64 = 0.001;
+/// How far under the paper the correcting hand aims (m).
+pub const PRESS_DOWN_M: f64 = 0.0015;
+/// Back: within this of the correction's point (m)...
+pub const BACK_M: f64 = 0.001;
+/// ... for this long (s).
+pub const BACK_FOR_S: f64 = 0.15;
+/// A correction ends after this whatever happened (s).
+pub const GIVE_UP_S: f64 = 2.0;
+
+/// Why the corrector took over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reason {
+    /// The pencil left the edge.
+    OffEdge,
+    /// The pencil lifted off the paper during the line.
+    Lifted,
+    /// The pencil strayed after the line.
+    Strayed,
+}
+
+/// One takeover: when it began and ended (s of simulated time) and why.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Correction {
+    /// When the hand took over (s).
+    pub start_s: f64,
+    /// When it let go (s); none while it holds.
+    pub end_s: Option<f64>,
+    /// Why.
+    pub reason: Reason,
+}
+
+/// What the hand sees of the slave's pencil at a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pencil {
+    /// The pencil's tip (m).
+    pub tip: Vector3<f64>,
+    /// Whether it marks the paper.
+    pub marking: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum State {
+    Following,
+    Correcting {
+        since: f64,
+        from: Vector3<f64>,
+        to: Vector3<f64>,
+        back_since: Option<f64>,
+    },
+}
+
+/// The hand of an assisted run.
+#[derive(Debug, Clone)]
+pub struct Corrector {
+    edge: Edge,
+    paper_z: f64,
+    line_length_m: f64,
+    grip_n_per_m: f64,
+    grip_damping: f64,
+    /// Where the hand wants the stylus (m) and its velocity (m/s).
+    target: Vector3<f64>,
+    target_velocity: Vector3<f64>,
+    /// Stiffness and damping now.
+    stiffness: f64,
+    damping: f64,
+    /// The point the going-along hand trails the stylus with.
+    trail: Option<Vector3<f64>>,
+    state: State,
+    /// The line: where along the edge it began, the farthest marked along it.
+    line_start: Option<f64>,
+    line_far: f64,
+    /// Where the line ended once done.
+    line_end: Option<Vector3<f64>>,
+    corrections: Vec<Correction>,
+}
+
+impl Corrector {
+    /// A hand on `world`'s edge whose intended line and grip are those of the demonstration
+    /// `seed` draws from `config`.
+    pub fn new(config: &OperatorConfig, world: &WorldConfig, seed: u64) -> Self {
+        let demo = Demonstration::draw(config, world, seed);
+        Self {
+            edge: Edge::from_config(world),
+            paper_z: world.paper_height_m,
+            line_length_m: demo.line_length_m,
+            grip_n_per_m: demo.stiffness_n_per_m,
+            grip_damping: demo.damping_n_s_per_m,
+            target: Vector3::zeros(),
+            target_velocity: Vector3::zeros(),
+            stiffness: FOLLOW_STIFFNESS_N_PER_M,
+            damping: FOLLOW_DAMPING_N_S_PER_M,
+            trail: None,
+            state: State::Following,
+            line_start: None,
+            line_far: 0.0,
+            line_end: None,
+            corrections: Vec::new(),
+        }
+    }
+
+    /// The takeovers so far.
+    pub fn corrections(&self) -> &[Correction] {
+        &self.corrections
+    }
+
+    /// Whether the hand is correcting now.
+    pub fn correcting(&self) -> bool {
+        matches!(self.state, State::Correcting { .. })
+    }
+
+    /// Whether the line is done (drawn over the intended length).
+    pub fn line_done(&self) -> bool {
+        self.line_end.is_some()
+    }
+
+    /// The force the hand applies to a stylus at `x` moving at `v` (N).
+    pub fn hand_force(&self, x: &Vector3<f64>, v: &Vector3<f64>) -> Vector3<f64> {
+        (self.target - x) * self.stiffness + (self.target_velocity - v) * self.damping
+    }
+
+    /// Once per tick at time `t` (s): sees `pencil`, feels the stylus at `x`, `v`, and decides.
+    pub fn update(&mut self, t: f64, dt: f64, pencil: &Pencil, x: &Vector3<f64>, v: &Vector3<f64>) {
+        self.watch_line(pencil);
+        let old_target = self.target;
+        let trail = self.trail.get_or_insert(*x);
+        *trail += (x - *trail) * (dt / FOLLOW_LAG_S).min(1.0);
+        let trail = *trail;
+        match self.state {
+            State::Following => {
+                if let Some(reason) = self.wrong(pencil) {
+                    let to = self.correction_point(pencil);
+                    self.state = State::Correcting {
+                        since: t,
+                        from: trail,
+                        to,
+                        back_since: None,
+                    };
+                    self.corrections.push(Correction {
+                        start_s: t,
+                        end_s: None,
+                        reason,
+                    });
+                }
+                self.target = trail;
+            }
+            State::Correcting {
+                since,
+                from,
+                to,
+                back_since,
+            } => {
+                let s = minimum_jerk((t - since) / CORRECTION_MOVE_S);
+                self.target = from + (to - from) * s;
+                // Back: the pencil at the correction's point (the press offsets aside) and on
+                // the paper.
+                let aim = self.resting_point(&to);
+                let back = pencil.marking && (pencil.tip - aim).norm() <= BACK_M;
+                let back_since = match (back, back_since) {
+                    (true, None) => Some(t),
+                    (true, b) => b,
+                    (false, _) => None,
+                };
+                let released = back_since.is_some_and(|b| t - b >= BACK_FOR_S)
+                    || t - since >= GIVE_UP_S;
+                if released {
+                    self.state = State::Following;
+                    // The going-along hand starts from where the correcting one aimed.
+                    self.trail = Some(self.target);
+                    if let Some(c) = self.corrections.last_mut() {
+                        c.end_s = Some(t);
+                    }
+                } else {
+                    self.state = State::Correcting {
+                        since,
+                        from,
+                        to,
+                        back_since,
+                    };
+                }
+            }
+        }
+        // The grip tightens while correcting and softens after, over `GRIP_S`.
+        let (k, b) = if self.correcting() {
+            (self.grip_n_per_m, self.grip_damping)
+        } else {
+            (FOLLOW_STIFFNESS_N_PER_M, FOLLOW_DAMPING_N_S_PER_M)
+        };
+        let a = (dt / GRIP_S).min(1.0);
+        self.stiffness += (k - self.stiffness) * a;
+        self.damping += (b - self.damping) * a;
+        self.target_velocity = if dt > 0.0 {
+            (self.target - old_target) / dt
+        } else {
+            Vector3::zeros()
+        };
+    }
+
+    /// Follows the line: its start, its farthest mark, its end.
+    fn watch_line(&mut self, pencil: &Pencil) {
+        let frame = self.edge.locate([pencil.tip.x, pencil.tip.y]);
+        let near = self.edge.distance([pencil.tip.x, pencil.tip.y]) <= TOUCH_M;
+        if self.line_start.is_none() && near {
+            self.line_start = Some(frame.along);
+            self.line_far = frame.along;
+        }
+        if let Some(start) = self.line_start {
+            if near && pencil.marking {
+                // The line runs in the edge's drawing direction (+along).
+                self.line_far = self.line_far.max(frame.along);
+            }
+            if self.line_end.is_none() && self.line_far - start >= self.line_length_m {
+                let (p, _) = self.edge.point_at(self.line_far);
+                self.line_end = Some(Vector3::new(p[0], p[1], self.paper_z));
+            }
+        }
+    }
+
+    /// What is wrong with the pencil now, if anything (none before the line began).
+    fn wrong(&self, pencil: &Pencil) -> Option<Reason> {
+        self.line_start?;
+        let off = self.edge.distance([pencil.tip.x, pencil.tip.y]);
+        let height = pencil.tip.z - self.paper_z;
+        match self.line_end {
+            Some(end) if (pencil.tip - end).norm() > STRAY_M => Some(Reason::Strayed),
+            _ if off > OFF_EDGE_M => Some(Reason::OffEdge),
+            None if height > LIFT_M => Some(Reason::Lifted),
+            _ => None,
+        }
+    }
+
+    /// Where the correcting hand aims: the edge at the pencil's place along it (kept within
+    /// the line), or where the line ended; pressed into the edge and the paper.
+    fn correction_point(&self, pencil: &Pencil) -> Vector3<f64> {
+        let rest = match (self.line_end, self.line_start) {
+            (Some(end), _) => end,
+            (None, Some(start)) => {
+                let along = self
+                    .edge
+                    .locate([pencil.tip.x, pencil.tip.y])
+                    .along
+                    .clamp(start, start + self.line_length_m);
+                let (p, _) = self.edge.point_at(along);
+                Vector3::new(p[0], p[1], self.paper_z)
+            }
+            (None, None) => pencil.tip,
+        };
+        let frame = self.edge.locate([rest.x, rest.y]);
+        Vector3::new(
+            rest.x + frame.normal[0] * PRESS_EDGE_M,
+            rest.y + frame.normal[1] * PRESS_EDGE_M,
+            self.paper_z - PRESS_DOWN_M,
+        )
+    }
+
+    /// The pencil's resting place for a hand aiming at `aim`: on the edge's face and the paper
+    /// (the press offsets undone).
+    fn resting_point(&self, aim: &Vector3<f64>) -> Vector3<f64> {
+        let frame = self.edge.locate([aim.x, aim.y]);
+        Vector3::new(
+            aim.x - frame.normal[0] * PRESS_EDGE_M,
+            aim.y - frame.normal[1] * PRESS_EDGE_M,
+            self.paper_z,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn world() -> WorldConfig {
+        WorldConfig::default()
+    }
+
+    /// The edge point `along` it, on the paper, `out` outside it and `up` above the paper.
+    fn at(along: f64, out: f64, up: f64) -> Vector3<f64> {
+        let w = world();
+        let edge = Edge::from_config(&w);
+        let (p, f) = edge.point_at(along);
+        Vector3::new(
+            p[0] - f.normal[0] * out,
+            p[1] - f.normal[1] * out,
+            w.paper_height_m + up,
+        )
+    }
+
+    /// Runs the hand 1 ms a tick with the stylus and the pencil both at `tip(t)`.
+    fn run(c: &mut Corrector, from: f64, to: f64, tip: impl Fn(f64) -> (Vector3<f64>, bool)) {
+        let dt = 0.001;
+        let mut t = from;
+        while t < to {
+            let (x, marking) = tip(t);
+            c.update(t, dt, &Pencil { tip: x, marking }, &x, &Vector3::zeros());
+            t += dt;
+        }
+    }
+
+    #[test]
+    fn it_goes_along_softly_until_the_pencil_leaves_the_edge() {
+        let mut c = Corrector::new(&OperatorConfig::default(), &world(), 1);
+        // Before the line: wherever the pencil is, nothing is wrong.
+        run(&mut c, 0.0, 1.0, |_| (at(0.0, 0.02, 0.01), false));
+        assert!(c.corrections().is_empty());
+        // The line: along the edge at 15 mm/s for 1 s.
+        run(&mut c, 1.0, 2.0, |t| (at(0.015 * (t - 1.0), 0.0, 0.0), true));
+        assert!(c.corrections().is_empty() && !c.line_done());
+        // Going along, the hand's force on a stylus moving with its trail is small.
+        let x = at(0.015, 0.0, 0.0);
+        assert!(c.hand_force(&x, &Vector3::zeros()).norm() < 0.1);
+        // 3 mm off the edge: it takes over.
+        run(&mut c, 2.0, 2.01, |_| (at(0.015, 0.003, 0.0), true));
+        assert!(c.correcting());
+        assert_eq!(c.corrections()[0].reason, Reason::OffEdge);
+        // It grips and pulls the stylus back towards the edge and the paper.
+        run(&mut c, 2.01, 2.3, |_| (at(0.015, 0.003, 0.0), true));
+        let f = c.hand_force(&at(0.015, 0.003, 0.0), &Vector3::zeros());
+        assert!(f.norm() > 0.8, "a firm grip: {f:?}");
+        // Back on the edge and the paper for 150 ms: it lets go.
+        run(&mut c, 2.3, 2.6, |_| (at(0.015, 0.0, 0.0), true));
+        assert!(!c.correcting());
+        let done = c.corrections()[0];
+        assert!(done.end_s.is_some_and(|e| (2.44..2.5).contains(&e)), "{done:?}");
+    }
+
+    #[test]
+    fn it_corrects_a_lift_during_the_line_and_a_stray_after_it() {
+        let mut c = Corrector::new(&OperatorConfig::default(), &world(), 1);
+        run(&mut c, 0.0, 1.0, |t| (at(0.01 * t, 0.0, 0.0), true));
+        // Lifted 3 mm, on the edge.
+        run(&mut c, 1.0, 1.01, |_| (at(0.01, 0.0, 0.003), false));
+        assert_eq!(c.corrections()[0].reason, Reason::Lifted);
+        run(&mut c, 1.01, 1.5, |_| (at(0.01, 0.0, 0.0), true));
+        assert!(!c.correcting());
+        // The rest of the line, to just past the demonstration's intended length.
+        let length = Demonstration::draw(&OperatorConfig::default(), &world(), 1).line_length_m;
+        let stop = length + 0.0005;
+        run(&mut c, 1.5, 7.0, |t| (at((0.01 + 0.015 * (t - 1.5)).min(stop), 0.0, 0.0), true));
+        assert!(c.line_done());
+        assert!(!c.correcting());
+        let n = c.corrections().len();
+        // After the line, 5 mm up and back along the edge: a stray.
+        let end = at(length, 0.0, 0.0);
+        run(&mut c, 7.0, 7.01, |_| (at(0.02, 0.0, 0.005), false));
+        assert_eq!(c.corrections()[n].reason, Reason::Strayed);
+        // The correction aims at where the line ended.
+        run(&mut c, 7.01, 7.5, |_| (at(0.02, 0.0, 0.005), false));
+        let f = c.hand_force(&at(0.02, 0.0, 0.005), &Vector3::zeros());
+        let towards = (end - at(0.02, 0.0, 0.005)).normalize();
+        assert!(f.normalize().dot(&towards) > 0.9, "{f:?}");
+    }
+
+    #[test]
+    fn it_gives_up_a_correction_after_its_time() {
+        let mut c = Corrector::new(&OperatorConfig::default(), &world(), 2);
+        run(&mut c, 0.0, 0.5, |t| (at(0.01 * t, 0.0, 0.0), true));
+        run(&mut c, 0.5, 3.0, |_| (at(0.005, 0.01, 0.0), true));
+        let first = c.corrections()[0];
+        assert!(first.end_s.is_some_and(|e| (e - first.start_s - GIVE_UP_S).abs() < 0.002));
+    }
+}
