@@ -8,6 +8,15 @@
 //! its tick, an anti-alias filter from 1 kHz to the policy rate. Min-max ranges
 //! come from the config: Table II for model 1, Table III for model 2. An episode with a gap, a
 //! different schema version, missing topics, losses or a cut-short file is refused.
+//!
+//! Correction episodes (assisted runs, `ControlMode::Assist`, recorded while an operator
+//! corrected a policy through the master) are read the same way, from their first tick (an
+//! assisted run has no synchronisation to drop), with each step weighted by whether its target
+//! tick lies in a span the controller marked `OPERATOR_INTERVENED`: 1 there, 0 elsewhere, where
+//! the master only showed the policy's own doing. The labels are the master's recorded state
+//! as in a demonstration; the pull left at `control.assist.authority_floor` while the operator
+//! corrects is not taken out of the reaction torque. An assisted run with no marked span is
+//! refused: it teaches nothing.
 
 use crate::policy::Signal;
 use onnx_policy::InputMap;
@@ -117,6 +126,27 @@ pub enum DatasetError {
     /// Settings that cannot work.
     #[error("{0}")]
     Settings(String),
+    /// A correction episode that is not an assisted run.
+    #[error(
+        "correction episode {path} is not an assisted run (no control state in assist mode): \
+         record corrections with `bilateral up --mode assist` or `bilateral assist`"
+    )]
+    NotAssisted {
+        /// The file.
+        path: String,
+    },
+    /// A correction episode without a marked correction span.
+    #[error(
+        "correction episode {path} has no marked correction span (no control state flagged \
+         OPERATOR_INTERVENED in its {ticks} ticks): the operator never took over, so it \
+         teaches nothing; leave it out"
+    )]
+    NoCorrections {
+        /// The file.
+        path: String,
+        /// Its control states.
+        ticks: usize,
+    },
 }
 
 /// One demonstration at the policy period, normalised.
@@ -130,6 +160,19 @@ pub struct Sequence {
     pub targets: Vec<Vec<f32>>,
     /// The target quantities now (not ahead): the hold-last-value baseline's prediction.
     pub current: Vec<Vec<f32>>,
+    /// A correction episode's weight per step (1 where the operator corrected, 0 elsewhere);
+    /// none for a demonstration (every step counts).
+    pub weights: Option<Vec<f32>>,
+}
+
+impl Sequence {
+    /// Steps that count in training: all of a demonstration's, the marked ones of a
+    /// correction episode's.
+    pub fn weighted_steps(&self) -> usize {
+        self.weights
+            .as_ref()
+            .map_or(self.targets.len(), |w| w.iter().filter(|x| **x > 0.0).count())
+    }
 }
 
 /// Demonstrations split into training and validation.
@@ -137,7 +180,7 @@ pub struct Sequence {
 pub struct Dataset {
     /// Model kind.
     pub kind: ModelKind,
-    /// Training demonstrations.
+    /// Training demonstrations, then the correction episodes (with weights).
     pub train: Vec<Sequence>,
     /// The held-out demonstration.
     pub validation: Sequence,
@@ -145,8 +188,11 @@ pub struct Dataset {
     pub inputs: Vec<Signal>,
     /// Output signals with their ranges.
     pub outputs: Vec<Signal>,
-    /// SHA-256 of the episode files (sorted by name), hex.
+    /// SHA-256 of the episode files (sorted by name), hex; with corrections, the SHA-256 of
+    /// the demonstrations' hash and the corrections' hash.
     pub data_hash: String,
+    /// SHA-256 of the correction episodes (as `data_hash` of theirs), if any.
+    pub corrections_hash: Option<String>,
     /// Policy period (s).
     pub policy_period_s: f64,
     /// Horizon (s).
@@ -320,9 +366,59 @@ pub fn sequence(
     config: &Config,
     path: &Path,
 ) -> Result<Sequence, DatasetError> {
+    let skip = (config.training.drop_first_s / config.control.period_s).round() as usize;
+    sequence_from(name, states, kind, config, path, skip, false)
+}
+
+/// A correction episode's control states as a weighted sequence (see the module doc): from
+/// its first tick, each step weighted 1 if its target tick is flagged `OPERATOR_INTERVENED`.
+/// Refused if the episode is not an assisted run or has no marked span.
+pub fn correction_sequence(
+    name: &str,
+    states: &[ControlState],
+    config: &Config,
+    path: &Path,
+) -> Result<Sequence, DatasetError> {
+    let label = path.display().to_string();
+    if !states
+        .iter()
+        .any(|s| s.mode == shared::frames::ControlMode::Assist as u32)
+    {
+        return Err(DatasetError::NotAssisted { path: label });
+    }
+    if !states.iter().any(intervened) {
+        return Err(DatasetError::NoCorrections {
+            path: label,
+            ticks: states.len(),
+        });
+    }
+    let seq = sequence_from(name, states, ModelKind::MasterCommand, config, path, 0, true)?;
+    if seq.weighted_steps() == 0 {
+        // Marked ticks only where no step's target falls (before the first horizon).
+        return Err(DatasetError::NoCorrections {
+            path: label,
+            ticks: states.len(),
+        });
+    }
+    Ok(seq)
+}
+
+/// Whether the operator was correcting at this tick.
+fn intervened(s: &ControlState) -> bool {
+    s.flags & shared::frames::control_flags::OPERATOR_INTERVENED != 0
+}
+
+fn sequence_from(
+    name: &str,
+    states: &[ControlState],
+    kind: ModelKind,
+    config: &Config,
+    path: &Path,
+    skip: usize,
+    weighted: bool,
+) -> Result<Sequence, DatasetError> {
     let t = &config.training;
     let period = config.control.period_s;
-    let skip = (t.drop_first_s / period).round() as usize;
     let step = (t.policy_period_s / period).round() as usize;
     let horizon = (t.horizon_s / period).round() as usize;
     if states.len() <= skip + horizon {
@@ -338,6 +434,7 @@ pub fn sequence(
         inputs: Vec::new(),
         targets: Vec::new(),
         current: Vec::new(),
+        weights: weighted.then(Vec::new),
     };
     // A sample "at tick k" is the value at k, or the mean over the period ending at k.
     let span = if t.average_over_period {
@@ -367,6 +464,9 @@ pub fn sequence(
         seq.targets
             .push(normalise(&mean(&target, k + horizon), &outputs_s));
         seq.current.push(normalise(&mean(&target, k), &outputs_s));
+        if let Some(w) = seq.weights.as_mut() {
+            w.push(if intervened(&states[k + horizon]) { 1.0 } else { 0.0 });
+        }
         k += step;
     }
     Ok(seq)
@@ -395,6 +495,24 @@ fn episodes(
     kind: ModelKind,
     config: &Config,
 ) -> Result<(Vec<Sequence>, String), DatasetError> {
+    read_dir_with(dir, |name, states, path| {
+        sequence(name, states, kind, config, path)
+    })
+}
+
+/// The correction episodes in `dir` as weighted sequences, and the hash of the files.
+fn corrections(dir: &Path, config: &Config) -> Result<(Vec<Sequence>, String), DatasetError> {
+    read_dir_with(dir, |name, states, path| {
+        correction_sequence(name, states, config, path)
+    })
+}
+
+/// Every episode file in `dir` read and checked, turned into a sequence by `make`, and the hash
+/// of the files (names and bytes, sorted by name).
+fn read_dir_with(
+    dir: &Path,
+    mut make: impl FnMut(&str, &[ControlState], &Path) -> Result<Sequence, DatasetError>,
+) -> Result<(Vec<Sequence>, String), DatasetError> {
     let files = episode_files(dir)?;
     let mut hash = Sha256::new();
     let mut sequences = Vec::new();
@@ -407,7 +525,7 @@ fn episodes(
         hash.update(&bytes);
         let states = checked_states(path)?;
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
-        sequences.push(sequence(&name, &states, kind, config, path)?);
+        sequences.push(make(&name, &states, path)?);
     }
     Ok((
         sequences,
@@ -418,6 +536,18 @@ fn episodes(
 /// Loads every episode in `dir` for `kind`, or a LeRobot dataset `bilateral export lerobot`
 /// wrote there (`crate::lerobot`).
 pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, DatasetError> {
+    load_with_corrections(dir, None, kind, config)
+}
+
+/// [`load`], with the correction episodes in `corrections_dir` (assisted runs; model 2's
+/// commands only) added to the training sequences, weighted by their marked spans (DAgger's
+/// aggregation: the demonstrations and every correction so far).
+pub fn load_with_corrections(
+    dir: &Path,
+    corrections_dir: Option<&Path>,
+    kind: ModelKind,
+    config: &Config,
+) -> Result<Dataset, DatasetError> {
     config
         .validate()
         .map_err(|e| DatasetError::Settings(e.to_string()))?;
@@ -443,6 +573,22 @@ pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, Dat
     };
     let validation = sequences.remove(index);
     let (inputs, outputs) = signals_for(kind, config);
+    let (mut data_hash, mut corrections_hash) = (data_hash, None);
+    if let Some(dir) = corrections_dir {
+        if kind != ModelKind::MasterCommand {
+            return Err(DatasetError::Settings(format!(
+                "corrections train model 2 (the master's commands), not model {}",
+                kind as u32
+            )));
+        }
+        let (corrected, hash) = corrections(dir, config)?;
+        sequences.extend(corrected);
+        let mut h = Sha256::new();
+        h.update(data_hash.as_bytes());
+        h.update(hash.as_bytes());
+        data_hash = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        corrections_hash = Some(hash);
+    }
     Ok(Dataset {
         kind,
         train: sequences,
@@ -450,6 +596,7 @@ pub fn load(dir: &Path, kind: ModelKind, config: &Config) -> Result<Dataset, Dat
         inputs,
         outputs,
         data_hash,
+        corrections_hash,
         policy_period_s: config.training.policy_period_s,
         horizon_s: config.training.horizon_s,
     })

@@ -916,6 +916,7 @@ pub fn load(
             inputs: Vec::new(),
             targets: Vec::new(),
             current: Vec::new(),
+            weights: None,
         };
         for j in start..rows.len() - horizon {
             seq.inputs

@@ -74,11 +74,22 @@ fn progress_bar(progress: bool, steps: usize, model: u32) -> ProgressBar {
     bar
 }
 
-/// Trains `kind` on the episodes in `data` and writes `out` (and its figure and card).
+/// Correction episodes to train with (DAgger): their directory and the round they make.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Corrections {
+    /// The directory of assisted runs (every round's so far).
+    pub dir: PathBuf,
+    /// The round the model trained on them is (1 for the first retraining).
+    pub round: u32,
+}
+
+/// Trains `kind` on the episodes in `data` (and, for model 2, the correction episodes in
+/// `corrections`) and writes `out` (and its figure and card).
 pub fn train_model(
     config: &Config,
     kind: ModelKind,
     data: &Path,
+    corrections: Option<&Corrections>,
     out: &Path,
     progress: bool,
 ) -> Result<Outcome, PipelineError> {
@@ -86,7 +97,12 @@ pub fn train_model(
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    let set = dataset::load(data, kind, config)?;
+    let set = dataset::load_with_corrections(
+        data,
+        corrections.map(|c| c.dir.as_path()),
+        kind,
+        config,
+    )?;
     let t = &config.training;
     let bar = progress_bar(progress, t.iterations, kind as u32);
     let (net, report) = train::train(&set, t, |step, loss| {
@@ -129,7 +145,11 @@ pub fn train_model(
         card: out.with_extension("md"),
         validation_loss,
         episodes: (
-            set.train.iter().map(|s| s.name.clone()).collect(),
+            set.train
+                .iter()
+                .filter(|s| s.weights.is_none())
+                .map(|s| s.name.clone())
+                .collect(),
             set.validation.name.clone(),
         ),
         onnx_bytes,
@@ -139,7 +159,10 @@ pub fn train_model(
     // The demonstrations' length, from the held-out one: its samples after the dropped start.
     let samples = set.validation.inputs.len() as f64;
     let demo_s = (t.drop_first_s + samples * set.policy_period_s + set.horizon_s).round();
-    let card = model_card(config, kind, data, &outcome, &meta, demo_s);
+    let mut card = model_card(config, kind, data, &outcome, &meta, demo_s);
+    if let Some(c) = corrections {
+        card = with_corrections(card, c, &set, out);
+    }
     std::fs::write(&outcome.card, card).map_err(|source| PipelineError::Io {
         path: outcome.card.display().to_string(),
         source,
@@ -316,6 +339,46 @@ fn chunked_card(
             " The bilateral prior alone (master = slave now): {p:.4e}."
         )),
         fig = o.figure.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+    )
+}
+
+/// The card of a model trained with corrections: what they were, and its round.
+fn with_corrections(card: String, c: &Corrections, set: &dataset::Dataset, out: &Path) -> String {
+    let corrected: Vec<&dataset::Sequence> =
+        set.train.iter().filter(|s| s.weights.is_some()).collect();
+    let marked: usize = corrected.iter().map(|s| s.weighted_steps()).sum();
+    let steps: usize = corrected.iter().map(|s| s.targets.len()).sum();
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let (head, tail) = card.split_once("\n## Reproduce").unwrap_or((&card, ""));
+    let head = head.replacen(
+        "(model 2)",
+        &format!("(model 2, correction round {})", c.round),
+        1,
+    );
+    format!(
+        "{head}- **Corrections** (round {round}, DAgger): {n} assisted runs from `{dir}` (SHA-256 `{hash}`),\n  \
+         {marked} of their {steps} steps marked as the operator's corrections. Each training window is drawn\n  \
+         from a random episode, demonstration or assisted run alike, an assisted run's among the windows\n  \
+         that overlap a marked step; the loss weighs every demonstration step and every marked step 1, an\n  \
+         assisted run's unmarked steps (the policy's own doing) 0. Trained from scratch, with the same\n  \
+         seed, on the demonstrations and every round's corrections so far.\n\
+         \n## Reproduce{tail_fixed}",
+        round = c.round,
+        n = corrected.len(),
+        dir = c.dir.display(),
+        hash = set.corrections_hash.as_deref().unwrap_or("-"),
+        tail_fixed = tail.replacen(
+            &format!("--out {name}"),
+            &format!(
+                "--corrections {} --round {} --out {name}",
+                c.dir.display(),
+                c.round
+            ),
+            1
+        ),
     )
 }
 

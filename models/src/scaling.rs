@@ -129,6 +129,7 @@ mod tests {
             inputs: vec![vec![0.0, 0.5], vec![1.0, 0.5]],
             targets: vec![vec![2.0], vec![4.0]],
             current: vec![vec![0.0], vec![0.0]],
+            weights: None,
         };
         let s = Scaling::from_data(std::slice::from_ref(&seq), None);
         assert_eq!(s.input_mean, vec![0.5, 0.5]);

@@ -5,6 +5,14 @@
 //! thread, so the same seed gives the same weights. For `standardize_models` the network trains in
 //! standardised units and the loss weighs each output by its own spread ([`crate::scaling`]);
 //! the exported weights have the scaling folded in.
+//!
+//! With correction episodes (weighted sequences, [`crate::dataset`]) each window is still drawn
+//! from a random episode, demonstration or correction alike (DAgger's aggregation), a
+//! correction's window among those that overlap a marked span; the loss then weighs each step
+//! by its weight (1 on every demonstration step and on a correction's marked steps, 0 on its
+//! unmarked ones) and divides by the weights' sum. Without corrections the draws and the loss
+//! are exactly those of a run before corrections existed, so the same seed gives the same
+//! weights.
 
 use crate::dataset::{Dataset, Sequence};
 use crate::policy::{LstmLayer, PolicyWeights};
@@ -305,10 +313,37 @@ pub fn train(
         let pred: Vec<Vec<f32>> = data.validation.inputs.iter().map(|x| s.apply(x)).collect();
         mse(&pred, &data.validation.targets)
     });
+    // The standardisation comes from the demonstrations alone, so corrections do not move it.
+    let demonstrations: Vec<Sequence> = data
+        .train
+        .iter()
+        .filter(|s| s.weights.is_none())
+        .cloned()
+        .collect();
     let scaling = settings
         .standardize_models
         .contains(&(data.kind as u32))
-        .then(|| Scaling::from_data(&data.train, skip.as_ref()));
+        .then(|| Scaling::from_data(&demonstrations, skip.as_ref()));
+    // A correction episode's window starts that overlap a marked step.
+    let mut starts: Vec<Option<Vec<usize>>> = Vec::with_capacity(data.train.len());
+    for s in &data.train {
+        starts.push(match &s.weights {
+            None => None,
+            Some(w) => {
+                let valid: Vec<usize> = (0..=s.inputs.len() - window)
+                    .filter(|&st| w[st..st + window].iter().any(|x| *x > 0.0))
+                    .collect();
+                if valid.is_empty() {
+                    return Err(TrainError::Settings(format!(
+                        "correction episode {} has no marked step in any {window}-step window",
+                        s.name
+                    )));
+                }
+                Some(valid)
+            }
+        });
+    }
+    let weighted = starts.iter().any(Option::is_some);
     let net = Net::new(
         n_in,
         settings.hidden_size,
@@ -345,13 +380,17 @@ pub fn train(
         let picks: Vec<(usize, usize)> = (0..b)
             .map(|_| {
                 let s = rng.gen_range(0..data.train.len());
-                let start = rng.gen_range(0..=data.train[s].inputs.len() - window);
+                let start = match &starts[s] {
+                    None => rng.gen_range(0..=data.train[s].inputs.len() - window),
+                    Some(valid) => valid[rng.gen_range(0..valid.len())],
+                };
                 (s, start)
             })
             .collect();
         let mut xs = Vec::with_capacity(window);
         let mut noise = Vec::with_capacity(window);
         let mut ys = Vec::with_capacity(window * b * n_out);
+        let mut ws = Vec::with_capacity(if weighted { window * b } else { 0 });
         for t in 0..window {
             let mut x = Vec::with_capacity(b * n_in);
             for &(s, start) in &picks {
@@ -364,20 +403,40 @@ pub fn train(
             }
             for &(s, start) in &picks {
                 ys.extend_from_slice(&data.train[s].targets[start + t]);
+                if weighted {
+                    ws.push(data.train[s].weights.as_ref().map_or(1.0, |w| w[start + t]));
+                }
             }
         }
         let target = Tensor::from_vec(ys, (window, b, n_out), &dev)?;
         let noisy = (!noise.is_empty()).then_some(noise.as_slice());
         let pred = Tensor::stack(&net.forward_noisy(&xs, noisy)?, 0)?;
-        let plain = candle_nn::loss::mse(&pred, &target)?;
-        match &net.scale {
-            Some((_, s)) => {
-                let z = (&pred - &target)?.broadcast_div(&s.output_std)?;
-                opt.backward_step(&z.sqr()?.mean_all()?)?;
+        let loss = if weighted {
+            // Each step's squared error times its weight, over the weights' sum.
+            let total: f32 = ws.iter().sum();
+            let w = Tensor::from_vec(ws, (window, b, 1), &dev)?;
+            let norm = f64::from(total.max(f32::MIN_POSITIVE)) * n_out as f64;
+            let err = (&pred - &target)?;
+            let plain = (err.sqr()?.broadcast_mul(&w)?.sum_all()? / norm)?;
+            match &net.scale {
+                Some((_, s)) => {
+                    let z = err.broadcast_div(&s.output_std)?;
+                    opt.backward_step(&(z.sqr()?.broadcast_mul(&w)?.sum_all()? / norm)?)?;
+                }
+                None => opt.backward_step(&plain)?,
             }
-            None => opt.backward_step(&plain)?,
-        }
-        let loss = plain.to_scalar::<f32>()?;
+            plain.to_scalar::<f32>()?
+        } else {
+            let plain = candle_nn::loss::mse(&pred, &target)?;
+            match &net.scale {
+                Some((_, s)) => {
+                    let z = (&pred - &target)?.broadcast_div(&s.output_std)?;
+                    opt.backward_step(&z.sqr()?.mean_all()?)?;
+                }
+                None => opt.backward_step(&plain)?,
+            }
+            plain.to_scalar::<f32>()?
+        };
         report.train_loss.push(loss);
         if step % 100 == 99 || step + 1 == settings.iterations {
             let pred = net.predict(&data.validation)?;

@@ -1,5 +1,6 @@
 //! `bilateral train --model 1|2|3 --data DIR --out FILE.onnx`: trains a policy on the episodes in
 //! DIR (or the LeRobot dataset there) and writes the ONNX model with its loss curves and model card beside it.
+//! `--corrections CORR --round N` (model 2) adds an operator's corrections (DAgger).
 
 use clap::Args;
 use models::dataset::ModelKind;
@@ -32,6 +33,14 @@ pub struct TrainArgs {
     /// reaction torque (sets `training.force_inputs = false`).
     #[arg(long)]
     pub position_only: bool,
+    /// Model 2 only: a directory of correction episodes (assisted runs, `bilateral assist` or
+    /// `bilateral up --mode assist`) to train with beside the demonstrations (DAgger); their
+    /// marked spans count, the rest of each run does not (docs/learning.md).
+    #[arg(long, requires = "round")]
+    pub corrections: Option<PathBuf>,
+    /// The correction round the model makes (1 for the first retraining); written in its card.
+    #[arg(long, requires = "corrections", value_parser = clap::value_parser!(u32).range(1..))]
+    pub round: Option<u32>,
 }
 
 /// Runs `bilateral train`.
@@ -50,10 +59,31 @@ pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
         config.training.force_inputs = false;
     }
     config.validate()?;
+    if args.corrections.is_some() && args.model != 2 {
+        anyhow::bail!(
+            "--corrections trains model 2 (the master's commands, what the operator corrects through the master), not model {}",
+            args.model
+        );
+    }
+    let corrections = args
+        .corrections
+        .as_ref()
+        .zip(args.round)
+        .map(|(dir, round)| models::pipeline::Corrections {
+            dir: dir.clone(),
+            round,
+        });
     let progress = std::io::stderr().is_terminal();
     let (o, steps) = match ModelKind::from_number(args.model) {
         Some(kind) => (
-            models::pipeline::train_model(&config, kind, &args.data, &args.out, progress)?,
+            models::pipeline::train_model(
+                &config,
+                kind,
+                &args.data,
+                corrections.as_ref(),
+                &args.out,
+                progress,
+            )?,
             config.training.iterations,
         ),
         None => (
