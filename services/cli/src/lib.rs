@@ -10,6 +10,7 @@
 //! iceoryx2 or I/O error, ...), and [`check_arguments`] refuses bad arguments before anything
 //! starts.
 
+pub mod assist;
 pub mod autonomous;
 pub mod bench;
 pub mod bench_episode;
@@ -147,6 +148,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Runs a policy autonomously at edge inclinations in virtual time; the success table.
     Eval(eval::EvalArgs),
+    /// Runs a policy assisted in virtual time, the virtual corrector on the master; writes the
+    /// runs it corrected as correction episodes (a correction round).
+    Assist(assist::AssistArgs),
     /// Swaps the running inference process's model, shows it, or checks a model file.
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -224,6 +228,7 @@ fn run_command(
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix, config_path),
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
+        Command::Assist(args) => assist::run(&args, &config),
         Command::Model(cmd) => model::run(cmd, &prefix, &config),
         Command::Export(cmd) => export::run(&cmd, &config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
@@ -330,7 +335,19 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             at_least_one("--count", a.count.into())
         }
         Command::Status(a) => seconds("--wait", a.wait, 0.0, 60.0),
-        Command::Train(a) => existing("--data", &a.data),
+        Command::Train(a) => {
+            existing("--data", &a.data)?;
+            match &a.corrections {
+                Some(c) => existing("--corrections", c),
+                None => Ok(()),
+            }
+        }
+        Command::Assist(a) => {
+            existing("--model", &a.model)?;
+            at_least_one("--runs", a.runs)?;
+            seconds("--seconds", a.seconds, 0.0, 600.0)?;
+            episode_name(&a.prefix)
+        }
         Command::Export(export::ExportCommand::Lerobot(a)) => existing("--data", &a.data),
         Command::Eval(a) => {
             for m in &a.model {

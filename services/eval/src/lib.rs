@@ -5,9 +5,11 @@
 //! policies over the same trials and summarises them per policy over its training seeds;
 //! [`episode_trace`] turns a run recorded by the logger into the same outcome, [`parity`] sets
 //! a trial's virtual-time outcome beside the same trial run through the real processes, and
-//! [`figures`] draws them. The `bilateral eval` command and `bilateral up --autonomous` use it; the
+//! [`figures`] draws them; [`assist`] runs correction rounds (assisted runs with the virtual
+//! corrector, written as correction episodes). The `bilateral eval` command and `bilateral up --autonomous` use it; the
 //! `bilateral-inference` process does not link it.
 
+pub mod assist;
 pub mod conditions;
 pub mod episode_trace;
 pub mod figures;

@@ -7,7 +7,9 @@
 //! seed under the [`Conditions`] (see [`crate::conditions`]). Beside the policy, the same trial
 //! runs the baselines: [`Pilot::Replay`], the policy with its input frozen at the first state
 //! (an open-loop replay of what it would do from the start pose), and [`Pilot::Hold`], control
-//! in safe hold throughout.
+//! in safe hold throughout. [`Pilot::Assist`] runs the policy in assisted autonomy with the
+//! virtual corrector on the master (`device::sim::corrector`): the same trial, with the
+//! corrector's takeovers and the controller's detected interventions counted.
 //!
 //! Measures: the length drawn along the edge with the pencil on the paper and touching the
 //! edge (within `edge_contact_m`); success is the paper's, 2 cm or more. On the protractor the
@@ -38,6 +40,29 @@ pub enum Pilot<'a> {
     Replay(&'a mut PolicyRunner),
     /// Nobody: control holds the start pose.
     Hold,
+    /// The policy in assisted autonomy (`ControlMode::Assist`, model 2 or 3): it pulls the
+    /// master, which the virtual corrector holds and corrects.
+    Assist(&'a mut PolicyRunner),
+}
+
+/// What a trial's run hands out as it goes, for recording it (a correction episode): every
+/// tick, and every policy command and chunk as it reaches control.
+pub trait TrialObserver {
+    /// After each tick.
+    fn tick(&mut self, tick: &harness::Tick);
+    /// A policy command reached control at `arrival_ns`.
+    fn command(&mut self, command: &PolicyCommand, arrival_ns: u64);
+    /// A chunk reached control at `arrival_ns`.
+    fn chunk(&mut self, chunk: &Chunk, arrival_ns: u64);
+}
+
+/// Observes nothing.
+struct Unobserved;
+
+impl TrialObserver for Unobserved {
+    fn tick(&mut self, _: &harness::Tick) {}
+    fn command(&mut self, _: &PolicyCommand, _: u64) {}
+    fn chunk(&mut self, _: &Chunk, _: u64) {}
 }
 
 /// One point of a trial's record, every 10 ms.
@@ -98,6 +123,13 @@ pub struct TrialOutcome {
     /// are, and a real-time run uses each where the virtual-time one does; none when no
     /// command was used.
     pub commands_off_tick: Option<u64>,
+    /// Assisted trials: the interventions the controller detected (`OPERATOR_INTERVENED`
+    /// spans begun); none for other pilots.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interventions: Option<u64>,
+    /// Assisted trials: the virtual corrector's takeovers; none for other pilots.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub takeovers: Option<u64>,
     /// The record, every 10 ms.
     #[serde(skip)]
     pub trace: Vec<TracePoint>,
@@ -172,15 +204,46 @@ pub fn run_trial(
     seed: u64,
     settings: &TrialSettings,
 ) -> Result<TrialOutcome, StepError> {
+    run_trial_observed(base, pilot, angle_deg, seed, settings, &mut Unobserved)
+}
+
+/// [`run_trial`], handing every tick, command and chunk to `observer` as it happens.
+pub fn run_trial_observed(
+    base: &Config,
+    pilot: Pilot<'_>,
+    angle_deg: f64,
+    seed: u64,
+    settings: &TrialSettings,
+    observer: &mut dyn TrialObserver,
+) -> Result<TrialOutcome, StepError> {
     let c = &settings.conditions;
     let (config, start, draws) = draw(base, c, angle_deg, seed);
+    let assisted = matches!(pilot, Pilot::Assist(_));
     let (mode, frozen, mut runner) = match pilot {
         Pilot::Policy(r) => (mode_of(r), false, Some(r)),
         Pilot::Replay(r) => (mode_of(r), true, Some(r)),
         Pilot::Hold => (ControlMode::SafeHold, false, None),
+        Pilot::Assist(r) => {
+            if mode_of(r) != ControlMode::AutonomousModel2 {
+                return Err(StepError::NotMasterCommands(
+                    r.policy().metadata().model_kind,
+                ));
+            }
+            (ControlMode::Assist, false, Some(r))
+        }
+    };
+    let driver = if assisted {
+        // The corrector's line and grip from the trial's own seed.
+        Driver::Corrector {
+            config: config.operator.clone(),
+            seed,
+            start,
+        }
+    } else {
+        Driver::Nobody { start }
     };
     // The encoder noise is the trial's own, in its config.
-    let mut harness = Harness::new(&config, Driver::Nobody { start }, mode);
+    let mut harness = Harness::new(&config, driver, mode);
     if let Some(r) = runner.as_deref_mut() {
         r.reset();
     }
@@ -204,6 +267,7 @@ pub fn run_trial(
             let arrived = *arrival <= now;
             if arrived {
                 harness.offer_policy(*p);
+                observer.command(p, now);
             }
             !arrived
         });
@@ -214,6 +278,7 @@ pub fn run_trial(
                 if let Err(e) = harness.offer_chunk(*c) {
                     refused = Some(e);
                 }
+                observer.chunk(c, now);
             }
             !arrived
         });
@@ -221,6 +286,7 @@ pub fn run_trial(
             return Err(StepError::Chunk(e.to_string()));
         }
         let (tick, current) = harness.step_with_policies();
+        observer.tick(&tick);
         if tick.state.flags & control_flags::POLICY_STALE != 0 {
             stale_ticks += 1;
         }
@@ -266,7 +332,12 @@ pub fn run_trial(
     }
     let m = measure(world, &samples);
     debug_assert!((m.drawn_m - harness.simulator().drawn_length_m()).abs() < 1e-12);
-    Ok(outcome(
+    let interventions = assisted.then(|| harness.controller_mut().interventions());
+    let takeovers = harness
+        .simulator()
+        .corrector()
+        .map(|c| c.corrections().len() as u64);
+    let mut o = outcome(
         world,
         angle_deg,
         seed,
@@ -277,7 +348,10 @@ pub fn run_trial(
         stale_ticks,
         &delays,
         trace,
-    ))
+    );
+    o.interventions = interventions;
+    o.takeovers = takeovers;
+    Ok(o)
 }
 
 /// The delays from each policy command's input to its first use by control.
@@ -364,6 +438,8 @@ pub fn outcome(
         stale_ticks,
         command_delay_ms: spread_ms(&first_use.ns),
         commands_off_tick: (!first_use.ns.is_empty()).then_some(first_use.off_tick),
+        interventions: None,
+        takeovers: None,
         trace,
     }
 }
