@@ -1,7 +1,9 @@
 //! `bilateral up --autonomous --model FILE`: the trained policy drives the slave through the
 //! real processes (logger, control in the model's mode, inference, the device with nobody at
 //! the master), the run is recorded as an episode, and at the end the length drawn along the
-//! edge is printed and the trajectory drawn beside the episode.
+//! edge is printed and the trajectory drawn beside the episode. `bilateral up --mode assist
+//! --model FILE` runs the same bench in assisted autonomy (the device's virtual corrector at the
+//! master) and prints the operator's interventions too.
 
 use crate::console::{LogPlace, Output, SupervisedRun};
 use crate::up::UpArgs;
@@ -94,9 +96,21 @@ fn evaluation_spread(
 /// Runs the autonomous bench.
 pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow::Result<ExitCode> {
     let (model, mode) = model_and_mode(args, config)?;
+    let kind = model_kind_of(&model)?;
+    let assist = args.mode == crate::up::ModeArg::Assist;
+    if assist && kind == 1 {
+        return Err(crate::CliError::bad_input(format!(
+            "--mode assist needs a policy of the master's commands (model 2 or 3); {} is model 1",
+            model.display()
+        ))
+        .into());
+    }
+    let mode = if assist { "assist" } else { mode };
     // What the run is called: the mode's model, or model 3 (which runs in model 2's mode).
-    let label = match model_kind_of(&model)? {
-        3 => "model3",
+    let label = match (assist, kind) {
+        (true, 3) => "assist-model3",
+        (true, _) => "assist-model2",
+        (false, 3) => "model3",
         _ => mode,
     };
     let mut run_config = config.clone();
@@ -253,6 +267,29 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         outcome.stale_ticks,
         if outcome.success { "success" } else { "FAILED" }
     );
+    if assist {
+        let marked = episode
+            .control_states
+            .iter()
+            .filter(|s| s.flags & shared::frames::control_flags::OPERATOR_INTERVENED != 0)
+            .count();
+        let begun = episode
+            .control_states
+            .windows(2)
+            .filter(|w| {
+                let f = shared::frames::control_flags::OPERATOR_INTERVENED;
+                w[1].flags & f != 0 && w[0].flags & f == 0
+            })
+            .count();
+        println!(
+            "the operator intervened {begun} time(s), {marked} ticks marked as corrections{}",
+            if marked == 0 {
+                " (a correction episode without a marked span teaches nothing: `bilateral train --corrections` refuses it)"
+            } else {
+                ""
+            }
+        );
+    }
     println!("episode {}, figure {}", path.display(), figure.display());
     Ok(if outcome.success {
         ExitCode::SUCCESS

@@ -221,7 +221,9 @@ fn run_command(
     let prefix = config.runtime.prefix.clone();
     match command {
         Command::Sim(cmd) => sim::run(cmd, config),
-        Command::Up(args) if args.autonomous => autonomous::run(&args, &config, config_path),
+        Command::Up(args) if args.autonomous || args.mode == up::ModeArg::Assist => {
+            autonomous::run(&args, &config, config_path)
+        }
         Command::Up(args) => up::run(&args, &config, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
@@ -301,13 +303,19 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             if let Some(s) = a.seconds {
                 seconds("--seconds", s, 0.0, DAY)?;
             }
+            let assist = a.mode == up::ModeArg::Assist;
             if let Some(m) = &a.model {
                 existing("--model", m)?;
-                if !a.autonomous {
+                if !a.autonomous && !assist {
                     return Err(CliError::bad_input(
-                        "--model needs --autonomous (or give --mode model1/model2)",
+                        "--model needs --autonomous or --mode assist (or give --mode model1/model2)",
                     ));
                 }
+            }
+            if assist && (a.autonomous || a.remote.is_some()) {
+                return Err(CliError::bad_input(
+                    "--mode assist runs on one machine with the operator at the master: not with --autonomous or --remote",
+                ));
             }
             if a.ticks > 0 && a.episode.is_none() {
                 return Err(CliError::bad_input("--ticks needs --episode NAME"));

@@ -20,6 +20,10 @@ pub enum ModeArg {
     Model1,
     /// Autonomous, model 2 (a policy gives master commands to the slave's bilateral law).
     Model2,
+    /// Assisted autonomy with `--model` (model 2 or 3): teleoperation in which the policy pulls
+    /// the master and the operator (in the simulator, the virtual corrector) corrects it; the
+    /// run is recorded as a correction episode.
+    Assist,
     /// Hold both arms where they are.
     Hold,
 }
@@ -31,6 +35,7 @@ impl ModeArg {
             ModeArg::Teleop => "teleop",
             ModeArg::Model1 => "model1",
             ModeArg::Model2 => "model2",
+            ModeArg::Assist => "assist",
             ModeArg::Hold => "hold",
         }
     }

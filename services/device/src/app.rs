@@ -36,6 +36,10 @@ pub enum Hands {
     Operator,
     /// Nobody: both arms start at point 1 of that demonstration (autonomous runs).
     Nobody,
+    /// The virtual corrector (assisted runs): both arms start at point 1 of that
+    /// demonstration, and the corrector holds the master, taking over where the pencil goes
+    /// wrong (`sim::corrector`).
+    Corrector,
 }
 
 /// The simulator with the master held by `hands`.
@@ -49,6 +53,11 @@ fn simulator(config: &Config, hands: Hands) -> Simulator {
         Hands::Nobody => Driver::Nobody {
             start: crate::sim::start_pose(&config.simulator, &config.operator, seed),
         },
+        Hands::Corrector => Driver::Corrector {
+            config: config.operator.clone(),
+            seed,
+            start: crate::sim::start_pose(&config.simulator, &config.operator, seed),
+        },
     };
     tracing::info!(
         "device: simulator, ruler at {} deg, {} seed {seed}, prefix {}",
@@ -56,6 +65,7 @@ fn simulator(config: &Config, hands: Hands) -> Simulator {
         match hands {
             Hands::Operator => "operator holding the master, demonstration",
             Hands::Nobody => "nobody holding the master, start point of",
+            Hands::Corrector => "the corrector holding the master, start point of",
         },
         config.runtime.prefix
     );

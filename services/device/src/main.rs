@@ -18,16 +18,19 @@ struct Args {
     #[arg(long)]
     angle: Option<f64>,
     /// Nobody holds the master: both arms start at point 1 (autonomous runs).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "corrector")]
     nobody: bool,
+    /// The virtual corrector holds the master: both arms start at point 1 (assisted runs).
+    #[arg(long)]
+    corrector: bool,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let hands = if args.nobody {
-        Hands::Nobody
-    } else {
-        Hands::Operator
+    let hands = match (args.nobody, args.corrector) {
+        (true, _) => Hands::Nobody,
+        (_, true) => Hands::Corrector,
+        _ => Hands::Operator,
     };
     shared::service::run(
         Spec::device(device::service::describe_status),

@@ -17,7 +17,7 @@ pub const STOP_GRACE: Duration = Duration::from_secs(5);
 /// What a bench runs.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Plan<'a> {
-    /// Control mode: teleop, model1, model2 or hold.
+    /// Control mode: teleop, model1, model2, assist or hold.
     pub mode: &'a str,
     /// Seed of the simulated operator's demonstration (or of the start point).
     pub seed: Option<u64>,
@@ -62,7 +62,12 @@ pub fn launches(plan: &Plan) -> Vec<Launch> {
     if let Some(model) = plan.model {
         let model = model.display().to_string();
         out.push(Launch::new(Service::Inference, &["--model", &model]));
-        device.args.push("--nobody".into());
+        // Assisted runs: the corrector holds the master; autonomous ones: nobody does.
+        device.args.push(if plan.mode == "assist" {
+            "--corrector".into()
+        } else {
+            "--nobody".into()
+        });
     }
     if plan.view {
         let mut view = Launch::new(Service::View, &[]);
