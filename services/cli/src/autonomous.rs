@@ -202,8 +202,10 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     let outcome = eval::episode_trace::outcome(&run_config, &episode, seed);
     // What the evaluation says this model does at this angle, for the same length of run: the
     // spread of its 20 paper trials (development seeds) in virtual time, a few seconds of CPU.
+    // (Not for an assisted run: the evaluation's trials are autonomous.)
     let evaluated = args
         .seconds
+        .filter(|_| !assist)
         .map(|s| evaluation_spread(&model, angle, s, config))
         .transpose()?;
     let beside = evaluated.map_or(String::new(), |e| {

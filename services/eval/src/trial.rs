@@ -130,6 +130,9 @@ pub struct TrialOutcome {
     /// Assisted trials: the virtual corrector's takeovers; none for other pilots.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub takeovers: Option<u64>,
+    /// Assisted trials: each takeover, when and why.
+    #[serde(skip)]
+    pub corrections: Vec<device::sim::corrector::Correction>,
     /// The record, every 10 ms.
     #[serde(skip)]
     pub trace: Vec<TracePoint>,
@@ -333,10 +336,12 @@ pub fn run_trial_observed(
     let m = measure(world, &samples);
     debug_assert!((m.drawn_m - harness.simulator().drawn_length_m()).abs() < 1e-12);
     let interventions = assisted.then(|| harness.controller_mut().interventions());
-    let takeovers = harness
+    let corrections = harness
         .simulator()
         .corrector()
-        .map(|c| c.corrections().len() as u64);
+        .map(|c| c.corrections().to_vec())
+        .unwrap_or_default();
+    let takeovers = assisted.then_some(corrections.len() as u64);
     let mut o = outcome(
         world,
         angle_deg,
@@ -351,6 +356,7 @@ pub fn run_trial_observed(
     );
     o.interventions = interventions;
     o.takeovers = takeovers;
+    o.corrections = corrections;
     Ok(o)
 }
 
@@ -440,6 +446,7 @@ pub fn outcome(
         commands_off_tick: (!first_use.ns.is_empty()).then_some(first_use.off_tick),
         interventions: None,
         takeovers: None,
+        corrections: Vec::new(),
         trace,
     }
 }
