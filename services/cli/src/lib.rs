@@ -10,6 +10,7 @@
 //! iceoryx2 or I/O error, ...), and [`check_arguments`] refuses bad arguments before anything
 //! starts.
 
+pub mod assist;
 pub mod autonomous;
 pub mod bench;
 pub mod bench_episode;
@@ -147,6 +148,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Runs a policy autonomously at edge inclinations in virtual time; the success table.
     Eval(eval::EvalArgs),
+    /// Runs a policy assisted in virtual time, the virtual corrector on the master; writes the
+    /// runs it corrected as correction episodes (a correction round).
+    Assist(assist::AssistArgs),
     /// Swaps the running inference process's model, shows it, or checks a model file.
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -217,13 +221,16 @@ fn run_command(
     let prefix = config.runtime.prefix.clone();
     match command {
         Command::Sim(cmd) => sim::run(cmd, config),
-        Command::Up(args) if args.autonomous => autonomous::run(&args, &config, config_path),
+        Command::Up(args) if args.autonomous || args.mode == up::ModeArg::Assist => {
+            autonomous::run(&args, &config, config_path)
+        }
         Command::Up(args) => up::run(&args, &config, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status_command(&args, &prefix),
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix, config_path),
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
+        Command::Assist(args) => assist::run(&args, &config),
         Command::Model(cmd) => model::run(cmd, &prefix, &config),
         Command::Export(cmd) => export::run(&cmd, &config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
@@ -296,13 +303,19 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             if let Some(s) = a.seconds {
                 seconds("--seconds", s, 0.0, DAY)?;
             }
+            let assist = a.mode == up::ModeArg::Assist;
             if let Some(m) = &a.model {
                 existing("--model", m)?;
-                if !a.autonomous {
+                if !a.autonomous && !assist {
                     return Err(CliError::bad_input(
-                        "--model needs --autonomous (or give --mode model1/model2)",
+                        "--model needs --autonomous or --mode assist (or give --mode model1/model2)",
                     ));
                 }
+            }
+            if assist && (a.autonomous || a.remote.is_some()) {
+                return Err(CliError::bad_input(
+                    "--mode assist runs on one machine with the operator at the master: not with --autonomous or --remote",
+                ));
             }
             if a.ticks > 0 && a.episode.is_none() {
                 return Err(CliError::bad_input("--ticks needs --episode NAME"));
@@ -330,7 +343,19 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
             at_least_one("--count", a.count.into())
         }
         Command::Status(a) => seconds("--wait", a.wait, 0.0, 60.0),
-        Command::Train(a) => existing("--data", &a.data),
+        Command::Train(a) => {
+            existing("--data", &a.data)?;
+            match &a.corrections {
+                Some(c) => existing("--corrections", c),
+                None => Ok(()),
+            }
+        }
+        Command::Assist(a) => {
+            existing("--model", &a.model)?;
+            at_least_one("--runs", a.runs)?;
+            seconds("--seconds", a.seconds, 0.0, 600.0)?;
+            episode_name(&a.prefix)
+        }
         Command::Export(export::ExportCommand::Lerobot(a)) => existing("--data", &a.data),
         Command::Eval(a) => {
             for m in &a.model {
