@@ -51,9 +51,12 @@ type Counters = std::collections::BTreeMap<String, u64>;
 /// The counters that tell a transport's own loss: retransmissions, loss probes, timeouts,
 /// recoveries, drops and discards anywhere in the stack.
 fn telling(name: &str) -> bool {
-    ["Retrans", "Loss", "Drop", "Timeout", "Discard", "Recovery", "Reorder", "Probe", "Undo", "Prune", "Collapse", "Overflow", "Dsack", "DSACK", "Errors"]
-        .iter()
-        .any(|w| name.contains(w))
+    [
+        "Retrans", "Loss", "Drop", "Timeout", "Discard", "Recovery", "Reorder", "Probe", "Undo",
+        "Prune", "Collapse", "Overflow", "Dsack", "DSACK", "Errors",
+    ]
+    .iter()
+    .any(|w| name.contains(w))
 }
 
 impl TransportSampler {
@@ -72,7 +75,11 @@ impl TransportSampler {
                 let mut all = Counters::new();
                 for (side, ns) in ["lab", "far"].iter().zip(&namespaces) {
                     if let Ok(c) = bridge::netlab::kernel_counters(ns) {
-                        all.extend(c.into_iter().filter(|(n, _)| telling(n)).map(|(n, v)| (format!("{side}.{n}"), v)));
+                        all.extend(
+                            c.into_iter()
+                                .filter(|(n, _)| telling(n))
+                                .map(|(n, v)| (format!("{side}.{n}"), v)),
+                        );
                     }
                 }
                 samples.push((t, all));
@@ -106,7 +113,11 @@ fn transport_report(samples: &[(u64, Counters)], losses: &[(u64, &str)]) -> Stri
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
         return "transport: no sample".into();
     };
-    let mut out = format!("transport over the run ({} samples): {:?}", samples.len(), increases(&first.1, &last.1));
+    let mut out = format!(
+        "transport over the run ({} samples): {:?}",
+        samples.len(),
+        increases(&first.1, &last.1)
+    );
     for (t0, whose) in losses {
         let i = samples.iter().rposition(|(t, _)| t <= t0).unwrap_or(0);
         let j = (i + 2).min(samples.len() - 1);
@@ -243,7 +254,10 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
                 "losses (tick, ticks held, whose) of {} ticks: {losses:?}",
                 states.len()
             );
-            let starts: Vec<(u64, &str)> = losses.iter().map(|l| (states[l.0].header.stamp_ns, l.2)).collect();
+            let starts: Vec<(u64, &str)> = losses
+                .iter()
+                .map(|l| (states[l.0].header.stamp_ns, l.2))
+                .collect();
             eprintln!("{}", transport_report(&transport, &starts));
             // Losses with both witnesses on time do happen (11 in one run of 17 Dec, 72 ticks held of
             // 12000): a pause of the wire or the bridges that the witnesses do not see, not explained

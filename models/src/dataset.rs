@@ -169,9 +169,9 @@ impl Sequence {
     /// Steps that count in training: all of a demonstration's, the marked ones of a
     /// correction episode's.
     pub fn weighted_steps(&self) -> usize {
-        self.weights
-            .as_ref()
-            .map_or(self.targets.len(), |w| w.iter().filter(|x| **x > 0.0).count())
+        self.weights.as_ref().map_or(self.targets.len(), |w| {
+            w.iter().filter(|x| **x > 0.0).count()
+        })
     }
 }
 
@@ -392,7 +392,15 @@ pub fn correction_sequence(
             ticks: states.len(),
         });
     }
-    let seq = sequence_from(name, states, ModelKind::MasterCommand, config, path, 0, true)?;
+    let seq = sequence_from(
+        name,
+        states,
+        ModelKind::MasterCommand,
+        config,
+        path,
+        0,
+        true,
+    )?;
     if seq.weighted_steps() == 0 {
         // Marked ticks only where no step's target falls (before the first horizon).
         return Err(DatasetError::NoCorrections {
@@ -465,7 +473,11 @@ fn sequence_from(
             .push(normalise(&mean(&target, k + horizon), &outputs_s));
         seq.current.push(normalise(&mean(&target, k), &outputs_s));
         if let Some(w) = seq.weights.as_mut() {
-            w.push(if intervened(&states[k + horizon]) { 1.0 } else { 0.0 });
+            w.push(if intervened(&states[k + horizon]) {
+                1.0
+            } else {
+                0.0
+            });
         }
         k += step;
     }

@@ -97,12 +97,8 @@ pub fn train_model(
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
-    let set = dataset::load_with_corrections(
-        data,
-        corrections.map(|c| c.dir.as_path()),
-        kind,
-        config,
-    )?;
+    let set =
+        dataset::load_with_corrections(data, corrections.map(|c| c.dir.as_path()), kind, config)?;
     let t = &config.training;
     let bar = progress_bar(progress, t.iterations, kind as u32);
     let (net, report) = train::train(&set, t, |step, loss| {

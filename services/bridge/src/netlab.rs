@@ -86,7 +86,9 @@ fn ip(args: &[&str]) -> Result<(), NetLabError> {
 /// counter, no history file touched), by name (`TcpRetransSegs`, `TcpExtTCPLossProbes`, ...).
 /// For telling a loss of the transport (a retransmission, a drop in the kernel) from a pause
 /// of the processes. Needs iproute2's `ip` and `nstat`.
-pub fn kernel_counters(netns: &str) -> Result<std::collections::BTreeMap<String, u64>, NetLabError> {
+pub fn kernel_counters(
+    netns: &str,
+) -> Result<std::collections::BTreeMap<String, u64>, NetLabError> {
     let args = ["netns", "exec", netns, "nstat", "-asz"];
     let out = Command::new("ip")
         .args(args)

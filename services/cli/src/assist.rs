@@ -27,7 +27,12 @@ pub struct AssistArgs {
     #[arg(long)]
     pub model: PathBuf,
     /// Ruler inclinations (deg), comma-separated: the demonstrations' by default.
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, default_value = "0,30,60")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        default_value = "0,30,60"
+    )]
     pub angles: Vec<f64>,
     /// Runs per angle; run i uses seed `seed + i`.
     #[arg(long, default_value_t = 3)]
@@ -75,14 +80,13 @@ pub fn run(args: &AssistArgs, config: &Config) -> anyhow::Result<ExitCode> {
     let library = config.inference.library();
     let policy = OrtPolicy::open(&args.model, library)
         .with_context(|| format!("cannot load --model {}", args.model.display()))?;
-    let mut runner = PolicyRunner::new(
-        policy,
-        config.control.period_s,
-        args.conditions.expiry_s,
-    );
+    let mut runner = PolicyRunner::new(policy, config.control.period_s, args.conditions.expiry_s);
     runner.set_chunk_start(config.inference.chunk_start_s, config.control.period_s);
     let scratch = tempfile::tempdir().context("cannot make a scratch directory")?;
-    let dir = args.out.clone().unwrap_or_else(|| scratch.path().to_owned());
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| scratch.path().to_owned());
     let mut rows = Vec::new();
     for &angle in &args.angles {
         for i in 0..args.runs {
@@ -120,7 +124,9 @@ pub fn run(args: &AssistArgs, config: &Config) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(ExitCode::SUCCESS);
     }
-    println!("| angle | seed | takeovers | interventions | marked ticks | drawn | clean | episode |");
+    println!(
+        "| angle | seed | takeovers | interventions | marked ticks | drawn | clean | episode |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(

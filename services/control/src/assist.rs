@@ -9,8 +9,8 @@ use shared::config::AssistConfig;
 use shared::Joint3;
 
 /// The pull towards the policy's master `command` on the master arm `master` at authority
-/// `authority` (0..=1): `α (K (θ* - θ) + B (ω* - ω) - τ*)` per joint (the last term with
-/// `feed_forward`), clamped at `pull_limit_nm` (N·m). A non-finite joint pulls 0.
+/// `authority` (0..=1): `α (K (θ* - θ) + B (ω* - ω))` per joint, clamped at `pull_limit_nm`
+/// (N·m). A non-finite joint pulls 0.
 pub fn pull(
     config: &AssistConfig,
     command: &ArmCommand,
@@ -19,15 +19,9 @@ pub fn pull(
 ) -> Joint3 {
     let a = authority.clamp(0.0, 1.0);
     std::array::from_fn(|i| {
-        let feed = if config.feed_forward {
-            -command.reaction[i]
-        } else {
-            0.0
-        };
         let raw = a
             * (config.stiffness_nm_per_rad[i] * (command.angle[i] - master.angle[i])
-                + config.damping_nms_per_rad[i] * (command.velocity[i] - master.velocity[i])
-                + feed);
+                + config.damping_nms_per_rad[i] * (command.velocity[i] - master.velocity[i]));
         let limit = config.pull_limit_nm[i];
         if raw.is_finite() {
             raw.clamp(-limit, limit)
@@ -44,6 +38,9 @@ pub fn pull(
 pub struct InterventionDetector {
     on_n: f64,
     off_n: f64,
+    /// Smoothing of the force per tick (0..=1; 1 takes each tick's force as it is).
+    smoothing: f64,
+    filtered: Option<f64>,
     on_ticks: u32,
     off_ticks: u32,
     intervening: bool,
@@ -56,9 +53,16 @@ impl InterventionDetector {
     /// A detector at control period `period_s`, not intervening.
     pub fn new(config: &AssistConfig, period_s: f64) -> Self {
         let ticks = |s: f64| ((s / period_s).round() as u32).max(1);
+        let smoothing = if config.force_filter_s > 0.0 {
+            (period_s / (config.force_filter_s + period_s)).min(1.0)
+        } else {
+            1.0
+        };
         Self {
             on_n: config.intervene_force_n,
             off_n: config.release_force_n,
+            smoothing,
+            filtered: None,
             on_ticks: ticks(config.intervene_after_s),
             off_ticks: ticks(config.release_after_s),
             intervening: false,
@@ -67,14 +71,20 @@ impl InterventionDetector {
         }
     }
 
-    /// One tick with the hand's force magnitude at the stylus (N); `None` when it cannot be
-    /// told (a singular pose, a non-finite estimate), which keeps the state and restarts the
-    /// dwell. Returns whether the operator is intervening after this tick.
+    /// One tick with the hand's force magnitude at the stylus (N), smoothed over
+    /// `force_filter_s` (the reaction observer's estimate carries the encoders' noise); `None`
+    /// when it cannot be told (a singular pose, a non-finite estimate), which keeps the state
+    /// and restarts the dwell. Returns whether the operator is intervening after this tick.
     pub fn step(&mut self, force_n: Option<f64>) -> bool {
-        let Some(f) = force_n.filter(|f| f.is_finite()) else {
+        let Some(raw) = force_n.filter(|f| f.is_finite()) else {
             self.run = 0;
             return self.intervening;
         };
+        let f = match self.filtered {
+            Some(last) => last + (raw - last) * self.smoothing,
+            None => raw,
+        };
+        self.filtered = Some(f);
         let beyond = if self.intervening {
             f < self.off_n
         } else {
@@ -110,6 +120,7 @@ impl InterventionDetector {
     pub fn reset(&mut self) {
         self.intervening = false;
         self.run = 0;
+        self.filtered = None;
     }
 }
 
@@ -164,6 +175,29 @@ impl Authority {
     }
 }
 
+/// The share of the slave's command the policy has at `authority`: 0 at `floor` and below (the
+/// operator's correction drives the slave alone), rising linearly to 1 at full authority.
+pub fn slave_share(authority: f64, floor: f64) -> f64 {
+    if floor >= 1.0 {
+        return 0.0;
+    }
+    ((authority - floor) / (1.0 - floor)).clamp(0.0, 1.0)
+}
+
+/// The command the slave follows in assist: the measured master's angle, velocity and reaction
+/// torque, moved towards the policy's `command` by `share` (0: the master alone, teleoperation;
+/// 1: the policy alone, as in autonomous model 2).
+pub fn slave_command(master: &ArmCommand, command: &ArmCommand, share: f64) -> ArmCommand {
+    let mix = |a: &Joint3, b: &Joint3| -> Joint3 {
+        std::array::from_fn(|i| a[i] + (b[i] - a[i]) * share)
+    };
+    ArmCommand {
+        angle: mix(&master.angle, &command.angle),
+        velocity: mix(&master.velocity, &command.velocity),
+        reaction: mix(&master.reaction, &command.reaction),
+    }
+}
+
 /// The hand's force at the master's stylus (N), magnitude, from the master's reaction torque
 /// (the torque the arm exerts on the hand, opposite to the hand's): `|J⁻ᵀ τ|`; `None` at a
 /// singular pose.
@@ -181,6 +215,7 @@ mod tests {
         let config = AssistConfig {
             intervene_force_n: 1.0,
             release_force_n: 0.4,
+            force_filter_s: 0.0,
             ..AssistConfig::default()
         };
         InterventionDetector::new(&config, 0.001)
@@ -214,10 +249,30 @@ mod tests {
         assert!(feed(&mut d, 0.1, 299).iter().all(|on| *on));
         assert!(d.step(Some(0.5)));
         let on = feed(&mut d, 0.1, 300);
-        assert_eq!(on.iter().position(|x| !x), Some(299), "off at the 300th tick");
+        assert_eq!(
+            on.iter().position(|x| !x),
+            Some(299),
+            "off at the 300th tick"
+        );
         // And the band keeps it off.
         assert!(feed(&mut d, 0.9, 1000).iter().all(|on| !on));
         assert_eq!(d.interventions(), 1);
+    }
+
+    #[test]
+    fn the_force_is_smoothed_so_that_noise_around_the_release_does_not_hold_an_intervention() {
+        let config = AssistConfig {
+            force_filter_s: 0.03,
+            ..AssistConfig::default()
+        };
+        let mut d = InterventionDetector::new(&config, 0.001);
+        // A firm push: on.
+        assert!((0..200).map(|_| d.step(Some(2.0))).any(|on| on));
+        // Let go, with noise between 0 and twice the release threshold around a mean below it:
+        // smoothed, the force stays under the threshold and the release comes.
+        let off = config.release_force_n;
+        let noisy = (0..2000).map(|k| if k % 2 == 0 { 1.6 * off } else { 0.0 });
+        assert!(noisy.map(|f| d.step(Some(f))).any(|on| !on));
     }
 
     #[test]
@@ -276,18 +331,40 @@ mod tests {
         let half = pull(&cfg, &cmd, &master, 0.5);
         assert!((half[0] - 0.01).abs() < 1e-12);
         assert_eq!(pull(&cfg, &cmd, &master, 0.0), [0.0; 3]);
-        // The hand's torque: minus the reaction the policy asks for.
+        // The reaction torque is not pulled on.
         let still = ArmCommand {
             angle: master.angle,
             velocity: [0.0; 3],
             reaction: [0.0, 0.02, 0.0],
         };
-        assert!((pull(&cfg, &still, &master, 1.0)[1] + 0.02).abs() < 1e-12);
+        assert_eq!(pull(&cfg, &still, &master, 1.0), [0.0; 3]);
         let bad = ArmCommand {
             angle: [f64::NAN; 3],
             ..still
         };
         assert_eq!(pull(&cfg, &bad, &master, 1.0), [0.0; 3]);
+    }
+
+    #[test]
+    fn the_slave_follows_the_master_at_the_floor_and_the_policy_at_full_authority() {
+        assert_eq!(slave_share(0.25, 0.25), 0.0);
+        assert_eq!(slave_share(0.1, 0.25), 0.0);
+        assert_eq!(slave_share(1.0, 0.25), 1.0);
+        assert!((slave_share(0.625, 0.25) - 0.5).abs() < 1e-12);
+        let master = ArmCommand {
+            angle: [0.0, 0.2, 0.4],
+            velocity: [0.0; 3],
+            reaction: [0.0, 0.1, 0.0],
+        };
+        let policy = ArmCommand {
+            angle: [0.1, 0.2, 0.2],
+            velocity: [1.0, 0.0, 0.0],
+            reaction: [0.0, -0.1, 0.0],
+        };
+        assert_eq!(slave_command(&master, &policy, 0.0), master);
+        assert_eq!(slave_command(&master, &policy, 1.0), policy);
+        let half = slave_command(&master, &policy, 0.5);
+        assert!((half.angle[2] - 0.3).abs() < 1e-12 && half.reaction[1].abs() < 1e-12);
     }
 
     #[test]

@@ -5,11 +5,13 @@
 //! - autonomous, model 1: the policy's torque reference drives the slave;
 //! - autonomous, model 2: the policy's master angle/velocity/torque replace the master in the
 //!   slave's law;
-//! - assist: teleoperation (the 4-channel law between master and slave) with the policy's
-//!   master command (model 2 or 3) pulling the master compliantly ([`crate::assist`]): the
-//!   operator feels the policy and corrects it by pushing back; the detected correction lowers
-//!   the policy's authority and flags the tick `OPERATOR_INTERVENED`. Without a fresh command the
-//!   pull stops at once (flag `POLICY_STALE`) and the arms are in plain teleoperation;
+//! - assist: the slave follows the policy's master command (model 2 or 3) as in autonomous model
+//!   2, blended with the measured master by the policy's authority; the master runs its half of
+//!   the 4-channel law plus a compliant pull towards the policy's command ([`crate::assist`]),
+//!   so the operator feels the policy and what the slave touches, and corrects by pushing back:
+//!   the detected correction lowers the authority (the slave follows the master, as in
+//!   teleoperation) and flags the tick `OPERATOR_INTERVENED`. Without a fresh command the pull
+//!   stops at once (flag `POLICY_STALE`) and the arms are in plain teleoperation;
 //! - safe hold: both arms hold the pose they had when it began.
 //!
 //! In autonomous modes the master follows the slave (position control only), so it shows what
@@ -331,32 +333,42 @@ impl Controller {
             }
             (ControlMode::Assist, _) => {
                 self.hold = None;
-                let (mut master_ref, slave_ref) = bilateral_law::four_channel(g, gs, &m, &s);
                 let a = &mut self.assist;
+                // The hand's own force, from the master's measured reaction.
                 let intervening = a.detector.step(assist::hand_force_n(a.links, &m));
                 if intervening {
                     state.flags |= control_flags::OPERATOR_INTERVENED;
                 }
-                match usable {
+                let measured = ArmCommand::from(&m);
+                let mut master_ref = bilateral_law::master_reference(g, &ArmCommand::from(&s), &m);
+                let slave_cmd = match usable {
                     Some(p) => {
                         if a.model != Some(p.model_hash) {
-                            // A new model (or the first command): its pull rises from 0.
+                            // A new model (or the first command): its authority rises from 0.
                             a.model = Some(p.model_hash);
                             a.authority.cut();
                         }
                         let authority = a.authority.step(intervening);
-                        let pull = assist::pull(&a.config, &master_command(p), &m, authority);
+                        let cmd = master_command(p);
+                        let pull = assist::pull(&a.config, &cmd, &m, authority);
                         for i in 0..3 {
                             master_ref[i] += pull[i];
                         }
+                        let share = assist::slave_share(authority, a.config.authority_floor);
+                        assist::slave_command(&measured, &cmd, share)
                     }
                     None => {
-                        // No fresh command: the pull stops at once; it rises again from 0.
+                        // No fresh command: the pull stops at once and the slave follows the
+                        // master (teleoperation); the authority rises again from 0.
                         a.authority.cut();
                         a.model = None;
+                        measured
                     }
-                }
-                (master_ref, slave_ref)
+                };
+                (
+                    master_ref,
+                    bilateral_law::slave_reference(gs, &slave_cmd, &s),
+                )
             }
             (ControlMode::AutonomousModel1, Some(p)) => {
                 self.hold = None;
@@ -656,11 +668,11 @@ mod tests {
         assert_eq!(out.state.mode, ControlMode::SafeHold as u32);
     }
 
-    /// Assist is teleoperation plus the policy's pull on the master: the slave's reference is
-    /// the 4-channel law's on the tick's estimates and the master's differs from the law's by
-    /// the pull towards the command, rising from 0 with the authority; an expired command stops
-    /// the pull at once, flagged, and the arms stay coupled. (Without the disturbance
-    /// observer, so that arms held still do not wind it up.)
+    /// Assist: the master's reference is its half of the 4-channel law plus the pull towards the
+    /// command, rising from 0 with the authority; the slave follows the command as model 2's
+    /// autonomous mode does once the authority is full; an expired command stops the pull at
+    /// once, flagged, and leaves the arms in teleoperation. (Without the disturbance observer,
+    /// so that arms held still do not wind it up.)
     #[test]
     fn assist_pulls_the_master_towards_the_policy_and_stops_at_once_without_it() {
         let config = ControlConfig {
@@ -677,11 +689,10 @@ mod tests {
             reaction: a.reaction_torque,
             disturbance: [0.0; 3],
         };
-        // The pull of a tick: the master's reference less the law's; the slave's must be the law's.
+        // The pull of a tick: the master's reference less its half of the law.
         let pull_of = |out: &Output| {
             let (m, s) = (estimate(&out.state.master), estimate(&out.state.slave));
-            let (mr, sr) = bilateral_law::four_channel(&g, &gs, &m, &s);
-            assert_eq!(out.state.slave.torque_reference, sr);
+            let (mr, _) = bilateral_law::four_channel(&g, &gs, &m, &s);
             out.state.master.torque_reference[0] - mr[0]
         };
         let mut c = Controller::new(&config);
@@ -690,6 +701,7 @@ mod tests {
         let mut p = model2_command(1, [q[0] + 0.02, q[1], q[2]]);
         p.expiry_ns = 1000;
         let mut pulls = Vec::new();
+        let mut last = None;
         for k in 0..1000u64 {
             let out = c.step(&sample(k, q, q), Some(&p), k);
             assert_eq!(out.state.mode, ControlMode::Assist as u32);
@@ -697,19 +709,35 @@ mod tests {
             assert_eq!(out.state.flags & control_flags::OPERATOR_INTERVENED, 0);
             assert_eq!(out.state.policy_seq, 1);
             pulls.push(pull_of(&out));
+            last = Some(out);
         }
         // The authority rises from 0 by 0.75/500 a tick: 2 N·m/rad over 20 mrad, 40 mN·m at full.
         assert!(pulls[0] > 0.0 && pulls[0] < 1e-3, "{}", pulls[0]);
         assert!((pulls[332] - 0.02).abs() < 1e-3, "{}", pulls[332]);
         assert!((pulls[999] - 0.04).abs() < 1e-9, "{}", pulls[999]);
-        assert!(pulls.windows(2).all(|w| (w[1] - w[0]).abs() < 1e-4), "no step");
+        assert!(
+            pulls.windows(2).all(|w| (w[1] - w[0]).abs() < 1e-4),
+            "no step"
+        );
         assert_eq!(c.assist_authority(), 1.0);
-        // Expired: the law alone, at once.
+        // At full authority the slave follows the command, as in autonomous model 2.
+        let out = last.unwrap();
+        let s = estimate(&out.state.slave);
+        assert_eq!(
+            out.state.slave.torque_reference,
+            bilateral_law::slave_reference(&gs, &master_command(&p), &s)
+        );
+        // Expired: teleoperation, at once.
         for k in 1000..1010u64 {
             let out = c.step(&sample(k, q, q), Some(&p), k);
             assert_eq!(out.state.mode, ControlMode::Assist as u32);
             assert_ne!(out.state.flags & control_flags::POLICY_STALE, 0);
             assert!(pull_of(&out).abs() < 1e-15);
+            let (m, s) = (estimate(&out.state.master), estimate(&out.state.slave));
+            assert_eq!(
+                out.state.slave.torque_reference,
+                bilateral_law::four_channel(&g, &gs, &m, &s).1
+            );
         }
         // A command again: the pull rises from 0.
         p.expiry_ns = u64::MAX;

@@ -27,7 +27,9 @@ pub enum StepError {
     #[error("the model is not chunked (model 3); step it one command at a time")]
     NotChunked,
     /// Assisted autonomy asked of a model that does not give the master's commands.
-    #[error("assisted autonomy needs a policy of the master's commands (model 2 or 3), not model {0}")]
+    #[error(
+        "assisted autonomy needs a policy of the master's commands (model 2 or 3), not model {0}"
+    )]
     NotMasterCommands(u32),
     /// Control refused a chunk (the virtual-time evaluation's blend).
     #[error("control refused the chunk: {0}")]

@@ -2,10 +2,13 @@
 //! pulls the master compliantly while the 4-channel law couples master and slave as in
 //! teleoperation, so the operator's hand feels the policy and wins wherever it pushes back.
 //!
-//! The pull on joint i is `α (K_i (θ*_i - θ_i) + B_i (ω*_i - ω_i) - τ*_i)`, clamped at
-//! `pull_limit_nm[i]`: a spring and damper towards the policy's master angle θ* and velocity ω*,
-//! plus (with `feed_forward`) the torque the demonstrating hand exerted, `-τ*` from the policy's
-//! master reaction torque, so a hand that merely goes along need not press for the pencil to.
+//! The slave follows the policy's command as in autonomous model 2, blended with the measured
+//! master by the policy's share of authority (all the policy's at full authority, all the
+//! master's, teleoperation, while the operator corrects); the master shows the policy to the
+//! hand: its half of the 4-channel law (the operator feels what the slave touches) plus a pull
+//! on joint i of `α (K_i (θ*_i - θ_i) + B_i (ω*_i - ω_i))`, clamped at `pull_limit_nm[i]`, a
+//! spring and damper towards the policy's master angle θ* and velocity ω*. An assisted run in
+//! which nobody intervenes drives the slave as the autonomous run of the same policy does.
 //! α, the policy's authority, falls to `authority_floor` over `authority_fall_s` when the
 //! operator intervenes
 //! (the force of the hand at the stylus above `intervene_force_n` for `intervene_after_s`) and
@@ -34,9 +37,9 @@ pub struct AssistConfig {
     pub damping_nms_per_rad: Joint3,
     /// Largest pull per joint (N·m); at most the motor's limit (`control.torque_limit_nm`).
     pub pull_limit_nm: Joint3,
-    /// Add the demonstrating hand's torque (minus the policy's master reaction torque) to the
-    /// pull.
-    pub feed_forward: bool,
+    /// Time constant of the smoothing of the hand's force before the thresholds (s): the
+    /// reaction observer's estimate carries the encoders' noise, a tenth of a newton here.
+    pub force_filter_s: f64,
     /// The operator intervenes when the hand's force at the stylus (from the master's reaction
     /// torque) exceeds this for `intervene_after_s` (N).
     pub intervene_force_n: f64,
@@ -61,12 +64,12 @@ impl Default for AssistConfig {
             stiffness_nm_per_rad: [2.0, 3.0, 2.0],
             damping_nms_per_rad: [0.03, 0.05, 0.03],
             pull_limit_nm: [0.1, 0.175, 0.1],
-            feed_forward: true,
-            intervene_force_n: 0.3,
-            release_force_n: 0.12,
+            force_filter_s: 0.03,
+            intervene_force_n: 0.4,
+            release_force_n: 0.2,
             intervene_after_s: 0.02,
             release_after_s: 0.3,
-            authority_fall_s: 0.05,
+            authority_fall_s: 0.2,
             authority_rise_s: 0.5,
             authority_floor: 0.25,
         }
@@ -77,8 +80,14 @@ impl AssistConfig {
     /// Checks the section against the motors' limits `torque_limit_nm`; errors name the key
     /// under `control.assist`.
     pub fn validate(&self, torque_limit_nm: &Joint3) -> Result<(), ConfigError> {
-        non_negative3("control.assist.stiffness_nm_per_rad", self.stiffness_nm_per_rad)?;
-        non_negative3("control.assist.damping_nms_per_rad", self.damping_nms_per_rad)?;
+        non_negative3(
+            "control.assist.stiffness_nm_per_rad",
+            self.stiffness_nm_per_rad,
+        )?;
+        non_negative3(
+            "control.assist.damping_nms_per_rad",
+            self.damping_nms_per_rad,
+        )?;
         positive3("control.assist.pull_limit_nm", self.pull_limit_nm)?;
         for i in 0..3 {
             if self.pull_limit_nm[i] > torque_limit_nm[i] {
@@ -103,6 +112,7 @@ impl AssistConfig {
             );
         }
         for (key, v) in [
+            ("force_filter_s", self.force_filter_s),
             ("intervene_after_s", self.intervene_after_s),
             ("release_after_s", self.release_after_s),
             ("authority_fall_s", self.authority_fall_s),
@@ -134,7 +144,7 @@ mod tests {
         let limit = [0.2, 0.35, 0.2];
         AssistConfig::default().validate(&limit).unwrap();
         let mut c = AssistConfig {
-            release_force_n: 0.3,
+            release_force_n: 0.4,
             ..AssistConfig::default()
         };
         let e = c.validate(&limit).unwrap_err().to_string();
@@ -144,7 +154,10 @@ mod tests {
             ..AssistConfig::default()
         };
         let e = c.validate(&limit).unwrap_err().to_string();
-        assert!(e.contains("pull_limit_nm[1]") && e.contains("motor's limit"), "{e}");
+        assert!(
+            e.contains("pull_limit_nm[1]") && e.contains("motor's limit"),
+            "{e}"
+        );
         c = AssistConfig {
             authority_rise_s: f64::NAN,
             ..AssistConfig::default()

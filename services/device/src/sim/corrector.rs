@@ -15,11 +15,12 @@
 //! - **Taking over**, once the line has begun, when the pencil
 //!   1. leaves the edge by more than [`OFF_EDGE_M`] (before or after the line is done),
 //!   2. lifts off the paper by more than [`LIFT_M`] before the line is done, or
-//!   3. strays after the line: more than [`STRAY_M`] from where the line ended.
+//!   3. strays after the line: its tip more than [`STRAY_M`] from the edge's foot, height above
+//!      the paper included (drawing on along the edge is no stray).
 //! - **The correction.** The hand grips (its stiffness rises to the demonstration's
 //!   `operator.stiffness_n_per_m` over [`GRIP_S`]) and moves the stylus, along a minimum-jerk
 //!   path over [`CORRECTION_MOVE_S`], to the edge at the pencil's place along it (within the
-//!   line; after the line, to where the line ended), [`PRESS_EDGE_M`] into the edge and
+//!   line drawn so far), [`PRESS_EDGE_M`] into the edge and
 //!   [`PRESS_DOWN_M`] under the paper, so that it presses as a demonstrating hand does.
 //! - **Letting go** when the pencil has been back, on the paper and within [`BACK_M`] of that
 //!   point, for [`BACK_FOR_S`], or after [`GIVE_UP_S`] whatever happened: the grip softens over
@@ -31,18 +32,19 @@ use nalgebra::Vector3;
 use shared::config::{OperatorConfig, WorldConfig};
 
 /// Stiffness of the hand going along (N/m).
-pub const FOLLOW_STIFFNESS_N_PER_M: f64 = 40.0;
+pub const FOLLOW_STIFFNESS_N_PER_M: f64 = 30.0;
 /// Damping of the hand going along (N·s/m).
 pub const FOLLOW_DAMPING_N_S_PER_M: f64 = 0.5;
 /// Lag of the point the going-along hand trails the stylus with (s).
-pub const FOLLOW_LAG_S: f64 = 0.1;
+pub const FOLLOW_LAG_S: f64 = 0.05;
 /// The pencil touches the edge within this (m).
 pub const TOUCH_M: f64 = 0.001;
 /// Farther than this from the edge is off it (m).
 pub const OFF_EDGE_M: f64 = 0.002;
 /// Higher than this above the paper is lifted (m).
 pub const LIFT_M: f64 = 0.002;
-/// After the line, farther than this from where it ended is a stray (m).
+/// After the line, the tip farther than this from the edge's foot (height included) is a
+/// stray (m).
 pub const STRAY_M: f64 = 0.003;
 /// Time over which the grip tightens or softens (s).
 pub const GRIP_S: f64 = 0.1;
@@ -170,9 +172,13 @@ impl Corrector {
         (self.target - x) * self.stiffness + (self.target_velocity - v) * self.damping
     }
 
-    /// Once per tick at time `t` (s): sees `pencil`, feels the stylus at `x`, `v`, and decides.
-    pub fn update(&mut self, t: f64, dt: f64, pencil: &Pencil, x: &Vector3<f64>, v: &Vector3<f64>) {
+    /// Once per tick at time `t` (s): sees `pencil`, finds the stylus at `x`, and decides.
+    pub fn update(&mut self, t: f64, dt: f64, pencil: &Pencil, x: &Vector3<f64>) {
         self.watch_line(pencil);
+        if self.trail.is_none() {
+            // The first tick: the hand takes the stylus where it is, at rest.
+            self.target = *x;
+        }
         let old_target = self.target;
         let trail = self.trail.get_or_insert(*x);
         *trail += (x - *trail) * (dt / FOLLOW_LAG_S).min(1.0);
@@ -212,8 +218,8 @@ impl Corrector {
                     (true, b) => b,
                     (false, _) => None,
                 };
-                let released = back_since.is_some_and(|b| t - b >= BACK_FOR_S)
-                    || t - since >= GIVE_UP_S;
+                let released =
+                    back_since.is_some_and(|b| t - b >= BACK_FOR_S) || t - since >= GIVE_UP_S;
                 if released {
                     self.state = State::Following;
                     // The going-along hand starts from where the correcting one aimed.
@@ -273,28 +279,33 @@ impl Corrector {
         let off = self.edge.distance([pencil.tip.x, pencil.tip.y]);
         let height = pencil.tip.z - self.paper_z;
         match self.line_end {
-            Some(end) if (pencil.tip - end).norm() > STRAY_M => Some(Reason::Strayed),
+            Some(_) if off.hypot(height.max(0.0)) > STRAY_M => Some(Reason::Strayed),
             _ if off > OFF_EDGE_M => Some(Reason::OffEdge),
             None if height > LIFT_M => Some(Reason::Lifted),
             _ => None,
         }
     }
 
-    /// Where the correcting hand aims: the edge at the pencil's place along it (kept within
-    /// the line), or where the line ended; pressed into the edge and the paper.
+    /// Where the correcting hand aims: the edge at the pencil's place along it, kept within the
+    /// line (the intended one while it is drawn, the drawn one after); pressed into the edge and
+    /// the paper.
     fn correction_point(&self, pencil: &Pencil) -> Vector3<f64> {
-        let rest = match (self.line_end, self.line_start) {
-            (Some(end), _) => end,
-            (None, Some(start)) => {
+        let rest = match self.line_start {
+            Some(start) => {
+                let last = if self.line_end.is_some() {
+                    self.line_far
+                } else {
+                    start + self.line_length_m
+                };
                 let along = self
                     .edge
                     .locate([pencil.tip.x, pencil.tip.y])
                     .along
-                    .clamp(start, start + self.line_length_m);
+                    .clamp(start, last.max(start));
                 let (p, _) = self.edge.point_at(along);
                 Vector3::new(p[0], p[1], self.paper_z)
             }
-            (None, None) => pencil.tip,
+            None => pencil.tip,
         };
         let frame = self.edge.locate([rest.x, rest.y]);
         Vector3::new(
@@ -342,7 +353,7 @@ mod tests {
         let mut t = from;
         while t < to {
             let (x, marking) = tip(t);
-            c.update(t, dt, &Pencil { tip: x, marking }, &x, &Vector3::zeros());
+            c.update(t, dt, &Pencil { tip: x, marking }, &x);
             t += dt;
         }
     }
@@ -354,7 +365,9 @@ mod tests {
         run(&mut c, 0.0, 1.0, |_| (at(0.0, 0.02, 0.01), false));
         assert!(c.corrections().is_empty());
         // The line: along the edge at 15 mm/s for 1 s.
-        run(&mut c, 1.0, 2.0, |t| (at(0.015 * (t - 1.0), 0.0, 0.0), true));
+        run(&mut c, 1.0, 2.0, |t| {
+            (at(0.015 * (t - 1.0), 0.0, 0.0), true)
+        });
         assert!(c.corrections().is_empty() && !c.line_done());
         // Going along, the hand's force on a stylus moving with its trail is small.
         let x = at(0.015, 0.0, 0.0);
@@ -371,7 +384,10 @@ mod tests {
         run(&mut c, 2.3, 2.6, |_| (at(0.015, 0.0, 0.0), true));
         assert!(!c.correcting());
         let done = c.corrections()[0];
-        assert!(done.end_s.is_some_and(|e| (2.44..2.5).contains(&e)), "{done:?}");
+        assert!(
+            done.end_s.is_some_and(|e| (2.44..2.5).contains(&e)),
+            "{done:?}"
+        );
     }
 
     #[test]
@@ -386,15 +402,22 @@ mod tests {
         // The rest of the line, to just past the demonstration's intended length.
         let length = Demonstration::draw(&OperatorConfig::default(), &world(), 1).line_length_m;
         let stop = length + 0.0005;
-        run(&mut c, 1.5, 7.0, |t| (at((0.01 + 0.015 * (t - 1.5)).min(stop), 0.0, 0.0), true));
+        run(&mut c, 1.5, 7.0, |t| {
+            (at((0.01 + 0.015 * (t - 1.5)).min(stop), 0.0, 0.0), true)
+        });
         assert!(c.line_done());
         assert!(!c.correcting());
         let n = c.corrections().len();
-        // After the line, 5 mm up and back along the edge: a stray.
-        let end = at(length, 0.0, 0.0);
+        // Drawing on along the edge is no stray.
+        run(&mut c, 7.0 - 0.2, 7.0, |t| {
+            (at(stop + 0.01 * (t - 6.8), 0.0, 0.0), true)
+        });
+        assert_eq!(c.corrections().len(), n);
+        // After the line, 5 mm up: a stray.
+        let end = at(0.02, 0.0, 0.0);
         run(&mut c, 7.0, 7.01, |_| (at(0.02, 0.0, 0.005), false));
         assert_eq!(c.corrections()[n].reason, Reason::Strayed);
-        // The correction aims at where the line ended.
+        // The correction aims back down onto the edge, where the pencil is along it.
         run(&mut c, 7.01, 7.5, |_| (at(0.02, 0.0, 0.005), false));
         let f = c.hand_force(&at(0.02, 0.0, 0.005), &Vector3::zeros());
         let towards = (end - at(0.02, 0.0, 0.005)).normalize();
@@ -407,6 +430,8 @@ mod tests {
         run(&mut c, 0.0, 0.5, |t| (at(0.01 * t, 0.0, 0.0), true));
         run(&mut c, 0.5, 3.0, |_| (at(0.005, 0.01, 0.0), true));
         let first = c.corrections()[0];
-        assert!(first.end_s.is_some_and(|e| (e - first.start_s - GIVE_UP_S).abs() < 0.002));
+        assert!(first
+            .end_s
+            .is_some_and(|e| (e - first.start_s - GIVE_UP_S).abs() < 0.002));
     }
 }

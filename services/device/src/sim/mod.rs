@@ -115,7 +115,12 @@ impl Simulator {
                 for i in 0..3 {
                     slave[i] += SLAVE_START_OFFSET_RAD[i];
                 }
-                (Some(Operator::new(demo, &op, &config.world)), None, q, slave)
+                (
+                    Some(Operator::new(demo, &op, &config.world)),
+                    None,
+                    q,
+                    slave,
+                )
             }
             Driver::Nobody { start } => (None, None, start, start),
             Driver::Corrector {
@@ -234,12 +239,12 @@ impl Simulator {
             op.update(t_next, self.period_s, &x, &v);
         }
         if let Some(c) = self.corrector.as_mut() {
-            let (x, v) = tip_state(&kin, &self.master);
+            let (x, _) = tip_state(&kin, &self.master);
             let pencil = Pencil {
                 tip: kin.tip(&self.slave.state.q),
                 marking: self.contact.paper_normal > self.world.config().trace_force_n,
             };
-            c.update(t_next, self.period_s, &pencil, &x, &v);
+            c.update(t_next, self.period_s, &pencil, &x);
         }
         let dt = self.period_s / self.substeps as f64;
         for _ in 0..self.substeps {
