@@ -297,8 +297,8 @@ mod tests {
             lowest = lowest.min(v);
             last = v;
         }
-        // 1 to 0.25 in 50 ms, back in 500 ms: at most 0.75/50 a tick.
-        assert!((largest - 0.015).abs() < 1e-12, "{largest}");
+        // 1 to 0.25 in 200 ms, back in 500 ms: at most 0.75/200 a tick.
+        assert!((largest - 0.00375).abs() < 1e-12, "{largest}");
         assert!((lowest - 0.25).abs() < 1e-12, "{lowest}");
         assert_eq!(a.value(), 1.0);
         a.cut();
