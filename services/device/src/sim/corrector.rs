@@ -16,11 +16,13 @@
 //!   1. leaves the edge by more than [`OFF_EDGE_M`] (before or after the line is done),
 //!   2. lifts off the paper by more than [`LIFT_M`] before the line is done, or
 //!   3. strays after the line: its tip more than [`STRAY_M`] from the edge's foot, height above
-//!      the paper included (drawing on along the edge is no stray).
+//!      the paper included, or
+//!   4. overruns the line: drawn on along the edge more than [`OVERRUN_M`] past its intended
+//!      end.
 //! - **The correction.** The hand grips (its stiffness rises to the demonstration's
 //!   `operator.stiffness_n_per_m` over [`GRIP_S`]) and moves the stylus, along a minimum-jerk
 //!   path over [`CORRECTION_MOVE_S`], to the edge at the pencil's place along it (within the
-//!   line drawn so far), [`PRESS_EDGE_M`] into the edge and
+//!   intended line), [`PRESS_EDGE_M`] into the edge and
 //!   [`PRESS_DOWN_M`] under the paper, so that it presses as a demonstrating hand does.
 //! - **Letting go** when the pencil has been back, on the paper and within [`BACK_M`] of that
 //!   point, for [`BACK_FOR_S`], or after [`GIVE_UP_S`] whatever happened: the grip softens over
@@ -46,10 +48,13 @@ pub const LIFT_M: f64 = 0.002;
 /// After the line, the tip farther than this from the edge's foot (height included) is a
 /// stray (m).
 pub const STRAY_M: f64 = 0.003;
+/// After the line, drawn on along the edge farther than this past its intended end is an
+/// overrun (m).
+pub const OVERRUN_M: f64 = 0.01;
 /// Time over which the grip tightens or softens (s).
-pub const GRIP_S: f64 = 0.1;
+pub const GRIP_S: f64 = 0.2;
 /// Time of the corrective move (s).
-pub const CORRECTION_MOVE_S: f64 = 0.3;
+pub const CORRECTION_MOVE_S: f64 = 0.5;
 /// How far into the edge the correcting hand aims (m).
 pub const PRESS_EDGE_M: f64 = 0.001;
 /// How far under the paper the correcting hand aims (m).
@@ -70,6 +75,8 @@ pub enum Reason {
     Lifted,
     /// The pencil strayed after the line.
     Strayed,
+    /// The pencil ran on along the edge past the line's end.
+    Overran,
 }
 
 /// One takeover: when it began and ended (s of simulated time) and why.
@@ -275,11 +282,13 @@ impl Corrector {
 
     /// What is wrong with the pencil now, if anything (none before the line began).
     fn wrong(&self, pencil: &Pencil) -> Option<Reason> {
-        self.line_start?;
+        let start = self.line_start?;
         let off = self.edge.distance([pencil.tip.x, pencil.tip.y]);
         let height = pencil.tip.z - self.paper_z;
+        let along = self.edge.locate([pencil.tip.x, pencil.tip.y]).along;
         match self.line_end {
             Some(_) if off.hypot(height.max(0.0)) > STRAY_M => Some(Reason::Strayed),
+            Some(_) if along > start + self.line_length_m + OVERRUN_M => Some(Reason::Overran),
             _ if off > OFF_EDGE_M => Some(Reason::OffEdge),
             None if height > LIFT_M => Some(Reason::Lifted),
             _ => None,
@@ -287,21 +296,15 @@ impl Corrector {
     }
 
     /// Where the correcting hand aims: the edge at the pencil's place along it, kept within the
-    /// line (the intended one while it is drawn, the drawn one after); pressed into the edge and
-    /// the paper.
+    /// intended line; pressed into the edge and the paper.
     fn correction_point(&self, pencil: &Pencil) -> Vector3<f64> {
         let rest = match self.line_start {
             Some(start) => {
-                let last = if self.line_end.is_some() {
-                    self.line_far
-                } else {
-                    start + self.line_length_m
-                };
                 let along = self
                     .edge
                     .locate([pencil.tip.x, pencil.tip.y])
                     .along
-                    .clamp(start, last.max(start));
+                    .clamp(start, start + self.line_length_m);
                 let (p, _) = self.edge.point_at(along);
                 Vector3::new(p[0], p[1], self.paper_z)
             }
@@ -408,17 +411,25 @@ mod tests {
         assert!(c.line_done());
         assert!(!c.correcting());
         let n = c.corrections().len();
-        // Drawing on along the edge is no stray.
-        run(&mut c, 7.0 - 0.2, 7.0, |t| {
+        // Drawing on along the edge a little is no stray; 10 mm past the end is an overrun,
+        // brought back to the end.
+        run(&mut c, 6.8, 7.0, |t| {
             (at(stop + 0.01 * (t - 6.8), 0.0, 0.0), true)
         });
         assert_eq!(c.corrections().len(), n);
+        run(&mut c, 7.0, 7.5, |t| {
+            (at(stop + 0.002 + 0.03 * (t - 7.0), 0.0, 0.0), true)
+        });
+        assert_eq!(c.corrections()[n].reason, Reason::Overran);
+        run(&mut c, 7.5, 9.0, |_| (at(length, 0.0, 0.0), true));
+        assert!(!c.correcting());
+        let n = c.corrections().len();
         // After the line, 5 mm up: a stray.
         let end = at(0.02, 0.0, 0.0);
-        run(&mut c, 7.0, 7.01, |_| (at(0.02, 0.0, 0.005), false));
+        run(&mut c, 9.0, 9.01, |_| (at(0.02, 0.0, 0.005), false));
         assert_eq!(c.corrections()[n].reason, Reason::Strayed);
         // The correction aims back down onto the edge, where the pencil is along it.
-        run(&mut c, 7.01, 7.5, |_| (at(0.02, 0.0, 0.005), false));
+        run(&mut c, 9.01, 9.5, |_| (at(0.02, 0.0, 0.005), false));
         let f = c.hand_force(&at(0.02, 0.0, 0.005), &Vector3::zeros());
         let towards = (end - at(0.02, 0.0, 0.005)).normalize();
         assert!(f.normalize().dot(&towards) > 0.9, "{f:?}");
