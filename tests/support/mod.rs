@@ -202,6 +202,12 @@ impl Bench {
         Self::with_config(test, ::rig::faults::MATRIX_CONFIG)
     }
 
+    /// A pinned bench with `extra` TOML after the fault matrix's config (keys of sections it
+    /// does not set).
+    pub fn pinned_with(test: &str, extra: &str) -> Self {
+        Self::with_config(test, &format!("{}\n{extra}", ::rig::faults::MATRIX_CONFIG))
+    }
+
     /// A pinned bench whose logger writes episodes in JSON (full precision), so that a replay
     /// of the logged states sees what the processes saw.
     pub fn pinned_full_precision(test: &str) -> Self {
