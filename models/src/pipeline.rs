@@ -157,7 +157,7 @@ pub fn train_model(
     let demo_s = (t.drop_first_s + samples * set.policy_period_s + set.horizon_s).round();
     let mut card = model_card(config, kind, data, &outcome, &meta, demo_s);
     if let Some(c) = corrections {
-        card = with_corrections(card, c, &set, out);
+        card = with_corrections(card, c, &set, out, t.correction_weight);
     }
     std::fs::write(&outcome.card, card).map_err(|source| PipelineError::Io {
         path: outcome.card.display().to_string(),
@@ -339,7 +339,13 @@ fn chunked_card(
 }
 
 /// The card of a model trained with corrections: what they were, and its round.
-fn with_corrections(card: String, c: &Corrections, set: &dataset::Dataset, out: &Path) -> String {
+fn with_corrections(
+    card: String,
+    c: &Corrections,
+    set: &dataset::Dataset,
+    out: &Path,
+    weight: f64,
+) -> String {
     let corrected: Vec<&dataset::Sequence> =
         set.train.iter().filter(|s| s.weights.is_some()).collect();
     let marked: usize = corrected.iter().map(|s| s.weighted_steps()).sum();
@@ -356,16 +362,22 @@ fn with_corrections(card: String, c: &Corrections, set: &dataset::Dataset, out: 
     );
     format!(
         "{head}- **Corrections** (round {round}, DAgger): {n} assisted runs from `{dir}` (SHA-256 `{hash}`),\n  \
-         {marked} of their {steps} steps marked as the operator's corrections. Each training window is drawn\n  \
-         from a random episode, demonstration or assisted run alike, an assisted run's among the windows\n  \
-         that overlap a marked step; the loss weighs every demonstration step and every marked step 1, an\n  \
-         assisted run's unmarked steps (the policy's own doing) 0. Trained from scratch, with the same\n  \
-         seed, on the demonstrations and every round's corrections so far.\n\
+         {marked} of their {steps} steps marked as the operator's corrections. Each training window comes\n  \
+         from an episode drawn in proportion to its counting steps (every demonstration step, an assisted\n  \
+         run's marked ones), an assisted run's among the windows that overlap a marked step; the loss\n  \
+         weighs every demonstration step and every marked step 1, an assisted run's unmarked steps (the\n  \
+         policy's own doing) 0. Trained from scratch, with the same seed, on the demonstrations and every\n  \
+         round's corrections so far.{weight}\n\
          \n## Reproduce{tail_fixed}",
         round = c.round,
         n = corrected.len(),
         dir = c.dir.display(),
         hash = set.corrections_hash.as_deref().unwrap_or("-"),
+        weight = if (weight - 1.0).abs() > 0.0 {
+            format!(" A marked step counts as {weight} demonstration steps in the draw of windows (`training.correction_weight`).")
+        } else {
+            String::new()
+        },
         tail_fixed = tail.replacen(
             &format!("--out {name}"),
             &format!(

@@ -6,13 +6,15 @@
 //! standardised units and the loss weighs each output by its own spread ([`crate::scaling`]);
 //! the exported weights have the scaling folded in.
 //!
-//! With correction episodes (weighted sequences, [`crate::dataset`]) each window is still drawn
-//! from a random episode, demonstration or correction alike (DAgger's aggregation), a
-//! correction's window among those that overlap a marked span; the loss then weighs each step
-//! by its weight (1 on every demonstration step and on a correction's marked steps, 0 on its
-//! unmarked ones) and divides by the weights' sum. Without corrections the draws and the loss
-//! are exactly those of a run before corrections existed, so the same seed gives the same
-//! weights.
+//! With correction episodes (weighted sequences, [`crate::dataset`]) every step that counts
+//! counts the same, a demonstration's or a correction's (DAgger's aggregation), unless
+//! `training.correction_weight` counts a correction's more: a window's episode is drawn in
+//! proportion to its counting steps (all of a demonstration's, the marked ones of an assisted
+//! run's times the weight), a correction's window among those that overlap a marked span,
+//! and the loss weighs each step by its weight (1 on every demonstration step and on a
+//! correction's marked steps, 0 on its unmarked ones, the policy's own doing) over the weights'
+//! sum. Without corrections the draws and the loss are exactly those of a run before
+//! corrections existed, so the same seed gives the same weights.
 
 use crate::dataset::{Dataset, Sequence};
 use crate::policy::{LstmLayer, PolicyWeights};
@@ -344,6 +346,25 @@ pub fn train(
         });
     }
     let weighted = starts.iter().any(Option::is_some);
+    // With corrections, an episode is drawn in proportion to its counting steps, a
+    // correction's counted `correction_weight` times.
+    let cumulative: Vec<usize> = data
+        .train
+        .iter()
+        .scan(0, |sum, s| {
+            let w = if s.weights.is_some() {
+                settings.correction_weight
+            } else {
+                1.0
+            };
+            *sum += (s.weighted_steps() as f64 * w).round() as usize;
+            Some(*sum)
+        })
+        .collect();
+    let total = cumulative.last().copied().unwrap_or(0);
+    if weighted && total == 0 {
+        return Err(TrainError::Settings("no step counts in the data".into()));
+    }
     let net = Net::new(
         n_in,
         settings.hidden_size,
@@ -379,7 +400,12 @@ pub fn train(
         // Draw the windows: a random demonstration and a random start for each.
         let picks: Vec<(usize, usize)> = (0..b)
             .map(|_| {
-                let s = rng.gen_range(0..data.train.len());
+                let s = if weighted {
+                    let k = rng.gen_range(0..total);
+                    cumulative.partition_point(|&c| c <= k)
+                } else {
+                    rng.gen_range(0..data.train.len())
+                };
                 let start = match &starts[s] {
                     None => rng.gen_range(0..=data.train[s].inputs.len() - window),
                     Some(valid) => valid[rng.gen_range(0..valid.len())],

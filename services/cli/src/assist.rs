@@ -72,6 +72,8 @@ struct Row {
     marked_ticks: u64,
     drawn_mm: f64,
     clean: bool,
+    /// Why the corrector took over, each takeover in order.
+    reasons: Vec<String>,
     episode: Option<String>,
 }
 
@@ -112,6 +114,11 @@ pub fn run(args: &AssistArgs, config: &Config) -> anyhow::Result<ExitCode> {
                 marked_ticks: r.marked_ticks,
                 drawn_mm: o.drawn_m * 1e3,
                 clean: o.clean,
+                reasons: o
+                    .corrections
+                    .iter()
+                    .map(|c| c.reason.name().to_owned())
+                    .collect(),
                 episode: args
                     .out
                     .as_ref()
@@ -125,15 +132,20 @@ pub fn run(args: &AssistArgs, config: &Config) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     println!(
-        "| angle | seed | takeovers | interventions | marked ticks | drawn | clean | episode |"
+        "| angle | seed | takeovers | why | interventions | marked ticks | drawn | clean | episode |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
         println!(
-            "| {} deg | {} | {} | {} | {} | {:.1} mm | {} | {} |",
+            "| {} deg | {} | {} | {} | {} | {} | {:.1} mm | {} | {} |",
             r.angle_deg,
             r.seed,
             r.takeovers,
+            if r.reasons.is_empty() {
+                "-".to_owned()
+            } else {
+                r.reasons.join(", ")
+            },
             r.interventions,
             r.marked_ticks,
             r.drawn_mm,

@@ -28,6 +28,7 @@ pub mod faults_cmd;
 pub mod identify;
 pub mod model;
 pub mod record;
+pub mod rounds;
 pub mod sim;
 pub mod status;
 pub mod train;
@@ -151,6 +152,8 @@ pub enum Command {
     /// Runs a policy assisted in virtual time, the virtual corrector on the master; writes the
     /// runs it corrected as correction episodes (a correction round).
     Assist(assist::AssistArgs),
+    /// The correction rounds' table and figure from their evaluation and assisted runs.
+    Rounds(rounds::RoundsArgs),
     /// Swaps the running inference process's model, shows it, or checks a model file.
     #[command(subcommand)]
     Model(model::ModelCommand),
@@ -231,6 +234,7 @@ fn run_command(
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
         Command::Assist(args) => assist::run(&args, &config),
+        Command::Rounds(args) => rounds::run(&args),
         Command::Model(cmd) => model::run(cmd, &prefix, &config),
         Command::Export(cmd) => export::run(&cmd, &config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
@@ -349,6 +353,13 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
                 Some(c) => existing("--corrections", c),
                 None => Ok(()),
             }
+        }
+        Command::Rounds(a) => {
+            existing("--eval", &a.eval)?;
+            for f in &a.assist {
+                existing("--assist", f)?;
+            }
+            Ok(())
         }
         Command::Assist(a) => {
             existing("--model", &a.model)?;

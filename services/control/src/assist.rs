@@ -267,7 +267,7 @@ mod tests {
         };
         let mut d = InterventionDetector::new(&config, 0.001);
         // A firm push: on.
-        assert!((0..200).map(|_| d.step(Some(2.0))).any(|on| on));
+        assert!((0..200).any(|_| d.step(Some(2.0))));
         // Let go, with noise between 0 and twice the release threshold around a mean below it:
         // smoothed, the force stays under the threshold and the release comes.
         let off = config.release_force_n;

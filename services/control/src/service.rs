@@ -202,6 +202,9 @@ struct RemotePorts {
 }
 
 /// The controller of this process: both arms, or one side of the split law.
+// One of them lives in the loop for the process's life: the size difference costs nothing, a
+// box would cost an indirection every tick.
+#[allow(clippy::large_enum_variant)]
 enum Law {
     Both(Controller),
     Side(SideController),

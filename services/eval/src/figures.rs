@@ -322,3 +322,79 @@ pub fn generalisation(
     root.present().map_err(|e| draw_err(path, e))?;
     Ok(())
 }
+
+/// One line of [`rounds`]: a label and a value per correction round.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoundSeries {
+    /// What the line shows (`excursions > 10 mm, 15 deg`).
+    pub label: String,
+    /// (round, value).
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The correction rounds' figure: `upper` (counts of 20 trials: clean successes, excursions)
+/// and `lower` (interventions per assisted run) against the round.
+pub fn rounds(
+    path: &Path,
+    title: &str,
+    upper: &[RoundSeries],
+    lower: &[RoundSeries],
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let last = upper
+        .iter()
+        .chain(lower)
+        .flat_map(|s| s.points.iter().map(|p| p.0))
+        .fold(1.0f64, f64::max);
+    let root = BitMapBackend::new(path, (900, 800)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let root = root
+        .titled(title, ("sans-serif", 20))
+        .map_err(|e| draw_err(path, e))?;
+    let (top, bottom) = root.split_vertically(400);
+    let palette = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+    for (area, series, y_desc, y_max) in [
+        (&top, upper, "trials of 20", 21.0),
+        (
+            &bottom,
+            lower,
+            "interventions per assisted run",
+            lower
+                .iter()
+                .flat_map(|s| s.points.iter().map(|p| p.1))
+                .fold(1.0f64, f64::max)
+                * 1.2,
+        ),
+    ] {
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(-0.2..last + 0.2, 0.0..y_max)
+            .map_err(|e| draw_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("correction round")
+            .y_desc(y_desc)
+            .x_labels(last as usize + 1)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw_err(path, e))?;
+        for (i, s) in series.iter().enumerate() {
+            let color = palette[i % palette.len()];
+            chart
+                .draw_series(LineSeries::new(s.points.clone(), color.stroke_width(2)))
+                .map_err(|e| draw_err(path, e))?
+                .label(s.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            chart
+                .draw_series(s.points.iter().map(|p| Circle::new(*p, 4, color.filled())))
+                .map_err(|e| draw_err(path, e))?;
+        }
+        legend(&mut chart, path)?;
+    }
+    root.present().map_err(|e| draw_err(path, e))?;
+    Ok(())
+}

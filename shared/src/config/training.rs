@@ -50,6 +50,10 @@ pub struct TrainingConfig {
     /// trains the position-only ablation: the slave's angle and velocity only, same network,
     /// data and steps (model 2's bilateral prior then has no torque to mirror: zero torque).
     pub force_inputs: bool,
+    /// Training with corrections (`bilateral train --corrections`): how many demonstration
+    /// steps one marked correction step counts as, in the draw of windows (1: every counting step
+    /// alike, DAgger's plain aggregation). Corrections are rare beside the demonstrations.
+    pub correction_weight: f64,
     /// Model 3 (`[training.chunked]`).
     pub chunked: super::ChunkedConfig,
 }
@@ -73,6 +77,7 @@ impl Default for TrainingConfig {
             seed: 1,
             validation_episode: String::new(),
             force_inputs: true,
+            correction_weight: 1.0,
             chunked: super::ChunkedConfig::default(),
         }
     }
@@ -82,6 +87,14 @@ impl TrainingConfig {
     /// Checks every value of `[training]`; the policy period and horizon must be whole numbers
     /// of the control period `control_period_s`. The error names the first bad key.
     pub fn validate(&self, control_period_s: f64) -> Result<(), ConfigError> {
+        if !(self.correction_weight.is_finite()
+            && (0.01..=1000.0).contains(&self.correction_weight))
+        {
+            return invalid(
+                "training.correction_weight",
+                format!("must be within 0.01..=1000, got {}", self.correction_weight),
+            );
+        }
         positive("training.policy_period_s", self.policy_period_s)?;
         positive("training.horizon_s", self.horizon_s)?;
         non_negative("training.drop_first_s", self.drop_first_s)?;

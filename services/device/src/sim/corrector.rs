@@ -18,14 +18,19 @@
 //!   3. strays after the line: its tip more than [`STRAY_M`] from the edge's foot, height above
 //!      the paper included, or
 //!   4. overruns the line: drawn on along the edge more than [`OVERRUN_M`] past its intended
-//!      end.
+//!      end, or
+//!   5. stalls before the line is done: the line drawn along the edge has not grown by
+//!      [`STALL_PROGRESS_M`] for [`STALL_S`].
 //! - **The correction.** The hand grips (its stiffness rises to the demonstration's
 //!   `operator.stiffness_n_per_m` over [`GRIP_S`]) and moves the stylus, along a minimum-jerk
 //!   path over [`CORRECTION_MOVE_S`], to the edge at the pencil's place along it (within the
 //!   intended line), [`PRESS_EDGE_M`] into the edge and
 //!   [`PRESS_DOWN_M`] under the paper, so that it presses as a demonstrating hand does.
+//!   A stalled line the hand draws on itself: it slides the pencil along the edge, pressing, at
+//!   the demonstration's speed (`operator.speed_m_s`) to the intended end.
 //! - **Letting go** when the pencil has been back, on the paper and within [`BACK_M`] of that
-//!   point, for [`BACK_FOR_S`], or after [`GIVE_UP_S`] whatever happened: the grip softens over
+//!   point, for [`BACK_FOR_S`] (a stalled line: once it is done), or after [`GIVE_UP_S`] (plus
+//!   the time the rest of a stalled line takes) whatever happened: the grip softens over
 //!   [`GRIP_S`] and the hand goes along again.
 
 use crate::sim::edge::Edge;
@@ -51,6 +56,10 @@ pub const STRAY_M: f64 = 0.003;
 /// After the line, drawn on along the edge farther than this past its intended end is an
 /// overrun (m).
 pub const OVERRUN_M: f64 = 0.01;
+/// Before the line is done, the line not grown by this ... (m)
+pub const STALL_PROGRESS_M: f64 = 0.001;
+/// ... for this long is a stall (s).
+pub const STALL_S: f64 = 1.0;
 /// Time over which the grip tightens or softens (s).
 pub const GRIP_S: f64 = 0.2;
 /// Time of the corrective move (s).
@@ -77,6 +86,21 @@ pub enum Reason {
     Strayed,
     /// The pencil ran on along the edge past the line's end.
     Overran,
+    /// The line stopped growing before it was done.
+    Stalled,
+}
+
+impl Reason {
+    /// A short lower-case name for tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Reason::OffEdge => "off the edge",
+            Reason::Lifted => "lifted",
+            Reason::Strayed => "strayed",
+            Reason::Overran => "overran",
+            Reason::Stalled => "stopped short",
+        }
+    }
 }
 
 /// One takeover: when it began and ended (s of simulated time) and why.
@@ -107,6 +131,8 @@ enum State {
         from: Vector3<f64>,
         to: Vector3<f64>,
         back_since: Option<f64>,
+        /// A stalled line: the hand draws it on from this point along the edge.
+        slide_from: Option<f64>,
     },
 }
 
@@ -116,6 +142,7 @@ pub struct Corrector {
     edge: Edge,
     paper_z: f64,
     line_length_m: f64,
+    speed_m_s: f64,
     grip_n_per_m: f64,
     grip_damping: f64,
     /// Where the hand wants the stylus (m) and its velocity (m/s).
@@ -132,6 +159,8 @@ pub struct Corrector {
     line_far: f64,
     /// Where the line ended once done.
     line_end: Option<Vector3<f64>>,
+    /// When the line last grew by `STALL_PROGRESS_M`, and how far it was then.
+    advanced: (f64, f64),
     corrections: Vec<Correction>,
 }
 
@@ -144,6 +173,7 @@ impl Corrector {
             edge: Edge::from_config(world),
             paper_z: world.paper_height_m,
             line_length_m: demo.line_length_m,
+            speed_m_s: demo.speed_m_s,
             grip_n_per_m: demo.stiffness_n_per_m,
             grip_damping: demo.damping_n_s_per_m,
             target: Vector3::zeros(),
@@ -155,6 +185,7 @@ impl Corrector {
             line_start: None,
             line_far: 0.0,
             line_end: None,
+            advanced: (0.0, 0.0),
             corrections: Vec::new(),
         }
     }
@@ -181,7 +212,7 @@ impl Corrector {
 
     /// Once per tick at time `t` (s): sees `pencil`, finds the stylus at `x`, and decides.
     pub fn update(&mut self, t: f64, dt: f64, pencil: &Pencil, x: &Vector3<f64>) {
-        self.watch_line(pencil);
+        self.watch_line(t, pencil);
         if self.trail.is_none() {
             // The first tick: the hand takes the stylus where it is, at rest.
             self.target = *x;
@@ -192,13 +223,16 @@ impl Corrector {
         let trail = *trail;
         match self.state {
             State::Following => {
-                if let Some(reason) = self.wrong(pencil) {
+                if let Some(reason) = self.wrong(t, pencil) {
                     let to = self.correction_point(pencil);
+                    let slide_from = (reason == Reason::Stalled)
+                        .then(|| self.edge.locate([pencil.tip.x, pencil.tip.y]).along);
                     self.state = State::Correcting {
                         since: t,
                         from: trail,
                         to,
                         back_since: None,
+                        slide_from,
                     };
                     self.corrections.push(Correction {
                         start_s: t,
@@ -213,20 +247,36 @@ impl Corrector {
                 from,
                 to,
                 back_since,
+                slide_from,
             } => {
                 let s = minimum_jerk((t - since) / CORRECTION_MOVE_S);
-                self.target = from + (to - from) * s;
+                let aim_at = match (slide_from, self.line_start) {
+                    // A stalled line: on along the edge at the demonstration's speed, to its end.
+                    (Some(along), Some(start)) => {
+                        let ramp = minimum_jerk((t - since) / CORRECTION_MOVE_S);
+                        let reached = (along + self.speed_m_s * (t - since) * ramp)
+                            .min(start + self.line_length_m);
+                        self.pressed_at(reached)
+                    }
+                    _ => to,
+                };
+                self.target = from + (aim_at - from) * s;
                 // Back: the pencil at the correction's point (the press offsets aside) and on
-                // the paper.
+                // the paper; a stalled line once it is done.
                 let aim = self.resting_point(&to);
-                let back = pencil.marking && (pencil.tip - aim).norm() <= BACK_M;
+                let back = match slide_from {
+                    Some(_) => self.line_done(),
+                    None => pencil.marking && (pencil.tip - aim).norm() <= BACK_M,
+                };
                 let back_since = match (back, back_since) {
                     (true, None) => Some(t),
                     (true, b) => b,
                     (false, _) => None,
                 };
+                let give_up = GIVE_UP_S
+                    + slide_from.map_or(0.0, |_| self.line_length_m / self.speed_m_s.max(1e-3));
                 let released =
-                    back_since.is_some_and(|b| t - b >= BACK_FOR_S) || t - since >= GIVE_UP_S;
+                    back_since.is_some_and(|b| t - b >= BACK_FOR_S) || t - since >= give_up;
                 if released {
                     self.state = State::Following;
                     // The going-along hand starts from where the correcting one aimed.
@@ -240,6 +290,7 @@ impl Corrector {
                         from,
                         to,
                         back_since,
+                        slide_from,
                     };
                 }
             }
@@ -260,18 +311,22 @@ impl Corrector {
         };
     }
 
-    /// Follows the line: its start, its farthest mark, its end.
-    fn watch_line(&mut self, pencil: &Pencil) {
+    /// Follows the line: its start, its farthest mark, its end, when it last grew.
+    fn watch_line(&mut self, t: f64, pencil: &Pencil) {
         let frame = self.edge.locate([pencil.tip.x, pencil.tip.y]);
         let near = self.edge.distance([pencil.tip.x, pencil.tip.y]) <= TOUCH_M;
         if self.line_start.is_none() && near {
             self.line_start = Some(frame.along);
             self.line_far = frame.along;
+            self.advanced = (t, frame.along);
         }
         if let Some(start) = self.line_start {
             if near && pencil.marking {
                 // The line runs in the edge's drawing direction (+along).
                 self.line_far = self.line_far.max(frame.along);
+            }
+            if self.line_far >= self.advanced.1 + STALL_PROGRESS_M {
+                self.advanced = (t, self.line_far);
             }
             if self.line_end.is_none() && self.line_far - start >= self.line_length_m {
                 let (p, _) = self.edge.point_at(self.line_far);
@@ -280,8 +335,8 @@ impl Corrector {
         }
     }
 
-    /// What is wrong with the pencil now, if anything (none before the line began).
-    fn wrong(&self, pencil: &Pencil) -> Option<Reason> {
+    /// What is wrong with the pencil at `t`, if anything (none before the line began).
+    fn wrong(&self, t: f64, pencil: &Pencil) -> Option<Reason> {
         let start = self.line_start?;
         let off = self.edge.distance([pencil.tip.x, pencil.tip.y]);
         let height = pencil.tip.z - self.paper_z;
@@ -291,6 +346,7 @@ impl Corrector {
             Some(_) if along > start + self.line_length_m + OVERRUN_M => Some(Reason::Overran),
             _ if off > OFF_EDGE_M => Some(Reason::OffEdge),
             None if height > LIFT_M => Some(Reason::Lifted),
+            None if t - self.advanced.0 > STALL_S => Some(Reason::Stalled),
             _ => None,
         }
     }
@@ -314,6 +370,17 @@ impl Corrector {
         Vector3::new(
             rest.x + frame.normal[0] * PRESS_EDGE_M,
             rest.y + frame.normal[1] * PRESS_EDGE_M,
+            self.paper_z - PRESS_DOWN_M,
+        )
+    }
+
+    /// The edge point at `along`, pressed into the edge and the paper as a correcting hand
+    /// aims.
+    fn pressed_at(&self, along: f64) -> Vector3<f64> {
+        let (p, frame) = self.edge.point_at(along);
+        Vector3::new(
+            p[0] + frame.normal[0] * PRESS_EDGE_M,
+            p[1] + frame.normal[1] * PRESS_EDGE_M,
             self.paper_z - PRESS_DOWN_M,
         )
     }
@@ -433,6 +500,37 @@ mod tests {
         let f = c.hand_force(&at(0.02, 0.0, 0.005), &Vector3::zeros());
         let towards = (end - at(0.02, 0.0, 0.005)).normalize();
         assert!(f.normalize().dot(&towards) > 0.9, "{f:?}");
+    }
+
+    #[test]
+    fn a_stalled_line_is_drawn_on_to_its_end() {
+        let mut c = Corrector::new(&OperatorConfig::default(), &world(), 3);
+        let length = Demonstration::draw(&OperatorConfig::default(), &world(), 3).line_length_m;
+        // 10 mm of line, then the pencil stops on the edge.
+        run(&mut c, 0.0, 1.0, |t| (at(0.01 * t, 0.0, 0.0), true));
+        run(&mut c, 1.0, 1.9, |_| (at(0.01, 0.0, 0.0), true));
+        assert!(
+            c.corrections().is_empty(),
+            "not yet a second without progress"
+        );
+        run(&mut c, 1.9, 2.1, |_| (at(0.01, 0.0, 0.0), true));
+        assert_eq!(c.corrections()[0].reason, Reason::Stalled);
+        // The hand aims on along the edge: its force on a stylus left at 10 mm points along.
+        run(&mut c, 2.1, 3.0, |_| (at(0.01, 0.0, 0.0), true));
+        let f = c.hand_force(&at(0.01, 0.0, 0.0), &Vector3::zeros());
+        let along = (at(0.02, 0.0, 0.0) - at(0.01, 0.0, 0.0)).normalize();
+        assert!(f.dot(&along) > 0.5, "{f:?}");
+        // The pencil follows it to the end: the line done, it lets go.
+        let t0 = 3.0;
+        run(&mut c, t0, t0 + 5.0, |t| {
+            (
+                at((0.01 + 0.015 * (t - t0)).min(length + 0.0005), 0.0, 0.0),
+                true,
+            )
+        });
+        assert!(c.line_done());
+        assert!(!c.correcting());
+        assert!(c.corrections()[0].end_s.is_some());
     }
 
     #[test]
