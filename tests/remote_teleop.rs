@@ -53,7 +53,7 @@ type Counters = std::collections::BTreeMap<String, u64>;
 fn telling(name: &str) -> bool {
     [
         "Retrans", "Loss", "Drop", "Timeout", "Discard", "Recovery", "Reorder", "Probe", "Undo",
-        "Prune", "Collapse", "Overflow", "Dsack", "DSACK", "Errors",
+        "Prune", "Collapse", "Overflow", "Dsack", "DSACK", "Errors", "Window", "Delayed", "Quick",
     ]
     .iter()
     .any(|w| name.contains(w))
@@ -74,6 +74,25 @@ impl TransportSampler {
                 let t = clock.now();
                 let mut all = Counters::new();
                 for (side, ns) in ["lab", "far"].iter().zip(&namespaces) {
+                    // Each connection's congestion window and segments not yet acknowledged.
+                    if let Ok(text) = bridge::netlab::tcp_sockets(ns) {
+                        for (i, sock) in
+                            text.split("\n").filter(|l| l.contains("cwnd:")).enumerate()
+                        {
+                            for key in ["cwnd:", "unacked:"] {
+                                if let Some(v) = sock
+                                    .split_whitespace()
+                                    .find_map(|w| w.strip_prefix(key))
+                                    .and_then(|v| v.parse::<u64>().ok())
+                                {
+                                    all.insert(
+                                        format!("{side}.sock{i}.{}", key.trim_end_matches(':')),
+                                        v,
+                                    );
+                                }
+                            }
+                        }
+                    }
                     if let Ok(c) = bridge::netlab::kernel_counters(ns) {
                         all.extend(
                             c.into_iter()
@@ -118,13 +137,32 @@ fn transport_report(samples: &[(u64, Counters)], losses: &[(u64, &str)]) -> Stri
         samples.len(),
         increases(&first.1, &last.1)
     );
+    let windows = |c: &Counters| -> Vec<(String, u64)> {
+        c.iter()
+            .filter(|(n, _)| n.contains(".sock"))
+            .map(|(n, v)| (n.clone(), *v))
+            .collect()
+    };
     for (t0, whose) in losses {
         let i = samples.iter().rposition(|(t, _)| t <= t0).unwrap_or(0);
         let j = (i + 2).min(samples.len() - 1);
         out.push_str(&format!(
-            "\n  loss at {:.3} s ({whose}): {:?}",
+            "\n  loss at {:.3} s ({whose}): {:?}; windows before {:?}, after {:?}",
             (*t0 - first.0) as f64 / 1e9,
             increases(&samples[i].1, &samples[j].1)
+                .into_iter()
+                .filter(|(n, _)| !n.contains(".sock"))
+                .collect::<Vec<_>>(),
+            windows(&samples[i].1),
+            windows(&samples[j].1)
+        ));
+    }
+    // The connections' windows over the run, every second.
+    for (t, c) in samples.iter().step_by(5) {
+        out.push_str(&format!(
+            "\n  {:.1} s: {:?}",
+            (*t - first.0) as f64 / 1e9,
+            windows(c)
         ));
     }
     out

@@ -106,6 +106,26 @@ pub fn kernel_counters(
     Ok(parse_counters(&String::from_utf8_lossy(&out.stdout)))
 }
 
+/// Each TCP connection's state in namespace `netns` (`ss -tinH`: one line per socket with its
+/// addresses, then `cwnd:`, `unacked:`, `segs_out:` and the rest), as `ss` prints it.
+pub fn tcp_sockets(netns: &str) -> Result<String, NetLabError> {
+    let args = ["netns", "exec", netns, "ss", "-tinH"];
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| NetLabError::Ip {
+            args: args.join(" "),
+            reason: format!("cannot run ip (iproute2): {e}"),
+        })?;
+    if !out.status.success() {
+        return Err(NetLabError::Ip {
+            args: args.join(" "),
+            reason: String::from_utf8_lossy(&out.stderr).trim().to_owned(),
+        });
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
 /// `nstat`'s lines (`#kernel`, then `Name value rate`) as name → value.
 fn parse_counters(text: &str) -> std::collections::BTreeMap<String, u64> {
     text.lines()
