@@ -57,17 +57,7 @@ fn the_corrector_takes_over_and_lets_go_and_control_marks_only_that() {
         let e = logger::reader::read_episode(&path).unwrap();
         assert!(e.truncated.is_none(), "{:?}", e.truncated);
         let (device_cpu, control_cpu) = witnesses.finish();
-        match support::control_answered_every_sample(&e, &device_cpu, &control_cpu) {
-            Ok(summary) => {
-                println!("{summary}");
-                Some(e)
-            }
-            Err(support::Judged::NotJudged(why)) => {
-                println!("{why}");
-                None
-            }
-            Err(support::Judged::Failed(why)) => panic!("{why}"),
-        }
+        support::judged_no_skip(&e, &[device_cpu, control_cpu]).then_some(e)
     });
     let states = &e.control_states;
     let truths = &e.sim_truth;
@@ -79,11 +69,9 @@ fn the_corrector_takes_over_and_lets_go_and_control_marks_only_that() {
             .all(|s| s.mode == ControlMode::Assist as u32),
         "assist throughout (no safety stop)"
     );
-    // The hand's true force at the stylus and control's mark, per device tick.
-    let hand: std::collections::HashMap<u64, f64> = truths
-        .iter()
-        .map(|t| (t.header.seq, norm(t.operator_force)))
-        .collect();
+    // The simulator's truth (the hand's true force at the stylus) by device tick.
+    let truth_of: std::collections::HashMap<u64, &shared::frames::SimTruth> =
+        truths.iter().map(|t| (t.header.seq, t)).collect();
     let marked =
         |s: &shared::frames::ControlState| s.flags & control_flags::OPERATOR_INTERVENED != 0;
     let spans: Vec<(usize, usize)> = {
@@ -108,8 +96,8 @@ fn the_corrector_takes_over_and_lets_go_and_control_marks_only_that() {
         // 300 ms before.
         let pushed = states[from.saturating_sub(300)..=from]
             .iter()
-            .filter_map(|s| hand.get(&s.sample_seq))
-            .fold(0.0f64, |a, &b| a.max(b));
+            .filter_map(|s| truth_of.get(&s.sample_seq))
+            .fold(0.0f64, |a, t| a.max(norm(t.operator_force)));
         assert!(
             pushed > shared::config::AssistConfig::default().intervene_force_n,
             "a mark at tick {from} with the hand's force at most {pushed:.2} N before it"
@@ -130,8 +118,6 @@ fn the_corrector_takes_over_and_lets_go_and_control_marks_only_that() {
     // is light and the master's reaction control reads is the hand's, action for reaction.
     let follow = &states[1000..spans[0].0.saturating_sub(300)];
     assert!(follow.len() > 1000, "{} ticks of going along", follow.len());
-    let truth_of: std::collections::HashMap<u64, &shared::frames::SimTruth> =
-        truths.iter().map(|t| (t.header.seq, t)).collect();
     let (mut err2, mut n, mut heaviest) = (0.0, 0usize, 0.0f64);
     for s in follow {
         let Some(t) = truth_of.get(&s.sample_seq) else {

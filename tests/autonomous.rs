@@ -78,17 +78,7 @@ fn assert_no_control_tick_missed(
     witnesses: support::PinnedWitnesses,
 ) -> bool {
     let (device_cpu, control_cpu) = witnesses.finish();
-    match support::control_answered_every_sample(e, &device_cpu, &control_cpu) {
-        Ok(summary) => {
-            println!("{summary}");
-            true
-        }
-        Err(support::Judged::NotJudged(why)) => {
-            println!("{why}");
-            false
-        }
-        Err(support::Judged::Failed(why)) => panic!("{why}"),
-    }
+    support::judged_no_skip(e, &[device_cpu, control_cpu])
 }
 
 #[test]

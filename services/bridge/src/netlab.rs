@@ -65,6 +65,11 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> NetLabError {
 
 /// Runs `ip ARGS`.
 fn ip(args: &[&str]) -> Result<(), NetLabError> {
+    ip_output(args).map(|_| ())
+}
+
+/// Runs `ip ARGS` and returns what it printed; a failure names the arguments and `ip`'s reason.
+fn ip_output(args: &[&str]) -> Result<String, NetLabError> {
     let out = Command::new("ip")
         .args(args)
         .output()
@@ -73,7 +78,7 @@ fn ip(args: &[&str]) -> Result<(), NetLabError> {
             reason: format!("cannot run ip (iproute2): {e}"),
         })?;
     if out.status.success() {
-        Ok(())
+        Ok(String::from_utf8_lossy(&out.stdout).into_owned())
     } else {
         Err(NetLabError::Ip {
             args: args.join(" "),
@@ -89,41 +94,13 @@ fn ip(args: &[&str]) -> Result<(), NetLabError> {
 pub fn kernel_counters(
     netns: &str,
 ) -> Result<std::collections::BTreeMap<String, u64>, NetLabError> {
-    let args = ["netns", "exec", netns, "nstat", "-asz"];
-    let out = Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| NetLabError::Ip {
-            args: args.join(" "),
-            reason: format!("cannot run ip (iproute2): {e}"),
-        })?;
-    if !out.status.success() {
-        return Err(NetLabError::Ip {
-            args: args.join(" "),
-            reason: String::from_utf8_lossy(&out.stderr).trim().to_owned(),
-        });
-    }
-    Ok(parse_counters(&String::from_utf8_lossy(&out.stdout)))
+    ip_output(&["netns", "exec", netns, "nstat", "-asz"]).map(|text| parse_counters(&text))
 }
 
 /// Each TCP connection's state in namespace `netns` (`ss -tinH`: one line per socket with its
 /// addresses, then `cwnd:`, `unacked:`, `segs_out:` and the rest), as `ss` prints it.
 pub fn tcp_sockets(netns: &str) -> Result<String, NetLabError> {
-    let args = ["netns", "exec", netns, "ss", "-tinH"];
-    let out = Command::new("ip")
-        .args(args)
-        .output()
-        .map_err(|e| NetLabError::Ip {
-            args: args.join(" "),
-            reason: format!("cannot run ip (iproute2): {e}"),
-        })?;
-    if !out.status.success() {
-        return Err(NetLabError::Ip {
-            args: args.join(" "),
-            reason: String::from_utf8_lossy(&out.stderr).trim().to_owned(),
-        });
-    }
-    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+    ip_output(&["netns", "exec", netns, "ss", "-tinH"])
 }
 
 /// `nstat`'s lines (`#kernel`, then `Name value rate`) as name → value.

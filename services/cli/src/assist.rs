@@ -41,7 +41,7 @@ pub struct AssistArgs {
     #[arg(long, default_value_t = CORRECTION_FIRST_SEED)]
     pub seed: u64,
     /// The conditions: `paper` or `hard`.
-    #[arg(long, default_value = "hard", value_parser = parse_conditions)]
+    #[arg(long, default_value = "hard", value_parser = crate::eval::parse_conditions)]
     pub conditions: Conditions,
     /// Length of a run (s).
     #[arg(long, default_value_t = 12.0)]
@@ -56,10 +56,6 @@ pub struct AssistArgs {
     /// Print the JSON of every run instead of the table.
     #[arg(long)]
     pub json: bool,
-}
-
-fn parse_conditions(s: &str) -> Result<Conditions, String> {
-    s.parse()
 }
 
 /// One run as printed.

@@ -275,14 +275,10 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
             .iter()
             .filter(|s| s.flags & shared::frames::control_flags::OPERATOR_INTERVENED != 0)
             .count();
-        let begun = episode
-            .control_states
-            .windows(2)
-            .filter(|w| {
-                let f = shared::frames::control_flags::OPERATOR_INTERVENED;
-                w[1].flags & f != 0 && w[0].flags & f == 0
-            })
-            .count();
+        let begun = eval::episode_trace::spans_begun(
+            &episode.control_states,
+            shared::frames::control_flags::OPERATOR_INTERVENED,
+        );
         println!(
             "the operator intervened {begun} time(s), {marked} ticks marked as corrections{}",
             if marked == 0 {

@@ -104,7 +104,8 @@ pub struct EvalArgs {
     pub json: bool,
 }
 
-fn parse_conditions(s: &str) -> Result<Conditions, String> {
+/// `--conditions`: `paper` or `hard` (also `bilateral assist`'s).
+pub(crate) fn parse_conditions(s: &str) -> Result<Conditions, String> {
     s.parse()
 }
 

@@ -10,10 +10,10 @@
 use crate::conditions::Conditions;
 use crate::trial::{run_trial_observed, Pilot, TrialObserver, TrialOutcome, TrialSettings};
 use control::chunk_blend::Chunk;
+use harness::record::{finish_virtual_time, write_tick};
 use inference::PolicyRunner;
-use logger::episode::{summary_metadata, EpisodeError, EpisodeFile, SummaryFacts, WriterSettings};
+use logger::episode::{EpisodeError, EpisodeFile, WriterSettings};
 use shared::frames::{control_flags, PolicyCommand};
-use shared::units::nanos_from_seconds;
 use shared::Config;
 use std::path::{Path, PathBuf};
 
@@ -41,20 +41,15 @@ pub struct AssistedRun {
 
 /// Writes a trial as an episode as it runs; the first write error is kept and ends the writing.
 struct Recorder {
-    file: Option<EpisodeFile>,
+    file: EpisodeFile,
     failure: Option<EpisodeError>,
     marked: u64,
 }
 
 impl Recorder {
     fn write(&mut self, f: impl FnOnce(&mut EpisodeFile) -> Result<(), EpisodeError>) {
-        if self.failure.is_some() {
-            return;
-        }
-        if let Some(file) = self.file.as_mut() {
-            if let Err(e) = f(file) {
-                self.failure = Some(e);
-            }
+        if self.failure.is_none() {
+            self.failure = f(&mut self.file).err();
         }
     }
 }
@@ -64,14 +59,7 @@ impl TrialObserver for Recorder {
         if tick.state.flags & control_flags::OPERATOR_INTERVENED != 0 {
             self.marked += 1;
         }
-        let t = tick.sample.header.stamp_ns;
-        self.write(|file| {
-            let w = file.writer();
-            w.write(&tick.sample, t)?;
-            w.write(&tick.truth, t)?;
-            w.write(&tick.command, t)?;
-            w.write(&tick.state, t)
-        });
+        self.write(|file| write_tick(file, tick));
     }
 
     fn command(&mut self, command: &PolicyCommand, arrival_ns: u64) {
@@ -98,7 +86,7 @@ pub fn assisted_run(
 ) -> Result<AssistedRun, AssistError> {
     let settings = WriterSettings::from_config(&config.logger);
     let mut recorder = Recorder {
-        file: Some(EpisodeFile::create(dir, name, settings)?),
+        file: EpisodeFile::create(dir, name, settings)?,
         failure: None,
         marked: 0,
     };
@@ -117,24 +105,11 @@ pub fn assisted_run(
     if let Some(e) = recorder.failure {
         return Err(e.into());
     }
-    let file = recorder.file.take().expect("the recorder's file");
-    let path = file.path().to_owned();
-    let ticks = (seconds / config.control.period_s).round() as u64;
-    let facts = SummaryFacts {
-        name: name.to_owned(),
-        ticks_requested: ticks,
-        first_device_seq: Some(0),
-        started_ns: 0,
-        stopped_ns: ticks * nanos_from_seconds(config.control.period_s),
-        clock: "virtual-time",
-        ..SummaryFacts::default()
-    };
-    let meta = summary_metadata(&facts, |c| file.count(c));
-    let written = file.finish(meta)?;
+    let written = finish_virtual_time(recorder.file, name, seconds, config.control.period_s)?;
     let episode = if recorder.marked > 0 {
         Some(written)
     } else {
-        let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_file(&written);
         None
     };
     Ok(AssistedRun {

@@ -105,14 +105,10 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         .iter()
         .filter(|s| s.flags & shared::frames::control_flags::POLICY_STALE != 0)
         .count() as u64;
-    let safety_stops = episode
-        .control_states
-        .windows(2)
-        .filter(|w| {
-            let stop = shared::frames::control_flags::ENVELOPE_STOP;
-            w[1].flags & stop != 0 && w[0].flags & stop == 0
-        })
-        .count() as u64;
+    let safety_stops = spans_begun(
+        &episode.control_states,
+        shared::frames::control_flags::ENVELOPE_STOP,
+    ) as u64;
     trial_outcome(
         world,
         world.ruler_angle_deg,
@@ -125,6 +121,15 @@ pub fn outcome(config: &Config, episode: &Episode, seed: u64) -> TrialOutcome {
         &delays,
         trace,
     )
+}
+
+/// How many spans of consecutive states with `flag` set begin after the first state (a safety
+/// stop, an operator's intervention).
+pub fn spans_begun(states: &[shared::frames::ControlState], flag: u32) -> usize {
+    states
+        .windows(2)
+        .filter(|w| w[1].flags & flag != 0 && w[0].flags & flag == 0)
+        .count()
 }
 
 /// How long after a state's stamp control may have read the command it used: its tick starts

@@ -4,10 +4,44 @@
 
 use crate::metrics::Report;
 use crate::teleop;
+use crate::Tick;
 use logger::episode::{summary_metadata, EpisodeError, EpisodeFile, SummaryFacts, WriterSettings};
 use shared::units::nanos_from_seconds;
 use shared::Config;
 use std::path::{Path, PathBuf};
+
+/// Writes one tick's frames (device sample, ground truth, torque command, control state, in
+/// that order, each at the sample's stamp), as the logger records them.
+pub fn write_tick(file: &mut EpisodeFile, tick: &Tick) -> Result<(), EpisodeError> {
+    let t = tick.sample.header.stamp_ns;
+    let w = file.writer();
+    w.write(&tick.sample, t)?;
+    w.write(&tick.truth, t)?;
+    w.write(&tick.command, t)?;
+    w.write(&tick.state, t)
+}
+
+/// Finishes `file`, a run of `seconds` in virtual time at control period `period_s` recorded
+/// as `name`, with the summary the logger writes (`clock` = `virtual-time`).
+pub fn finish_virtual_time(
+    file: EpisodeFile,
+    name: &str,
+    seconds: f64,
+    period_s: f64,
+) -> Result<PathBuf, EpisodeError> {
+    let ticks = (seconds / period_s).round() as u64;
+    let facts = SummaryFacts {
+        name: name.to_owned(),
+        ticks_requested: ticks,
+        first_device_seq: Some(0),
+        started_ns: 0,
+        stopped_ns: ticks * nanos_from_seconds(period_s),
+        clock: "virtual-time",
+        ..SummaryFacts::default()
+    };
+    let meta = summary_metadata(&facts, |c| file.count(c));
+    file.finish(meta)
+}
 
 /// Runs demonstration `seed` for `seconds` and writes it as episode `name` in `dir`.
 /// Returns the finished file and the run's metrics.
@@ -25,13 +59,7 @@ pub fn record_episode(
         if failure.is_some() {
             return;
         }
-        let t = tick.sample.header.stamp_ns;
-        let w = file.writer();
-        let result = w
-            .write(&tick.sample, t)
-            .and_then(|_| w.write(&tick.truth, t))
-            .and_then(|_| w.write(&tick.command, t))
-            .and_then(|_| w.write(&tick.state, t));
+        let result = write_tick(&mut file, tick);
         if let Err(e) = result {
             failure = Some(e);
         }
@@ -39,16 +67,8 @@ pub fn record_episode(
     if let Some(e) = failure {
         return Err(e);
     }
-    let ticks = (seconds / config.control.period_s).round() as u64;
-    let facts = SummaryFacts {
-        name: name.to_owned(),
-        ticks_requested: ticks,
-        first_device_seq: Some(0),
-        started_ns: 0,
-        stopped_ns: ticks * nanos_from_seconds(config.control.period_s),
-        clock: "virtual-time",
-        ..SummaryFacts::default()
-    };
-    let meta = summary_metadata(&facts, |c| file.count(c));
-    Ok((file.finish(meta)?, report))
+    Ok((
+        finish_virtual_time(file, name, seconds, config.control.period_s)?,
+        report,
+    ))
 }

@@ -223,8 +223,9 @@ impl Corrector {
         let trail = *trail;
         match self.state {
             State::Following => {
-                if let Some(reason) = self.wrong(t, pencil) {
-                    let to = self.correction_point(pencil);
+                // (Nothing is wrong before the line began.)
+                if let (Some(reason), Some(start)) = (self.wrong(t, pencil), self.line_start) {
+                    let to = self.correction_point(start, pencil);
                     let slide_from = (reason == Reason::Stalled)
                         .then(|| self.edge.locate([pencil.tip.x, pencil.tip.y]).along);
                     self.state = State::Correcting {
@@ -352,26 +353,14 @@ impl Corrector {
     }
 
     /// Where the correcting hand aims: the edge at the pencil's place along it, kept within the
-    /// intended line; pressed into the edge and the paper.
-    fn correction_point(&self, pencil: &Pencil) -> Vector3<f64> {
-        let rest = match self.line_start {
-            Some(start) => {
-                let along = self
-                    .edge
-                    .locate([pencil.tip.x, pencil.tip.y])
-                    .along
-                    .clamp(start, start + self.line_length_m);
-                let (p, _) = self.edge.point_at(along);
-                Vector3::new(p[0], p[1], self.paper_z)
-            }
-            None => pencil.tip,
-        };
-        let frame = self.edge.locate([rest.x, rest.y]);
-        Vector3::new(
-            rest.x + frame.normal[0] * PRESS_EDGE_M,
-            rest.y + frame.normal[1] * PRESS_EDGE_M,
-            self.paper_z - PRESS_DOWN_M,
-        )
+    /// intended line from `start`; pressed into the edge and the paper.
+    fn correction_point(&self, start: f64, pencil: &Pencil) -> Vector3<f64> {
+        let along = self
+            .edge
+            .locate([pencil.tip.x, pencil.tip.y])
+            .along
+            .clamp(start, start + self.line_length_m);
+        self.pressed_at(along)
     }
 
     /// The edge point at `along`, pressed into the edge and the paper as a correcting hand
