@@ -168,15 +168,221 @@ fn transport_report(samples: &[(u64, Counters)], losses: &[(u64, &str)]) -> Stri
     out
 }
 
+/// Ticks from `from` (exclusive) to `to` in which no new report of the master arrived at the
+/// slave: the master's values the slave's state carries (the last report's angle, velocity and
+/// reaction, floats that change every report) did not change. Returns the longest such run.
+fn master_silence(states: &[ControlState], from: usize, to: usize) -> usize {
+    let same = |a: &ControlState, b: &ControlState| {
+        a.master.angle == b.master.angle
+            && a.master.velocity == b.master.velocity
+            && a.master.reaction_torque == b.master.reaction_torque
+    };
+    let (mut longest, mut run) = (0, 0);
+    for k in from.max(1)..to.min(states.len()) {
+        run = if same(&states[k], &states[k - 1]) {
+            run + 1
+        } else {
+            0
+        };
+        longest = longest.max(run);
+    }
+    longest
+}
+
+/// The wire's one-way delay and jitter in the demonstration.
+const WIRE_DELAY: Duration = Duration::from_millis(10);
+const WIRE_JITTER: Duration = Duration::from_millis(1);
+
+/// The wire and the bridges are normal-priority processes: two witnesses at their priority, one
+/// on each CPU, tell a stall of the host from a loss of the link's own.
+fn link_witnesses() -> Vec<shared::witness::Witness> {
+    (0..2)
+        .map(|cpu| {
+            shared::witness::Witness::start(shared::witness::Settings::new(
+                1_000_000,
+                0,
+                Some(cpu),
+                150.0,
+            ))
+            .unwrap()
+        })
+        .collect()
+}
+
+/// One loss of the link after first contact, as the slave side recorded it.
+#[derive(Debug, Clone, Copy)]
+struct Loss {
+    /// Its first tick in the episode.
+    tick: usize,
+    /// Ticks it held.
+    held: usize,
+    /// Whether a witness shows the host stalled long enough to make it.
+    host: bool,
+}
+
+impl Loss {
+    fn whose(&self) -> &'static str {
+        if self.host {
+            "host"
+        } else {
+            "own"
+        }
+    }
+}
+
+/// The losses of the link from tick `first` on. A loss is the host's only when a witness was
+/// late by half the stall it needs, at a moment where that stall must have been: the side went
+/// safe after hearing nothing new for the 10 ms timeout and stayed safe `held` ticks, so frames
+/// were `timeout + held` ms apart, of which the wire's jitter accounts for `2 × jitter`; the stall
+/// lies between one wire delay (and the timeout) before the loss began and its end.
+fn link_losses(
+    states: &[ControlState],
+    first: usize,
+    records: &[shared::witness::Record],
+    one_way: Duration,
+) -> Vec<Loss> {
+    const MS: u64 = 1_000_000;
+    let timeout_ms = Config::default().control.remote.link_timeout_ms as u64;
+    let jitter_ms = WIRE_JITTER.as_millis() as u64;
+    let mut losses: Vec<Loss> = Vec::new();
+    for (i, s) in states.iter().enumerate().skip(first) {
+        if s.flags & control_flags::LINK_LOST == 0 {
+            continue;
+        }
+        match losses.last_mut() {
+            Some(last) if last.tick + last.held == i => last.held += 1,
+            _ => losses.push(Loss {
+                tick: i,
+                held: 1,
+                host: false,
+            }),
+        }
+    }
+    for l in &mut losses {
+        let t0 = states[l.tick].header.stamp_ns;
+        let stall = (timeout_ms + l.held as u64).saturating_sub(2 * jitter_ms) * MS;
+        let from = t0.saturating_sub(one_way.as_nanos() as u64 + (timeout_ms + 2 * jitter_ms) * MS);
+        let to = t0 + l.held as u64 * MS;
+        l.host = records
+            .iter()
+            .any(|r| r.worst_lateness_during(from, to) >= stall / 2);
+    }
+    losses
+}
+
+/// The link's verdict over `after` ticks from first contact: no loss with the host on time (the
+/// cause of the ones seen before, BBR's RTT probe, is gone with CUBIC in the namespaces:
+/// `bridge::netlab`), and the host's own stalls, which a pass allows, cost at most 1 % of the ticks
+/// and end within 100 ticks (a loss the episode's end cut off counts as ended).
+fn losses_verdict(losses: &[Loss], after: usize) -> Result<String, String> {
+    const LONGEST_LOSS: usize = 100;
+    let held: usize = losses.iter().map(|l| l.held).sum();
+    let own: Vec<(usize, usize)> = losses
+        .iter()
+        .filter(|l| !l.host)
+        .map(|l| (l.tick, l.held))
+        .collect();
+    let host = losses.len() - own.len();
+    let summary = format!(
+        "link lost after it came up: {held} of {after} ticks, in {host} losses of the host's and {} \
+         with the host on time; losses (tick, ticks held, whose): {:?}",
+        own.len(),
+        losses
+            .iter()
+            .map(|l| (l.tick, l.held, l.whose()))
+            .collect::<Vec<_>>()
+    );
+    let mut failures = Vec::new();
+    if !own.is_empty() {
+        failures.push(format!(
+            "the link was lost with the host on time (tick, ticks held): {own:?}"
+        ));
+    }
+    if held * 100 > after {
+        failures.push(format!("the link was lost for {held} of {after} ticks"));
+    }
+    for l in losses.iter().filter(|l| l.held > LONGEST_LOSS) {
+        failures.push(format!(
+            "the link, lost at tick {} ({}), stayed lost for {} ticks",
+            l.tick,
+            l.whose(),
+            l.held
+        ));
+    }
+    if failures.is_empty() {
+        Ok(summary)
+    } else {
+        Err(format!("{}; {summary}", failures.join("; ")))
+    }
+}
+
+/// For each loss (first tick, ticks held, whose): which way the link failed, and what the slave
+/// side's bridge counted around it. A loss whose master reports stopped arriving at the slave for
+/// longer than the timeout is the master-to-slave direction's; one through which they kept
+/// arriving was the master saying it no longer heard the slave (the other direction). The
+/// bridge's health (every 0.1 s) counts its sequence gaps (frames lost between the machines)
+/// and its drops.
+fn direction_report(
+    states: &[ControlState],
+    e: &logger::reader::Episode,
+    losses: &[Loss],
+) -> String {
+    use shared::frames::service_id;
+    let bridge: Vec<&shared::frames::Health> = e
+        .health
+        .iter()
+        .filter(|h| h.service == service_id::BRIDGE)
+        .collect();
+    let at = |t: u64| {
+        bridge
+            .iter()
+            .rev()
+            .find(|h| h.header.stamp_ns <= t)
+            .map(|h| (h.ticks, h.missed_ticks, h.faults))
+    };
+    let mut out = format!("directions of {} losses:", losses.len());
+    for l in losses {
+        let (tick, held, whose) = (l.tick, l.held, l.whose());
+        let silent = master_silence(states, tick.saturating_sub(30), tick + held);
+        let t0 = states[tick].header.stamp_ns;
+        let t1 = states[(tick + held).min(states.len() - 1)].header.stamp_ns;
+        out.push_str(&format!(
+            "\n  tick {tick} (+{held}, {whose}): master reports silent at the slave for up to {silent} \
+             ticks ({}); slave bridge (frames, gaps, drops) before {:?}, 0.2 s after {:?}",
+            if silent >= 10 {
+                "master to slave"
+            } else {
+                "slave to master: the master stopped hearing"
+            },
+            at(t0.saturating_sub(1)),
+            at(t1 + 200_000_000)
+        ));
+    }
+    out
+}
+
 /// Waits for the episode, stops both sides and returns the pipeline reader's states, once
 /// control's no-skip verdict has been judged against `witnesses` (`support::judged_no_skip`;
 /// none when the host was too noisy to judge, and the test runs again): a gap the host made
 /// is not the runtime's, and the pipeline's reader refuses any gap.
-fn finish(split: &mut Rig, witnesses: Vec<shared::witness::Witness>) -> Option<Vec<ControlState>> {
+fn finish(
+    split: &mut Rig,
+    witnesses: Vec<shared::witness::Witness>,
+) -> (Option<Vec<ControlState>>, Vec<shared::witness::Record>) {
     let path = split.stop_when_recorded(Duration::from_secs(90));
     let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
-    let e = logger::reader::read_episode(&path).unwrap();
-    if !support::judged_no_skip(&e, &records) {
+    let states = judged_states(split, &path, &records);
+    (states, records)
+}
+
+/// The episode's states once judged (see [`finish`]).
+fn judged_states(
+    split: &Rig,
+    path: &std::path::Path,
+    records: &[shared::witness::Record],
+) -> Option<Vec<ControlState>> {
+    let e = logger::reader::read_episode(path).unwrap();
+    if !support::judged_no_skip(&e, records) {
         return None;
     }
     // Judged and excused: the host held a loop up long enough to skip samples, which the
@@ -193,7 +399,7 @@ fn finish(split: &mut Rig, witnesses: Vec<shared::witness::Witness>) -> Option<V
         );
         return None;
     }
-    Some(checked_states(&path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text())))
+    Some(checked_states(path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text())))
 }
 
 #[test]
@@ -204,30 +410,24 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
         |_| {
             let link = RemoteLink::Namespaces {
                 wire: Some(WireSpec {
-                    delay: Duration::from_millis(10),
-                    jitter: Duration::from_millis(1),
+                    delay: WIRE_DELAY,
+                    jitter: WIRE_JITTER,
                     loss: 0.0,
                     seed: 3,
                 }),
                 clock_offset_ns: 0,
             };
-            // The wire and the bridges are normal-priority processes: two witnesses at their priority,
-            // one on each CPU, tell a stall of the host from a loss of the link's own.
-            let witnesses: Vec<_> = (0..2)
-                .map(|cpu| {
-                    shared::witness::Witness::start(shared::witness::Settings::new(
-                        1_000_000,
-                        0,
-                        Some(cpu),
-                        150.0,
-                    ))
-                    .unwrap()
-                })
-                .collect();
+            let witnesses = link_witnesses();
             let control_witnesses = support::witnesses_on_both_cpus(150.0);
             let mut split = split("split", TICKS, link);
             let sampler = {
                 let lab = split.rig().netlab.as_ref().unwrap();
+                use bridge::netlab::Side;
+                eprintln!(
+                    "TCP congestion control: lab {:?}, far {:?}",
+                    lab.tcp_congestion(Side::Lab),
+                    lab.tcp_congestion(Side::Far)
+                );
                 TransportSampler::start([lab.lab.clone(), lab.far.clone()])
             };
             let path = split.episode_path();
@@ -241,8 +441,11 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
                 split.rig().running(Role::FarControl).is_some(),
                 "the master side's control is gone"
             );
-            let states = finish(&mut split, control_witnesses);
+            let (states, control_records) = finish(&mut split, control_witnesses);
             let transport = sampler.finish();
+            for line in split.log_text().lines().filter(|l| l.contains("frames (")) {
+                eprintln!("{line}");
+            }
             let states = states?;
             eprintln!("wire: {counts:?}");
             assert!(
@@ -263,62 +466,20 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
                 .iter()
                 .position(|s| s.mode == ControlMode::Teleoperation as u32)
                 .expect("the slave never heard the master");
-            // A loss of the link after it came up is the host's when a witness woke more than 2 ms
-            // late within the 40 ms before (the host stalled the link's processes longer than the 10 ms
-            // timeout allows for the 10 ms wire's own frames), the link's own otherwise.
-            let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
-            // Where each loss began (tick of the episode), how long it held and whose it was.
-            let mut losses: Vec<(usize, usize, &str)> = Vec::new();
-            for (i, s) in states.iter().enumerate().skip(first) {
-                if s.flags & control_flags::LINK_LOST == 0 {
-                    continue;
-                }
-                match losses.last_mut() {
-                    Some(last) if last.0 + last.1 == i => last.1 += 1,
-                    _ => {
-                        let t0 = s.header.stamp_ns;
-                        let host = records
-                            .iter()
-                            .any(|r| r.late_during(t0.saturating_sub(40_000_000), t0, 2_000_000));
-                        losses.push((i, 1, if host { "host" } else { "own" }));
-                    }
-                }
-            }
-            let held: usize = losses.iter().map(|l| l.1).sum();
-            let host = losses.iter().filter(|l| l.2 == "host").count();
-            let own = losses.len() - host;
-            eprintln!("link lost after it came up: {held} ticks in {} losses of the host's, {own} with the host on time", host);
-            eprintln!(
-                "losses (tick, ticks held, whose) of {} ticks: {losses:?}",
-                states.len()
-            );
+            // Every witness of the host counts: the link's, and control's above the loops.
+            let mut records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
+            records.extend(control_records);
+            let losses = link_losses(&states, first, &records, WIRE_DELAY);
             let starts: Vec<(u64, &str)> = losses
                 .iter()
-                .map(|l| (states[l.0].header.stamp_ns, l.2))
+                .map(|l| (states[l.tick].header.stamp_ns, l.whose()))
                 .collect();
             eprintln!("{}", transport_report(&transport, &starts));
-            // Losses with both witnesses on time do happen (11 in one run of 17 Dec, 72 ticks held of
-            // 12000): a pause of the wire or the bridges that the witnesses do not see, not explained
-            // yet. The halves must stay coupled for 99 % of the ticks after first contact, and every
-            // loss must end within 100 ticks (the longest seen is 19): the link comes back. A loss the
-            // episode's end cut off counts as ended when it began within the last 100 ticks (one run of
-            // 17 Dec ended inside its only loss, 16 ticks long).
-            const LONGEST_LOSS: usize = 100;
-            let after = states.len() - first;
-            assert!(
-            held * 100 <= after,
-            "the link was lost for {held} of {after} ticks ({own} losses with the host on time, {host} of the host's)"
-        );
-            for &(tick, ticks, whose) in &losses {
-                assert!(
-                    ticks <= LONGEST_LOSS,
-                    "the link, lost at tick {tick} ({whose}), stayed lost for {ticks} ticks{}",
-                    if tick + ticks == states.len() {
-                        ", to the end of the run"
-                    } else {
-                        ""
-                    }
-                );
+            let e = logger::reader::read_episode(&path).unwrap();
+            eprintln!("{}", direction_report(&states, &e, &losses));
+            match losses_verdict(&losses, states.len() - first) {
+                Ok(summary) => eprintln!("{summary}"),
+                Err(why) => panic!("{why}"),
             }
             // The master's angles the slave side recorded are the master's moving arm, not a copy of
             // the slave: they lead it.
@@ -331,7 +492,6 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
                 "the master's angle never differs from the slave's"
             );
 
-            let e = logger::reader::read_episode(&path).unwrap();
             let mut world = Config::default();
             world.simulator.world.ruler_angle_deg = ANGLE_DEG;
             let drawn_mm = eval::episode_trace::outcome(&world, &e, 1).drawn_m * 1e3;
@@ -366,6 +526,7 @@ fn a_stopped_bridge_makes_both_sides_safe_and_the_link_resumes_without_a_jump() 
                 clock_offset_ns: 0,
             };
             let control_witnesses = support::witnesses_on_both_cpus(150.0);
+            let witnesses = link_witnesses();
             let mut split = split("cut", 9000, link);
             let rig = split.rig();
             let clock = MonotonicClock::new();
@@ -403,7 +564,8 @@ fn a_stopped_bridge_makes_both_sides_safe_and_the_link_resumes_without_a_jump() 
             drop(far_health);
             drop(far_states);
             drop(far);
-            let states = finish(&mut split, control_witnesses)?;
+            let (states, control_records) = finish(&mut split, control_witnesses);
+            let states = states?;
 
             const MS: u64 = 1_000_000;
             let lost = |s: &shared::frames::ControlState| s.flags & control_flags::LINK_LOST != 0;
@@ -442,6 +604,27 @@ fn a_stopped_bridge_makes_both_sides_safe_and_the_link_resumes_without_a_jump() 
                 .iter()
                 .position(|s| s.mode == ControlMode::Teleoperation as u32)
                 .unwrap();
+            // The negative control of the link's verdict: a bridge stopped by hand, the host on
+            // time, is a loss of the link's own, and the verdict fails naming it.
+            let mut records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
+            records.extend(control_records);
+            let losses = link_losses(&states, first, &records, Duration::ZERO);
+            let at_stop = losses
+                .iter()
+                .find(|l| states[l.tick].header.stamp_ns >= stopped_at)
+                .expect("a loss at the stop");
+            assert!(
+                !at_stop.host && at_stop.held >= 900,
+                "the stop is the link's own loss of about 1 s: {at_stop:?}"
+            );
+            let why = losses_verdict(&losses, states.len() - first)
+                .expect_err("the link's verdict fails on a stopped bridge");
+            assert!(
+                why.starts_with("the link was lost with the host on time")
+                    && why.contains(&format!("({}, {})", at_stop.tick, at_stop.held)),
+                "{why}"
+            );
+            eprintln!("the link's verdict on the stopped bridge: {why}");
             let coupled = states[first + 200..]
                 .windows(2)
                 .filter(|w| w[1].header.stamp_ns < stopped_at)

@@ -129,6 +129,30 @@ pub fn zenoh_config(b: &BridgeConfig) -> Result<zenoh::Config, LinkError> {
     Ok(c)
 }
 
+/// Where the kernel says which TCP congestion control new connections use.
+pub const TCP_CONGESTION_PATH: &str = "/proc/sys/net/ipv4/tcp_congestion_control";
+
+/// A warning when the bridge's links are TCP and the kernel's congestion control is BBR: every
+/// 10 s without a new minimum round trip, BBR keeps 4 segments in flight for 200 ms, and a 1 kHz
+/// stream over a round trip of more than a few ms then arrives in one burst per round trip,
+/// further apart than `control.remote.link_timeout_ms` (measured through the delaying wire:
+/// docs/remote-teleoperation.md). `None` otherwise.
+pub fn congestion_warning(config: &BridgeConfig, algorithm: &str) -> Option<String> {
+    let tcp = config
+        .listen
+        .iter()
+        .chain(&config.connect)
+        .any(|e| e.starts_with("tcp/"));
+    (tcp && algorithm.trim() == "bbr").then(|| {
+        format!(
+            "this machine's TCP congestion control is bbr ({TCP_CONGESTION_PATH}): its RTT probe \
+             every 10 s bunches 1 kHz frames into one burst per round trip for 200 ms, which a \
+             split teleoperation over a delaying network sees as link losses; set cubic \
+             (`sysctl -w net.ipv4.tcp_congestion_control=cubic`, and deploy/sysctl.d/ to keep it)"
+        )
+    })
+}
+
 fn priority(topic: &TopicSpec) -> Priority {
     match topic.id {
         topics::TopicId::ControlState
@@ -283,5 +307,27 @@ fn publish_loop(
             }
             counters.peers.store(now, Ordering::Relaxed);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bbr_under_tcp_links_is_warned_about_and_nothing_else_is() {
+        let mut c = BridgeConfig {
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            connect: vec![],
+            ..BridgeConfig::default()
+        };
+        let w = congestion_warning(&c, "bbr\n").expect("a warning");
+        assert!(w.contains("bbr") && w.contains("cubic"), "{w}");
+        assert_eq!(congestion_warning(&c, "cubic\n"), None);
+        c.listen = vec![];
+        c.connect = vec!["tcp/198.18.1.1:7447".into()];
+        assert!(congestion_warning(&c, "bbr").is_some());
+        c.connect = vec![];
+        assert_eq!(congestion_warning(&c, "bbr"), None, "no TCP link");
     }
 }

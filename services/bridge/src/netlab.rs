@@ -10,6 +10,15 @@
 //! ([`NetLab::set_link`]). Dropping a [`NetLab`] stops the wire and deletes both namespaces
 //! (their interfaces go with them), whatever happened; namespaces left by a process that was
 //! killed are deleted by the next [`NetLab::new`]. Needs root and iproute2's `ip`.
+//!
+//! TCP in both namespaces uses a loss-based congestion control ([`NETLAB_TCP_CONGESTION`]:
+//! CUBIC, as a lab PC of a split setup should, or Reno where the host does not allow CUBIC in a
+//! namespace), never the host's algorithm a new namespace would inherit: BBR's periodic RTT
+//! probe (4 segments in flight for 200 ms whenever 10 s pass without a new minimum round trip)
+//! holds a 1 kHz stream over a 20 ms round trip back into one burst per round trip, longer apart
+//! than the link timeout (docs/remote-teleoperation.md). `BILATERAL_NETLAB_TCP=bbr` (or another
+//! algorithm the host allows in a namespace, `net.ipv4.tcp_allowed_congestion_control`) sets
+//! that one instead, to reproduce it.
 
 use nix::poll::{ppoll, PollFd, PollFlags};
 use nix::sched::{setns, CloneFlags};
@@ -34,6 +43,13 @@ pub const LAB_WIRE_ADDR: &str = "198.18.1.1";
 /// The far side's address on the delaying wire.
 pub const FAR_WIRE_ADDR: &str = "198.18.1.2";
 
+/// The TCP congestion controls both namespaces try in turn (the first one the host allows in a
+/// namespace), unless `BILATERAL_NETLAB_TCP` names another: loss-based ones, with no RTT probe.
+pub const NETLAB_TCP_CONGESTION: [&str; 2] = ["cubic", "reno"];
+
+/// The environment variable that sets the namespaces' TCP congestion control instead.
+pub const NETLAB_TCP_ENV: &str = "BILATERAL_NETLAB_TCP";
+
 /// Why the network lab could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum NetLabError {
@@ -46,6 +62,20 @@ pub enum NetLabError {
         /// Its arguments.
         args: String,
         /// Its error output, or why it could not run.
+        reason: String,
+    },
+    /// The namespaces' TCP congestion control could not be set.
+    #[error(
+        "cannot set TCP congestion control `{algorithm}` in namespace {netns} (the host allows namespaces: {available}): {reason}"
+    )]
+    Congestion {
+        /// The namespace.
+        netns: String,
+        /// The algorithm asked for.
+        algorithm: String,
+        /// `net.ipv4.tcp_allowed_congestion_control`: what a namespace may choose.
+        available: String,
+        /// What failed.
         reason: String,
     },
     /// Any other system call.
@@ -101,6 +131,47 @@ pub fn kernel_counters(
 /// addresses, then `cwnd:`, `unacked:`, `segs_out:` and the rest), as `ss` prints it.
 pub fn tcp_sockets(netns: &str) -> Result<String, NetLabError> {
     ip_output(&["netns", "exec", netns, "ss", "-tinH"])
+}
+
+const TCP_CONGESTION_SYSCTL: &str = "net/ipv4/tcp_congestion_control";
+
+/// Reads `/proc/sys/<key>` inside namespace `netns`.
+fn netns_sysctl(netns: &str, key: &str) -> Result<String, NetLabError> {
+    ip_output(&["netns", "exec", netns, "cat", &format!("/proc/sys/{key}")])
+        .map(|v| v.trim().to_owned())
+}
+
+/// Sets namespace `netns`'s TCP congestion control to `algorithm` and reads it back.
+fn set_tcp_congestion(netns: &str, algorithm: &str) -> Result<(), NetLabError> {
+    let fail = |reason: String| NetLabError::Congestion {
+        netns: netns.to_owned(),
+        algorithm: algorithm.to_owned(),
+        available: netns_sysctl(netns, "net/ipv4/tcp_allowed_congestion_control")
+            .unwrap_or_else(|e| e.to_string()),
+        reason,
+    };
+    if algorithm.is_empty()
+        || !algorithm
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_')
+    {
+        return Err(fail("not an algorithm's name".into()));
+    }
+    let path = format!("/proc/sys/{TCP_CONGESTION_SYSCTL}");
+    ip(&[
+        "netns",
+        "exec",
+        netns,
+        "sh",
+        "-c",
+        &format!("echo {algorithm} > {path}"),
+    ])
+    .map_err(|e| fail(e.to_string()))?;
+    match netns_sysctl(netns, TCP_CONGESTION_SYSCTL) {
+        Ok(now) if now == algorithm => Ok(()),
+        Ok(now) => Err(fail(format!("it reads back as `{now}`"))),
+        Err(e) => Err(fail(e.to_string())),
+    }
 }
 
 /// `nstat`'s lines (`#kernel`, then `Name value rate`) as name → value.
@@ -225,7 +296,24 @@ impl NetLab {
             ip(&["-n", ns, "link", "set", dev, "up"])?;
             ip(&["-n", ns, "link", "set", "lo", "up"])?;
         }
+        let asked = std::env::var(NETLAB_TCP_ENV).ok().filter(|a| !a.is_empty());
+        for ns in [&lab.lab, &lab.far] {
+            match &asked {
+                Some(algorithm) => set_tcp_congestion(ns, algorithm)?,
+                None => {
+                    let [preferred, fallback] = NETLAB_TCP_CONGESTION;
+                    if set_tcp_congestion(ns, preferred).is_err() {
+                        set_tcp_congestion(ns, fallback)?;
+                    }
+                }
+            }
+        }
         Ok(lab)
+    }
+
+    /// The TCP congestion control of `side`'s namespace, as its kernel reports it.
+    pub fn tcp_congestion(&self, side: Side) -> Result<String, NetLabError> {
+        netns_sysctl(self.netns(side), TCP_CONGESTION_SYSCTL)
     }
 
     /// The namespace of `side`.
@@ -263,6 +351,14 @@ impl NetLab {
         ] {
             ip(&["-n", ns, "addr", "add", addr, "peer", peer, "dev", dev])?;
             ip(&["-n", ns, "link", "set", dev, "up"])?;
+            // A fresh connection may have only its initial window in flight until the first
+            // acknowledgements return: 10 segments, where a 1 kHz stream over the wire's round
+            // trip needs one per millisecond of it.
+            let window = WIRE_INITIAL_WINDOW.to_string();
+            ip(&[
+                "-n", ns, "route", "replace", peer, "dev", dev, "src", addr, "initcwnd", &window,
+                "initrwnd", &window,
+            ])?;
         }
         let lab_tun = Arc::new(lab_tun);
         let far_tun = Arc::new(far_tun);
@@ -472,6 +568,10 @@ fn open_tun(name: &str) -> std::io::Result<OwnedFd> {
         Ok(fd)
     }
 }
+
+/// The initial congestion and receive windows of connections over the wire (segments): room
+/// for a 1 kHz stream over a round trip of up to 64 ms from its first frame on.
+pub const WIRE_INITIAL_WINDOW: u32 = 64;
 
 /// Packets one direction of the wire holds; more are dropped.
 const WIRE_QUEUE: usize = 8192;

@@ -161,6 +161,12 @@ pub fn run(
         None => Some(ipc.publisher(HEALTH)?),
     };
     let stats_pub = ipc.publisher(BRIDGE_STATS)?;
+    if let Some(warning) = std::fs::read_to_string(crate::link::TCP_CONGESTION_PATH)
+        .ok()
+        .and_then(|algorithm| crate::link::congestion_warning(b, &algorithm))
+    {
+        tracing::warn!("bridge: {warning}");
+    }
     let mut link = Link::open(b, &export_specs, &import_specs)?;
     let outgoing = link.outgoing.take().expect("a fresh link has its queue");
     tracing::info!(
