@@ -118,3 +118,53 @@ fn the_extraction_finds_commands_after_sudo_and_paths() {
         ]
     );
 }
+
+/// The files a command line reads (the values of `--config` and `--model` that name a file, not
+/// a model kind), less those an earlier line of the same page writes (`--out`).
+fn files_read(lines: &[Vec<String>]) -> Vec<String> {
+    let mut written = std::collections::BTreeSet::new();
+    let mut read = Vec::new();
+    for args in lines {
+        for w in args.windows(2) {
+            let (flag, value) = (w[0].as_str(), &w[1]);
+            let names_a_file = value.contains('/') || value.contains('.');
+            if (flag == "--config" || flag == "--model") && names_a_file && !written.contains(value)
+            {
+                read.push(value.clone());
+            }
+        }
+        for w in args.windows(2).filter(|w| w[0] == "--out") {
+            written.insert(w[1].clone());
+        }
+    }
+    read
+}
+
+#[test]
+fn every_file_a_readme_command_reads_is_in_the_repository() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let text = std::fs::read_to_string(root.join("README.md")).unwrap();
+    let read = files_read(&commands(&text));
+    assert!(
+        read.iter().any(|f| f.ends_with(".onnx")),
+        "no model file found in the README's commands: is the extraction broken? {read:?}"
+    );
+    for f in &read {
+        assert!(
+            root.join(f).is_file(),
+            "README.md: a command reads `{f}`, which a fresh clone does not have"
+        );
+    }
+}
+
+#[test]
+fn files_written_before_are_not_asked_of_the_clone_and_model_kinds_are_not_files() {
+    let line = |s: &str| s.split_whitespace().map(String::from).collect::<Vec<_>>();
+    let read = files_read(&[
+        line("--config bench.toml bench ipc"),
+        line("train --model 2 --data data/ --out m2.onnx"),
+        line("eval --model m2.onnx"),
+        line("eval --model models/model2.onnx"),
+    ]);
+    assert_eq!(read, vec!["bench.toml", "models/model2.onnx"]);
+}
