@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # Runs the whole test command again and again, alternating a quiet machine with one whose two
 # cores are loaded by two busy loops (`yes`), and prints a line per run: when it ended, the
-# commit, quiet or loaded, cargo's exit code, seconds, test binaries that passed, the tests that
-# failed. Each run's output is kept in OUT/run-I.txt. For the steadiness evidence of the timing
-# verdicts (docs/measured.md, "The test command, again and again").
+# commit, quiet or loaded, cargo's exit code, seconds, test binaries that passed, the timing
+# verdicts' host noise (the largest share of late witness deadlines they printed) and how many
+# attempts were not judged, the tests that failed. Each run's output is kept in OUT/run-I.txt.
+# For the steadiness evidence of the timing verdicts (docs/measured.md, "The test command, again
+# and again").
 #
 #   bash tests/repeat.sh [--runs N] [--first quiet|loaded] [--same] [--out DIR]
 #
@@ -40,12 +42,18 @@ for i in $(seq 1 "$runs"); do
     fi
     start=$(date +%s)
     rc=0
-    cargo test --workspace --release --no-fail-fast >"$out/run-$i.txt" 2>&1 || rc=$?
+    # --show-output: what each passing test printed (every timing test's host noise) stays in
+    # the run's file.
+    cargo test --workspace --release --no-fail-fast -- --show-output >"$out/run-$i.txt" 2>&1 || rc=$?
     end=$(date +%s)
     ((${#load[@]})) && kill "${load[@]}"
     load=()
     ok=$(grep -c '^test result: ok' "$out/run-$i.txt" || true)
     failed=$(grep -E '^test .* FAILED$' "$out/run-$i.txt" | sed 's/^test //; s/ \.\.\. FAILED$//' | paste -sd ' ' - || true)
-    echo "$(date -u +%T) run $i $(git rev-parse --short HEAD) $mode exit $rc $((end - start)) s, $ok binaries ok${failed:+, failed: $failed}"
+    # The host noise the timing tests printed: how many verdicts, the largest share, and how
+    # many attempts the host left unjudged.
+    noise=$(grep -o 'host noise: [0-9.]* %' "$out/run-$i.txt" | awk '{n++; if ($3 > m) m = $3} END {printf "%d timing verdicts, host noise up to %.2f %%", n, m}')
+    unjudged=$(grep -c 'not judged' "$out/run-$i.txt" || true)
+    echo "$(date -u +%T) run $i $(git rev-parse --short HEAD) $mode exit $rc $((end - start)) s, $ok binaries ok, $noise, $unjudged not judged${failed:+, failed: $failed}"
     if ((same)); then :; elif [[ $mode == quiet ]]; then mode=loaded; else mode=quiet; fi
 done
