@@ -387,9 +387,55 @@ fn killing_up_with_sigkill_takes_its_children_down() {
             })
             .then_some(())
     });
-    assert!(
-        gone.is_some(),
-        "still running after up was killed: {:?}",
-        children_of(-1, &up.prefix)
-    );
+    if gone.is_none() {
+        // What each survivor is doing, for the next time this is seen (twice so far): whether
+        // SIGTERM is pending, blocked or caught, and where each of its threads sleeps.
+        let left = children_of(-1, &up.prefix);
+        let report: Vec<String> = left.iter().map(|(p, name)| survivor(*p, name)).collect();
+        let (_, stderr) = up.output();
+        for (p, _) in &left {
+            let _ = kill(Pid::from_raw(*p), Signal::SIGKILL);
+        }
+        panic!(
+            "still running after up was killed: {left:?}\n{}\nlast of the services' log:\n{}",
+            report.join("\n"),
+            stderr
+                .lines()
+                .rev()
+                .take(30)
+                .collect::<Vec<_>>()
+                .into_iter()
+                .rev()
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+    }
+}
+
+/// A running process's signal state (`/proc/PID/status`: state, parent, pending, blocked,
+/// caught) and each thread's name and wait channel.
+fn survivor(pid: i32, name: &str) -> String {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let fields: Vec<&str> = status
+        .lines()
+        .filter(|l| {
+            ["State", "PPid", "SigPnd", "ShdPnd", "SigBlk", "SigIgn", "SigCgt"]
+                .iter()
+                .any(|k| l.starts_with(&format!("{k}:")))
+        })
+        .collect();
+    let mut threads = Vec::new();
+    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for t in tasks.flatten() {
+            let dir = t.path();
+            let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+            threads.push(format!(
+                "{} {} in {}",
+                t.file_name().to_string_lossy(),
+                read("comm").trim(),
+                read("wchan").trim()
+            ));
+        }
+    }
+    format!("{pid} {name}: {}; threads: {}", fields.join(", "), threads.join("; "))
 }
