@@ -419,9 +419,11 @@ fn survivor(pid: i32, name: &str) -> String {
     let fields: Vec<&str> = status
         .lines()
         .filter(|l| {
-            ["State", "PPid", "SigPnd", "ShdPnd", "SigBlk", "SigIgn", "SigCgt"]
-                .iter()
-                .any(|k| l.starts_with(&format!("{k}:")))
+            [
+                "State", "PPid", "SigPnd", "ShdPnd", "SigBlk", "SigIgn", "SigCgt",
+            ]
+            .iter()
+            .any(|k| l.starts_with(&format!("{k}:")))
         })
         .collect();
     let mut threads = Vec::new();
@@ -437,5 +439,9 @@ fn survivor(pid: i32, name: &str) -> String {
             ));
         }
     }
-    format!("{pid} {name}: {}; threads: {}", fields.join(", "), threads.join("; "))
+    format!(
+        "{pid} {name}: {}; threads: {}",
+        fields.join(", "),
+        threads.join("; ")
+    )
 }
