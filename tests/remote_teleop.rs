@@ -196,17 +196,7 @@ const WIRE_JITTER: Duration = Duration::from_millis(1);
 /// The wire and the bridges are normal-priority processes: two witnesses at their priority, one
 /// on each CPU, tell a stall of the host from a loss of the link's own.
 fn link_witnesses() -> Vec<shared::witness::Witness> {
-    (0..2)
-        .map(|cpu| {
-            shared::witness::Witness::start(shared::witness::Settings::new(
-                1_000_000,
-                0,
-                Some(cpu),
-                150.0,
-            ))
-            .unwrap()
-        })
-        .collect()
+    support::witnesses_on_both_cpus_at(0, 150.0)
 }
 
 /// One loss of the link after first contact, as the slave side recorded it.
@@ -270,12 +260,14 @@ fn link_losses(
     losses
 }
 
-/// The link's verdict over `after` ticks from first contact: no loss with the host on time (the
-/// cause of the ones seen before, BBR's RTT probe, is gone with CUBIC in the namespaces:
-/// `bridge::netlab`), and the host's own stalls, which a pass allows, cost at most 1 % of the ticks
-/// and end within 100 ticks (a loss the episode's end cut off counts as ended).
-fn losses_verdict(losses: &[Loss], after: usize) -> Result<String, String> {
+/// The link's verdict over ticks `first..end` (first contact to the episode's end): no loss with
+/// the host on time (the causes of the ones seen before, BBR's RTT probe and the initial window,
+/// are gone with a loss-based congestion control and a larger initial window: `bridge::netlab`),
+/// and the host's own stalls, which a pass allows, cost at most 1 % of the ticks and end within
+/// 100 ticks (a loss the episode's end cut off counts as ended).
+fn losses_verdict(losses: &[Loss], first: usize, end: usize) -> Result<String, String> {
     const LONGEST_LOSS: usize = 100;
+    let after = end - first;
     let held: usize = losses.iter().map(|l| l.held).sum();
     let own: Vec<(usize, usize)> = losses
         .iter()
@@ -303,10 +295,15 @@ fn losses_verdict(losses: &[Loss], after: usize) -> Result<String, String> {
     }
     for l in losses.iter().filter(|l| l.held > LONGEST_LOSS) {
         failures.push(format!(
-            "the link, lost at tick {} ({}), stayed lost for {} ticks",
+            "the link, lost at tick {} ({}), stayed lost for {} ticks{}",
             l.tick,
             l.whose(),
-            l.held
+            l.held,
+            if l.tick + l.held == end {
+                ", to the end of the run"
+            } else {
+                ""
+            }
         ));
     }
     if failures.is_empty() {
@@ -371,19 +368,9 @@ fn finish(
 ) -> (Option<Vec<ControlState>>, Vec<shared::witness::Record>) {
     let path = split.stop_when_recorded(Duration::from_secs(90));
     let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
-    let states = judged_states(split, &path, &records);
-    (states, records)
-}
-
-/// The episode's states once judged (see [`finish`]).
-fn judged_states(
-    split: &Rig,
-    path: &std::path::Path,
-    records: &[shared::witness::Record],
-) -> Option<Vec<ControlState>> {
-    let e = logger::reader::read_episode(path).unwrap();
-    if !support::judged_no_skip(&e, records) {
-        return None;
+    let e = logger::reader::read_episode(&path).unwrap();
+    if !support::judged_no_skip(&e, &records) {
+        return (None, records);
     }
     // Judged and excused: the host held a loop up long enough to skip samples, which the
     // verdict allows; the demonstration has a hole the pipeline's reader rightly refuses, so the
@@ -397,9 +384,10 @@ fn judged_states(
             "the host made a hole of {excused} samples in the demonstration (excused above); \
              the pipeline's reader refuses holes, so the run is not judged"
         );
-        return None;
+        return (None, records);
     }
-    Some(checked_states(path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text())))
+    let states = checked_states(&path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text()));
+    (Some(states), records)
 }
 
 #[test]
@@ -477,7 +465,7 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
             eprintln!("{}", transport_report(&transport, &starts));
             let e = logger::reader::read_episode(&path).unwrap();
             eprintln!("{}", direction_report(&states, &e, &losses));
-            match losses_verdict(&losses, states.len() - first) {
+            match losses_verdict(&losses, first, states.len()) {
                 Ok(summary) => eprintln!("{summary}"),
                 Err(why) => panic!("{why}"),
             }
@@ -617,7 +605,7 @@ fn a_stopped_bridge_makes_both_sides_safe_and_the_link_resumes_without_a_jump() 
                 !at_stop.host && at_stop.held >= 900,
                 "the stop is the link's own loss of about 1 s: {at_stop:?}"
             );
-            let why = losses_verdict(&losses, states.len() - first)
+            let why = losses_verdict(&losses, first, states.len())
                 .expect_err("the link's verdict fails on a stopped bridge");
             assert!(
                 why.starts_with("the link was lost with the host on time")

@@ -532,11 +532,17 @@ pub enum Judged {
 /// A witness on each of the two CPUs one priority above the loops of [`BENCH_CONFIG`], for
 /// runs of up to `seconds` whose loops are not pinned.
 pub fn witnesses_on_both_cpus(seconds: f64) -> Vec<shared::witness::Witness> {
+    witnesses_on_both_cpus_at(shared::witness::Settings::above(BENCH_PRIORITY), seconds)
+}
+
+/// A 1 ms witness on each of the two CPUs at SCHED_FIFO `priority` (0: the normal scheduler,
+/// beside normal-priority processes such as the bridges), for runs of up to `seconds`.
+pub fn witnesses_on_both_cpus_at(priority: u8, seconds: f64) -> Vec<shared::witness::Witness> {
     (0..2)
         .map(|cpu| {
             shared::witness::Witness::start(shared::witness::Settings::new(
                 1_000_000,
-                shared::witness::Settings::above(BENCH_PRIORITY),
+                priority,
                 Some(cpu),
                 seconds,
             ))

@@ -43,9 +43,20 @@ pub const LAB_WIRE_ADDR: &str = "198.18.1.1";
 /// The far side's address on the delaying wire.
 pub const FAR_WIRE_ADDR: &str = "198.18.1.2";
 
-/// The TCP congestion controls both namespaces try in turn (the first one the host allows in a
-/// namespace), unless `BILATERAL_NETLAB_TCP` names another: loss-based ones, with no RTT probe.
+/// The TCP congestion controls both namespaces may use, in order of preference (the first one
+/// the host allows in a namespace), unless `BILATERAL_NETLAB_TCP` names another: loss-based
+/// ones, with no RTT probe.
 pub const NETLAB_TCP_CONGESTION: [&str; 2] = ["cubic", "reno"];
+
+/// What the host allows a network namespace to choose (global, read from this one).
+const TCP_ALLOWED_PATH: &str = "/proc/sys/net/ipv4/tcp_allowed_congestion_control";
+
+/// The first of [`NETLAB_TCP_CONGESTION`] in `allowed` (the host's allowed list, space-separated).
+fn preferred_congestion(allowed: &str) -> Option<&'static str> {
+    NETLAB_TCP_CONGESTION
+        .into_iter()
+        .find(|c| allowed.split_whitespace().any(|a| a == *c))
+}
 
 /// The environment variable that sets the namespaces' TCP congestion control instead.
 pub const NETLAB_TCP_ENV: &str = "BILATERAL_NETLAB_TCP";
@@ -296,17 +307,18 @@ impl NetLab {
             ip(&["-n", ns, "link", "set", dev, "up"])?;
             ip(&["-n", ns, "link", "set", "lo", "up"])?;
         }
-        let asked = std::env::var(NETLAB_TCP_ENV).ok().filter(|a| !a.is_empty());
-        for ns in [&lab.lab, &lab.far] {
-            match &asked {
-                Some(algorithm) => set_tcp_congestion(ns, algorithm)?,
-                None => {
-                    let [preferred, fallback] = NETLAB_TCP_CONGESTION;
-                    if set_tcp_congestion(ns, preferred).is_err() {
-                        set_tcp_congestion(ns, fallback)?;
-                    }
-                }
+        let algorithm = match std::env::var(NETLAB_TCP_ENV).ok().filter(|a| !a.is_empty()) {
+            Some(asked) => asked,
+            None => {
+                let allowed = std::fs::read_to_string(TCP_ALLOWED_PATH).unwrap_or_default();
+                // None allowed: asking for the first gives the error that names the list.
+                preferred_congestion(&allowed)
+                    .unwrap_or(NETLAB_TCP_CONGESTION[0])
+                    .to_owned()
             }
+        };
+        for ns in [&lab.lab, &lab.far] {
+            set_tcp_congestion(ns, &algorithm)?;
         }
         Ok(lab)
     }
@@ -636,6 +648,14 @@ fn carry(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_first_loss_based_algorithm_the_host_allows_is_chosen() {
+        assert_eq!(preferred_congestion("reno bbr\n"), Some("reno"));
+        assert_eq!(preferred_congestion("bbr cubic reno"), Some("cubic"));
+        assert_eq!(preferred_congestion("bbr"), None);
+        assert_eq!(preferred_congestion("cubicx"), None, "whole names only");
+    }
 
     #[test]
     fn nstat_lines_are_read_as_counters() {
