@@ -413,7 +413,7 @@ fn killing_up_with_sigkill_takes_its_children_down() {
 }
 
 /// A running process's signal state (`/proc/PID/status`: state, parent, pending, blocked,
-/// caught) and each thread's name and wait channel.
+/// caught) and each thread's name, wait channel, system call and kernel stack.
 fn survivor(pid: i32, name: &str) -> String {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
     let fields: Vec<&str> = status
@@ -431,11 +431,19 @@ fn survivor(pid: i32, name: &str) -> String {
         for t in tasks.flatten() {
             let dir = t.path();
             let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+            // `syscall`: the system call it is in and its arguments; `stack`: the kernel's
+            // stack of it (readable as root, as the test machines run).
             threads.push(format!(
-                "{} {} in {}",
+                "{} {} in {} (syscall {}; stack {})",
                 t.file_name().to_string_lossy(),
                 read("comm").trim(),
-                read("wchan").trim()
+                read("wchan").trim(),
+                read("syscall").trim(),
+                read("stack")
+                    .lines()
+                    .map(str::trim)
+                    .collect::<Vec<_>>()
+                    .join(" < ")
             ));
         }
     }
