@@ -215,7 +215,7 @@ fn the_processes_draw_what_the_evaluation_scores_on_the_same_trials() {
     // The processes run as deployed: device and control at a real-time priority, pinned. At
     // normal scheduling the simulated device fell up to 1.8 s behind the clock in an 8 s trial
     // on this VM, and the commands met a plant younger than the one they were computed for.
-    let config = Config::parse(rig::faults::MATRIX_CONFIG, None).unwrap();
+    let config = Config::parse(lab::faults::MATRIX_CONFIG, None).unwrap();
     let models = [
         model2(),
         model2().with_file_name("model1.onnx"),
@@ -874,7 +874,7 @@ fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes
 /// passed, excused by witness wake-ups at most 10.5 ms late somewhere in the hole.
 #[test]
 fn a_300_ms_stall_of_control_fails_the_no_skip_verdict() {
-    use rig::faults::slowness::Slowness;
+    use lab::faults::slowness::Slowness;
     let _one = support::exclusive();
     let (failure, stop, longest) = support::until_judged("control stalled 300 ms", |_| {
         let mut bench = Bench::pinned("stall-control");

@@ -1,7 +1,7 @@
 //! The process-level fault matrix (`bilateral faults` runs the same cases): every service of an
 //! autonomous run killed, stopped for 2 s, terminated and crash-looped, and an inference
 //! process far too slow for its period; each case must pass every check of
-//! `rig::faults::verdict` (torques in range, control on time unless it is the victim, zero
+//! `lab::faults::verdict` (torques in range, control on time unless it is the victim, zero
 //! torque within 3 ticks when it is, restarts back within 1 s with no dead node left, episodes
 //! complete or readably cut short). And a seeded chaos run: 20 faults drawn from one seed in
 //! 60 s of one autonomous run, some overlapping, every invariant held (`bilateral faults
@@ -15,13 +15,13 @@ use std::path::Path;
 /// SCHED_FIFO 40, device and control each pinned to its own CPU so that each loop's witness
 /// runs on its CPU), and the set-up of model 2 in it (with the heavy model of the slow case if
 /// `heavy`).
-fn prepare(prefix: &str, heavy: bool) -> (tempfile::TempDir, rig::faults::Setup) {
+fn prepare(prefix: &str, heavy: bool) -> (tempfile::TempDir, lab::faults::Setup) {
     let work = tempfile::Builder::new().prefix(prefix).tempdir().unwrap();
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/model2.onnx");
     let config_path = work.path().join("bench.toml");
-    std::fs::write(&config_path, rig::faults::MATRIX_CONFIG).unwrap();
+    std::fs::write(&config_path, lab::faults::MATRIX_CONFIG).unwrap();
     let config = shared::Config::load(&config_path).unwrap();
-    let setup = rig::faults::Setup::prepare(
+    let setup = lab::faults::Setup::prepare(
         &model,
         Some(&config_path),
         &config,
@@ -37,10 +37,10 @@ fn every_fault_case_passes() {
     let _one = support::exclusive();
     let (_work, setup) = prepare("bilateral-faults-", true);
     let mut outcomes = Vec::new();
-    for (i, case) in rig::faults::matrix().iter().enumerate() {
-        outcomes.push(rig::faults::run_judged(case, &setup, i));
+    for (i, case) in lab::faults::matrix().iter().enumerate() {
+        outcomes.push(lab::faults::run_judged(case, &setup, i));
     }
-    let table = rig::faults::table(&outcomes);
+    let table = lab::faults::table(&outcomes);
     println!("{table}");
     for o in &outcomes {
         println!("{}: host noise {:.2} %", o.case, o.host_noise * 100.0);
@@ -55,7 +55,7 @@ const CHAOS_SEED: u64 = 7;
 
 #[test]
 fn a_seeded_chaos_run_of_20_faults_in_60_s_holds_every_invariant() {
-    use rig::faults::chaos::{self, ChaosFault, Schedule};
+    use lab::faults::chaos::{self, ChaosFault, Schedule};
     let _one = support::exclusive();
     let (work, setup) = prepare("bilateral-chaos-", false);
     let schedule = Schedule::draw(CHAOS_SEED, 20, 60.0).unwrap();
@@ -107,7 +107,7 @@ fn a_seeded_chaos_run_of_20_faults_in_60_s_holds_every_invariant() {
 /// same stretch, and the verdict blamed the device for 4-6 ticks.
 #[test]
 fn control_terminated_after_a_device_resume_and_restart_zeroes_within_3_ticks() {
-    use rig::faults::chaos::{self, ChaosFault, Planned, Schedule};
+    use lab::faults::chaos::{self, ChaosFault, Planned, Schedule};
     use rig::process::Service;
     use std::time::Duration;
     let _one = support::exclusive();
@@ -192,11 +192,11 @@ fn control_terminated_after_a_device_resume_and_restart_zeroes_within_3_ticks() 
 fn a_slowed_control_fails_the_matrix_verdict_with_the_host_on_time() {
     let _one = support::exclusive();
     let (_work, setup) = prepare("bilateral-slow-", false);
-    let cases = rig::faults::negative_controls();
+    let cases = lab::faults::negative_controls();
     assert_eq!(cases.len(), 2);
     for (i, case) in cases.iter().enumerate() {
-        let outcome = rig::faults::run_judged(case, &setup, 100 + i);
-        let table = rig::faults::table(std::slice::from_ref(&outcome));
+        let outcome = lab::faults::run_judged(case, &setup, 100 + i);
+        let table = lab::faults::table(std::slice::from_ref(&outcome));
         println!("{table}host noise {:.2} %", outcome.host_noise * 100.0);
         assert!(
             outcome.not_judged.is_none(),
@@ -206,8 +206,8 @@ fn a_slowed_control_fails_the_matrix_verdict_with_the_host_on_time() {
         );
         assert!(!outcome.passed(), "{} passed:\n{table}", outcome.case);
         let expected = match case {
-            rig::faults::Case::Slow {
-                slowness: rig::faults::slowness::Slowness::Bursts { .. },
+            lab::faults::Case::Slow {
+                slowness: lab::faults::slowness::Slowness::Bursts { .. },
                 ..
             } => "control answered",
             _ => "control missed",
@@ -227,8 +227,8 @@ fn a_slowed_control_fails_the_matrix_verdict_with_the_host_on_time() {
 /// samples, with the host on time.
 #[test]
 fn a_slowed_control_fails_a_chaos_run_with_the_host_on_time() {
-    use rig::faults::chaos::{self, ChaosFault, Hidden, Planned, Schedule};
-    use rig::faults::slowness::Slowness;
+    use lab::faults::chaos::{self, ChaosFault, Hidden, Planned, Schedule};
+    use lab::faults::slowness::Slowness;
     use rig::process::Service;
     use std::time::Duration;
     let _one = support::exclusive();

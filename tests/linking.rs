@@ -1,6 +1,7 @@
 //! What the real-time processes link: `bilateral-inference` links neither the trainer (candle),
 //! nor the plotting (plotters), nor the simulator (`bilateral-device`), the harness or the
-//! evaluation; `bilateral-device` and `bilateral-control` do not link ONNX Runtime (`ort`).
+//! evaluation; `bilateral-device` and `bilateral-control` do not link ONNX Runtime (`ort`);
+//! `bilateral-rig` and the loops link neither zenoh, foxglove, tokio nor candle.
 //! Read from `cargo tree` over the workspace's normal (non-dev, non-build) dependencies, so it
 //! holds after every change to a Cargo.toml.
 
@@ -89,6 +90,25 @@ fn the_device_and_control_processes_link_no_onnx_runtime() {
                 "plotters",
             ],
         );
+    }
+}
+
+/// The crates of the network, the viewer and the trainer.
+const HEAVY: [&str; 5] = ["zenoh", "foxglove", "tokio", "candle-core", "candle-nn"];
+
+/// `rig` (what starts and supervises the processes) and the real-time loops link none of the
+/// network (zenoh), the viewer (foxglove and its tokio) or the trainer (candle): printing a
+/// service's state comes from `shared`, and the lab's machinery (the fault matrix, the network
+/// lab, the two-machine rigs) lives in `bilateral-lab`.
+#[test]
+fn the_supervisor_and_the_loops_link_no_network_viewer_or_trainer() {
+    for package in ["bilateral-rig", "bilateral-device", "bilateral-control"] {
+        let names = assert_links_none(package, &HEAVY);
+        if package == "bilateral-rig" {
+            for lab in ["bilateral-lab", "bilateral-bridge", "bilateral-view", "bilateral-models"] {
+                assert!(!names.contains(lab), "bilateral-rig links {lab}");
+            }
+        }
     }
 }
 

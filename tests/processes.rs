@@ -430,7 +430,7 @@ fn fast_path_run() -> Option<()> {
     // Every sample after the fallback is answered in time, but those a witness excuses and a
     // few of control's own. Sample k+1 says whether the answer to sample k came within the
     // device's wait: the shortfall spans that wait from sample k's stamp, as the fault matrix
-    // judges it (`rig::faults::verdict`), so a witness late by half the wait excuses it. (Until
+    // judges it (`lab::faults::verdict`), so a witness late by half the wait excuses it. (Until
     // 23 Dec this test took the 2 ms before sample k+1, which only a witness 1 ms late could
     // excuse: a 0.4-1 ms stall of the host failed it, 8 of 1499 samples with 1.13 % of the
     // witnesses' deadlines late.)
@@ -453,7 +453,7 @@ fn fast_path_run() -> Option<()> {
     // At most 5 per 1000 of control's own, as the fault matrix allows it (quiet runs here
     // leave 0-1 of about 1500).
     assert!(
-        own * 1000 <= resumed.len() * rig::faults::verdict::CONTROL_LATE_PER_MILLE as usize,
+        own * 1000 <= resumed.len() * lab::faults::verdict::CONTROL_LATE_PER_MILLE as usize,
         "{unanswered} of {} samples unanswered after the fallback, {own} not excused by the witnesses",
         resumed.len()
     );

@@ -10,10 +10,10 @@
 
 mod support;
 
-use bridge::netlab::WireSpec;
-use rig::bench::Plan;
+use lab::netlab::WireSpec;
+use rig::topology::Plan;
 use rig::model_client::ModelClient;
-use rig::remote::{command_ages, summary_ms, CommandAges, RemoteLink, RemoteRig, Role};
+use lab::remote::{command_ages, summary_ms, CommandAges, RemoteLink, RemoteRig, Role};
 use shared::clock::{Clock, MonotonicClock};
 use shared::frames::{control_flags, ControlMode, ControlState, Health};
 use shared::ipc::{Ipc, CONTROL_STATE, HEALTH};
@@ -44,7 +44,7 @@ impl Remote {
         Self(
             Rig::start("r", name, |config, episodes, dir, log| {
                 let plan = Plan {
-                    mode: "model2",
+                    mode: ControlMode::AutonomousModel2,
                     seed: Some(1),
                     angle: Some(15.0),
                     out: Some(episodes),

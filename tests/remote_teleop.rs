@@ -8,10 +8,10 @@
 
 mod support;
 
-use bridge::netlab::WireSpec;
+use lab::netlab::WireSpec;
 use models::dataset::{checked_states, sequence, ModelKind};
-use rig::bench::Plan;
-use rig::remote::{RemoteLink, RemoteRig, Role};
+use rig::topology::Plan;
+use lab::remote::{RemoteLink, RemoteRig, Role};
 use shared::frames::{control_flags, ControlMode, ControlState};
 use shared::Config;
 use std::time::Duration;
@@ -26,7 +26,7 @@ const TICKS: u64 = 12_000;
 fn split(name: &'static str, ticks: u64, link: RemoteLink) -> Rig {
     Rig::start("t", name, |config, episodes, dir, log| {
         let plan = Plan {
-            mode: "teleop",
+            mode: ControlMode::Teleoperation,
             seed: Some(1),
             angle: Some(ANGLE_DEG),
             out: Some(episodes),
@@ -75,7 +75,7 @@ impl TransportSampler {
                 let mut all = Counters::new();
                 for (side, ns) in ["lab", "far"].iter().zip(&namespaces) {
                     // Each connection's congestion window and segments not yet acknowledged.
-                    if let Ok(text) = bridge::netlab::tcp_sockets(ns) {
+                    if let Ok(text) = lab::netlab::tcp_sockets(ns) {
                         for (i, sock) in
                             text.split("\n").filter(|l| l.contains("cwnd:")).enumerate()
                         {
@@ -93,7 +93,7 @@ impl TransportSampler {
                             }
                         }
                     }
-                    if let Ok(c) = bridge::netlab::kernel_counters(ns) {
+                    if let Ok(c) = lab::netlab::kernel_counters(ns) {
                         all.extend(
                             c.into_iter()
                                 .filter(|(n, _)| telling(n))
@@ -262,7 +262,7 @@ fn link_losses(
 
 /// The link's verdict over ticks `first..end` (first contact to the episode's end): no loss with
 /// the host on time (the causes of the ones seen before, BBR's RTT probe and the initial window,
-/// are gone with a loss-based congestion control and a larger initial window: `bridge::netlab`),
+/// are gone with a loss-based congestion control and a larger initial window: `lab::netlab`),
 /// and the host's own stalls, which a pass allows, cost at most 1 % of the ticks and end within
 /// 100 ticks (a loss the episode's end cut off counts as ended).
 fn losses_verdict(losses: &[Loss], first: usize, end: usize) -> Result<String, String> {
@@ -410,7 +410,7 @@ fn a_demonstration_at_30_degrees_recorded_over_a_10_ms_link_draws_and_trains() {
             let mut split = split("split", TICKS, link);
             let sampler = {
                 let lab = split.rig().netlab.as_ref().unwrap();
-                use bridge::netlab::Side;
+                use lab::netlab::Side;
                 eprintln!(
                     "TCP congestion control: lab {:?}, far {:?}",
                     lab.tcp_congestion(Side::Lab),

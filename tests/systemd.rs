@@ -1,5 +1,6 @@
 //! The systemd deployment: every unit in `deploy/systemd/`, installed by `deploy/install.sh`
-//! into a staging directory, passes `systemd-analyze verify` without a warning; a service under
+//! into a staging directory, passes `systemd-analyze verify` without a warning, and says what
+//! the deployment's topology says (`rig::topology::Topology::deployment`); a service under
 //! `Type=notify` sends READY=1 and then feeds its watchdog (WATCHDOG=1) to the socket in
 //! `$NOTIFY_SOCKET`, and stops feeding it while its loop is stopped.
 
@@ -61,6 +62,107 @@ fn installed_units_pass_systemd_analyze_verify() {
     let config = stage.path().join("etc/bilateral/bilateral.toml");
     let c = shared::Config::load(&config).unwrap();
     assert_eq!(c.inference.model, "/var/lib/bilateral/models/model2.onnx");
+}
+
+/// The value of `key=` in a unit's text (its first).
+fn setting<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
+    unit.lines()
+        .find_map(|l| l.trim().strip_prefix(key)?.strip_prefix('='))
+        .map(str::trim)
+}
+
+/// Every unit in `deploy/systemd/` is one node of the deployment's topology
+/// (`rig::topology::Topology::deployment`) and says what the topology and the installed
+/// configuration say: its binary, SCHED_FIFO at `runtime.realtime_priority` on its loop's CPU
+/// or normal scheduling at its nice off the device's CPU, its watchdog, and `After=` the units
+/// of exactly the nodes it waits on.
+#[test]
+fn every_unit_agrees_with_the_deployments_topology() {
+    use rig::topology::{Scheduling, Topology};
+    let stage = tempfile::tempdir().unwrap();
+    let out = Command::new("bash")
+        .arg(repo().join("deploy/install.sh"))
+        .env("DESTDIR", stage.path())
+        .output()
+        .expect("bash runs");
+    assert!(
+        out.status.success(),
+        "install.sh failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let config =
+        shared::Config::load(&stage.path().join("etc/bilateral/bilateral.toml")).unwrap();
+    let rt = &config.runtime;
+    let topology = Topology::deployment();
+    let unit_of = |service: Service| format!("{}.service", service.binary());
+    let mut files: Vec<String> = std::fs::read_dir(repo().join("deploy/systemd"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".service"))
+        .collect();
+    files.sort();
+    let mut expected: Vec<String> = topology.nodes.iter().map(|n| unit_of(n.service)).collect();
+    expected.sort();
+    assert_eq!(files, expected, "the units and the deployment's nodes");
+    for node in &topology.nodes {
+        let name = unit_of(node.service);
+        let text = std::fs::read_to_string(repo().join("deploy/systemd").join(&name)).unwrap();
+        let get = |key: &str| setting(&text, key);
+        let exec = get("ExecStart").unwrap_or_else(|| panic!("{name}: no ExecStart"));
+        assert_eq!(
+            exec.split_whitespace().next(),
+            Some(format!("/opt/bilateral/bin/{}", node.service.binary()).as_str()),
+            "{name}: ExecStart"
+        );
+        match node.service.scheduling() {
+            Scheduling::Loop { cpu } => {
+                assert_eq!(get("CPUSchedulingPolicy"), Some("fifo"), "{name}");
+                assert_eq!(
+                    get("CPUSchedulingPriority"),
+                    Some(rt.realtime_priority.to_string().as_str()),
+                    "{name}: the installed runtime.realtime_priority"
+                );
+                let want = cpu.of(rt).unwrap_or_else(|| panic!("the installed {} is set", cpu.key()));
+                assert_eq!(
+                    get("CPUAffinity"),
+                    Some(want.to_string().as_str()),
+                    "{name}: the installed {}",
+                    cpu.key()
+                );
+            }
+            Scheduling::Normal { nice } => {
+                assert_eq!(get("CPUSchedulingPolicy"), None, "{name}: not real time");
+                assert_eq!(
+                    get("Nice").map_or(0, |n| n.parse::<i8>().unwrap()),
+                    nice,
+                    "{name}: Nice"
+                );
+                assert_ne!(
+                    get("CPUAffinity").and_then(|c| c.parse::<usize>().ok()),
+                    rt.device_cpu,
+                    "{name}: never on the device's CPU"
+                );
+            }
+        }
+        assert_eq!(
+            get("WatchdogSec"),
+            Some(node.service.watchdog().as_secs().to_string().as_str()),
+            "{name}: WatchdogSec"
+        );
+        let mut after: Vec<&str> = get("After")
+            .unwrap_or("")
+            .split_whitespace()
+            .filter(|u| u.starts_with("bilateral-"))
+            .collect();
+        after.sort();
+        let mut waits: Vec<String> = topology
+            .dependencies(node)
+            .iter()
+            .map(|d| unit_of(topology.node(d).unwrap().service))
+            .collect();
+        waits.sort();
+        assert_eq!(after, waits, "{name}: After= and the nodes it waits on");
+    }
 }
 
 /// Messages received on `socket` within `window`.

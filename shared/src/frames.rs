@@ -216,6 +216,31 @@ impl ControlMode {
         }
     }
 
+    /// The name `bilateral-control --mode` takes for it (`teleop`, `model1`, `model2`, `assist`,
+    /// `hold`).
+    pub fn arg(self) -> &'static str {
+        match self {
+            Self::SafeHold => "hold",
+            Self::Teleoperation => "teleop",
+            Self::AutonomousModel1 => "model1",
+            Self::AutonomousModel2 => "model2",
+            Self::Assist => "assist",
+        }
+    }
+
+    /// The mode a `--mode` value names: [`ControlMode::arg`]'s names, or [`ControlMode::name`]'s.
+    pub fn from_arg(value: &str) -> Option<Self> {
+        [
+            Self::SafeHold,
+            Self::Teleoperation,
+            Self::AutonomousModel1,
+            Self::AutonomousModel2,
+            Self::Assist,
+        ]
+        .into_iter()
+        .find(|m| m.arg() == value || m.name() == value)
+    }
+
     /// A short lower-case name for logs and tables.
     pub fn name(self) -> &'static str {
         match self {
@@ -764,7 +789,10 @@ mod tests {
             ControlMode::Assist,
         ] {
             assert_eq!(ControlMode::from_u32(mode as u32), Some(mode));
+            assert_eq!(ControlMode::from_arg(mode.arg()), Some(mode));
+            assert_eq!(ControlMode::from_arg(mode.name()), Some(mode));
         }
         assert_eq!(ControlMode::from_u32(9), None);
+        assert_eq!(ControlMode::from_arg("model4"), None);
     }
 }

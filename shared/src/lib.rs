@@ -12,6 +12,7 @@ pub mod config;
 pub mod exit;
 pub mod frames;
 pub mod health_log;
+pub mod health_state;
 pub mod ipc;
 pub mod kinematics;
 pub mod loop_report;

@@ -138,7 +138,7 @@ pub struct PinnedWitnesses {
 
 /// Starts [`PinnedWitnesses`] for `seconds`.
 pub fn pinned_witnesses(seconds: f64) -> PinnedWitnesses {
-    let config = shared::Config::parse(::rig::faults::MATRIX_CONFIG, None).unwrap();
+    let config = shared::Config::parse(::lab::faults::MATRIX_CONFIG, None).unwrap();
     let period = shared::units::nanos_from_seconds(config.control.period_s);
     let (device, control) =
         shared::witness::Settings::beside_loops(period, &config.runtime, seconds);
@@ -197,15 +197,15 @@ impl Bench {
     }
 
     /// A bench whose device and control are pinned as the fault matrix pins them
-    /// (`rig::faults::MATRIX_CONFIG`: device CPU 1, control CPU 0), for [`pinned_witnesses`].
+    /// (`lab::faults::MATRIX_CONFIG`: device CPU 1, control CPU 0), for [`pinned_witnesses`].
     pub fn pinned(test: &str) -> Self {
-        Self::with_config(test, ::rig::faults::MATRIX_CONFIG)
+        Self::with_config(test, ::lab::faults::MATRIX_CONFIG)
     }
 
     /// A pinned bench with `extra` TOML after the fault matrix's config (keys of sections it
     /// does not set).
     pub fn pinned_with(test: &str, extra: &str) -> Self {
-        Self::with_config(test, &format!("{}\n{extra}", ::rig::faults::MATRIX_CONFIG))
+        Self::with_config(test, &format!("{}\n{extra}", ::lab::faults::MATRIX_CONFIG))
     }
 
     /// A pinned bench whose logger writes episodes in JSON (full precision), so that a replay
@@ -215,7 +215,7 @@ impl Bench {
             test,
             &format!(
                 "{}\n[logger]\nencoding = \"json\"\n",
-                ::rig::faults::MATRIX_CONFIG
+                ::lab::faults::MATRIX_CONFIG
             ),
         )
     }
@@ -327,7 +327,7 @@ where
 
 /// Waits until a path exists, at most a timeout: the bench's own wait.
 #[allow(unused_imports)] // not every test file waits for one
-pub use ::rig::remote::wait_for as wait_for_file;
+pub use ::lab::remote::wait_for as wait_for_file;
 
 pub mod nspawn;
 pub mod rig;

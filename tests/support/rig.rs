@@ -2,7 +2,7 @@
 //! on two): a private lab prefix and scratch directory, the services' log, the episode the lab
 //! records, and nothing of either prefix left in /dev/shm however the test ends.
 
-use ::rig::remote::RemoteRig;
+use ::lab::remote::{RemoteRig, RigError};
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -23,7 +23,7 @@ impl Rig {
     pub fn start(
         tag: &str,
         name: &'static str,
-        start: impl FnOnce(&Config, &Path, &Path, &Path) -> Result<RemoteRig, String>,
+        start: impl FnOnce(&Config, &Path, &Path, &Path) -> Result<RemoteRig, RigError>,
     ) -> Self {
         let dir = tempfile::Builder::new()
             .prefix(&format!("bilateral-{tag}-{name}-"))

@@ -3,14 +3,11 @@
 //! so the policy can run on another machine (README "Policy on a GPU host"). Policy commands
 //! are judged in the receiving machine's clock by the control state they answer
 //! ([`freshness`]), so no clock offset, delay or partition can make a stale one look fresh.
-//!
-//! [`netlab`] builds two machines on one for the tests and the bench: two network namespaces
-//! joined by a veth pair, a user-space wire with delay and loss, processes with their own
-//! `CLOCK_MONOTONIC` offset.
+//! The two machines on one that the tests and benchmarks run it between are the lab crate's
+//! (`lab::netlab`).
 
 pub mod app;
 pub mod freshness;
 pub mod link;
-pub mod netlab;
 pub mod service;
 pub mod topics;

@@ -18,7 +18,7 @@ fn main() -> ExitCode {
     let spec = Spec {
         name: "bridge",
         id: service_id::BRIDGE,
-        describe: bridge::service::describe_state,
+        describe: shared::health_state::describe_bridge,
         realtime_cpu: None,
     };
     shared::service::run(spec, args.common.load(), bridge::app::run)

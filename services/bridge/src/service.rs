@@ -38,15 +38,6 @@ pub enum BridgeError {
     Topic(String),
 }
 
-/// Describes the bridge's health state (the number of zenoh peers) for logs.
-pub fn describe_state(state: u32) -> String {
-    match state {
-        0 => "no peer".into(),
-        1 => "1 peer".into(),
-        n => format!("{n} peers"),
-    }
-}
-
 /// Counters of one topic in one direction.
 #[derive(Debug, Clone, Copy, Default)]
 struct Counts {

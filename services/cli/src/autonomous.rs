@@ -9,7 +9,8 @@ use crate::console::{LogPlace, Output, SupervisedRun};
 use crate::up::UpArgs;
 use anyhow::Context;
 use models::onnx::{policy_metadata, read_model};
-use rig::bench::Plan;
+use rig::topology::Plan;
+use shared::frames::ControlMode;
 use shared::shutdown::Shutdown;
 use shared::Config;
 use std::path::{Path, PathBuf};
@@ -17,7 +18,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 /// The model of an autonomous run and the control mode its kind needs.
-pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf, &'static str)> {
+pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf, ControlMode)> {
     let model = match (&args.model, config.inference.model.as_str()) {
         (Some(m), _) => m.clone(),
         (None, m) if !m.is_empty() => PathBuf::from(m),
@@ -42,11 +43,11 @@ pub fn model_kind_of(model: &Path) -> anyhow::Result<u32> {
 }
 
 /// The absolute path of `model` and the control mode its kind needs.
-pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, &'static str)> {
+pub fn model_and_mode_of(model: &Path) -> anyhow::Result<(PathBuf, ControlMode)> {
     let mode = match model_kind_of(model)? {
-        1 => "model1",
+        1 => ControlMode::AutonomousModel1,
         // Model 3's chunks are blended into model 2's master commands.
-        2 | 3 => "model2",
+        2 | 3 => ControlMode::AutonomousModel2,
         k => anyhow::bail!("{}: unknown model kind {k}", model.display()),
     };
     Ok((std::path::absolute(model)?, mode))
@@ -105,13 +106,13 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         ))
         .into());
     }
-    let mode = if assist { "assist" } else { mode };
+    let mode = if assist { ControlMode::Assist } else { mode };
     // What the run is called: the mode's model, or model 3 (which runs in model 2's mode).
     let label = match (assist, kind) {
         (true, 3) => "assist-model3",
         (true, _) => "assist-model2",
         (false, 3) => "model3",
-        _ => mode,
+        _ => mode.arg(),
     };
     let mut run_config = config.clone();
     if let Some(a) = args.angle {
@@ -160,8 +161,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     let failed = if let Some(link) = crate::up::link_of(args)? {
         // The policy on another machine (or a stand-in for one), through the bridges.
         let scratch = tempfile::tempdir()?;
-        let mut rig = rig::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)
-            .map_err(anyhow::Error::msg)?;
+        let mut rig = lab::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)?;
         tracing::info!(
             "up: {} drives the slave along the {angle} degree ruler from the far side ({link:?}) under prefix {prefix}",
             model.display()

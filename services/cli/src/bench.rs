@@ -9,8 +9,9 @@
 use anyhow::Context;
 use benchmarks::loop_timing::{LoopTiming, WARM_UP};
 use clap::{Args, Subcommand};
-use rig::bench::{start_bench, stop_bench};
-use rig::process::{Launch, Service};
+use rig::process::Service;
+use rig::supervisor::{Env, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
 use shared::config::WaitStrategy;
 use shared::frames::{DeviceSample, TimingStats};
 use shared::ipc::{Ipc, DEVICE_SAMPLE};
@@ -293,11 +294,13 @@ fn print_timing(m: &Measured) {
 /// The real device and control processes with the configuration at `config`; timing read from
 /// the device's samples.
 fn iceoryx2_loop(prefix: &str, seconds: f64, config: &Path) -> anyhow::Result<LoopTiming> {
-    let control = Launch::new(Service::Control, &["--mode", "teleop"]);
-    let device = Launch::new(Service::Device, &[]);
     let log = std::env::temp_dir().join(format!("{prefix}services.log"));
-    let mut running = start_bench(&[control, device], prefix, Some(config), Some(&log))
-        .map_err(anyhow::Error::msg)?;
+    // Control in teleoperation and the device; nobody else.
+    let mut system = Supervisor::start(
+        Topology::local(&Plan::default()).without(Service::Logger),
+        Env::local(prefix, Some(config), Some(&log)),
+    )?
+    .with_policy(RestartPolicy::Never);
     let result = (|| {
         let ipc = Ipc::open(prefix, "bench")?;
         let samples = ipc.recording(DEVICE_SAMPLE)?;
@@ -322,7 +325,7 @@ fn iceoryx2_loop(prefix: &str, seconds: f64, config: &Path) -> anyhow::Result<Lo
         }
         Ok::<_, anyhow::Error>(t)
     })();
-    stop_bench(&mut running);
+    system.stop();
     shared::ipc::remove_prefix_files(prefix);
     let _ = std::fs::remove_file(&log);
     result

@@ -8,7 +8,9 @@
 use anyhow::Context;
 use clap::Args;
 use inference::app::RunStats;
-use rig::bench::{launches, start_bench, stop_bench, Plan};
+use rig::process::Service;
+use rig::supervisor::{Env, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
 use rig::health::collect;
 use rig::model_client::ModelClient;
 use shared::frames::service_id;
@@ -74,26 +76,20 @@ pub fn run(
         model: Some(&model),
         ..Plan::default()
     };
-    let mut l = launches(&plan);
-    for launch in l
-        .iter_mut()
-        .filter(|l| l.service == rig::process::Service::Inference)
-    {
-        launch
+    let mut topology = Topology::local(&plan).without(Service::Logger);
+    if let Some(inference) = topology.node_mut("inference") {
+        inference
             .args
             .extend(["--stats".into(), stats_file.display().to_string()]);
     }
-    let l: Vec<_> = l
-        .into_iter()
-        .filter(|l| l.service != rig::process::Service::Logger)
-        .collect();
     let prefix = format!("{}bench_inference_", config.runtime.prefix);
-    let mut running = start_bench(&l, &prefix, config_path, None).map_err(anyhow::Error::msg)?;
+    let mut system = Supervisor::start(topology, Env::local(&prefix, config_path, None))?
+        .with_policy(RestartPolicy::Never);
     let result = swaps(&prefix, args, &model, &variant);
     let control = collect(&prefix, Duration::from_millis(300), &[service_id::CONTROL])
         .ok()
         .and_then(|h| h.get(&service_id::CONTROL).copied());
-    stop_bench(&mut running);
+    system.stop();
     let (swap_times, refused) = result?;
     let text = std::fs::read_to_string(&stats_file).with_context(|| {
         format!(

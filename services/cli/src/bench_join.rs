@@ -13,8 +13,9 @@
 
 use anyhow::Context;
 use clap::Args;
-use rig::bench::{start_bench, stop_bench};
-use rig::process::{Launch, Service};
+use rig::process::Service;
+use rig::supervisor::{Env, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
 use shared::frames::{DeviceSample, TorqueCommand};
 use shared::ipc::{
     Ipc, COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, SIM_TRUTH, TORQUE_COMMAND,
@@ -131,10 +132,12 @@ fn the_loop(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::R
     let path = dir.path().join("bench.toml");
     std::fs::write(&path, config.to_toml()).context("cannot write the bench's configuration")?;
     let log = dir.path().join("services.log");
-    let control = Launch::new(Service::Control, &["--mode", "teleop"]);
-    let device = Launch::new(Service::Device, &[]);
-    let mut running = start_bench(&[control, device], prefix, Some(&path), Some(&log))
-        .map_err(anyhow::Error::msg)?;
+    // Control in teleoperation and the device; nobody else.
+    let mut system = Supervisor::start(
+        Topology::local(&Plan::default()).without(Service::Logger),
+        Env::local(prefix, Some(&path), Some(&log)),
+    )?
+    .with_policy(RestartPolicy::Never);
     let result = (|| {
         let ipc = Ipc::open(prefix, "bench_join_recorder")?;
         let samples = ipc.recording(DEVICE_SAMPLE)?;
@@ -191,7 +194,7 @@ fn the_loop(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::R
         }
         Ok::<_, anyhow::Error>(looped)
     })();
-    stop_bench(&mut running);
+    system.stop();
     result
 }
 

@@ -6,10 +6,11 @@
 //! p99 / max per link, at every tick and at each command's first use (the latency).
 //! The namespace rows need root.
 
-use bridge::netlab::WireSpec;
+use lab::netlab::WireSpec;
 use clap::Args;
-use rig::bench::{launches, start_bench, stop_bench, Plan};
-use rig::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
+use lab::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
+use rig::supervisor::{Env, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -73,9 +74,8 @@ fn run_one(
     let wait = Duration::from_secs_f64(seconds + 30.0);
     let recorded = match link {
         Some(link) => {
-            let rig = RemoteRig::start(&c, &plan, link, dir.path(), Some(&log))
-                .map_err(anyhow::Error::msg)?;
-            let ok = rig::remote::wait_for(&path, wait);
+            let rig = RemoteRig::start(&c, &plan, link, dir.path(), Some(&log))?;
+            let ok = lab::remote::wait_for(&path, wait);
             drop(rig);
             shared::ipc::remove_prefix_files(&c.runtime.prefix);
             ok
@@ -83,10 +83,13 @@ fn run_one(
         None => {
             let cfg = dir.path().join("local.toml");
             std::fs::write(&cfg, c.to_toml())?;
-            let mut running =
-                start_bench(&launches(&plan), &c.runtime.prefix, Some(&cfg), Some(&log))?;
-            let ok = rig::remote::wait_for(&path, wait);
-            stop_bench(&mut running);
+            let mut system = Supervisor::start(
+                Topology::local(&plan),
+                Env::local(&c.runtime.prefix, Some(&cfg), Some(&log)),
+            )?
+            .with_policy(RestartPolicy::Never);
+            let ok = lab::remote::wait_for(&path, wait);
+            system.stop();
             shared::ipc::remove_prefix_files(&c.runtime.prefix);
             ok
         }

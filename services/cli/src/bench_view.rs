@@ -6,9 +6,9 @@
 //! second the viewer's CPU time and the messages the client received.
 
 use clap::Args;
-use rig::bench::{launches, start_bench, stop_bench, Plan, READY_TIMEOUT};
-use rig::health::wait_ready;
 use rig::process::Service;
+use rig::supervisor::{Env, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
 use shared::frames::{device_status, service_id, DeviceSample, Health};
 use shared::ipc::{self, Ipc};
 use shared::timing::{format_us, Window};
@@ -63,22 +63,20 @@ fn measure(
         std::process::id()
     );
     let plan = Plan {
-        mode: "teleop",
+        mode: shared::frames::ControlMode::Teleoperation,
         seed: Some(config.device.seed),
         angle: Some(30.0),
         view: with_view,
         ..Plan::default()
     };
-    let l: Vec<_> = launches(&plan)
-        .into_iter()
-        .filter(|l| l.service != Service::Logger)
-        .collect();
+    let topology = Topology::local(&plan).without(Service::Logger);
     let node = Ipc::open(&prefix, "bench-view")?;
     let samples = node.recording(ipc::DEVICE_SAMPLE)?;
     let healths = node.recording(ipc::HEALTH)?;
-    let mut running = start_bench(&l, &prefix, config_path, None).map_err(anyhow::Error::msg)?;
+    // Up once the device reports its health.
+    let mut system = Supervisor::start(topology, Env::local(&prefix, config_path, None))?
+        .with_policy(RestartPolicy::Never);
     let result = (|| {
-        wait_ready(&prefix, &[service_id::DEVICE], READY_TIMEOUT)?;
         let client = if with_view {
             let addr = config.view.socket_address()?;
             let mut c = view::client::Client::connect(addr, Duration::from_secs(10))?;
@@ -92,10 +90,7 @@ fn measure(
         } else {
             None
         };
-        let viewer_pid = running
-            .iter()
-            .find(|r| r.service == Service::View)
-            .map(|r| r.child.id());
+        let viewer_pid = system.running("view").map(|r| r.child.id());
         let cpu_before = viewer_pid.and_then(cpu_seconds);
         // Frames before the measurement starts are dropped.
         while let Ok(Some(_)) = samples.receive() {}
@@ -142,7 +137,7 @@ fn measure(
         }
         Ok(run)
     })();
-    stop_bench(&mut running);
+    system.stop();
     shared::ipc::remove_prefix_files(&prefix);
     result
 }

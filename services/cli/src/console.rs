@@ -15,7 +15,7 @@
 
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ipc;
-use rig::health::{describe_state, service_name};
+use shared::health_state::{service_name, ServiceState};
 use rig::process::Service;
 use rig::supervisor::Supervisor;
 use shared::frames::{Health, TimingStats};
@@ -45,7 +45,7 @@ const WRAP: &str = "\x1b[?7h";
 pub struct Row {
     /// The service's name (`device`, `control`, ...).
     pub service: &'static str,
-    /// Its state in words ([`rig::health::describe_state`]), or `starting`, or how long it
+    /// Its state in words ([`ServiceState`]), or `starting`, or how long it
     /// has been silent.
     pub state: String,
     /// Ticks (or steps) since it started, from its newest health frame (count).
@@ -71,7 +71,7 @@ pub fn row(service: Service, newest: Option<(&Health, Duration)>, restarts: u32)
             let state = if age > SILENT_AFTER {
                 format!("no health for {:.1} s", age.as_secs_f64())
             } else {
-                describe_state(h)
+                ServiceState::of_health(h).to_string()
             };
             (state, h.ticks, h.missed_ticks, us(&h.lateness))
         }
@@ -274,7 +274,7 @@ impl SupervisedRun {
     /// supervises them with the console of `output`; a bench that did not start is an error
     /// that says where its logs are.
     pub fn start(
-        plan: &rig::bench::Plan,
+        plan: &rig::topology::Plan,
         prefix: &str,
         config: Option<&Path>,
         output: Output,
@@ -284,19 +284,19 @@ impl SupervisedRun {
         if let Some(log) = &log {
             println!("{}: service logs in {}", place.who, log.display());
         }
-        let launches = rig::bench::launches(plan);
-        let running = pointing_to_log(
-            rig::bench::start_bench(&launches, prefix, config, log.as_deref()),
+        let topology = rig::topology::Topology::local(plan);
+        let services: Vec<Service> = topology
+            .launches()?
+            .iter()
+            .map(|l| l.service)
+            .collect();
+        let bench = pointing_to_log(
+            Supervisor::start(
+                topology,
+                rig::supervisor::Env::local(prefix, config, log.as_deref()),
+            ),
             log.as_deref(),
         )?;
-        let bench = Supervisor::new(
-            running,
-            &rig::bench::restart_launches(plan),
-            prefix,
-            config,
-            log.as_deref(),
-        );
-        let services: Vec<Service> = launches.iter().map(|l| l.service).collect();
         let console = Console::start(output, place.who, prefix, &services)?;
         Ok(Self {
             bench,
@@ -576,7 +576,7 @@ mod tests {
         assert_eq!(r[0].ticks, 0);
         assert_eq!(r[0].lateness_us, None);
         let h = health(service_id::CONTROL, 1, 4012);
-        assert_eq!(r[1].state, describe_state(&h));
+        assert_eq!(r[1].state, ServiceState::of_health(&h).to_string());
         assert_eq!((r[1].ticks, r[1].missed), (4012, 2));
         assert_eq!(r[1].lateness_us, Some((12.4, 48.6)));
         assert_eq!((r[2].service, r[2].restarts), ("device", 2));

@@ -9,8 +9,8 @@
 use anyhow::Context;
 use eval::suite::TrialRunner;
 use eval::trial::{TrialOutcome, TrialSettings};
-use rig::bench::Plan;
-use rig::supervisor::Supervisor;
+use rig::topology::{Plan, Topology};
+use rig::supervisor::{Env, Supervisor};
 use shared::shutdown::Shutdown;
 use shared::Config;
 use std::path::{Path, PathBuf};
@@ -78,20 +78,11 @@ impl Processes {
             model: Some(&model),
             view: false,
         };
-        let running = rig::bench::start_bench(
-            &rig::bench::launches(&plan),
-            &prefix,
-            Some(&config_path),
-            Some(&log),
+        let mut bench = Supervisor::start(
+            Topology::local(&plan),
+            Env::local(&prefix, Some(&config_path), Some(&log)),
         )
-        .map_err(|e| anyhow::anyhow!("{e} (service logs in {})", log.display()))?;
-        let mut bench = Supervisor::new(
-            running,
-            &rig::bench::restart_launches(&plan),
-            &prefix,
-            Some(&config_path),
-            Some(&log),
-        );
+        .with_context(|| format!("service logs in {}", log.display()))?;
         // Bounded: the episode's length and a generous margin for a loaded host.
         let limit = Instant::now() + Duration::from_secs_f64(settings.seconds + 30.0);
         let gave_up = bench.supervise_until(&self.shutdown, || {

@@ -1,9 +1,9 @@
-//! `bilateral faults`: runs the process-level fault matrix ([`rig::faults`]) and prints it as
+//! `bilateral faults`: runs the process-level fault matrix ([`lab::faults`]) and prints it as
 //! a table (Markdown, for the README) or JSON; `--chaos` runs a seeded compound chaos run
-//! ([`rig::faults::chaos`]) instead.
+//! ([`lab::faults::chaos`]) instead.
 
 use clap::Args;
-use rig::faults::{self, Setup};
+use lab::faults::{self, Setup};
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -26,7 +26,9 @@ use identify::verify::{free_air, FreeAir};
 use indicatif::{ProgressBar, ProgressStyle};
 use models::plot::{draw_err, ensure_font, legend, PlotError};
 use plotters::prelude::*;
-use rig::process::{Launch, Service};
+use rig::process::Service;
+use rig::supervisor::{Env, RestartPolicy, Supervisor};
+use rig::topology::{Node, Topology};
 use shared::config::{ArmNominal, ArmRole, DeviceBackend};
 use shared::shutdown::Shutdown;
 use shared::Config;
@@ -154,15 +156,6 @@ fn truth_of(config: &Config, arm: ArmRole) -> Option<ArmNominal> {
     })
 }
 
-/// The device process, stopped when dropped.
-struct Device(rig::process::Running);
-
-impl Drop for Device {
-    fn drop(&mut self) {
-        let _ = self.0.stop(rig::bench::STOP_GRACE);
-    }
-}
-
 /// Runs one program through the device, with a progress bar; the run or why it could not.
 fn live_run(
     config: &Config,
@@ -224,7 +217,7 @@ fn stopped(config: &Config, what: &str, reason: &StopReason) -> anyhow::Error {
             &[shared::frames::service_id::DEVICE],
         ) {
             if let Some(d) = h.get(&shared::frames::service_id::DEVICE) {
-                message.push_str(&format!(" (device: {})", rig::health::describe_state(d)));
+                message.push_str(&format!(" (device: {})", shared::health_state::ServiceState::of_health(d)));
             }
         }
     }
@@ -257,7 +250,7 @@ pub fn run(
     if !running.is_empty() {
         let names: Vec<&str> = running
             .keys()
-            .map(|id| rig::health::service_name(*id))
+            .map(|id| shared::health_state::service_name(*id))
             .collect();
         return Err(CliError::resource(format!(
             "{} already running under prefix {prefix}: stop it (`bilateral up`, the systemd units) before identifying, the excitation takes control's place",
@@ -280,17 +273,14 @@ pub fn run(
     let scratch = tempfile::tempdir()?;
     let log = scratch.path().join("device.log");
     let shutdown = Shutdown::on_signals()?;
-    let device = Device(rig::process::start(
-        &Launch::new(Service::Device, &["--nobody"]),
-        prefix,
-        config_path,
-        Some(&log),
-    )?);
-    rig::health::wait_ready(
-        prefix,
-        &[shared::frames::service_id::DEVICE],
-        rig::bench::READY_TIMEOUT,
-    )?;
+    // The device alone, up once it reports its health, stopped when dropped.
+    let device = Supervisor::start(
+        Topology {
+            nodes: vec![Node::new(Service::Device, &["--nobody"])],
+        },
+        Env::local(prefix, config_path, Some(&log)),
+    )?
+    .with_policy(RestartPolicy::Never);
     println!(
         "identify: {} on the {} device; let go of the master: the arms move for about a minute to identify, 10 s more with --verify",
         match args.arm {

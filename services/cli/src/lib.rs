@@ -334,7 +334,7 @@ pub fn check_arguments(command: &Command) -> Result<(), CliError> {
                         "--remote needs --autonomous, or --mode teleop for master and slave as two machines",
                     ));
                 }
-                if link == Some(rig::remote::RemoteLink::Peer) {
+                if link == Some(lab::remote::RemoteLink::Peer) {
                     return Err(CliError::bad_input(
                         "--remote peer with --mode teleop: run `bilateral up --mode teleop` on each PC with control.remote.side = \"master\" or \"slave\" and its [bridge] (docs/remote-teleoperation.md)",
                     ));

@@ -9,7 +9,7 @@ use crate::console::{LogPlace, Output, SupervisedRun};
 use anyhow::Context;
 use clap::Args;
 use device::sim::edge::drawn_length;
-use rig::bench::Plan;
+use rig::topology::Plan;
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -100,7 +100,7 @@ pub fn run(
                     .with_context(|| format!("cannot write episode {name}"))?;
             } else {
                 let plan = Plan {
-                    mode: "teleop",
+                    mode: shared::frames::ControlMode::Teleoperation,
                     seed: Some(seed),
                     angle: Some(angle),
                     out: Some(&args.out),

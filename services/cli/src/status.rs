@@ -1,7 +1,7 @@
 //! `bilateral status`: the live health of every service under a prefix, read from the health
 //! topic for a moment, and the real-time loops' set-up and tick parts from their profiles.
 
-use rig::health::{describe_state as state, service_name};
+use shared::health_state::{service_name, ServiceState};
 use shared::frames::{
     profile_part, realtime_bits, service_id, wait_kind, Health, LoopProfile, TimingStats,
 };
@@ -40,7 +40,7 @@ pub fn table(frames: &BTreeMap<u32, Health>) -> String {
         out.push_str(&format!(
             "{:<10} {:<32} {:>9} {:>7} {:>7} {:>13} {:>13} {:>13} {:>13}\n",
             service_name(h.service),
-            state(h),
+            ServiceState::of_health(h),
             h.ticks,
             h.missed_ticks,
             h.faults,

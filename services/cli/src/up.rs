@@ -5,7 +5,8 @@
 
 use crate::console::{free_log_name, LogPlace, Output, SupervisedRun};
 use clap::Args;
-use rig::bench::Plan;
+use rig::topology::Plan;
+use shared::frames::ControlMode;
 use shared::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -29,14 +30,14 @@ pub enum ModeArg {
 }
 
 impl ModeArg {
-    /// The name `bilateral-control --mode` takes.
-    pub fn as_str(self) -> &'static str {
+    /// The control mode it names.
+    pub fn mode(self) -> ControlMode {
         match self {
-            ModeArg::Teleop => "teleop",
-            ModeArg::Model1 => "model1",
-            ModeArg::Model2 => "model2",
-            ModeArg::Assist => "assist",
-            ModeArg::Hold => "hold",
+            ModeArg::Teleop => ControlMode::Teleoperation,
+            ModeArg::Model1 => ControlMode::AutonomousModel1,
+            ModeArg::Model2 => ControlMode::AutonomousModel2,
+            ModeArg::Assist => ControlMode::Assist,
+            ModeArg::Hold => ControlMode::SafeHold,
         }
     }
 }
@@ -105,17 +106,16 @@ pub struct UpArgs {
 }
 
 /// `bilateral up --mode teleop --remote loopback|netns`: master and slave as two machines on
-/// this one ([`rig::remote::RemoteRig::start_teleop`]).
+/// this one ([`lab::remote::RemoteRig::start_teleop`]).
 fn split_teleop(
     args: &UpArgs,
     config: &shared::Config,
     plan: &Plan,
-    link: rig::remote::RemoteLink,
+    link: lab::remote::RemoteLink,
     shutdown: &Shutdown,
 ) -> anyhow::Result<ExitCode> {
     let scratch = tempfile::tempdir()?;
-    let mut rig = rig::remote::RemoteRig::start_teleop(config, plan, link, scratch.path(), None)
-        .map_err(anyhow::Error::msg)?;
+    let mut rig = lab::remote::RemoteRig::start_teleop(config, plan, link, scratch.path(), None)?;
     tracing::info!(
         "up: the master on the far side ({link:?}, prefix {}), the slave here (prefix {}); SIGTERM or Ctrl-C stops them",
         rig.far_prefix,
@@ -150,7 +150,7 @@ pub fn run(
     let config = config_path;
     let shutdown = Shutdown::on_signals()?;
     let plan = Plan {
-        mode: args.mode.as_str(),
+        mode: args.mode.mode(),
         seed: args.seed,
         angle: args.angle,
         out: args.out.as_deref(),
@@ -201,7 +201,7 @@ pub fn run(
 }
 
 /// The link `bilateral up --autonomous --remote ...` asks for, if any.
-pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<rig::remote::RemoteLink>> {
+pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<lab::remote::RemoteLink>> {
     let offset = (args.remote_clock_offset_ms * 1e6).round() as i64;
     let Some(kind) = args.remote.as_deref() else {
         return Ok(None);
@@ -217,13 +217,13 @@ pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<rig::remote::RemoteLink>>
     }
     let wired = args.remote_delay_ms > 0.0 || args.remote_jitter_ms > 0.0 || args.remote_loss > 0.0;
     Ok(Some(match kind {
-        "peer" => rig::remote::RemoteLink::Peer,
-        "loopback" if !wired => rig::remote::RemoteLink::Loopback {
+        "peer" => lab::remote::RemoteLink::Peer,
+        "loopback" if !wired => lab::remote::RemoteLink::Loopback {
             clock_offset_ns: offset,
         },
         "loopback" => anyhow::bail!("delay and loss need --remote netns"),
-        "netns" => rig::remote::RemoteLink::Namespaces {
-            wire: wired.then(|| bridge::netlab::WireSpec {
+        "netns" => lab::remote::RemoteLink::Namespaces {
+            wire: wired.then(|| lab::netlab::WireSpec {
                 delay: Duration::from_secs_f64(args.remote_delay_ms / 1e3),
                 jitter: Duration::from_secs_f64(args.remote_jitter_ms / 1e3),
                 loss: args.remote_loss,

@@ -9,16 +9,9 @@ use shared::service::{Context, Failure};
 
 /// Parses a mode name as used on the command line.
 pub fn parse_mode(name: &str) -> Result<ControlMode, String> {
-    match name {
-        "teleop" | "teleoperation" => Ok(ControlMode::Teleoperation),
-        "model1" => Ok(ControlMode::AutonomousModel1),
-        "model2" => Ok(ControlMode::AutonomousModel2),
-        "assist" => Ok(ControlMode::Assist),
-        "hold" | "safe-hold" => Ok(ControlMode::SafeHold),
-        other => Err(format!(
-            "unknown mode {other:?}: expected teleop, model1, model2, assist or hold"
-        )),
-    }
+    ControlMode::from_arg(name).ok_or_else(|| {
+        format!("unknown mode {name:?}: expected teleop, model1, model2, assist or hold")
+    })
 }
 
 /// Control's work in the service skeleton: the loop in `mode` until SIGTERM or SIGINT. Returns

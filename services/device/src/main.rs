@@ -33,7 +33,7 @@ fn main() -> ExitCode {
         _ => Hands::Operator,
     };
     shared::service::run(
-        Spec::device(device::service::describe_status),
+        Spec::device(shared::health_state::DeviceStatus::describe),
         device::app::configure(&args.common, args.seed, args.angle),
         |ctx| device::app::run(ctx, hands),
     )

@@ -37,30 +37,6 @@ pub struct Summary {
     pub error_ticks: u64,
 }
 
-/// Describes the device's health state bits for logs.
-pub fn describe_status(status: u32) -> String {
-    let mut words = Vec::new();
-    if status & device_status::TORQUE_APPLIED != 0 {
-        words.push("applying commands");
-    }
-    if status & device_status::COMMAND_STALE != 0 {
-        words.push("no fresh command: zero torque");
-    }
-    if status & device_status::DEVICE_ERROR != 0 {
-        words.push("device error");
-    }
-    let hd = status >> 16;
-    let named;
-    if hd != 0 {
-        named = format!("{} (0x{hd:04x})", crate::touch::hd::error_name(hd));
-        words.push(&named);
-    }
-    if words.is_empty() {
-        words.push("idle");
-    }
-    words.join(", ")
-}
-
 /// Runs the device loop on `backend` until the context's shutdown is raised.
 pub fn run(
     ctx: &mut Context,

@@ -28,7 +28,7 @@ fn main() -> ExitCode {
     let spec = Spec {
         name: "inference",
         id: service_id::INFERENCE,
-        describe: inference::service::describe_state,
+        describe: shared::health_state::InferenceState::describe,
         realtime_cpu: None,
     };
     shared::service::run(spec, args.common.load(), |ctx| {

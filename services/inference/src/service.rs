@@ -31,25 +31,8 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 /// Control states the loop can take in per step (three 20 ms periods at 1 kHz).
 const STATE_BACKLOG: usize = 64;
 
-/// Values of the inference health frame's `state`.
-pub mod inference_state {
-    /// Stepping the policy and publishing commands.
-    pub const RUNNING: u32 = 1;
-    /// No control state arrived in the last period: nothing published.
-    pub const NO_INPUT: u32 = 2;
-    /// The last step failed (input or output not finite, ONNX Runtime error).
-    pub const STEP_FAILED: u32 = 3;
-}
-
-/// Describes the inference health state for logs.
-pub fn describe_state(state: u32) -> String {
-    match state {
-        inference_state::RUNNING => "running".into(),
-        inference_state::NO_INPUT => "no control states".into(),
-        inference_state::STEP_FAILED => "policy step failed".into(),
-        other => format!("unknown state {other}"),
-    }
-}
+/// Values of the inference health frame's `state` (in `shared`, which prints them).
+pub use shared::health_state::inference_state;
 
 /// What a run of the loop did.
 #[derive(Debug, Clone, Default)]

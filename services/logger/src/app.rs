@@ -7,15 +7,6 @@ use shared::clock::MonotonicClock;
 use shared::service::{Context, Failure};
 use std::path::Path;
 
-/// Describes the logger's health state for logs.
-pub fn describe(state: u32) -> String {
-    if state == 1 {
-        "recording an episode".into()
-    } else {
-        "idle (no episode open)".into()
-    }
-}
-
 /// The logger's work in the service skeleton: episodes into `dir` until SIGTERM or SIGINT.
 /// Returns the summary line.
 pub fn run(ctx: &mut Context, dir: &Path, initial: Option<EpisodePlan>) -> Result<String, Failure> {

@@ -28,7 +28,7 @@ fn main() -> ExitCode {
     let spec = Spec {
         name: "logger",
         id: service_id::LOGGER,
-        describe: logger::app::describe,
+        describe: shared::health_state::LoggerState::describe,
         realtime_cpu: None,
     };
     shared::service::run(spec, args.common.load(), |ctx| {

@@ -1,24 +1,13 @@
-//! The services' health topic seen from outside: the newest frame of each service, the
-//! readiness wait before the device is started, and a service's state in words.
+//! The services' health topic seen from outside: the newest frame of each service and the
+//! readiness wait before the device is started. A state in words is
+//! [`shared::health_state::ServiceState`].
 
 use crate::process::SuperviseError;
-use shared::frames::{service_id, ControlMode, Health};
+use shared::frames::Health;
+use shared::health_state::service_name;
 use shared::ipc::{Ipc, IpcError, HEALTH};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
-
-/// The service name of a health frame's service id.
-pub fn service_name(id: u32) -> &'static str {
-    match id {
-        service_id::DEVICE => "device",
-        service_id::CONTROL => "control",
-        service_id::INFERENCE => "inference",
-        service_id::LOGGER => "logger",
-        service_id::BRIDGE => "bridge",
-        service_id::VIEW => "view",
-        _ => "unknown",
-    }
-}
 
 /// Listens to the health topic under `prefix` for `window` (or until every id in `until` has
 /// reported) and returns the newest frame per service.
@@ -62,23 +51,24 @@ pub fn wait_ready(prefix: &str, ids: &[u32], timeout: Duration) -> Result<(), Su
     }
 }
 
-/// A service's state in words, from its health frame.
-pub fn describe_state(h: &Health) -> String {
-    match h.service {
-        service_id::CONTROL => {
-            ControlMode::from_u32(h.state).map_or("?".into(), |m| m.name().into())
+/// Waits until a frame of `topic` is published under `prefix`, at most `timeout`; whether one
+/// came.
+pub fn wait_for_frame<T>(
+    prefix: &str,
+    topic: shared::ipc::Topic<T>,
+    timeout: Duration,
+) -> Result<bool, IpcError>
+where
+    T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static,
+{
+    let ipc = Ipc::open(prefix, "frame-watch")?;
+    let sub = ipc.newest(topic)?;
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if shared::ipc::take_newest(&sub).is_some() {
+            return Ok(true);
         }
-        service_id::DEVICE => device::service::describe_status(h.state),
-        service_id::LOGGER => {
-            if h.state == 1 {
-                "recording".into()
-            } else {
-                "idle".into()
-            }
-        }
-        service_id::INFERENCE => inference::service::describe_state(h.state),
-        service_id::BRIDGE => bridge::service::describe_state(h.state),
-        service_id::VIEW => view::service::describe_state(h.state),
-        _ => h.state.to_string(),
+        std::thread::sleep(Duration::from_millis(5));
     }
+    Ok(false)
 }

@@ -1,13 +1,13 @@
-//! Running the service processes as a bench: the launch plans and their start and stop, the
-//! readiness wait, the supervisor that restarts like the systemd units, the model client, the
-//! rig of two machines, and the fault matrix and seeded chaos runs that test all of it. The
-//! operator's CLI (`up`, `record`, `faults`, `model`) and the process tests are its users.
+//! Running the service processes: the running system as data ([`topology`]), its one
+//! lifecycle (start wave by wave with the readiness waits, watch and restart like the systemd
+//! units, stop device first: [`supervisor`]), the processes themselves ([`process`]), the
+//! restart policy ([`restart`]), the health topic seen from outside ([`health`]) and the model
+//! client. The operator's CLI and the lab (the fault matrix, chaos, the two-machine rigs, the
+//! benchmarks) are its users; it links only `shared`.
 
-pub mod bench;
-pub mod faults;
 pub mod health;
 pub mod model_client;
 pub mod process;
-pub mod remote;
 pub mod restart;
 pub mod supervisor;
+pub mod topology;

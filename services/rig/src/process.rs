@@ -50,9 +50,60 @@ pub enum SuperviseError {
         /// How long it waited (s).
         seconds: f64,
     },
-    /// An empty list of launches.
-    #[error("nothing to start")]
-    Nothing,
+    /// Services started but did not report health in time, where it must come through the
+    /// bridges from the other side.
+    #[error("no health from {missing} within {seconds:.1} s through the bridge: is the far side running and reachable?")]
+    NotReadyThrough {
+        /// The services that did not report, comma-separated.
+        missing: String,
+        /// How long it waited (s).
+        seconds: f64,
+    },
+    /// A frame a start waits for did not come.
+    #[error("no frame on {topic} within {seconds:.1} s through the bridge: is the master side reachable?")]
+    NoFrame {
+        /// The topic.
+        topic: &'static str,
+        /// How long it waited (s).
+        seconds: f64,
+    },
+    /// The topology cannot be started.
+    #[error(transparent)]
+    Topology(#[from] crate::topology::TopologyError),
+    /// A far node, but no far side in the environment.
+    #[error("the topology has far-side nodes but the environment no far side")]
+    NoFarSide,
+    /// A node could not be placed (its network namespace, its clock).
+    #[error("cannot place {node}: {source}")]
+    Place {
+        /// The node.
+        node: &'static str,
+        /// The reason.
+        source: std::io::Error,
+    },
+    /// The supervisor gave up on a node while waiting for an event (the reason).
+    #[error("{0}")]
+    GaveUp(String),
+    /// The awaited event did not come.
+    #[error("nothing happened within {seconds:.1} s")]
+    NothingHappened {
+        /// How long it waited (s).
+        seconds: f64,
+    },
+    /// No node of that name or service in the topology.
+    #[error("no {0} in this run")]
+    NoNode(String),
+    /// The node is not running (dead and waiting for its restart).
+    #[error("{0} is not running")]
+    NotRunning(String),
+    /// A signal could not be sent.
+    #[error("cannot signal {node}: {reason}")]
+    Signal {
+        /// The node.
+        node: String,
+        /// The reason.
+        reason: String,
+    },
 }
 
 impl SuperviseError {
@@ -60,7 +111,15 @@ impl SuperviseError {
     /// are resources that could not be set up.
     pub fn exit_class(&self) -> shared::exit::ExitClass {
         match self {
-            SuperviseError::NotReady { .. } => shared::exit::ExitClass::Failed,
+            SuperviseError::NotReady { .. }
+            | SuperviseError::NotReadyThrough { .. }
+            | SuperviseError::NoFrame { .. }
+            | SuperviseError::NotRunning(_)
+            | SuperviseError::GaveUp(_)
+            | SuperviseError::NothingHappened { .. } => shared::exit::ExitClass::Failed,
+            SuperviseError::Topology(_) | SuperviseError::NoFarSide | SuperviseError::NoNode(_) => {
+                shared::exit::ExitClass::BadInput
+            }
             _ => shared::exit::ExitClass::Resource,
         }
     }
@@ -210,7 +269,7 @@ pub fn start(
 }
 
 /// The command [`start`] runs, for a caller that adds to it before [`spawn`] (e.g. to start
-/// it inside a network namespace, `bridge::netlab::place`).
+/// it inside a network namespace, `lab::netlab::place`).
 pub fn command(
     launch: &Launch,
     prefix: &str,

@@ -23,7 +23,7 @@ fn main() -> ExitCode {
     let spec = Spec {
         name: "view",
         id: service_id::VIEW,
-        describe: view::service::describe_state,
+        describe: shared::health_state::describe_view,
         realtime_cpu: None,
     };
     let config = args.common.load().and_then(|mut c| {

@@ -41,15 +41,6 @@ pub enum ViewError {
     Runtime(std::io::Error),
 }
 
-/// Describes the viewer's health state (clients connected) for logs.
-pub fn describe_state(state: u32) -> String {
-    match state {
-        0 => "no client".into(),
-        1 => "1 client".into(),
-        n => format!("{n} clients"),
-    }
-}
-
 /// A running Foxglove server with its runtime and context.
 pub struct Server {
     /// The server.

@@ -4,7 +4,7 @@
 //! teleoperation through the stand-in tracking like the in-process simulator.
 
 use control::Controller;
-use device::service::describe_status;
+use shared::health_state::DeviceStatus;
 use device::touch::hd::codes;
 use device::touch::TouchBackend;
 use device::{Backend, DeviceError};
@@ -297,7 +297,7 @@ fn each_injected_error_ends_in_zero_torque_and_a_named_health_state() {
             other => panic!("{name}: read gave {other:?}"),
         }
         let health = device_status::DEVICE_ERROR | (b.fault_code() << 16);
-        let words = describe_status(health);
+        let words = DeviceStatus::describe(health);
         assert!(
             words.contains(name) && words.contains("device error"),
             "{words}"

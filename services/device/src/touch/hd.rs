@@ -60,26 +60,7 @@ pub mod codes {
 
 /// The name of an HD error code.
 pub fn error_name(code: HdEnum) -> &'static str {
-    match code {
-        codes::HD_SUCCESS => "HD_SUCCESS",
-        codes::HD_WARM_MOTORS => "HD_WARM_MOTORS",
-        codes::HD_EXCEEDED_MAX_FORCE => "HD_EXCEEDED_MAX_FORCE",
-        0x0202 => "HD_EXCEEDED_MAX_FORCE_IMPULSE",
-        0x0203 => "HD_EXCEEDED_MAX_VELOCITY",
-        0x0204 => "HD_FORCE_ERROR",
-        codes::HD_DEVICE_FAULT => "HD_DEVICE_FAULT",
-        0x0301 => "HD_DEVICE_ALREADY_INITIATED",
-        codes::HD_COMM_ERROR => "HD_COMM_ERROR",
-        0x0303 => "HD_COMM_CONFIG_ERROR",
-        0x0304 => "HD_TIMER_ERROR",
-        0x0400 => "HD_ILLEGAL_BEGIN",
-        0x0401 => "HD_ILLEGAL_END",
-        0x0402 => "HD_FRAME_ERROR",
-        0x0500 => "HD_INVALID_PRIORITY",
-        0x0501 => "HD_SCHEDULER_FULL",
-        0x0600 => "HD_INVALID_LICENSE",
-        _ => "HD error",
-    }
+    shared::health_state::hd_error_name(code)
 }
 
 /// Why the library could not be used.

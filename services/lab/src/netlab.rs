@@ -198,14 +198,9 @@ fn parse_counters(text: &str) -> std::collections::BTreeMap<String, u64> {
         .collect()
 }
 
-/// One of the two machines.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Side {
-    /// The lab PC: device, control, logger and its bridge.
-    Lab,
-    /// The policy host: inference and its bridge.
-    Far,
-}
+/// Which namespace: the lab PC's (device, control, logger and its bridge) or the far side's
+/// (the policy host's inference and bridge, or the master's arm), as a rig's topology says.
+pub use rig::topology::Side;
 
 /// Delay and loss of the wire, per direction.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -13,9 +13,10 @@ pub mod observe;
 pub mod slowness;
 pub mod verdict;
 
-use crate::bench::{launches, restart_launches, start_bench, Plan};
-use crate::process::Service;
-use crate::supervisor::{EventKind, RestartPolicy, Supervisor};
+use rig::process::Service;
+use rig::supervisor::{Env, EventKind, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
+use shared::frames::ControlMode;
 use anyhow::Context;
 use nix::sys::signal::Signal;
 use shared::clock::{Clock, MonotonicClock};
@@ -260,7 +261,7 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
         Case::Inject { .. } | Case::Slow { .. } => &setup.model,
     };
     let plan = Plan {
-        mode: "model2",
+        mode: ControlMode::AutonomousModel2,
         seed: Some(1),
         angle: Some(15.0),
         out: Some(&episodes),
@@ -274,10 +275,9 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
             }
         ),
     };
-    let l = launches(&plan);
-    // How a dead service is started again: as before, but a restarted logger starts idle (the
-    // episode of the first one is what is judged).
-    let restarts = restart_launches(&plan);
+    // A dead service is started again as before, but a restarted logger starts idle (the
+    // episode of the first one is what is judged): the topology's restart arguments.
+    let topology = Topology::local(&plan);
     let clock = MonotonicClock::new();
     let period = shared::units::nanos_from_seconds(setup.limits.control.period_s);
     let seconds = (BEFORE + AFTER).as_secs_f64() + 15.0;
@@ -288,10 +288,9 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
     );
     let config = setup.config.as_deref();
     let started_ns = clock.now();
-    let running = start_bench(&l, &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
     // The services run under the supervisor `up` uses, restarting on any exit: the matrix's
     // restarts are the supervisor's.
-    let mut bench = Supervisor::new(running, &restarts, &prefix, config, Some(&log))
+    let mut bench = Supervisor::start(topology, Env::local(&prefix, config, Some(&log)))?
         .with_policy(RestartPolicy::Always);
     let mut injected = bench
         .supervise_for(BEFORE)
@@ -347,10 +346,9 @@ fn inject(
     fault: Fault,
     timeline: &mut Timeline,
 ) -> anyhow::Result<()> {
-    let err = anyhow::Error::msg;
     // Kills the victim and waits for the supervisor to start it again.
     let kill_and_restart = |bench: &mut Supervisor, timeline: &mut Timeline| {
-        bench.signal(victim, Signal::SIGKILL).map_err(err)?;
+        bench.signal(victim, Signal::SIGKILL)?;
         bench
             .wait_for_event(RESTART_WAIT, |e| {
                 e.service == victim && matches!(e.kind, EventKind::Exited { .. })
@@ -361,14 +359,14 @@ fn inject(
     match fault {
         Fault::Kill => kill_and_restart(bench, timeline)?,
         Fault::Stop => {
-            bench.signal(victim, Signal::SIGSTOP).map_err(err)?;
+            bench.signal(victim, Signal::SIGSTOP)?;
             if let Some(reason) = bench.supervise_for(Duration::from_secs(2)) {
                 anyhow::bail!("while {} was stopped: {reason}", victim.binary());
             }
-            bench.signal(victim, Signal::SIGCONT).map_err(err)?;
+            bench.signal(victim, Signal::SIGCONT)?;
         }
         Fault::Term => {
-            bench.signal(victim, Signal::SIGTERM).map_err(err)?;
+            bench.signal(victim, Signal::SIGTERM)?;
             let exited = bench
                 .wait_for_event(Duration::from_secs(5), |e| {
                     e.service == victim && matches!(e.kind, EventKind::Exited { .. })

@@ -9,14 +9,14 @@
 //! master on the far side (its device and the master's half of the law) and the slave in the
 //! lab (its device, the slave's half, the logger), joined by the same bridges.
 
-use crate::bench::{Plan, READY_TIMEOUT};
-use crate::health::wait_ready;
-use crate::process::{self, Launch, Running, Service};
-use bridge::netlab::{self, NetLab, Side, WireSpec, LAB_ADDR, LAB_WIRE_ADDR};
+use crate::netlab::{self, NetLab, NetLabError, WireSpec, LAB_ADDR, LAB_WIRE_ADDR};
 use nix::sys::signal::Signal;
+use rig::process::Running;
+use rig::supervisor::{Env, Place, RestartPolicy, SideEnv, Supervisor};
+use rig::topology::{Node, Plan, Side, Topology};
 use shared::config::bridge::BridgeConfig;
 use shared::config::TeleopSide;
-use shared::frames::service_id;
+use shared::frames::ControlMode;
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -62,18 +62,28 @@ pub enum Role {
     FarDevice,
 }
 
+impl Role {
+    /// Its node in the rig's topology.
+    pub fn node(self) -> &'static str {
+        match self {
+            Role::Logger => "logger",
+            Role::Control => "control",
+            Role::Device => "device",
+            Role::LabBridge => "bridge",
+            Role::FarBridge => "far-bridge",
+            Role::Inference => "far-inference",
+            Role::FarControl => "far-control",
+            Role::FarDevice => "far-device",
+        }
+    }
+}
+
 /// The zenoh port the lab's bridge listens on in the namespaces.
 pub const PORT: u16 = 7447;
 
-struct Member {
-    role: Role,
-    launch: Launch,
-    prefix: String,
-    config: PathBuf,
-    running: Option<Running>,
-}
-
-/// The processes of both sides, stopped on drop (device first).
+/// The processes of both sides, started and stopped through the one lifecycle
+/// ([`Supervisor`], nothing restarted on its own: the tests restart by hand what they kill),
+/// stopped on drop (device first) before the namespaces go.
 pub struct RemoteRig {
     /// The lab's iceoryx2 prefix.
     pub lab_prefix: String,
@@ -82,8 +92,7 @@ pub struct RemoteRig {
     /// The namespaces, with [`RemoteLink::Namespaces`].
     pub netlab: Option<NetLab>,
     link: RemoteLink,
-    log: Option<PathBuf>,
-    members: Vec<Member>,
+    system: Option<Supervisor>,
 }
 
 impl std::fmt::Debug for RemoteRig {
@@ -96,22 +105,56 @@ impl std::fmt::Debug for RemoteRig {
     }
 }
 
+/// Why a rig of two machines could not be started or driven.
+#[derive(Debug, thiserror::Error)]
+pub enum RigError {
+    /// The plan does not fit the rig.
+    #[error("{0}")]
+    Plan(&'static str),
+    /// `--remote peer` with no address to listen on or connect to.
+    #[error("--remote peer: set bridge.listen or bridge.connect in the config (README, \"Policy on a GPU host\")")]
+    PeerUnset,
+    /// No free port for the loopback link.
+    #[error("no free port on 127.0.0.1: {0}")]
+    Port(std::io::Error),
+    /// A side's configuration is not valid.
+    #[error(transparent)]
+    Config(#[from] shared::ConfigError),
+    /// A side's configuration could not be written.
+    #[error("cannot write {path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The reason.
+        source: std::io::Error,
+    },
+    /// The network namespaces or the wire.
+    #[error(transparent)]
+    NetLab(#[from] NetLabError),
+    /// Starting, signalling or restarting a node.
+    #[error(transparent)]
+    Supervise(#[from] rig::process::SuperviseError),
+    /// The rig was stopped already.
+    #[error("the rig is stopped")]
+    Stopped,
+}
+
 /// A free TCP port on 127.0.0.1 (the loopback bench's zenoh port).
-fn free_port() -> Result<u16, String> {
+fn free_port() -> Result<u16, RigError> {
     std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
-        .map_err(|e| format!("no free port on 127.0.0.1: {e}"))
+        .map_err(RigError::Port)
 }
 
 /// The network namespaces (and the wire) a `link` needs, if any.
-fn netlab_for(link: &RemoteLink) -> Result<Option<NetLab>, String> {
+fn netlab_for(link: &RemoteLink) -> Result<Option<NetLab>, RigError> {
     let RemoteLink::Namespaces { wire, .. } = link else {
         return Ok(None);
     };
-    let mut n = NetLab::new().map_err(|e| e.to_string())?;
+    let mut n = NetLab::new()?;
     if let Some(w) = wire {
-        n.start_wire(*w).map_err(|e| e.to_string())?;
+        n.start_wire(*w)?;
     }
     Ok(Some(n))
 }
@@ -124,16 +167,18 @@ fn write_config(
     bridge: BridgeConfig,
     prefix: &str,
     side: Option<TeleopSide>,
-) -> Result<PathBuf, String> {
+) -> Result<PathBuf, RigError> {
     let mut c = base.clone();
     c.bridge = bridge;
     c.runtime.prefix = prefix.to_owned();
     if let Some(side) = side {
         c.control.remote.side = side;
     }
-    c.validate().map_err(|e| e.to_string())?;
-    std::fs::write(path, c.to_toml())
-        .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    c.validate()?;
+    std::fs::write(path, c.to_toml()).map_err(|source| RigError::Write {
+        path: path.to_path_buf(),
+        source,
+    })?;
     Ok(path.to_path_buf())
 }
 
@@ -142,13 +187,10 @@ pub fn bridge_sections(
     link: &RemoteLink,
     base: &BridgeConfig,
     key_prefix: &str,
-) -> Result<(BridgeConfig, BridgeConfig), String> {
+) -> Result<(BridgeConfig, BridgeConfig), RigError> {
     let (listen, connect) = match link {
         RemoteLink::Peer if base.listen.is_empty() && base.connect.is_empty() => {
-            return Err(
-                "--remote peer: set bridge.listen or bridge.connect in the config (README, \"Policy on a GPU host\")"
-                    .into(),
-            )
+            return Err(RigError::PeerUnset)
         }
         RemoteLink::Peer => return Ok((base.clone(), base.clone())),
         RemoteLink::Loopback { .. } => {
@@ -189,130 +231,55 @@ pub fn bridge_sections(
 }
 
 impl RemoteRig {
-    /// Starts both sides of `plan` (which must name a model) over `link`: the lab's logger,
-    /// control and bridge and the far side's bridge and inference, waits until the far
-    /// inference process's health arrives in the lab through the bridges, then starts the
-    /// device. Config files go to `dir`; the processes' output to `log` (else stderr).
+    /// Starts both sides of `plan` (which must name a model) over `link`
+    /// ([`Topology::remote_policy`]): the lab's logger, control and bridge and the far side's
+    /// bridge and inference; once the far inference process's health arrives in the lab through
+    /// the bridges, the device. Config files go to `dir`; the processes' output to `log` (else
+    /// stderr).
     pub fn start(
         base: &Config,
         plan: &Plan,
         link: RemoteLink,
         dir: &Path,
         log: Option<&Path>,
-    ) -> Result<Self, String> {
-        plan.model.ok_or("a remote run needs a model")?;
-        let lab_prefix = base.runtime.prefix.clone();
-        let far_prefix = format!("{lab_prefix}far_");
-        let netlab = netlab_for(&link)?;
+    ) -> Result<Self, RigError> {
+        plan.model.ok_or(RigError::Plan("a remote run needs a model"))?;
         let key_prefix = format!("bilateral/bench{}", std::process::id());
         let (lab_bridge, far_bridge) = bridge_sections(&link, &base.bridge, &key_prefix)?;
-        let lab_config = write_config(base, &dir.join("lab.toml"), lab_bridge, &lab_prefix, None)?;
-        let far_config = write_config(base, &dir.join("far.toml"), far_bridge, &far_prefix, None)?;
-
-        let mut lab_launches = crate::bench::launches(plan);
-        // `launches` puts inference before the device; on this rig it runs on the far side.
-        let inference = lab_launches
-            .iter()
-            .position(|l| l.service == Service::Inference)
-            .map(|i| lab_launches.remove(i))
-            .ok_or("the plan has no inference process")?;
-        let device = lab_launches.pop().ok_or("the plan has no device")?;
-        let mut members = Vec::new();
-        let mut add = |role, launch, prefix: &str, config: &Path| {
-            members.push(Member {
-                role,
-                launch,
-                prefix: prefix.to_owned(),
-                config: config.to_path_buf(),
-                running: None,
-            })
-        };
-        for l in lab_launches {
-            let role = match l.service {
-                Service::Logger => Role::Logger,
-                _ => Role::Control,
-            };
-            add(role, l, &lab_prefix, &lab_config);
-        }
-        add(
-            Role::LabBridge,
-            Launch::new(Service::Bridge, &[]),
-            &lab_prefix,
-            &lab_config,
-        );
-        if link != RemoteLink::Peer {
-            add(
-                Role::FarBridge,
-                Launch::new(Service::Bridge, &[]),
-                &far_prefix,
-                &far_config,
-            );
-            add(Role::Inference, inference, &far_prefix, &far_config);
-        }
-        add(Role::Device, device, &lab_prefix, &lab_config);
-
-        let mut rig = Self {
-            lab_prefix,
-            far_prefix,
-            netlab,
+        let topology = Topology::remote_policy(plan, link == RemoteLink::Peer);
+        Self::launch(
+            base,
+            topology,
             link,
-            log: log.map(Path::to_path_buf),
-            members,
-        };
-        let n = rig.members.len();
-        for i in 0..n - 1 {
-            rig.start_member(i)?;
-        }
-        let mut lab_ids = vec![service_id::CONTROL, service_id::BRIDGE];
-        if plan.episode.is_some() {
-            lab_ids.push(service_id::LOGGER);
-        }
-        wait_ready(&rig.lab_prefix, &lab_ids, READY_TIMEOUT).map_err(|e| e.to_string())?;
-        if link != RemoteLink::Peer {
-            wait_ready(
-                &rig.far_prefix,
-                &[service_id::INFERENCE, service_id::BRIDGE],
-                READY_TIMEOUT,
-            )
-            .map_err(|e| e.to_string())?;
-        }
-        // Through both bridges: the link is up and the policy answers.
-        wait_ready(
-            &rig.lab_prefix,
-            &[service_id::INFERENCE],
-            Duration::from_secs(30),
+            [(lab_bridge, None, "lab.toml"), (far_bridge, None, "far.toml")],
+            dir,
+            log,
         )
-        .map_err(|e| format!("{e} through the bridge: is the far side running and reachable?"))?;
-        rig.start_member(n - 1)?;
-        wait_ready(&rig.lab_prefix, &[service_id::DEVICE], READY_TIMEOUT)
-            .map_err(|e| e.to_string())?;
-        Ok(rig)
     }
 
-    /// Starts a split teleoperation over `link` (not `Peer`): the far side runs the master
-    /// (`control.remote.side = "master"`: its device, its half of the law, its bridge), the lab
-    /// the slave (its device, its half, the bridge and the logger of `plan`, which records the
-    /// demonstration as the slave side sees it). The far device starts first and its health
-    /// must arrive in the lab through the bridges; then the lab's device starts. Both sides
-    /// hold until each hears the other.
+    /// Starts a split teleoperation over `link` (not `Peer`, [`Topology::split_teleoperation`]):
+    /// the far side runs the master (`control.remote.side = "master"`: its device, its half of
+    /// the law, its bridge), the lab the slave (its device, its half, the bridge and the logger
+    /// of `plan`, which records the demonstration as the slave side sees it). The far device
+    /// starts once both controls and bridges are up; the lab's device once the master's arm
+    /// arrives in the lab through the bridges. Both sides hold until each hears the other.
     pub fn start_teleop(
         base: &Config,
         plan: &Plan,
         link: RemoteLink,
         dir: &Path,
         log: Option<&Path>,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, RigError> {
         if link == RemoteLink::Peer {
-            return Err(
-                "a split teleoperation bench needs both sides here (loopback or netns)".into(),
-            );
+            return Err(RigError::Plan(
+                "a split teleoperation bench needs both sides here (loopback or netns)",
+            ));
         }
-        if plan.mode != "teleop" || plan.model.is_some() {
-            return Err("a split teleoperation runs --mode teleop without a model".into());
+        if plan.mode != ControlMode::Teleoperation || plan.model.is_some() {
+            return Err(RigError::Plan(
+                "a split teleoperation runs --mode teleop without a model",
+            ));
         }
-        let lab_prefix = base.runtime.prefix.clone();
-        let far_prefix = format!("{lab_prefix}far_");
-        let netlab = netlab_for(&link)?;
         let key_prefix = format!("bilateral/teleop{}", std::process::id());
         let (mut lab_bridge, mut far_bridge) = bridge_sections(&link, &base.bridge, &key_prefix)?;
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
@@ -322,170 +289,79 @@ impl RemoteRig {
         lab_bridge.import = names(&["master_arm"]);
         far_bridge.export = names(&["master_arm"]);
         far_bridge.import = names(&["slave_arm"]);
-        let slave = Some(TeleopSide::Slave);
-        let master = Some(TeleopSide::Master);
-        let lab_config = write_config(
+        Self::launch(
             base,
-            &dir.join("slave.toml"),
-            lab_bridge,
-            &lab_prefix,
-            slave,
-        )?;
-        let far_config = write_config(
-            base,
-            &dir.join("master.toml"),
-            far_bridge,
-            &far_prefix,
-            master,
-        )?;
+            Topology::split_teleoperation(plan),
+            link,
+            [
+                (lab_bridge, Some(TeleopSide::Slave), "slave.toml"),
+                (far_bridge, Some(TeleopSide::Master), "master.toml"),
+            ],
+            dir,
+            log,
+        )
+    }
 
-        let launches = crate::bench::launches(plan);
-        let find = |s: Service| {
-            launches
-                .iter()
-                .find(|l| l.service == s)
-                .cloned()
-                .ok_or_else(|| format!("the plan has no {s:?}"))
+    /// Writes each side's config (`[bridge]`, prefix, side) to `dir` and starts `topology`
+    /// with the far side placed as `link` says.
+    fn launch(
+        base: &Config,
+        topology: Topology,
+        link: RemoteLink,
+        sides: [(BridgeConfig, Option<TeleopSide>, &str); 2],
+        dir: &Path,
+        log: Option<&Path>,
+    ) -> Result<Self, RigError> {
+        let lab_prefix = base.runtime.prefix.clone();
+        let far_prefix = format!("{lab_prefix}far_");
+        let netlab = netlab_for(&link)?;
+        let [(lab_bridge, lab_side, lab_file), (far_bridge, far_side, far_file)] = sides;
+        let lab_config = write_config(base, &dir.join(lab_file), lab_bridge, &lab_prefix, lab_side)?;
+        let far_config = write_config(base, &dir.join(far_file), far_bridge, &far_prefix, far_side)?;
+        let env = Env {
+            lab: SideEnv {
+                prefix: lab_prefix.clone(),
+                config: Some(lab_config),
+            },
+            far: Some(SideEnv {
+                prefix: far_prefix.clone(),
+                config: Some(far_config),
+            }),
+            log: log.map(Path::to_path_buf),
+            place: placement(&link, netlab.as_ref()),
         };
-        let (logger, control, device) = (
-            find(Service::Logger)?,
-            find(Service::Control)?,
-            find(Service::Device)?,
-        );
-        let member = |role, launch, prefix: &str, config: &Path| Member {
-            role,
-            launch,
-            prefix: prefix.to_owned(),
-            config: config.to_path_buf(),
-            running: None,
-        };
-        let members = vec![
-            member(Role::Logger, logger, &lab_prefix, &lab_config),
-            member(Role::Control, control.clone(), &lab_prefix, &lab_config),
-            member(
-                Role::LabBridge,
-                Launch::new(Service::Bridge, &[]),
-                &lab_prefix,
-                &lab_config,
-            ),
-            member(
-                Role::FarBridge,
-                Launch::new(Service::Bridge, &[]),
-                &far_prefix,
-                &far_config,
-            ),
-            member(Role::FarControl, control, &far_prefix, &far_config),
-            member(Role::FarDevice, device.clone(), &far_prefix, &far_config),
-            member(Role::Device, device, &lab_prefix, &lab_config),
-        ];
-        let mut rig = Self {
+        let system = Supervisor::start(topology, env)?.with_policy(RestartPolicy::Never);
+        Ok(Self {
             lab_prefix,
             far_prefix,
             netlab,
             link,
-            log: log.map(Path::to_path_buf),
-            members,
-        };
-        for i in 0..5 {
-            rig.start_member(i)?;
-        }
-        let mut lab_ids = vec![service_id::CONTROL, service_id::BRIDGE];
-        if plan.episode.is_some() {
-            lab_ids.push(service_id::LOGGER);
-        }
-        wait_ready(&rig.lab_prefix, &lab_ids, READY_TIMEOUT).map_err(|e| e.to_string())?;
-        wait_ready(
-            &rig.far_prefix,
-            &[service_id::CONTROL, service_id::BRIDGE],
-            READY_TIMEOUT,
-        )
-        .map_err(|e| e.to_string())?;
-        rig.start_member(5)?;
-        wait_ready(&rig.far_prefix, &[service_id::DEVICE], READY_TIMEOUT)
-            .map_err(|e| e.to_string())?;
-        // The master's arm in the lab: the bridges carry its frames.
-        wait_for_frame(
-            &rig.lab_prefix,
-            shared::ipc::MASTER_ARM,
-            Duration::from_secs(30),
-        )
-        .map_err(|e| format!("{e} through the bridge: is the master side reachable?"))?;
-        rig.start_member(6)?;
-        Ok(rig)
+            system: Some(system),
+        })
     }
 
-    fn far_placement(&self, role: Role) -> (Option<&str>, i64) {
-        let offset = match self.link {
-            RemoteLink::Loopback { clock_offset_ns }
-            | RemoteLink::Namespaces {
-                clock_offset_ns, ..
-            } => clock_offset_ns,
-            RemoteLink::Peer => 0,
-        };
-        let side = match role {
-            Role::LabBridge => Side::Lab,
-            Role::FarBridge | Role::Inference | Role::FarControl | Role::FarDevice => Side::Far,
-            _ => return (None, 0),
-        };
-        let ns = self.netlab.as_ref().map(|n| n.netns(side));
-        match side {
-            Side::Lab => (ns, 0),
-            Side::Far => (ns, offset),
-        }
-    }
-
-    fn start_member(&mut self, i: usize) -> Result<(), String> {
-        let role = self.members[i].role;
-        let (netns, offset) = self.far_placement(role);
-        let m = &self.members[i];
-        let mut cmd = process::command(&m.launch, &m.prefix, Some(&m.config), self.log.as_deref())
-            .map_err(|e| e.to_string())?;
-        if netns.is_some() || offset != 0 {
-            netlab::place(&mut cmd, netns, offset).map_err(|e| e.to_string())?;
-        }
-        let running = process::spawn(m.launch.service, cmd).map_err(|e| e.to_string())?;
-        self.members[i].running = Some(running);
-        Ok(())
-    }
-
-    fn member(&mut self, role: Role) -> Result<usize, String> {
-        self.members
-            .iter()
-            .position(|m| m.role == role)
-            .ok_or_else(|| format!("no {role:?} on this rig"))
+    fn system(&mut self) -> Result<&mut Supervisor, RigError> {
+        self.system.as_mut().ok_or(RigError::Stopped)
     }
 
     /// The running process of `role`.
     pub fn running(&mut self, role: Role) -> Option<&mut Running> {
-        let i = self.member(role).ok()?;
-        self.members[i].running.as_mut()
+        self.system.as_mut()?.running(role.node())
     }
 
     /// Sends `signal` to `role`'s process.
-    pub fn signal(&mut self, role: Role, signal: Signal) -> Result<(), String> {
-        let r = self
-            .running(role)
-            .ok_or_else(|| format!("{role:?} is not running"))?;
-        r.signal(signal)
-            .map_err(|e| format!("cannot signal {role:?}: {e}"))
+    pub fn signal(&mut self, role: Role, signal: Signal) -> Result<(), RigError> {
+        Ok(self.system()?.signal_node(role.node(), signal)?)
     }
 
     /// SIGKILLs `role` and waits until it is gone.
-    pub fn kill(&mut self, role: Role) -> Result<(), String> {
-        self.signal(role, Signal::SIGKILL)?;
-        if let Some(r) = self.running(role) {
-            let _ = r.wait_timeout(Duration::from_secs(5));
-        }
-        Ok(())
+    pub fn kill(&mut self, role: Role) -> Result<(), RigError> {
+        Ok(self.system()?.kill_node(role.node())?)
     }
 
     /// Starts `role` again (after it died or was killed).
-    pub fn restart(&mut self, role: Role) -> Result<(), String> {
-        let i = self.member(role)?;
-        if let Some(mut r) = self.members[i].running.take() {
-            r.stop(Duration::from_secs(5));
-        }
-        self.start_member(i)
+    pub fn restart(&mut self, role: Role) -> Result<(), RigError> {
+        Ok(self.system()?.restart_node(role.node())?)
     }
 
     /// Watches the processes until `shutdown` is raised, `done` says so, or one of them exits
@@ -493,33 +369,56 @@ impl RemoteRig {
     pub fn supervise_until(
         &mut self,
         shutdown: &shared::shutdown::Shutdown,
-        mut done: impl FnMut() -> bool,
+        done: impl FnMut() -> bool,
     ) -> Option<String> {
-        while !shutdown.requested() && !done() {
-            for m in &mut self.members {
-                if let Some(Ok(Some(status))) = m.running.as_mut().map(|r| r.child.try_wait()) {
-                    return Some(format!("{:?} exited on its own ({status})", m.role));
-                }
-            }
-            std::thread::sleep(Duration::from_millis(50));
+        match self.system.as_mut() {
+            Some(s) => s.supervise_until(shutdown, done),
+            None => Some("the rig is stopped".into()),
         }
-        None
     }
 
     /// Stops everything: the device first, the logger last.
     pub fn stop(&mut self) {
         let start = Instant::now();
-        for m in self.members.iter_mut().rev() {
-            if let Some(mut r) = m.running.take() {
-                match r.stop(crate::bench::STOP_GRACE) {
-                    Some(s) if s.success() => {}
-                    Some(s) => tracing::warn!("{:?} exited with {s}", m.role),
-                    None => tracing::warn!("{:?} did not report its exit", m.role),
-                }
-            }
+        if let Some(mut s) = self.system.take() {
+            s.stop();
         }
-        tracing::debug!("rig stopped in {:?}", start.elapsed());
+        tracing::debug!("rig stopped in {:?} ({:?})", start.elapsed(), self.link);
     }
+}
+
+/// How `link` places a rig's nodes: in the namespaces, the lab's bridge in the lab's and every
+/// far node in the far one; over loopback or the namespaces, the far nodes with the far side's
+/// clock offset. `None` if nothing needs placing.
+fn placement(link: &RemoteLink, netlab: Option<&NetLab>) -> Option<Place> {
+    let offset = match *link {
+        RemoteLink::Loopback { clock_offset_ns }
+        | RemoteLink::Namespaces {
+            clock_offset_ns, ..
+        } => clock_offset_ns,
+        RemoteLink::Peer => 0,
+    };
+    let (lab_ns, far_ns) = match netlab {
+        Some(n) => (
+            Some(n.netns(Side::Lab).to_owned()),
+            Some(n.netns(Side::Far).to_owned()),
+        ),
+        None => (None, None),
+    };
+    if lab_ns.is_none() && offset == 0 {
+        return None;
+    }
+    Some(Box::new(move |node: &Node, cmd: &mut std::process::Command| {
+        let (ns, off) = match node.side {
+            Side::Far => (far_ns.as_deref(), offset),
+            Side::Lab if node.service == rig::process::Service::Bridge => (lab_ns.as_deref(), 0),
+            Side::Lab => (None, 0),
+        };
+        if ns.is_none() && off == 0 {
+            return Ok(());
+        }
+        netlab::place(cmd, ns, off).map_err(std::io::Error::other)
+    }))
 }
 
 impl Drop for RemoteRig {
@@ -626,27 +525,6 @@ pub fn summary_ms(values: &[u64]) -> (f64, f64, f64) {
     v.sort_unstable();
     let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize] as f64 / 1e6;
     (at(0.5), at(0.99), v[v.len() - 1] as f64 / 1e6)
-}
-
-/// Waits until a frame of `topic` is published under `prefix`, at most `timeout`.
-pub fn wait_for_frame<T>(
-    prefix: &str,
-    topic: shared::ipc::Topic<T>,
-    timeout: Duration,
-) -> Result<(), String>
-where
-    T: std::fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static,
-{
-    let ipc = shared::ipc::Ipc::open(prefix, "frame-watch").map_err(|e| e.to_string())?;
-    let sub = ipc.newest(topic).map_err(|e| e.to_string())?;
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if shared::ipc::take_newest(&sub).is_some() {
-            return Ok(());
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    Err(format!("no frame on {} within {timeout:?}", topic.name))
 }
 
 /// Waits until `path` exists, at most `timeout`.

@@ -246,11 +246,13 @@ fn run(broken: Broken) -> Judged {
     let exited = |service, secs, code, signal| Event {
         at_ns: s(secs),
         service,
+        node: rig::topology::short_name(service),
         kind: EventKind::Exited { code, signal },
     };
     let restarted = |service, secs| Event {
         at_ns: s(secs),
         service,
+        node: rig::topology::short_name(service),
         kind: EventKind::Restarted { pid: 1 },
     };
     let mut events = vec![

@@ -10,7 +10,7 @@
 
 use super::observe::Seen;
 use super::{Case, Fault, Timeline};
-use crate::process::Service;
+use rig::process::Service;
 use shared::frames::{device_status, service_id, DeviceSample, NO_COMMAND};
 use shared::Config;
 use std::collections::HashSet;

@@ -9,7 +9,7 @@
 use super::{judge, Outcome};
 use crate::faults::observe::Seen;
 use crate::faults::{matrix, Case, Fault, Timeline};
-use crate::process::Service;
+use rig::process::Service;
 use logger::episode::{summary_metadata, Channel, Encoding, EpisodeWriter, SummaryFacts};
 use shared::frames::{
     device_status, ControlState, DeviceSample, FrameHeader, Health, TimingStats, TorqueCommand,

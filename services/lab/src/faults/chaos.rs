@@ -14,9 +14,10 @@
 use super::observe::{Recorder, Seen};
 use super::verdict::REJOIN_MS;
 use super::Setup;
-use crate::bench::{launches, restart_launches, start_bench, Plan};
-use crate::process::Service;
-use crate::supervisor::{Event, EventKind, RestartPolicy, Supervisor};
+use rig::process::Service;
+use rig::supervisor::{Env, Event, EventKind, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
+use shared::frames::ControlMode;
 use nix::sys::signal::Signal;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -83,7 +84,7 @@ const WARM_UP: Duration = Duration::from_secs(2);
 const COOL_DOWN: Duration = Duration::from_secs(3);
 /// The restarting faults one service may take within 60 s: with its first start, the 5 starts
 /// the supervisor allows (`StartLimitBurst=5`).
-const RESTARTS_PER_MINUTE: usize = crate::restart::START_LIMIT_BURST - 1;
+const RESTARTS_PER_MINUTE: usize = rig::restart::START_LIMIT_BURST - 1;
 /// The services a chaos run picks from: those of the autonomous run.
 pub const VICTIMS: [Service; 4] = [
     Service::Device,
@@ -455,7 +456,7 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
     std::fs::create_dir_all(&episodes)?;
     let log = dir.join("services.log");
     let plan = Plan {
-        mode: "model2",
+        mode: ControlMode::AutonomousModel2,
         seed: Some(1),
         angle: Some(15.0),
         out: Some(&episodes),
@@ -473,15 +474,10 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
     );
     let config = setup.config.as_deref();
     let started_ns = clock.now();
-    let running =
-        start_bench(&launches(&plan), &prefix, config, Some(&log)).map_err(anyhow::Error::msg)?;
-    let mut bench = Supervisor::new(
-        running,
-        &restart_launches(&plan),
-        &prefix,
-        config,
-        Some(&log),
-    )
+    let mut bench = Supervisor::start(
+        Topology::local(&plan),
+        Env::local(&prefix, config, Some(&log)),
+    )?
     .with_policy(RestartPolicy::Always);
     let origin = std::time::Instant::now();
 
@@ -545,7 +541,7 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
                 done[i].sent_ns = Some(before);
                 done[i].send_took_ns = clock.now() - before;
             }
-            Err(e) => done[i].error = Some(e),
+            Err(e) => done[i].error = Some(e.to_string()),
         }
     }
     play_hidden(&mut bench, &mut gave_up, Duration::MAX);
