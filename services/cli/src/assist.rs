@@ -164,3 +164,14 @@ pub fn run(args: &AssistArgs, config: &Config) -> anyhow::Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+impl AssistArgs {
+    /// Refuses a missing model, no runs, a length out of range or a bad episode prefix (exit
+    /// code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        crate::args::existing("--model", &self.model)?;
+        crate::args::at_least_one("--runs", self.runs)?;
+        crate::args::seconds("--seconds", self.seconds, 0.0, 600.0)?;
+        crate::args::episode_name(&self.prefix)
+    }
+}

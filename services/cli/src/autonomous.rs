@@ -23,7 +23,7 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
         (Some(m), _) => m.clone(),
         (None, m) if !m.is_empty() => PathBuf::from(m),
         _ => {
-            return Err(crate::CliError::bad_input(
+            return Err(crate::error::CliError::bad_input(
                 "--autonomous needs --model FILE (or inference.model in the config)",
             )
             .into())
@@ -100,7 +100,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     let kind = model_kind_of(&model)?;
     let assist = args.mode == crate::up::ModeArg::Assist;
     if assist && kind == 1 {
-        return Err(crate::CliError::bad_input(format!(
+        return Err(crate::error::CliError::bad_input(format!(
             "--mode assist needs a policy of the master's commands (model 2 or 3); {} is model 1",
             model.display()
         ))
@@ -195,7 +195,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         if !restarts.is_empty() {
             eprintln!("up: {restarts}");
         }
-        return Ok(ExitCode::from(crate::EXIT_RESOURCE));
+        return Ok(ExitCode::from(shared::exit::EXIT_RESOURCE));
     }
     let episode = logger::reader::read_episode(&path)
         .with_context(|| format!("the run was not recorded in {}", path.display()))?;
@@ -292,6 +292,6 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
     Ok(if outcome.success {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_FAILURE)
+        ExitCode::from(shared::exit::EXIT_FAILURE)
     })
 }

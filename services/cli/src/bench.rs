@@ -333,3 +333,40 @@ fn iceoryx2_loop(prefix: &str, seconds: f64, config: &Path) -> anyhow::Result<Lo
 
 /// The device's period the benches assume (the paper's 1 kHz).
 const PERIOD_NS: u64 = 1_000_000;
+
+impl BenchCommand {
+    /// Refuses a missing model, lengths, counts and periods out of range (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        use crate::args::{at_least_one, existing, seconds, DAY};
+        match self {
+            BenchCommand::Ipc(a) => seconds("--seconds", a.seconds, 1.0, DAY),
+            BenchCommand::Policy { model, steps, .. } => {
+                existing("--model", model)?;
+                at_least_one("--steps", *steps as u64)
+            }
+            BenchCommand::Inference(a) => {
+                existing("--model", &a.model)?;
+                seconds("--seconds", a.seconds, 2.0, DAY)?;
+                seconds("--swap-every", a.swap_every, 0.5, DAY)
+            }
+            BenchCommand::UdsControl { .. } => Ok(()),
+            BenchCommand::Episode(a) => seconds("--seconds", a.seconds, 1.0, 600.0),
+            BenchCommand::Remote(a) => {
+                existing("--model", &a.model)?;
+                seconds("--seconds", a.seconds, 2.0, DAY)
+            }
+            BenchCommand::View(a) => seconds("--seconds", a.seconds, 2.0, DAY),
+            BenchCommand::Join(a) => {
+                seconds("--seconds", a.seconds, 1.0, DAY)?;
+                if a.every_ms.is_finite() && (1.0..=10_000.0).contains(&a.every_ms) {
+                    Ok(())
+                } else {
+                    Err(crate::error::CliError::bad_input(format!(
+                        "--every-ms must be within 1..=10000 ms, got {}",
+                        a.every_ms
+                    )))
+                }
+            }
+        }
+    }
+}

@@ -56,7 +56,7 @@ impl Sends {
 }
 
 /// Runs the bench under a prefix of its own below `prefix`, removed at the end (arguments
-/// checked by `check_arguments`).
+/// checked by `BenchCommand::check`).
 pub fn run(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::Result<()> {
     let prefix = format!("{prefix}bench_join_{}_", std::process::id());
     let result = measure(args, config, &prefix);

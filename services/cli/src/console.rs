@@ -213,7 +213,7 @@ pub fn open_log(dir: &Path, name: &str, run: &str) -> anyhow::Result<PathBuf> {
         })
         .and_then(|mut f| writeln!(f, "== {run}, started at unix time {unix} =="))
         .map_err(|e| {
-            crate::CliError::resource(format!(
+            crate::error::CliError::resource(format!(
                 "cannot write the service log {}: {e}",
                 path.display()
             ))

@@ -565,6 +565,16 @@ pub fn report(checks: &[Check]) -> String {
     s
 }
 
+impl DoctorArgs {
+    /// Refuses a witness length out of range or a root that does not exist (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        if self.witness_seconds != 0.0 {
+            crate::args::seconds("--witness-seconds", self.witness_seconds, 0.0, 600.0)?;
+        }
+        crate::args::existing("--root", &self.root)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

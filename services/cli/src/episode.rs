@@ -58,5 +58,15 @@ pub fn run(cmd: EpisodeCommand, prefix: &str) -> anyhow::Result<ExitCode> {
         "error: the logger under prefix {prefix} did not confirm within {:.0} s (is it running?)",
         CONFIRM_TIMEOUT.as_secs_f64()
     );
-    Ok(ExitCode::from(crate::EXIT_FAILURE))
+    Ok(ExitCode::from(shared::exit::EXIT_FAILURE))
+}
+
+impl EpisodeCommand {
+    /// Refuses an episode name the logger would not take (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        match self {
+            EpisodeCommand::Start { name, .. } => crate::args::episode_name(name),
+            EpisodeCommand::Stop => Ok(()),
+        }
+    }
 }

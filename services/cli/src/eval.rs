@@ -427,3 +427,14 @@ fn print_trace(o: &TrialOutcome) {
         );
     }
 }
+
+impl EvalArgs {
+    /// Refuses a missing model, no trials or a length out of range (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        for m in &self.model {
+            crate::args::existing("--model", m)?;
+        }
+        crate::args::at_least_one("--trials", self.trials)?;
+        crate::args::seconds("--seconds", self.seconds, 0.0, crate::args::DAY)
+    }
+}

@@ -56,3 +56,12 @@ pub fn run(cmd: &ExportCommand, config: &Config) -> anyhow::Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+impl ExportCommand {
+    /// Refuses a data directory that does not exist (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        match self {
+            ExportCommand::Lerobot(a) => crate::args::existing("--data", &a.data),
+        }
+    }
+}

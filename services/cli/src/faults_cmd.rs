@@ -40,12 +40,12 @@ pub struct FaultsArgs {
 }
 
 /// The schedule of `bilateral faults --chaos`, or the argument error naming what is wrong.
-pub fn chaos_schedule(args: &FaultsArgs) -> Result<faults::chaos::Schedule, crate::CliError> {
+pub fn chaos_schedule(args: &FaultsArgs) -> Result<faults::chaos::Schedule, crate::error::CliError> {
     if args.faults == 0 {
-        return Err(crate::CliError::bad_input("--faults must be at least 1"));
+        return Err(crate::error::CliError::bad_input("--faults must be at least 1"));
     }
     faults::chaos::Schedule::draw(args.seed, args.faults, args.seconds)
-        .map_err(|e| crate::CliError::bad_input(format!("--chaos: {e}")))
+        .map_err(|e| crate::error::CliError::bad_input(format!("--chaos: {e}")))
 }
 
 fn run_chaos(args: &FaultsArgs, s: &Setup, work: &Path) -> anyhow::Result<ExitCode> {
@@ -62,7 +62,7 @@ fn run_chaos(args: &FaultsArgs, s: &Setup, work: &Path) -> anyhow::Result<ExitCo
     Ok(if outcome.passed() {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_FAILURE)
+        ExitCode::from(shared::exit::EXIT_FAILURE)
     })
 }
 
@@ -101,6 +101,17 @@ pub fn run(
     Ok(if outcomes.iter().all(|o| o.passed()) {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_FAILURE)
+        ExitCode::from(shared::exit::EXIT_FAILURE)
     })
+}
+
+impl FaultsArgs {
+    /// Refuses a missing model or a chaos schedule that cannot be drawn (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        crate::args::existing("--model", &self.model)?;
+        if self.chaos {
+            chaos_schedule(self)?;
+        }
+        Ok(())
+    }
 }

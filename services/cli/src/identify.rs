@@ -12,7 +12,7 @@
 //! nominal model, identified, compared with the simulator's truth, and teleoperated with the
 //! nominal and the identified models.
 
-use crate::CliError;
+use crate::error::CliError;
 use anyhow::Context as _;
 use clap::{Args, ValueEnum};
 use control::nominal_model::NominalModel;
@@ -523,4 +523,14 @@ fn figure(path: &Path, fits: &[(ArmFit, [JointTrace; 3])]) -> Result<(), PlotErr
     }
     root.present().map_err(|e| draw_err(path, e))?;
     Ok(())
+}
+
+impl IdentifyArgs {
+    /// Refuses a parameters file that does not exist (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        match &self.params {
+            Some(p) => crate::args::existing("--params", p),
+            None => Ok(()),
+        }
+    }
 }

@@ -1,15 +1,11 @@
-//! The operator's command-line tool: `sim teleop` runs a demonstration in virtual time on the
-//! in-process harness; `up` starts the service processes for a lab bench; `record` records
-//! demonstrations through them in real time; `status` prints their live health; `train`,
-//! `eval`, `model`, `episode`, `bench` and `faults` do what their help says.
-//!
-//! Errors and exit codes ([`shared::exit`], the same for every binary): 0 success; 1 it ran but
-//! did not succeed; 2 bad arguments or configuration (the message names the argument or key);
-//! 3 a resource could not be set up or written. Commands return `anyhow` errors; [`exit_class`]
-//! finds the class in the error's chain (a [`CliError`], a [`shared::ConfigError`], an
-//! iceoryx2 or I/O error, ...), and [`check_arguments`] refuses bad arguments before anything
-//! starts.
+//! The operator's command-line tool, one module per command (its clap arguments, its
+//! `check` of what clap cannot check, its `run`): `sim teleop` runs a demonstration in virtual
+//! time on the in-process harness; `up` starts the service processes for a lab bench; `record`
+//! records demonstrations through them in real time; `status` prints their live health;
+//! `train`, `eval`, `model`, `episode`, `bench` and `faults` do what their help says. Errors and
+//! exit codes are [`error`]'s.
 
+mod args;
 pub mod assist;
 pub mod autonomous;
 pub mod bench;
@@ -22,6 +18,7 @@ pub mod console;
 pub mod doctor;
 pub mod episode;
 pub mod eval;
+pub mod error;
 pub mod eval_processes;
 pub mod export;
 pub mod faults_cmd;
@@ -36,87 +33,10 @@ pub mod up;
 pub mod view;
 
 use clap::{Parser, Subcommand};
+pub use error::CliError;
 pub use shared::exit::{ExitClass, EXIT_CONFIG, EXIT_FAILURE, EXIT_RESOURCE};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-
-/// An error of the command line that knows its exit class.
-#[derive(Debug, thiserror::Error)]
-#[error("{message}")]
-pub struct CliError {
-    class: ExitClass,
-    message: String,
-}
-
-impl CliError {
-    /// A bad argument (exit code 2); `message` names it.
-    pub fn bad_input(message: impl Into<String>) -> Self {
-        Self {
-            class: ExitClass::BadInput,
-            message: message.into(),
-        }
-    }
-
-    /// It ran and did not succeed (exit code 1); `message` says why.
-    pub fn failed(message: impl Into<String>) -> Self {
-        Self {
-            class: ExitClass::Failed,
-            message: message.into(),
-        }
-    }
-
-    /// A resource that could not be set up or written (exit code 3).
-    pub fn resource(message: impl Into<String>) -> Self {
-        Self {
-            class: ExitClass::Resource,
-            message: message.into(),
-        }
-    }
-
-    /// Its class.
-    pub fn class(&self) -> ExitClass {
-        self.class
-    }
-}
-
-/// The exit class of a command's error: the first error in its chain that has one; an error
-/// of none of these kinds ran and failed (1).
-pub fn exit_class(error: &anyhow::Error) -> ExitClass {
-    // Errors wrapped with `anyhow::Error::msg` are only reachable through the top level.
-    if let Some(e) = error.downcast_ref::<rig::process::SuperviseError>() {
-        return e.exit_class();
-    }
-    if error.downcast_ref::<shared::ipc::IpcError>().is_some() {
-        return ExitClass::Resource;
-    }
-    for cause in error.chain() {
-        if let Some(e) = cause.downcast_ref::<CliError>() {
-            return e.class();
-        }
-        if cause.is::<shared::ConfigError>() {
-            return ExitClass::BadInput;
-        }
-        if let Some(e) = cause.downcast_ref::<models::lerobot::LeRobotError>() {
-            use models::lerobot::LeRobotError as L;
-            match e {
-                L::Exists(_) | L::Fps { .. } => return ExitClass::BadInput,
-                L::Io { .. } => return ExitClass::Resource,
-                _ => {}
-            }
-        }
-        if cause.is::<shared::ipc::IpcError>()
-            || cause.is::<std::io::Error>()
-            || cause.is::<logger::episode::EpisodeError>()
-            || cause.is::<csv::Error>()
-        {
-            return ExitClass::Resource;
-        }
-        if let Some(e) = cause.downcast_ref::<rig::process::SuperviseError>() {
-            return e.exit_class();
-        }
-    }
-    ExitClass::Failed
-}
 
 /// The bilateral-control imitation-learning runtime.
 #[derive(Debug, Parser)]
@@ -144,7 +64,7 @@ pub enum Command {
     /// Records teleoperation demonstrations in real time through the processes.
     Record(record::RecordArgs),
     /// Prints the live health of every service.
-    Status(StatusArgs),
+    Status(status::StatusArgs),
     /// Trains a policy on recorded episodes and exports it to ONNX.
     Train(train::TrainArgs),
     /// Runs a policy autonomously at edge inclinations in virtual time; the success table.
@@ -179,12 +99,32 @@ pub enum Command {
     Config,
 }
 
-/// Arguments of `bilateral status`.
-#[derive(Debug, clap::Args)]
-pub struct StatusArgs {
-    /// How long to listen for health frames (s).
-    #[arg(long, default_value_t = 0.5)]
-    pub wait: f64,
+impl Command {
+    /// Refuses bad arguments before the command starts anything (exit code 2): input files
+    /// that do not exist, lengths and counts out of range, names the services would refuse.
+    /// What clap can check (types, choices, required options) it already has; the rest is each
+    /// command's `check`.
+    pub fn check(&self) -> Result<(), CliError> {
+        match self {
+            Command::Sim(c) => c.check(),
+            Command::Up(a) => a.check(),
+            Command::Record(a) => a.check(),
+            Command::Status(a) => a.check(),
+            Command::Train(a) => a.check(),
+            Command::Eval(a) => a.check(),
+            Command::Assist(a) => a.check(),
+            Command::Rounds(a) => a.check(),
+            Command::Model(c) => c.check(),
+            Command::Export(c) => c.check(),
+            Command::Episode(c) => c.check(),
+            Command::Bench(c) => c.check(),
+            Command::Faults(a) => a.check(),
+            Command::Identify(a) => a.check(),
+            Command::Doctor(a) => a.check(),
+            Command::View(a) => a.check(),
+            Command::Config => Ok(()),
+        }
+    }
 }
 
 /// Runs a parsed command line and maps its outcome to an exit code.
@@ -197,14 +137,16 @@ pub fn main(cli: Cli) -> ExitCode {
         }
     };
     let prefix = config.runtime.prefix.clone();
-    let result = check_arguments(&cli.command)
+    let result = cli
+        .command
+        .check()
         .map_err(anyhow::Error::from)
         .and_then(|()| run_command(cli.command, config, cli.config.as_deref()));
     // Every node this process opened is dropped by now; if none is left under the prefix, the
     // one file iceoryx2 leaves behind goes too.
     let _ = shared::shm::release_prefix(&prefix);
     result.unwrap_or_else(|e| {
-        let class = exit_class(&e);
+        let class = error::exit_class(&e);
         eprintln!("error: {e:#}");
         if e.chain().any(|c| c.is::<shared::ipc::IpcError>()) {
             let dir = Path::new(shared::shm::SHM_DIR);
@@ -229,7 +171,7 @@ fn run_command(
         }
         Command::Up(args) => up::run(&args, &config, config_path),
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
-        Command::Status(args) => status_command(&args, &prefix),
+        Command::Status(args) => status::run(&args, &prefix),
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix, config_path),
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
@@ -247,228 +189,4 @@ fn run_command(
             Ok(ExitCode::SUCCESS)
         }
     }
-}
-
-fn existing(what: &str, path: &Path) -> Result<(), CliError> {
-    if path.exists() {
-        Ok(())
-    } else {
-        Err(CliError::bad_input(format!(
-            "{what} {}: no such file or directory",
-            path.display()
-        )))
-    }
-}
-
-fn seconds(what: &str, value: f64, min: f64, max: f64) -> Result<(), CliError> {
-    if value.is_finite() && value >= min && value <= max && value > 0.0 {
-        Ok(())
-    } else {
-        Err(CliError::bad_input(format!(
-            "{what} must be within {min}..={max} s and above 0, got {value}"
-        )))
-    }
-}
-
-fn at_least_one(what: &str, value: u64) -> Result<(), CliError> {
-    if value >= 1 {
-        Ok(())
-    } else {
-        Err(CliError::bad_input(format!(
-            "{what} must be at least 1, got 0"
-        )))
-    }
-}
-
-/// Refuses bad arguments before a command starts anything (exit code 2): input files that do
-/// not exist, lengths and counts out of range, names the services would refuse. What clap can
-/// check (types, choices, required options) it already has.
-pub fn check_arguments(command: &Command) -> Result<(), CliError> {
-    const DAY: f64 = 86_400.0;
-    match command {
-        Command::Sim(sim::SimCommand::Teleop(a)) => {
-            seconds("--seconds", a.seconds, 0.0, 3600.0)?;
-            a.check_link()
-                .map_err(|e| CliError::bad_input(format!("--delay-ms/--jitter-ms/--loss: {e}")))
-        }
-        Command::Sim(sim::SimCommand::DelayTable(a)) => {
-            seconds("--seconds", a.seconds, 0.0, 3600.0)?;
-            for d in &a.delays_ms {
-                harness::remote::LinkSettings::delay(*d)
-                    .validate()
-                    .map_err(|e| CliError::bad_input(format!("--delays-ms: {e}")))?;
-            }
-            if a.delays_ms.is_empty() {
-                return Err(CliError::bad_input("--delays-ms needs at least one delay"));
-            }
-            Ok(())
-        }
-        Command::Up(a) => {
-            if let Some(s) = a.seconds {
-                seconds("--seconds", s, 0.0, DAY)?;
-            }
-            let assist = a.mode == up::ModeArg::Assist;
-            if let Some(m) = &a.model {
-                existing("--model", m)?;
-                if !a.autonomous && !assist {
-                    return Err(CliError::bad_input(
-                        "--model needs --autonomous or --mode assist (or give --mode model1/model2)",
-                    ));
-                }
-            }
-            if assist && (a.autonomous || a.remote.is_some()) {
-                return Err(CliError::bad_input(
-                    "--mode assist runs on one machine with the operator at the master: not with --autonomous or --remote",
-                ));
-            }
-            if a.ticks > 0 && a.episode.is_none() {
-                return Err(CliError::bad_input("--ticks needs --episode NAME"));
-            }
-            if let Some(name) = &a.episode {
-                episode_name(name)?;
-            }
-            let link = up::link_of(a).map_err(|e| CliError::bad_input(e.to_string()))?;
-            if link.is_some() && !a.autonomous {
-                if a.mode != up::ModeArg::Teleop {
-                    return Err(CliError::bad_input(
-                        "--remote needs --autonomous, or --mode teleop for master and slave as two machines",
-                    ));
-                }
-                if link == Some(lab::remote::RemoteLink::Peer) {
-                    return Err(CliError::bad_input(
-                        "--remote peer with --mode teleop: run `bilateral up --mode teleop` on each PC with control.remote.side = \"master\" or \"slave\" and its [bridge] (docs/remote-teleoperation.md)",
-                    ));
-                }
-            }
-            Ok(())
-        }
-        Command::Record(a) => {
-            seconds("--seconds", a.seconds, 0.0, 600.0)?;
-            at_least_one("--count", a.count.into())
-        }
-        Command::Status(a) => seconds("--wait", a.wait, 0.0, 60.0),
-        Command::Train(a) => {
-            existing("--data", &a.data)?;
-            match &a.corrections {
-                Some(c) => existing("--corrections", c),
-                None => Ok(()),
-            }
-        }
-        Command::Rounds(a) => {
-            existing("--eval", &a.eval)?;
-            for f in &a.assist {
-                existing("--assist", f)?;
-            }
-            Ok(())
-        }
-        Command::Assist(a) => {
-            existing("--model", &a.model)?;
-            at_least_one("--runs", a.runs)?;
-            seconds("--seconds", a.seconds, 0.0, 600.0)?;
-            episode_name(&a.prefix)
-        }
-        Command::Export(export::ExportCommand::Lerobot(a)) => existing("--data", &a.data),
-        Command::Eval(a) => {
-            for m in &a.model {
-                existing("--model", m)?;
-            }
-            at_least_one("--trials", a.trials)?;
-            seconds("--seconds", a.seconds, 0.0, DAY)
-        }
-        Command::Model(model::ModelCommand::Load { file, timeout }) => {
-            existing("FILE", file)?;
-            seconds("--timeout", *timeout, 0.0, DAY)
-        }
-        Command::Model(model::ModelCommand::Show | model::ModelCommand::Check { .. })
-        | Command::Config => Ok(()),
-        Command::Episode(episode::EpisodeCommand::Start { name, .. }) => episode_name(name),
-        Command::Episode(episode::EpisodeCommand::Stop) => Ok(()),
-        Command::Bench(bench::BenchCommand::Ipc(a)) => seconds("--seconds", a.seconds, 1.0, DAY),
-        Command::Bench(bench::BenchCommand::Policy { model, steps, .. }) => {
-            existing("--model", model)?;
-            at_least_one("--steps", *steps as u64)
-        }
-        Command::Bench(bench::BenchCommand::Inference(a)) => {
-            existing("--model", &a.model)?;
-            seconds("--seconds", a.seconds, 2.0, DAY)?;
-            seconds("--swap-every", a.swap_every, 0.5, DAY)
-        }
-        Command::Bench(bench::BenchCommand::UdsControl { .. }) => Ok(()),
-        Command::Bench(bench::BenchCommand::Episode(a)) => {
-            seconds("--seconds", a.seconds, 1.0, 600.0)
-        }
-        Command::Bench(bench::BenchCommand::Remote(a)) => {
-            existing("--model", &a.model)?;
-            seconds("--seconds", a.seconds, 2.0, DAY)
-        }
-        Command::Bench(bench::BenchCommand::View(a)) => seconds("--seconds", a.seconds, 2.0, DAY),
-        Command::Bench(bench::BenchCommand::Join(a)) => {
-            seconds("--seconds", a.seconds, 1.0, DAY)?;
-            if a.every_ms.is_finite() && (1.0..=10_000.0).contains(&a.every_ms) {
-                Ok(())
-            } else {
-                Err(CliError::bad_input(format!(
-                    "--every-ms must be within 1..=10000 ms, got {}",
-                    a.every_ms
-                )))
-            }
-        }
-        Command::Faults(a) => {
-            existing("--model", &a.model)?;
-            if a.chaos {
-                faults_cmd::chaos_schedule(a)?;
-            }
-            Ok(())
-        }
-        Command::View(a) => {
-            existing("EPISODE", &a.episode)?;
-            if !(a.speed.is_finite() && a.speed > 0.0 && a.speed <= 100.0) {
-                return Err(CliError::bad_input(format!(
-                    "--speed must be above 0 and at most 100, got {}",
-                    a.speed
-                )));
-            }
-            Ok(())
-        }
-        Command::Identify(a) => match &a.params {
-            Some(p) => existing("--params", p),
-            None => Ok(()),
-        },
-        Command::Sim(sim::SimCommand::Identify(a)) => {
-            seconds("--seconds", a.seconds, 0.0, 3600.0)?;
-            if a.seeds.is_empty() {
-                return Err(CliError::bad_input("--seeds needs at least one seed"));
-            }
-            Ok(())
-        }
-        Command::Doctor(a) => {
-            if a.witness_seconds != 0.0 {
-                seconds("--witness-seconds", a.witness_seconds, 0.0, 600.0)?;
-            }
-            existing("--root", &a.root)
-        }
-    }
-}
-
-fn episode_name(name: &str) -> Result<(), CliError> {
-    shared::frames::EpisodeRequest::start(0, 0, name, 0)
-        .map(|_| ())
-        .map_err(|e| CliError::bad_input(e.to_string()))
-}
-
-fn status_command(args: &StatusArgs, prefix: &str) -> anyhow::Result<ExitCode> {
-    let window = std::time::Duration::from_secs_f64(args.wait.clamp(0.05, 60.0));
-    let frames = rig::health::collect(prefix, window, &[])?;
-    if frames.is_empty() {
-        println!("no service reports health under prefix {prefix}");
-        return Ok(ExitClass::Failed.exit_code());
-    }
-    print!("{}", status::table(&frames));
-    let profiles =
-        status::collect_profiles(prefix, window.max(std::time::Duration::from_millis(300)))?;
-    if !profiles.is_empty() {
-        println!("real-time loops (tick parts: median/p99 over the last health window):");
-        print!("{}", status::profile_table(&profiles));
-    }
-    Ok(ExitCode::SUCCESS)
 }

@@ -46,7 +46,7 @@ pub fn run(cmd: ModelCommand, prefix: &str, config: &shared::Config) -> anyhow::
         return Ok(if passed {
             ExitCode::SUCCESS
         } else {
-            ExitCode::from(crate::EXIT_FAILURE)
+            ExitCode::from(shared::exit::EXIT_FAILURE)
         });
     }
     let node = Ipc::open(prefix, "model-request")?;
@@ -60,7 +60,7 @@ pub fn run(cmd: ModelCommand, prefix: &str, config: &shared::Config) -> anyhow::
             }
             None => {
                 eprintln!("error: no inference process answers under prefix {prefix}");
-                Ok(ExitCode::from(crate::EXIT_FAILURE))
+                Ok(ExitCode::from(shared::exit::EXIT_FAILURE))
             }
         },
         ModelCommand::Check { .. } => unreachable!("checked above, with no process"),
@@ -76,14 +76,14 @@ pub fn run(cmd: ModelCommand, prefix: &str, config: &shared::Config) -> anyhow::
                 Some(s) => {
                     eprintln!("error: refused {}: {}", path.display(), s.reason());
                     eprintln!("the running model is unchanged: {}", s.path());
-                    Ok(ExitCode::from(crate::EXIT_FAILURE))
+                    Ok(ExitCode::from(shared::exit::EXIT_FAILURE))
                 }
                 None => {
                     eprintln!(
                         "error: no answer from an inference process under prefix {prefix} within {:.1} s",
                         wait.as_secs_f64()
                     );
-                    Ok(ExitCode::from(crate::EXIT_FAILURE))
+                    Ok(ExitCode::from(shared::exit::EXIT_FAILURE))
                 }
             }
         }
@@ -191,4 +191,17 @@ pub fn describe(s: &ModelStatus, now_ns: u64) -> String {
         _ => {}
     }
     out
+}
+
+impl ModelCommand {
+    /// Refuses a model file that does not exist or a timeout out of range (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        match self {
+            ModelCommand::Load { file, timeout } => {
+                crate::args::existing("FILE", file)?;
+                crate::args::seconds("--timeout", *timeout, 0.0, crate::args::DAY)
+            }
+            ModelCommand::Show | ModelCommand::Check { .. } => Ok(()),
+        }
+    }
 }

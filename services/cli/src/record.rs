@@ -67,7 +67,7 @@ pub fn run(
     config_path: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 600.0) {
-        return Err(crate::CliError::bad_input(format!(
+        return Err(crate::error::CliError::bad_input(format!(
             "--seconds must be in (0, 600], got {}",
             args.seconds
         ))
@@ -89,7 +89,7 @@ pub fn run(
             let mut restarts = String::new();
             let path = args.out.join(format!("{name}.mcap"));
             if path.exists() {
-                return Err(crate::CliError::bad_input(format!(
+                return Err(crate::error::CliError::bad_input(format!(
                     "{} exists already: choose another --out or --seed",
                     path.display()
                 ))
@@ -126,7 +126,7 @@ pub fn run(
                 restarts = text;
                 if let Some(reason) = failed {
                     eprintln!("record: {reason}; stopped the others (device first)");
-                    return Ok(ExitCode::from(crate::EXIT_RESOURCE));
+                    return Ok(ExitCode::from(shared::exit::EXIT_RESOURCE));
                 }
             }
             seed += 1;
@@ -158,6 +158,14 @@ pub fn run(
     Ok(if all_ok {
         ExitCode::SUCCESS
     } else {
-        ExitCode::from(crate::EXIT_FAILURE)
+        ExitCode::from(shared::exit::EXIT_FAILURE)
     })
+}
+
+impl RecordArgs {
+    /// Refuses a length or count out of range (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        crate::args::seconds("--seconds", self.seconds, 0.0, 600.0)?;
+        crate::args::at_least_one("--count", self.count.into())
+    }
 }

@@ -137,3 +137,14 @@ pub fn run(args: &RoundsArgs) -> anyhow::Result<ExitCode> {
     println!("wrote {}, {}", md.display(), png.display());
     Ok(ExitCode::SUCCESS)
 }
+
+impl RoundsArgs {
+    /// Refuses evaluation or assist files that do not exist (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        crate::args::existing("--eval", &self.eval)?;
+        for f in &self.assist {
+            crate::args::existing("--assist", f)?;
+        }
+        Ok(())
+    }
+}

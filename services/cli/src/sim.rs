@@ -1,6 +1,6 @@
 //! `bilateral sim ...`: runs on the in-process harness in virtual time.
 
-use crate::{EXIT_CONFIG, EXIT_FAILURE};
+use shared::exit::{EXIT_CONFIG, EXIT_FAILURE};
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use harness::remote::LinkSettings;
@@ -406,4 +406,38 @@ fn print_report(r: &Report, wall_s: f64) {
         wall_s,
         r.seconds / wall_s.max(1e-9)
     );
+}
+
+impl SimCommand {
+    /// Refuses lengths, link settings and seed lists out of range (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        use crate::args::seconds;
+        use crate::error::CliError;
+        match self {
+            SimCommand::Teleop(a) => {
+                seconds("--seconds", a.seconds, 0.0, 3600.0)?;
+                a.check_link()
+                    .map_err(|e| CliError::bad_input(format!("--delay-ms/--jitter-ms/--loss: {e}")))
+            }
+            SimCommand::DelayTable(a) => {
+                seconds("--seconds", a.seconds, 0.0, 3600.0)?;
+                for d in &a.delays_ms {
+                    harness::remote::LinkSettings::delay(*d)
+                        .validate()
+                        .map_err(|e| CliError::bad_input(format!("--delays-ms: {e}")))?;
+                }
+                if a.delays_ms.is_empty() {
+                    return Err(CliError::bad_input("--delays-ms needs at least one delay"));
+                }
+                Ok(())
+            }
+            SimCommand::Identify(a) => {
+                seconds("--seconds", a.seconds, 0.0, 3600.0)?;
+                if a.seeds.is_empty() {
+                    return Err(CliError::bad_input("--seeds needs at least one seed"));
+                }
+                Ok(())
+            }
+        }
+    }
 }

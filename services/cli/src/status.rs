@@ -125,3 +125,36 @@ pub fn profile_table(profiles: &BTreeMap<u32, LoopProfile>) -> String {
     }
     out
 }
+
+/// Arguments of `bilateral status`.
+#[derive(Debug, clap::Args)]
+pub struct StatusArgs {
+    /// How long to listen for health frames (s).
+    #[arg(long, default_value_t = 0.5)]
+    pub wait: f64,
+}
+
+impl StatusArgs {
+    /// Refuses a listening window out of range.
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        crate::args::seconds("--wait", self.wait, 0.0, 60.0)
+    }
+}
+
+/// Runs `bilateral status`: the newest health of every service under `prefix`, and the loops'
+/// profiles; exit code 1 if no service reports.
+pub fn run(args: &StatusArgs, prefix: &str) -> anyhow::Result<std::process::ExitCode> {
+    let window = Duration::from_secs_f64(args.wait.clamp(0.05, 60.0));
+    let frames = rig::health::collect(prefix, window, &[])?;
+    if frames.is_empty() {
+        println!("no service reports health under prefix {prefix}");
+        return Ok(shared::exit::ExitClass::Failed.exit_code());
+    }
+    print!("{}", table(&frames));
+    let profiles = collect_profiles(prefix, window.max(Duration::from_millis(300)))?;
+    if !profiles.is_empty() {
+        println!("real-time loops (tick parts: median/p99 over the last health window):");
+        print!("{}", profile_table(&profiles));
+    }
+    Ok(std::process::ExitCode::SUCCESS)
+}

@@ -117,3 +117,14 @@ pub fn run(args: &TrainArgs, mut config: Config) -> anyhow::Result<ExitCode> {
     );
     Ok(ExitCode::SUCCESS)
 }
+
+impl TrainArgs {
+    /// Refuses a data or corrections directory that does not exist (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        crate::args::existing("--data", &self.data)?;
+        match &self.corrections {
+            Some(c) => crate::args::existing("--corrections", c),
+            None => Ok(()),
+        }
+    }
+}

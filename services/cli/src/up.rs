@@ -133,7 +133,7 @@ fn split_teleop(
             // The split rig does not restart its members (RemoteRig's own watch): a member
             // that ends stops the run, with the code of a service up could not keep running.
             tracing::error!("up: {reason}; stopped the others");
-            Ok(ExitCode::from(crate::EXIT_RESOURCE))
+            Ok(ExitCode::from(shared::exit::EXIT_RESOURCE))
         }
         None => Ok(ExitCode::SUCCESS),
     }
@@ -194,7 +194,7 @@ pub fn run(
     match failed {
         Some(reason) => {
             eprintln!("up: {reason}; stopped the others (device first)");
-            Ok(ExitCode::from(crate::EXIT_RESOURCE))
+            Ok(ExitCode::from(shared::exit::EXIT_RESOURCE))
         }
         None => Ok(ExitCode::SUCCESS),
     }
@@ -233,4 +233,52 @@ pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<lab::remote::RemoteLink>>
         },
         other => anyhow::bail!("--remote {other:?}: expected peer, loopback or netns"),
     }))
+}
+
+impl UpArgs {
+    /// Refuses what `up` cannot run before anything starts (exit code 2): a missing model, a
+    /// model without an autonomous or assisted mode, assist with a remote link, `--ticks`
+    /// without an episode, a bad episode name or link, a remote teleoperation that is not
+    /// `--mode teleop` on two sides here.
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        use crate::args::{episode_name, existing, seconds, DAY};
+        use crate::error::CliError;
+        if let Some(s) = self.seconds {
+            seconds("--seconds", s, 0.0, DAY)?;
+        }
+        let assist = self.mode == ModeArg::Assist;
+        if let Some(m) = &self.model {
+            existing("--model", m)?;
+            if !self.autonomous && !assist {
+                return Err(CliError::bad_input(
+                    "--model needs --autonomous or --mode assist (or give --mode model1/model2)",
+                ));
+            }
+        }
+        if assist && (self.autonomous || self.remote.is_some()) {
+            return Err(CliError::bad_input(
+                "--mode assist runs on one machine with the operator at the master: not with --autonomous or --remote",
+            ));
+        }
+        if self.ticks > 0 && self.episode.is_none() {
+            return Err(CliError::bad_input("--ticks needs --episode NAME"));
+        }
+        if let Some(name) = &self.episode {
+            episode_name(name)?;
+        }
+        let link = link_of(self).map_err(|e| CliError::bad_input(e.to_string()))?;
+        if link.is_some() && !self.autonomous {
+            if self.mode != ModeArg::Teleop {
+                return Err(CliError::bad_input(
+                    "--remote needs --autonomous, or --mode teleop for master and slave as two machines",
+                ));
+            }
+            if link == Some(lab::remote::RemoteLink::Peer) {
+                return Err(CliError::bad_input(
+                    "--remote peer with --mode teleop: run `bilateral up --mode teleop` on each PC with control.remote.side = \"master\" or \"slave\" and its [bridge] (docs/remote-teleoperation.md)",
+                ));
+            }
+        }
+        Ok(())
+    }
 }

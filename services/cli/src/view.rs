@@ -59,3 +59,17 @@ pub fn run(args: &ViewArgs, config: &Config) -> anyhow::Result<ExitCode> {
     println!("view: played {played} frames");
     Ok(ExitCode::SUCCESS)
 }
+
+impl ViewArgs {
+    /// Refuses an episode that does not exist or a replay speed out of range (exit code 2).
+    pub fn check(&self) -> Result<(), crate::error::CliError> {
+        crate::args::existing("EPISODE", &self.episode)?;
+        if !(self.speed.is_finite() && self.speed > 0.0 && self.speed <= 100.0) {
+            return Err(crate::error::CliError::bad_input(format!(
+                "--speed must be above 0 and at most 100, got {}",
+                self.speed
+            )));
+        }
+        Ok(())
+    }
+}
