@@ -758,7 +758,7 @@ fn a_stalled_inference_process_leaves_control_on_time_and_in_safe_hold() {
 fn every_kind_of_bad_model_is_refused_and_the_running_one_stays() {
     let _one = support::exclusive();
     let mut bench = Bench::new("reject");
-    let bad = models::fixtures::bad_models(&model2(), bench.dir.path()).unwrap();
+    let bad = lab::fixtures::bad_models(&model2(), bench.dir.path()).unwrap();
     start(&mut bench, &model2(), None, "15");
     let mut running = None;
     for b in &bad {
@@ -806,7 +806,7 @@ fn a_policy_driving_the_arm_out_is_stopped_at_the_envelope_through_the_processes
         let witnesses = support::pinned_witnesses(WITNESS_S);
         // Swings the base 0.8 rad to the left, far beyond the workspace.
         let runaway = bench.dir.path().join("runaway.onnx");
-        models::fixtures::runaway(&model2(), &runaway, [0.8, 0.25, 0.3]).unwrap();
+        lab::fixtures::runaway(&model2(), &runaway, [0.8, 0.25, 0.3]).unwrap();
         start(&mut bench, &runaway, Some(("envelope", 4000)), "15");
         let e = read(&bench, "envelope");
         assert_no_control_tick_missed(&e, witnesses).then_some((bench, e))

@@ -4,7 +4,6 @@
 
 pub mod chunked;
 pub mod dataset;
-pub mod fixtures;
 pub mod lerobot;
 pub mod onnx;
 pub mod pipeline;

@@ -62,11 +62,11 @@ pub fn run(
             anyhow::bail!("--period: {e}");
         }
         let at = scratch.path().join("at-period.onnx");
-        models::fixtures::at_period(&model, &at, period)?;
+        lab::fixtures::at_period(&model, &at, period)?;
         model = at;
     }
     let variant = scratch.path().join("variant.onnx");
-    models::fixtures::variant(&model, &variant)?;
+    lab::fixtures::variant(&model, &variant)?;
     let stats_file = scratch.path().join("inference-stats.json");
     let (_, mode) = crate::autonomous::model_and_mode_of(&model)?;
     let plan = Plan {

@@ -1,5 +1,5 @@
 //! `bilateral model check FILE` on the policy contract (docs/policies.md): the committed models
-//! pass with their contract fields printed, and every bad model of `models::fixtures` fails for
+//! pass with their contract fields printed, and every bad model of `lab::fixtures` fails for
 //! its own reason with a fix, naming it, except the model of the other kind, which is a valid
 //! model 1 (the kind is the running mode's to require, not the contract's).
 
@@ -47,7 +47,7 @@ fn the_committed_models_pass_and_print_their_contract() {
 fn every_bad_model_fails_for_its_own_reason_with_a_fix() {
     let dir = tempfile::tempdir().unwrap();
     let good = repo().join("models/model2.onnx");
-    let bad = models::fixtures::bad_models(&good, dir.path()).unwrap();
+    let bad = lab::fixtures::bad_models(&good, dir.path()).unwrap();
     let cases: Vec<&str> = bad.iter().map(|b| b.case).collect();
     for needed in [
         "missing metadata",

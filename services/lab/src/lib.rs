@@ -1,10 +1,12 @@
 //! The lab around the runtime, apart from the product (as iceoryx2 keeps its benchmarks and
 //! examples apart from its library): the process-level fault matrix and seeded chaos with
-//! their verdicts ([`faults`]), two machines on one for the tests and the benchmarks
+//! their verdicts ([`faults`]), models made wrong or heavy on purpose from a good one
+//! ([`fixtures`]), two machines on one for the tests and the benchmarks
 //! ([`netlab`]: network namespaces, a delaying wire, clocks of their own) and the rigs of two
 //! machines built on them ([`remote`]). `bilateral faults`, `bilateral up --remote`, the
 //! benchmarks and the process tests use it; the services and `rig` never do.
 
 pub mod faults;
+pub mod fixtures;
 pub mod netlab;
 pub mod remote;

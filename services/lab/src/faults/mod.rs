@@ -191,7 +191,7 @@ impl Setup {
             // 8 layers of 2048 units: about 900 MB of weights read per step. 3 layers (340 MB) took
             // 16-18 ms a step on a quiet 2-core VM, inside the 20 ms period: the case then tested
             // nothing. 8 layers keep it more than twice the period on that machine.
-            models::fixtures::heavy(model, &heavy_model, 2048, 8)
+            crate::fixtures::heavy(model, &heavy_model, 2048, 8)
                 .context("cannot write the heavy model")?;
         }
         let config = match config_path {

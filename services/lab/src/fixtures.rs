@@ -4,8 +4,8 @@
 //! identity) differs while it computes exactly the same, and [`at_period`], one stepped at
 //! another rate.
 
-use crate::onnx::{self, proto::ModelProto};
-use crate::policy::{PolicyMetadata, PolicyWeights, Signal, METADATA_KEY};
+use models::onnx::{self, proto::ModelProto};
+use models::policy::{PolicyMetadata, PolicyWeights, Signal, METADATA_KEY};
 use prost::Message;
 use std::path::{Path, PathBuf};
 
@@ -153,7 +153,7 @@ pub fn bad_models(good: &Path, dir: &Path) -> Result<Vec<BadModel>, FixtureError
         "output 'y' is",
     )?;
     let mut renamed = model.clone();
-    rename_value(&mut renamed, crate::policy::names::X, "obs");
+    rename_value(&mut renamed, models::policy::names::X, "obs");
     put(
         "wrong input name",
         "input-name.onnx",
@@ -182,7 +182,7 @@ pub fn bad_models(good: &Path, dir: &Path) -> Result<Vec<BadModel>, FixtureError
     let other_kind = if meta.model_kind == 1 { 2 } else { 1 };
     let mut m = meta.clone();
     m.model_kind = other_kind;
-    m.outputs = crate::policy::kind_outputs(other_kind)
+    m.outputs = models::policy::kind_outputs(other_kind)
         .expect("kinds 1 and 2 have outputs")
         .into_iter()
         .map(|name| Signal {
