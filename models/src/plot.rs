@@ -1,51 +1,9 @@
-//! PNG figures with plotters. Text needs a TrueType font: DejaVu Sans from Debian's
-//! `fonts-dejavu-core` (part of this machine image), or the file named by `BILATERAL_FONT`.
+//! The trainer's figures (PNG, plotters): the loss curves. The font, the drawing error and the
+//! legend every figure shares are the `plot` crate's, re-exported here.
 
+pub use ::plot::{draw_err, ensure_font, legend, PlotError, DEFAULT_FONT};
 use plotters::prelude::*;
-use plotters::style::{register_font, FontStyle};
 use std::path::Path;
-use std::sync::OnceLock;
-
-/// Where the font is looked for when `BILATERAL_FONT` is not set.
-pub const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
-
-/// Why a figure could not be drawn.
-#[derive(Debug, thiserror::Error)]
-pub enum PlotError {
-    /// No font to draw text with.
-    #[error("no font for figures: {0} (install Debian's fonts-dejavu-core or set BILATERAL_FONT to a .ttf file)")]
-    Font(String),
-    /// plotters failed.
-    #[error("cannot draw {path}: {reason}")]
-    Draw {
-        /// The figure.
-        path: String,
-        /// The reason.
-        reason: String,
-    },
-}
-
-/// Registers the font once per process.
-pub fn ensure_font() -> Result<(), PlotError> {
-    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
-    FONT.get_or_init(|| {
-        let path = std::env::var("BILATERAL_FONT").unwrap_or_else(|_| DEFAULT_FONT.into());
-        let bytes = std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?;
-        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        register_font("sans-serif", FontStyle::Normal, bytes)
-            .map_err(|_| format!("{path} is not a usable font"))
-    })
-    .clone()
-    .map_err(PlotError::Font)
-}
-
-/// The error of drawing the figure at `path`.
-pub fn draw_err(path: &Path, e: impl std::fmt::Display) -> PlotError {
-    PlotError::Draw {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    }
-}
 
 /// Training and validation loss against the step, log scale, with the baseline as a line.
 pub fn loss_curves(
@@ -106,19 +64,4 @@ pub fn loss_curves(
     legend(&mut chart, path)?;
     root.present().map_err(|e| draw_err(path, e))?;
     Ok(())
-}
-
-/// Draws the legend of the labelled series of `chart` (the figure at `path`), in the style of
-/// every figure of the project.
-pub fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
-    path: &Path,
-) -> Result<(), PlotError> {
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| draw_err(path, e))
 }

@@ -24,7 +24,7 @@ use identify::report;
 use identify::study::{self, Demonstration};
 use identify::verify::{free_air, FreeAir};
 use indicatif::{ProgressBar, ProgressStyle};
-use models::plot::{draw_err, ensure_font, legend, PlotError};
+use plot::{draw_err, ensure_font, legend, PlotError};
 use plotters::prelude::*;
 use rig::process::Service;
 use rig::supervisor::{Env, RestartPolicy, Supervisor};

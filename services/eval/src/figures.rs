@@ -6,7 +6,7 @@
 
 use crate::trial::TrialOutcome;
 use device::sim::edge::Edge;
-use models::plot::{draw_err, ensure_font, legend, PlotError};
+use plot::{draw_err, ensure_font, legend, PlotError};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
