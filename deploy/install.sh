@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs the runtime on a lab PC as systemd services (run as root from the repository root,
-# after `bash deploy/setup.sh && cargo build --release`):
+# after `bash deploy/setup.sh && cargo build --release --workspace --features bilateral-cli/full`):
 #   binaries  -> /opt/bilateral/bin        ONNX Runtime -> /opt/bilateral/lib
 #   units     -> /etc/systemd/system       config       -> /etc/bilateral/bilateral.{toml,env}
 #   models    -> /var/lib/bilateral/models episodes     -> /var/lib/bilateral/episodes
@@ -18,7 +18,7 @@ root="${DESTDIR:-}"
 bin=target/release
 services=(device control inference logger bridge view)
 for b in bilateral "${services[@]/#/bilateral-}"; do
-  [[ -x "$bin/$b" ]] || { echo "error: $bin/$b missing: run 'cargo build --release' first" >&2; exit 2; }
+  [[ -x "$bin/$b" ]] || { echo "error: $bin/$b missing: run 'cargo build --release --workspace --features bilateral-cli/full' first" >&2; exit 2; }
 done
 lib=$(ls target/onnxruntime/libonnxruntime.so.* 2>/dev/null | head -n1 || true)
 [[ -n "$lib" ]] || { echo "error: ONNX Runtime missing: run 'bash deploy/setup.sh' first" >&2; exit 2; }

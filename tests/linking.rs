@@ -96,17 +96,30 @@ fn the_device_and_control_processes_link_no_onnx_runtime() {
 /// The crates of the network, the viewer and the trainer.
 const HEAVY: [&str; 5] = ["zenoh", "foxglove", "tokio", "candle-core", "candle-nn"];
 
-/// `rig` (what starts and supervises the processes) and the real-time loops link none of the
-/// network (zenoh), the viewer (foxglove and its tokio) or the trainer (candle): printing a
-/// service's state comes from `shared`, and the lab's machinery (the fault matrix, the network
-/// lab, the two-machine rigs) lives in `bilateral-lab`.
+/// `rig` (what starts and supervises the processes), the real-time loops and the operator's
+/// command as the README's first command builds it (`bilateral-cli` without its feature
+/// `full`) link none of the network (zenoh), the viewer (foxglove and its tokio) or the trainer
+/// (candle): printing a service's state comes from `shared`, the figures' font from
+/// `bilateral-plot`, and the lab's machinery (the fault matrix, the network lab, the
+/// two-machine rigs) lives in `bilateral-lab`.
 #[test]
-fn the_supervisor_and_the_loops_link_no_network_viewer_or_trainer() {
-    for package in ["bilateral-rig", "bilateral-device", "bilateral-control"] {
+fn the_supervisor_the_loops_and_the_first_command_link_no_network_viewer_or_trainer() {
+    for package in [
+        "bilateral-rig",
+        "bilateral-device",
+        "bilateral-control",
+        "bilateral-cli",
+    ] {
         let names = assert_links_none(package, &HEAVY);
-        if package == "bilateral-rig" {
-            for lab in ["bilateral-lab", "bilateral-bridge", "bilateral-view", "bilateral-models"] {
-                assert!(!names.contains(lab), "bilateral-rig links {lab}");
+        if matches!(package, "bilateral-rig" | "bilateral-cli") {
+            for lab in [
+                "bilateral-lab",
+                "bilateral-bridge",
+                "bilateral-view",
+                "bilateral-models",
+                "parquet",
+            ] {
+                assert!(!names.contains(lab), "{package} links {lab}");
             }
         }
     }

@@ -8,7 +8,7 @@
 use crate::console::{LogPlace, Output, SupervisedRun};
 use crate::up::UpArgs;
 use anyhow::Context;
-use models::onnx::{policy_metadata, read_model};
+use onnx_policy::onnx::{policy_metadata, read_model};
 use rig::topology::Plan;
 use shared::frames::ControlMode;
 use shared::shutdown::Shutdown;
@@ -36,8 +36,8 @@ pub fn model_and_mode(args: &UpArgs, config: &Config) -> anyhow::Result<(PathBuf
 pub fn model_kind_of(model: &Path) -> anyhow::Result<u32> {
     let bytes = std::fs::read(model).with_context(|| format!("cannot read {}", model.display()))?;
     let meta = read_model(&bytes)
-        .map_err(anyhow::Error::msg)
-        .and_then(|m| policy_metadata(&m).map_err(anyhow::Error::msg))
+        .map_err(anyhow::Error::from)
+        .and_then(|m| policy_metadata(&m).map_err(anyhow::Error::from))
         .with_context(|| format!("{} is not a policy", model.display()))?;
     Ok(meta.model_kind)
 }
@@ -158,8 +158,10 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         .map(|s| Instant::now() + Duration::from_secs_f64(s + 15.0));
     let done = || path.exists() || limit.is_some_and(|l| Instant::now() >= l);
     let mut restarts = String::new();
-    let failed = if let Some(link) = crate::up::link_of(args)? {
+    let failed = match crate::up::link_of(args)? {
         // The policy on another machine (or a stand-in for one), through the bridges.
+        #[cfg(feature = "full")]
+        Some(link) => {
         let scratch = tempfile::tempdir()?;
         let mut rig = lab::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)?;
         tracing::info!(
@@ -169,7 +171,9 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         let failed = rig.supervise_until(&shutdown, done);
         drop(rig);
         failed
-    } else {
+        }
+        // Without the lab crate `UpArgs::check` refused `--remote` already.
+        _ => {
         let run = SupervisedRun::start(
             &plan,
             prefix,
@@ -189,6 +193,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         let (failed, text) = run.run_until(&shutdown, done);
         restarts = text;
         failed
+        }
     };
     if let Some(reason) = failed {
         eprintln!("up: {reason}; stopped the others (device first)");

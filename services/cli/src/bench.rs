@@ -43,17 +43,24 @@ pub enum BenchCommand {
     },
     /// Policy step time inside the inference process and model swap time, in a real-time
     /// autonomous run.
+    #[cfg(feature = "full")]
     Inference(crate::bench_inference::InferenceArgs),
     /// Size, write and read cost of an episode as protobuf and as JSON.
     Episode(crate::bench_episode::EpisodeArgs),
     /// Age of the policy command control applies, with inference local, over the zenoh
     /// bridge on loopback, between network namespaces and over a delayed, lossy link.
+    #[cfg(feature = "full")]
     Remote(crate::bench_remote::RemoteArgs),
     /// Control's timing without and with the live viewer, and the viewer's CPU time.
+    #[cfg(feature = "full")]
     View(crate::bench_view::ViewBenchArgs),
     /// What an observer that joins or leaves costs a publisher's send: the loop's own hop
     /// against the observers' topic, side by side.
     Join(crate::bench_join::JoinArgs),
+    /// A benchmark this build leaves out (built without the feature `full`).
+    #[cfg(not(feature = "full"))]
+    #[command(external_subcommand)]
+    Missing(Vec<String>),
     /// (internal) The control side of the socket baseline.
     #[command(hide = true)]
     UdsControl {
@@ -100,9 +107,17 @@ pub fn run(
     config_path: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
     match cmd {
+        #[cfg(feature = "full")]
         BenchCommand::Inference(args) => crate::bench_inference::run(&args, config, config_path),
+        #[cfg(feature = "full")]
         BenchCommand::Remote(args) => crate::bench_remote::run(&args, config),
+        #[cfg(feature = "full")]
         BenchCommand::View(args) => crate::bench_view::run(&args, config, config_path),
+        #[cfg(not(feature = "full"))]
+        BenchCommand::Missing(words) => Err(crate::error::not_in_this_build(
+            &[&["bench".to_owned()], words.as_slice()].concat(),
+        )
+        .into()),
         BenchCommand::Join(args) => {
             crate::bench_join::run(&args, config, prefix)?;
             Ok(ExitCode::SUCCESS)
@@ -123,7 +138,7 @@ pub fn run(
             pause_ms,
         } => {
             let pause = Duration::from_secs_f64(pause_ms.clamp(0.0, 1000.0) / 1e3);
-            let mut policy = models::runtime::OrtPolicy::open(&model, None)?;
+            let mut policy = onnx_policy::runtime::OrtPolicy::open(&model, None)?;
             let n_in = policy.input_len();
             let mut w = Window::new();
             let opened = Instant::now();
@@ -344,17 +359,24 @@ impl BenchCommand {
                 existing("--model", model)?;
                 at_least_one("--steps", *steps as u64)
             }
+            #[cfg(feature = "full")]
             BenchCommand::Inference(a) => {
                 existing("--model", &a.model)?;
                 seconds("--seconds", a.seconds, 2.0, DAY)?;
                 seconds("--swap-every", a.swap_every, 0.5, DAY)
             }
             BenchCommand::UdsControl { .. } => Ok(()),
+            #[cfg(not(feature = "full"))]
+            BenchCommand::Missing(words) => Err(crate::error::not_in_this_build(
+                &[&["bench".to_owned()], words.as_slice()].concat(),
+            )),
             BenchCommand::Episode(a) => seconds("--seconds", a.seconds, 1.0, 600.0),
+            #[cfg(feature = "full")]
             BenchCommand::Remote(a) => {
                 existing("--model", &a.model)?;
                 seconds("--seconds", a.seconds, 2.0, DAY)
             }
+            #[cfg(feature = "full")]
             BenchCommand::View(a) => seconds("--seconds", a.seconds, 2.0, DAY),
             BenchCommand::Join(a) => {
                 seconds("--seconds", a.seconds, 1.0, DAY)?;

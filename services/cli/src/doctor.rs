@@ -169,7 +169,7 @@ impl Facts {
             }
         });
         let onnxruntime =
-            models::runtime::find_library(config.inference.library()).map_err(|e| e.to_string());
+            onnx_policy::runtime::find_library(config.inference.library()).map_err(|e| e.to_string());
         let touch = (config.device.backend == DeviceBackend::Touch)
             .then(|| find_touch(root, &config.device.touch.library));
         let prefix = &config.runtime.prefix;

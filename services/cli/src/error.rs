@@ -62,6 +62,7 @@ pub fn exit_class(error: &anyhow::Error) -> ExitClass {
         if cause.is::<shared::ConfigError>() {
             return ExitClass::BadInput;
         }
+        #[cfg(feature = "full")]
         if let Some(e) = cause.downcast_ref::<models::lerobot::LeRobotError>() {
             use models::lerobot::LeRobotError as L;
             match e {
@@ -84,3 +85,17 @@ pub fn exit_class(error: &anyhow::Error) -> ExitClass {
     ExitClass::Failed
 }
 
+/// The refusal of a command a build without the feature `full` leaves out (`words`: the
+/// command as typed), exit code 2, saying how to build it.
+#[cfg(not(feature = "full"))]
+pub fn not_in_this_build(words: &[String]) -> CliError {
+    CliError::bad_input(format!(
+        "`bilateral {}` is not in this build: `cargo build --release` leaves out train, export, view, faults, --remote and the benchmarks of inference, the bridge and the viewer (they need the trainer, the viewer or the lab crate); `cargo build --release --features bilateral-cli/full` builds them, as the test command does",
+        words
+            .iter()
+            .take_while(|w| !w.starts_with('-'))
+            .map(String::as_str)
+            .collect::<Vec<_>>()
+            .join(" ")
+    ))
+}

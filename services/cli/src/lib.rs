@@ -10,9 +10,12 @@ pub mod assist;
 pub mod autonomous;
 pub mod bench;
 pub mod bench_episode;
+#[cfg(feature = "full")]
 pub mod bench_inference;
 pub mod bench_join;
+#[cfg(feature = "full")]
 pub mod bench_remote;
+#[cfg(feature = "full")]
 pub mod bench_view;
 pub mod console;
 pub mod doctor;
@@ -20,7 +23,9 @@ pub mod episode;
 pub mod eval;
 pub mod error;
 pub mod eval_processes;
+#[cfg(feature = "full")]
 pub mod export;
+#[cfg(feature = "full")]
 pub mod faults_cmd;
 pub mod identify;
 pub mod model;
@@ -28,8 +33,10 @@ pub mod record;
 pub mod rounds;
 pub mod sim;
 pub mod status;
+#[cfg(feature = "full")]
 pub mod train;
 pub mod up;
+#[cfg(feature = "full")]
 pub mod view;
 
 use clap::{Parser, Subcommand};
@@ -66,6 +73,7 @@ pub enum Command {
     /// Prints the live health of every service.
     Status(status::StatusArgs),
     /// Trains a policy on recorded episodes and exports it to ONNX.
+    #[cfg(feature = "full")]
     Train(train::TrainArgs),
     /// Runs a policy autonomously at edge inclinations in virtual time; the success table.
     Eval(eval::EvalArgs),
@@ -78,6 +86,7 @@ pub enum Command {
     #[command(subcommand)]
     Model(model::ModelCommand),
     /// Writes recorded episodes in another tool's format (a LeRobot dataset).
+    #[cfg(feature = "full")]
     #[command(subcommand)]
     Export(export::ExportCommand),
     /// Asks the running logger to start or stop an episode.
@@ -87,6 +96,7 @@ pub enum Command {
     #[command(subcommand)]
     Bench(bench::BenchCommand),
     /// Runs the process-level fault matrix and prints it as a table.
+    #[cfg(feature = "full")]
     Faults(faults_cmd::FaultsArgs),
     /// Measures each arm's inertia, friction and gravity through the device process, writes
     /// them as a config fragment (with --verify, checks the observers in free air).
@@ -94,9 +104,15 @@ pub enum Command {
     /// Checks this PC for running the 1 kHz loops: pass / warn / fail with the fix.
     Doctor(doctor::DoctorArgs),
     /// Shows a recorded episode in Foxglove with the 3D scene (served, or exported to MCAP).
+    #[cfg(feature = "full")]
     View(view::ViewArgs),
     /// Prints the effective configuration (defaults plus the file) as TOML.
     Config,
+    /// A command this build leaves out (built without the feature `full`): refused, saying how
+    /// to build it.
+    #[cfg(not(feature = "full"))]
+    #[command(external_subcommand)]
+    Missing(Vec<String>),
 }
 
 impl Command {
@@ -110,19 +126,25 @@ impl Command {
             Command::Up(a) => a.check(),
             Command::Record(a) => a.check(),
             Command::Status(a) => a.check(),
+            #[cfg(feature = "full")]
             Command::Train(a) => a.check(),
             Command::Eval(a) => a.check(),
             Command::Assist(a) => a.check(),
             Command::Rounds(a) => a.check(),
             Command::Model(c) => c.check(),
+            #[cfg(feature = "full")]
             Command::Export(c) => c.check(),
             Command::Episode(c) => c.check(),
             Command::Bench(c) => c.check(),
+            #[cfg(feature = "full")]
             Command::Faults(a) => a.check(),
             Command::Identify(a) => a.check(),
             Command::Doctor(a) => a.check(),
+            #[cfg(feature = "full")]
             Command::View(a) => a.check(),
             Command::Config => Ok(()),
+            #[cfg(not(feature = "full"))]
+            Command::Missing(words) => Err(error::not_in_this_build(words)),
         }
     }
 }
@@ -173,20 +195,26 @@ fn run_command(
         Command::Record(args) => record::run(&args, &config, &prefix, config_path),
         Command::Status(args) => status::run(&args, &prefix),
         Command::Bench(cmd) => bench::run(cmd, &config, &prefix, config_path),
+        #[cfg(feature = "full")]
         Command::Train(args) => train::run(&args, config),
         Command::Eval(args) => eval::run(&args, &config),
         Command::Assist(args) => assist::run(&args, &config),
         Command::Rounds(args) => rounds::run(&args),
         Command::Model(cmd) => model::run(cmd, &prefix, &config),
+        #[cfg(feature = "full")]
         Command::Export(cmd) => export::run(&cmd, &config),
         Command::Episode(cmd) => episode::run(cmd, &prefix),
+        #[cfg(feature = "full")]
         Command::Faults(args) => faults_cmd::run(&args, &config, config_path),
         Command::Doctor(args) => doctor::run(&args, &config),
         Command::Identify(args) => identify::run(&args, &config, config_path),
+        #[cfg(feature = "full")]
         Command::View(args) => view::run(&args, &config),
         Command::Config => {
             print!("{}", config.to_toml());
             Ok(ExitCode::SUCCESS)
         }
+        #[cfg(not(feature = "full"))]
+        Command::Missing(words) => Err(error::not_in_this_build(&words).into()),
     }
 }

@@ -5,7 +5,7 @@
 
 use crate::console::{free_log_name, LogPlace, Output, SupervisedRun};
 use clap::Args;
-use rig::topology::Plan;
+use rig::topology::{Plan, RemoteLink, WireSpec};
 use shared::frames::ControlMode;
 use shared::shutdown::Shutdown;
 use std::path::{Path, PathBuf};
@@ -107,11 +107,12 @@ pub struct UpArgs {
 
 /// `bilateral up --mode teleop --remote loopback|netns`: master and slave as two machines on
 /// this one ([`lab::remote::RemoteRig::start_teleop`]).
+#[cfg(feature = "full")]
 fn split_teleop(
     args: &UpArgs,
     config: &shared::Config,
     plan: &Plan,
-    link: lab::remote::RemoteLink,
+    link: RemoteLink,
     shutdown: &Shutdown,
 ) -> anyhow::Result<ExitCode> {
     let scratch = tempfile::tempdir()?;
@@ -158,6 +159,8 @@ pub fn run(
         model: None,
         view: args.view,
     };
+    // Without the lab crate `UpArgs::check` refused `--remote` already.
+    #[cfg(feature = "full")]
     if let Some(link) = crate::up::link_of(args)? {
         return split_teleop(args, full_config, &plan, link, &shutdown);
     }
@@ -201,7 +204,7 @@ pub fn run(
 }
 
 /// The link `bilateral up --autonomous --remote ...` asks for, if any.
-pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<lab::remote::RemoteLink>> {
+pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<RemoteLink>> {
     let offset = (args.remote_clock_offset_ms * 1e6).round() as i64;
     let Some(kind) = args.remote.as_deref() else {
         return Ok(None);
@@ -217,13 +220,13 @@ pub fn link_of(args: &UpArgs) -> anyhow::Result<Option<lab::remote::RemoteLink>>
     }
     let wired = args.remote_delay_ms > 0.0 || args.remote_jitter_ms > 0.0 || args.remote_loss > 0.0;
     Ok(Some(match kind {
-        "peer" => lab::remote::RemoteLink::Peer,
-        "loopback" if !wired => lab::remote::RemoteLink::Loopback {
+        "peer" => RemoteLink::Peer,
+        "loopback" if !wired => RemoteLink::Loopback {
             clock_offset_ns: offset,
         },
         "loopback" => anyhow::bail!("delay and loss need --remote netns"),
-        "netns" => lab::remote::RemoteLink::Namespaces {
-            wire: wired.then(|| lab::netlab::WireSpec {
+        "netns" => RemoteLink::Namespaces {
+            wire: wired.then(|| WireSpec {
                 delay: Duration::from_secs_f64(args.remote_delay_ms / 1e3),
                 jitter: Duration::from_secs_f64(args.remote_jitter_ms / 1e3),
                 loss: args.remote_loss,
@@ -267,13 +270,19 @@ impl UpArgs {
             episode_name(name)?;
         }
         let link = link_of(self).map_err(|e| CliError::bad_input(e.to_string()))?;
+        #[cfg(not(feature = "full"))]
+        if link.is_some() {
+            return Err(CliError::bad_input(
+                "--remote runs a rig of two machines, which this build leaves out: build the operator's command with `cargo build --release --features bilateral-cli/full`",
+            ));
+        }
         if link.is_some() && !self.autonomous {
             if self.mode != ModeArg::Teleop {
                 return Err(CliError::bad_input(
                     "--remote needs --autonomous, or --mode teleop for master and slave as two machines",
                 ));
             }
-            if link == Some(lab::remote::RemoteLink::Peer) {
+            if link == Some(RemoteLink::Peer) {
                 return Err(CliError::bad_input(
                     "--remote peer with --mode teleop: run `bilateral up --mode teleop` on each PC with control.remote.side = \"master\" or \"slave\" and its [bridge] (docs/remote-teleoperation.md)",
                 ));

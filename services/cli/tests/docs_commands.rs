@@ -1,6 +1,9 @@
 //! Every `bilateral` command shown in a shell block of README.md and docs/*.md parses: its
 //! arguments are accepted by the command-line parser, and `--help` of the subcommand it uses
 //! exits 0. A renamed option or subcommand breaks this test instead of the manual.
+//!
+//! Needs the full operator's command (`--features full`, as the test command builds it).
+#![cfg(feature = "full")]
 
 use clap::{CommandFactory, Parser};
 use std::path::{Path, PathBuf};

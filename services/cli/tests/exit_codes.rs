@@ -2,6 +2,9 @@
 //! takes arguments (refused before anything starts), 1 for a command that ran and did not
 //! succeed, 3 for a resource that could not be written; a wrong-typed config value names its
 //! dotted key.
+//!
+//! Needs the full operator's command (`--features full`, as the test command builds it).
+#![cfg(feature = "full")]
 
 use std::path::Path;
 use std::process::{Command, Output};

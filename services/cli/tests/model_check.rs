@@ -2,6 +2,9 @@
 //! pass with their contract fields printed, and every bad model of `lab::fixtures` fails for
 //! its own reason with a fix, naming it, except the model of the other kind, which is a valid
 //! model 1 (the kind is the running mode's to require, not the contract's).
+//!
+//! Needs the full operator's command (`--features full`, as the test command builds it).
+#![cfg(feature = "full")]
 
 use std::path::Path;
 use std::process::{Command, Output};

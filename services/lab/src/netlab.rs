@@ -202,19 +202,9 @@ fn parse_counters(text: &str) -> std::collections::BTreeMap<String, u64> {
 /// (the policy host's inference and bridge, or the master's arm), as a rig's topology says.
 pub use rig::topology::Side;
 
-/// Delay and loss of the wire, per direction.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WireSpec {
-    /// Mean one-way delay.
-    pub delay: Duration,
-    /// Each packet's delay is drawn uniformly within `delay ± jitter` (and never before the
-    /// packet ahead of it: the wire keeps the order, as a queue does).
-    pub jitter: Duration,
-    /// Probability that a packet is dropped (0..1).
-    pub loss: f64,
-    /// Seed of the draws.
-    pub seed: u64,
-}
+/// Delay and loss of the wire, per direction (data of a rig's topology, so that `up` can name
+/// one without linking this crate).
+pub use rig::topology::WireSpec;
 
 /// What the wire did so far.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

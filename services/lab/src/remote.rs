@@ -9,7 +9,7 @@
 //! master on the far side (its device and the master's half of the law) and the slave in the
 //! lab (its device, the slave's half, the logger), joined by the same bridges.
 
-use crate::netlab::{self, NetLab, NetLabError, WireSpec, LAB_ADDR, LAB_WIRE_ADDR};
+use crate::netlab::{self, NetLab, NetLabError, LAB_ADDR, LAB_WIRE_ADDR};
 use nix::sys::signal::Signal;
 use rig::process::Running;
 use rig::supervisor::{Env, Place, RestartPolicy, SideEnv, Supervisor};
@@ -21,25 +21,8 @@ use shared::Config;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// How the far side is reached.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum RemoteLink {
-    /// Both sides on this machine, the bridges over 127.0.0.1.
-    Loopback {
-        /// The far side's `CLOCK_MONOTONIC` minus the lab's (ns).
-        clock_offset_ns: i64,
-    },
-    /// The far side in a network namespace of its own, over the veth pair (no `wire`) or the
-    /// user-space wire with delay and loss.
-    Namespaces {
-        /// Delay and loss, if the bridges go through the wire.
-        wire: Option<WireSpec>,
-        /// The far side's `CLOCK_MONOTONIC` minus the lab's (ns).
-        clock_offset_ns: i64,
-    },
-    /// Only the lab side: the far side is another machine, the lab bridge as `[bridge]` says.
-    Peer,
-}
+/// How the far side is reached (data of a rig's topology).
+pub use rig::topology::RemoteLink;
 
 /// Who is who in a rig.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

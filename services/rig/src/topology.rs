@@ -24,6 +24,41 @@ pub enum Side {
     Far,
 }
 
+/// Delay and loss of the user-space wire between the namespaces of a rig, per direction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WireSpec {
+    /// Mean one-way delay.
+    pub delay: Duration,
+    /// Each packet's delay is drawn uniformly within `delay ± jitter` (and never before the
+    /// packet ahead of it: the wire keeps the order, as a queue does).
+    pub jitter: Duration,
+    /// Probability that a packet is dropped (0..1).
+    pub loss: f64,
+    /// Seed of the draws.
+    pub seed: u64,
+}
+
+/// How the far side of a rig of two machines is reached (the lab crate starts it:
+/// `lab::remote::RemoteRig`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RemoteLink {
+    /// Both sides on this machine, the bridges over 127.0.0.1.
+    Loopback {
+        /// The far side's `CLOCK_MONOTONIC` minus the lab's (ns).
+        clock_offset_ns: i64,
+    },
+    /// The far side in a network namespace of its own (`lab::netlab`), over the veth pair (no
+    /// `wire`) or the user-space wire with delay and loss.
+    Namespaces {
+        /// Delay and loss, if the bridges go through the wire.
+        wire: Option<WireSpec>,
+        /// The far side's `CLOCK_MONOTONIC` minus the lab's (ns).
+        clock_offset_ns: i64,
+    },
+    /// Only the lab side: the far side is another machine, the lab bridge as `[bridge]` says.
+    Peer,
+}
+
 /// The CPU a real-time loop is pinned to, as the configuration names it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LoopCpu {
