@@ -11,9 +11,9 @@
 mod support;
 
 use lab::netlab::WireSpec;
-use rig::topology::Plan;
-use rig::model_client::ModelClient;
 use lab::remote::{command_ages, summary_ms, CommandAges, RemoteLink, RemoteRig, Role};
+use rig::model_client::ModelClient;
+use rig::topology::Plan;
 use shared::clock::{Clock, MonotonicClock};
 use shared::frames::{control_flags, ControlMode, ControlState, Health};
 use shared::ipc::{Ipc, CONTROL_STATE, HEALTH};

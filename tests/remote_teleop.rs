@@ -9,9 +9,9 @@
 mod support;
 
 use lab::netlab::WireSpec;
+use lab::remote::{RemoteLink, RemoteRig, Role};
 use models::dataset::{checked_states, sequence, ModelKind};
 use rig::topology::Plan;
-use lab::remote::{RemoteLink, RemoteRig, Role};
 use shared::frames::{control_flags, ControlMode, ControlState};
 use shared::Config;
 use std::time::Duration;

@@ -90,8 +90,7 @@ fn every_unit_agrees_with_the_deployments_topology() {
         "install.sh failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let config =
-        shared::Config::load(&stage.path().join("etc/bilateral/bilateral.toml")).unwrap();
+    let config = shared::Config::load(&stage.path().join("etc/bilateral/bilateral.toml")).unwrap();
     let rt = &config.runtime;
     let topology = Topology::deployment();
     let unit_of = |service: Service| format!("{}.service", service.binary());
@@ -122,7 +121,9 @@ fn every_unit_agrees_with_the_deployments_topology() {
                     Some(rt.realtime_priority.to_string().as_str()),
                     "{name}: the installed runtime.realtime_priority"
                 );
-                let want = cpu.of(rt).unwrap_or_else(|| panic!("the installed {} is set", cpu.key()));
+                let want = cpu
+                    .of(rt)
+                    .unwrap_or_else(|| panic!("the installed {} is set", cpu.key()));
                 assert_eq!(
                     get("CPUAffinity"),
                     Some(want.to_string().as_str()),

@@ -290,7 +290,9 @@ mod tests {
             DeviceStatus(device_status::TORQUE_APPLIED).to_string(),
             "applying commands"
         );
-        let s = DeviceStatus(device_status::COMMAND_STALE | device_status::DEVICE_ERROR | (0x0302 << 16));
+        let s = DeviceStatus(
+            device_status::COMMAND_STALE | device_status::DEVICE_ERROR | (0x0302 << 16),
+        );
         assert_eq!(
             s.to_string(),
             "no fresh command: zero torque, device error, HD_COMM_ERROR (0x0302)"

@@ -162,37 +162,37 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         // The policy on another machine (or a stand-in for one), through the bridges.
         #[cfg(feature = "full")]
         Some(link) => {
-        let scratch = tempfile::tempdir()?;
-        let mut rig = lab::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)?;
-        tracing::info!(
+            let scratch = tempfile::tempdir()?;
+            let mut rig = lab::remote::RemoteRig::start(config, &plan, link, scratch.path(), None)?;
+            tracing::info!(
             "up: {} drives the slave along the {angle} degree ruler from the far side ({link:?}) under prefix {prefix}",
             model.display()
         );
-        let failed = rig.supervise_until(&shutdown, done);
-        drop(rig);
-        failed
+            let failed = rig.supervise_until(&shutdown, done);
+            drop(rig);
+            failed
         }
         // Without the lab crate `UpArgs::check` refused `--remote` already.
         _ => {
-        let run = SupervisedRun::start(
-            &plan,
-            prefix,
-            config_path,
-            Output::choose(args.verbose),
-            LogPlace {
-                dir: &out,
-                name: &format!("{name}.log"),
-                header: &format!("bilateral up --autonomous, episode {name}, prefix {prefix}"),
-                who: "up",
-            },
-        )?;
-        tracing::info!(
-            "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
-            model.display()
-        );
-        let (failed, text) = run.run_until(&shutdown, done);
-        restarts = text;
-        failed
+            let run = SupervisedRun::start(
+                &plan,
+                prefix,
+                config_path,
+                Output::choose(args.verbose),
+                LogPlace {
+                    dir: &out,
+                    name: &format!("{name}.log"),
+                    header: &format!("bilateral up --autonomous, episode {name}, prefix {prefix}"),
+                    who: "up",
+                },
+            )?;
+            tracing::info!(
+                "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
+                model.display()
+            );
+            let (failed, text) = run.run_until(&shutdown, done);
+            restarts = text;
+            failed
         }
     };
     if let Some(reason) = failed {

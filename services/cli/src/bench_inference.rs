@@ -8,11 +8,11 @@
 use anyhow::Context;
 use clap::Args;
 use inference::app::RunStats;
+use rig::health::collect;
+use rig::model_client::ModelClient;
 use rig::process::Service;
 use rig::supervisor::{Env, RestartPolicy, Supervisor};
 use rig::topology::{Plan, Topology};
-use rig::health::collect;
-use rig::model_client::ModelClient;
 use shared::frames::service_id;
 use shared::ipc::Ipc;
 use shared::model_frames::model_result;

@@ -6,8 +6,8 @@
 //! p99 / max per link, at every tick and at each command's first use (the latency).
 //! The namespace rows need root.
 
-use lab::netlab::WireSpec;
 use clap::Args;
+use lab::netlab::WireSpec;
 use lab::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
 use rig::supervisor::{Env, RestartPolicy, Supervisor};
 use rig::topology::{Plan, Topology};

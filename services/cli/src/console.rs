@@ -15,10 +15,10 @@
 
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ipc;
-use shared::health_state::{service_name, ServiceState};
 use rig::process::Service;
 use rig::supervisor::Supervisor;
 use shared::frames::{Health, TimingStats};
+use shared::health_state::{service_name, ServiceState};
 use shared::ipc::{Ipc, IpcError, HEALTH};
 use std::collections::BTreeMap;
 use std::io::{IsTerminal, Write};
@@ -285,11 +285,7 @@ impl SupervisedRun {
             println!("{}: service logs in {}", place.who, log.display());
         }
         let topology = rig::topology::Topology::local(plan);
-        let services: Vec<Service> = topology
-            .launches()?
-            .iter()
-            .map(|l| l.service)
-            .collect();
+        let services: Vec<Service> = topology.launches()?.iter().map(|l| l.service).collect();
         let bench = pointing_to_log(
             Supervisor::start(
                 topology,

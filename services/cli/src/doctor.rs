@@ -168,8 +168,8 @@ impl Facts {
                 std::fs::metadata(&dma).is_ok_and(|m| !m.permissions().readonly())
             }
         });
-        let onnxruntime =
-            onnx_policy::runtime::find_library(config.inference.library()).map_err(|e| e.to_string());
+        let onnxruntime = onnx_policy::runtime::find_library(config.inference.library())
+            .map_err(|e| e.to_string());
         let touch = (config.device.backend == DeviceBackend::Touch)
             .then(|| find_touch(root, &config.device.touch.library));
         let prefix = &config.runtime.prefix;

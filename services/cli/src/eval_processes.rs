@@ -9,8 +9,8 @@
 use anyhow::Context;
 use eval::suite::TrialRunner;
 use eval::trial::{TrialOutcome, TrialSettings};
-use rig::topology::{Plan, Topology};
 use rig::supervisor::{Env, Supervisor};
+use rig::topology::{Plan, Topology};
 use shared::shutdown::Shutdown;
 use shared::Config;
 use std::path::{Path, PathBuf};

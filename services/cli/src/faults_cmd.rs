@@ -40,9 +40,13 @@ pub struct FaultsArgs {
 }
 
 /// The schedule of `bilateral faults --chaos`, or the argument error naming what is wrong.
-pub fn chaos_schedule(args: &FaultsArgs) -> Result<faults::chaos::Schedule, crate::error::CliError> {
+pub fn chaos_schedule(
+    args: &FaultsArgs,
+) -> Result<faults::chaos::Schedule, crate::error::CliError> {
     if args.faults == 0 {
-        return Err(crate::error::CliError::bad_input("--faults must be at least 1"));
+        return Err(crate::error::CliError::bad_input(
+            "--faults must be at least 1",
+        ));
     }
     faults::chaos::Schedule::draw(args.seed, args.faults, args.seconds)
         .map_err(|e| crate::error::CliError::bad_input(format!("--chaos: {e}")))

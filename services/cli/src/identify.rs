@@ -217,7 +217,10 @@ fn stopped(config: &Config, what: &str, reason: &StopReason) -> anyhow::Error {
             &[shared::frames::service_id::DEVICE],
         ) {
             if let Some(d) = h.get(&shared::frames::service_id::DEVICE) {
-                message.push_str(&format!(" (device: {})", shared::health_state::ServiceState::of_health(d)));
+                message.push_str(&format!(
+                    " (device: {})",
+                    shared::health_state::ServiceState::of_health(d)
+                ));
             }
         }
     }

@@ -20,8 +20,8 @@ pub mod bench_view;
 pub mod console;
 pub mod doctor;
 pub mod episode;
-pub mod eval;
 pub mod error;
+pub mod eval;
 pub mod eval_processes;
 #[cfg(feature = "full")]
 pub mod export;

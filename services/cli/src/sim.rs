@@ -1,11 +1,11 @@
 //! `bilateral sim ...`: runs on the in-process harness in virtual time.
 
-use shared::exit::{EXIT_CONFIG, EXIT_FAILURE};
 use anyhow::Context;
 use clap::{Args, Subcommand, ValueEnum};
 use harness::remote::LinkSettings;
 use harness::{Report, Tick};
 use shared::config::{DelayCompensation, EdgeKind};
+use shared::exit::{EXIT_CONFIG, EXIT_FAILURE};
 use shared::Config;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -1,10 +1,10 @@
 //! `bilateral status`: the live health of every service under a prefix, read from the health
 //! topic for a moment, and the real-time loops' set-up and tick parts from their profiles.
 
-use shared::health_state::{service_name, ServiceState};
 use shared::frames::{
     profile_part, realtime_bits, service_id, wait_kind, Health, LoopProfile, TimingStats,
 };
+use shared::health_state::{service_name, ServiceState};
 use shared::ipc::{Ipc, IpcError, LOOP_PROFILE};
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};

@@ -151,7 +151,11 @@ pub fn run(
         program,
         [first.master_angle, first.slave_angle],
     )?;
-    let mut excitation = Excitation::new(config, plan.clone(), shared::health_state::DeviceStatus::describe);
+    let mut excitation = Excitation::new(
+        config,
+        plan.clone(),
+        shared::health_state::DeviceStatus::describe,
+    );
     let capacity = excitation.expected_ticks() as usize + 1024;
     let mut rows: Vec<Row> = Vec::with_capacity(capacity);
     progress

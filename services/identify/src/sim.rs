@@ -35,7 +35,11 @@ pub fn run(config: &Config, arms: ArmSet, program: Program) -> Result<Run, PlanE
         program,
         [first.master_angle, first.slave_angle],
     )?;
-    let mut excitation = Excitation::new(config, plan.clone(), shared::health_state::DeviceStatus::describe);
+    let mut excitation = Excitation::new(
+        config,
+        plan.clone(),
+        shared::health_state::DeviceStatus::describe,
+    );
     let mut rows = Vec::with_capacity(excitation.expected_ticks() as usize + 16);
     let period_ns = nanos_from_seconds(period);
     let limit = config.control.torque_limit_nm;

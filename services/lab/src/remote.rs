@@ -226,7 +226,8 @@ impl RemoteRig {
         dir: &Path,
         log: Option<&Path>,
     ) -> Result<Self, RigError> {
-        plan.model.ok_or(RigError::Plan("a remote run needs a model"))?;
+        plan.model
+            .ok_or(RigError::Plan("a remote run needs a model"))?;
         let key_prefix = format!("bilateral/bench{}", std::process::id());
         let (lab_bridge, far_bridge) = bridge_sections(&link, &base.bridge, &key_prefix)?;
         let topology = Topology::remote_policy(plan, link == RemoteLink::Peer);
@@ -234,7 +235,10 @@ impl RemoteRig {
             base,
             topology,
             link,
-            [(lab_bridge, None, "lab.toml"), (far_bridge, None, "far.toml")],
+            [
+                (lab_bridge, None, "lab.toml"),
+                (far_bridge, None, "far.toml"),
+            ],
             dir,
             log,
         )
@@ -299,8 +303,10 @@ impl RemoteRig {
         let far_prefix = format!("{lab_prefix}far_");
         let netlab = netlab_for(&link)?;
         let [(lab_bridge, lab_side, lab_file), (far_bridge, far_side, far_file)] = sides;
-        let lab_config = write_config(base, &dir.join(lab_file), lab_bridge, &lab_prefix, lab_side)?;
-        let far_config = write_config(base, &dir.join(far_file), far_bridge, &far_prefix, far_side)?;
+        let lab_config =
+            write_config(base, &dir.join(lab_file), lab_bridge, &lab_prefix, lab_side)?;
+        let far_config =
+            write_config(base, &dir.join(far_file), far_bridge, &far_prefix, far_side)?;
         let env = Env {
             lab: SideEnv {
                 prefix: lab_prefix.clone(),
@@ -391,17 +397,21 @@ fn placement(link: &RemoteLink, netlab: Option<&NetLab>) -> Option<Place> {
     if lab_ns.is_none() && offset == 0 {
         return None;
     }
-    Some(Box::new(move |node: &Node, cmd: &mut std::process::Command| {
-        let (ns, off) = match node.side {
-            Side::Far => (far_ns.as_deref(), offset),
-            Side::Lab if node.service == rig::process::Service::Bridge => (lab_ns.as_deref(), 0),
-            Side::Lab => (None, 0),
-        };
-        if ns.is_none() && off == 0 {
-            return Ok(());
-        }
-        netlab::place(cmd, ns, off).map_err(std::io::Error::other)
-    }))
+    Some(Box::new(
+        move |node: &Node, cmd: &mut std::process::Command| {
+            let (ns, off) = match node.side {
+                Side::Far => (far_ns.as_deref(), offset),
+                Side::Lab if node.service == rig::process::Service::Bridge => {
+                    (lab_ns.as_deref(), 0)
+                }
+                Side::Lab => (None, 0),
+            };
+            if ns.is_none() && off == 0 {
+                return Ok(());
+            }
+            netlab::place(cmd, ns, off).map_err(std::io::Error::other)
+        },
+    ))
 }
 
 impl Drop for RemoteRig {

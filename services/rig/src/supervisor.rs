@@ -554,7 +554,13 @@ impl Supervisor {
     pub fn restarts_text(&self) -> String {
         (0..self.slots.len())
             .filter(|&i| self.slots[i].restarts > 0)
-            .map(|i| format!("{} restarted {} time(s)", self.label(i), self.slots[i].restarts))
+            .map(|i| {
+                format!(
+                    "{} restarted {} time(s)",
+                    self.label(i),
+                    self.slots[i].restarts
+                )
+            })
             .collect::<Vec<_>>()
             .join(", ")
     }

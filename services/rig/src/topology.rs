@@ -418,8 +418,14 @@ impl Topology {
             .position(|n| n.service == Service::Inference)
             .map(|i| nodes.remove(i).far());
         nodes.push(Node::new(Service::Bridge, &[]));
-        let lab = |node| Ready::Health { node, on: Side::Lab };
-        let far = |node| Ready::Health { node, on: Side::Far };
+        let lab = |node| Ready::Health {
+            node,
+            on: Side::Lab,
+        };
+        let far = |node| Ready::Health {
+            node,
+            on: Side::Far,
+        };
         device.after = vec![lab("control"), lab("bridge")];
         if plan.episode.is_some() {
             device.after.push(lab("logger"));
@@ -428,7 +434,9 @@ impl Topology {
             nodes.push(Node::new(Service::Bridge, &[]).far());
             if let Some(inference) = inference {
                 nodes.push(inference);
-                device.after.extend([far("far-inference"), far("far-bridge")]);
+                device
+                    .after
+                    .extend([far("far-inference"), far("far-bridge")]);
             }
         }
         // Through both bridges: the link is up and the policy answers.
@@ -468,9 +476,20 @@ impl Topology {
             find(Service::Device),
         );
         let mut far_device = device.clone().far();
-        let lab = |node| Ready::Health { node, on: Side::Lab };
-        let far = |node| Ready::Health { node, on: Side::Far };
-        let mut first = vec![lab("control"), lab("bridge"), far("far-control"), far("far-bridge")];
+        let lab = |node| Ready::Health {
+            node,
+            on: Side::Lab,
+        };
+        let far = |node| Ready::Health {
+            node,
+            on: Side::Far,
+        };
+        let mut first = vec![
+            lab("control"),
+            lab("bridge"),
+            far("far-control"),
+            far("far-bridge"),
+        ];
         if plan.episode.is_some() {
             first.push(lab("logger"));
         }
@@ -503,7 +522,10 @@ impl Topology {
     /// the policy, the bridge and the viewer after control as well. `tests/systemd.rs` holds each
     /// unit to it: its binary, scheduling, CPU, watchdog and `After=`.
     pub fn deployment() -> Self {
-        let health = |node| Ready::Health { node, on: Side::Lab };
+        let health = |node| Ready::Health {
+            node,
+            on: Side::Lab,
+        };
         let node = |service, after: Vec<Ready>| Node {
             after,
             ..Node::new(service, &[])
@@ -513,7 +535,10 @@ impl Topology {
                 node(Service::Device, vec![]),
                 node(Service::Control, vec![health("device")]),
                 node(Service::Logger, vec![health("device")]),
-                node(Service::Inference, vec![health("device"), health("control")]),
+                node(
+                    Service::Inference,
+                    vec![health("device"), health("control")],
+                ),
                 node(Service::Bridge, vec![health("device"), health("control")]),
                 node(Service::View, vec![health("device"), health("control")]),
             ],
@@ -547,7 +572,8 @@ impl Topology {
             .collect();
         self.nodes.retain(|n| n.service != service);
         for n in &mut self.nodes {
-            n.after.retain(|r| r.node().is_none_or(|d| !gone.contains(&d)));
+            n.after
+                .retain(|r| r.node().is_none_or(|d| !gone.contains(&d)));
         }
         self
     }
@@ -661,12 +687,22 @@ mod tests {
         let t = Topology::local(&plan);
         assert_eq!(
             names(&t),
-            vec![vec!["logger", "control", "inference", "view"], vec!["device"]]
+            vec![
+                vec!["logger", "control", "inference", "view"],
+                vec!["device"]
+            ]
         );
         let logger = t.node("logger").unwrap();
         assert_eq!(
             logger.args,
-            ["--out", "/tmp/episodes", "--episode", "e1", "--ticks", "5000"]
+            [
+                "--out",
+                "/tmp/episodes",
+                "--episode",
+                "e1",
+                "--ticks",
+                "5000"
+            ]
         );
         // A restarted logger is idle: the episode it was recording is not begun again.
         assert_eq!(logger.restart_args, ["--out", "/tmp/episodes"]);
@@ -683,7 +719,10 @@ mod tests {
         });
         assert_eq!(assisted.node("device").unwrap().args, ["--corrector"]);
         let teleop = Topology::local(&Plan::default());
-        assert_eq!(names(&teleop), vec![vec!["logger", "control"], vec!["device"]]);
+        assert_eq!(
+            names(&teleop),
+            vec![vec!["logger", "control"], vec!["device"]]
+        );
         assert_eq!(teleop.node("control").unwrap().args, ["--mode", "teleop"]);
     }
 
@@ -717,9 +756,13 @@ mod tests {
             names(&peer),
             vec![vec!["logger", "control", "bridge"], vec!["device"]]
         );
-        assert!(peer.node("device").unwrap().after.contains(&Ready::Elsewhere {
-            service: Service::Inference
-        }));
+        assert!(peer
+            .node("device")
+            .unwrap()
+            .after
+            .contains(&Ready::Elsewhere {
+                service: Service::Inference
+            }));
     }
 
     #[test]
@@ -737,10 +780,14 @@ mod tests {
                 vec!["device"]
             ]
         );
-        assert!(t.node("far-device").unwrap().after.contains(&Ready::Health {
-            node: "logger",
-            on: Side::Lab
-        }));
+        assert!(t
+            .node("far-device")
+            .unwrap()
+            .after
+            .contains(&Ready::Health {
+                node: "logger",
+                on: Side::Lab
+            }));
         assert!(t.node("device").unwrap().after.contains(&Ready::Frame {
             topic: ArmTopic::Master,
             from: "far-device",
@@ -784,7 +831,10 @@ mod tests {
             ..Plan::default()
         })
         .without(Service::Logger);
-        assert_eq!(names(&t), vec![vec!["control", "inference"], vec!["device"]]);
+        assert_eq!(
+            names(&t),
+            vec![vec!["control", "inference"], vec!["device"]]
+        );
         assert!(t
             .node("device")
             .unwrap()

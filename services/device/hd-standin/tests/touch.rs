@@ -4,13 +4,13 @@
 //! teleoperation through the stand-in tracking like the in-process simulator.
 
 use control::Controller;
-use shared::health_state::DeviceStatus;
 use device::touch::hd::codes;
 use device::touch::TouchBackend;
 use device::{Backend, DeviceError};
 use libloading::Library;
 use shared::config::TouchConfig;
 use shared::frames::{device_status, ControlMode, DeviceSample, FrameHeader};
+use shared::health_state::DeviceStatus;
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};

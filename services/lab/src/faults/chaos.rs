@@ -14,15 +14,15 @@
 use super::observe::{Recorder, Seen};
 use super::verdict::REJOIN_MS;
 use super::Setup;
-use rig::process::Service;
-use rig::supervisor::{Env, Event, EventKind, RestartPolicy, Supervisor};
-use rig::topology::{Plan, Topology};
-use shared::frames::ControlMode;
 use nix::sys::signal::Signal;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rig::process::Service;
+use rig::supervisor::{Env, Event, EventKind, RestartPolicy, Supervisor};
+use rig::topology::{Plan, Topology};
 use shared::clock::{Clock, MonotonicClock};
 use shared::frames::service_id;
+use shared::frames::ControlMode;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 

@@ -13,13 +13,13 @@ pub mod observe;
 pub mod slowness;
 pub mod verdict;
 
+use anyhow::Context;
+use nix::sys::signal::Signal;
 use rig::process::Service;
 use rig::supervisor::{Env, EventKind, RestartPolicy, Supervisor};
 use rig::topology::{Plan, Topology};
-use shared::frames::ControlMode;
-use anyhow::Context;
-use nix::sys::signal::Signal;
 use shared::clock::{Clock, MonotonicClock};
+use shared::frames::ControlMode;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 pub use verdict::Outcome;

@@ -9,8 +9,8 @@
 use super::{judge, Outcome};
 use crate::faults::observe::Seen;
 use crate::faults::{matrix, Case, Fault, Timeline};
-use rig::process::Service;
 use logger::episode::{summary_metadata, Channel, Encoding, EpisodeWriter, SummaryFacts};
+use rig::process::Service;
 use shared::frames::{
     device_status, ControlState, DeviceSample, FrameHeader, Health, TimingStats, TorqueCommand,
     NO_COMMAND,
