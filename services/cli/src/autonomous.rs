@@ -157,8 +157,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         .seconds
         .map(|s| Instant::now() + Duration::from_secs_f64(s + 15.0));
     let done = || path.exists() || limit.is_some_and(|l| Instant::now() >= l);
-    let mut restarts = String::new();
-    let failed = match crate::up::link_of(args)? {
+    let (failed, restarts) = match crate::up::link_of(args)? {
         // The policy on another machine (or a stand-in for one), through the bridges.
         #[cfg(feature = "full")]
         Some(link) => {
@@ -170,7 +169,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
         );
             let failed = rig.supervise_until(&shutdown, done);
             drop(rig);
-            failed
+            (failed, String::new())
         }
         // Without the lab crate `UpArgs::check` refused `--remote` already.
         _ => {
@@ -190,9 +189,7 @@ pub fn run(args: &UpArgs, config: &Config, config_path: Option<&Path>) -> anyhow
                 "up: {} drives the slave along the {angle} degree ruler under prefix {prefix}",
                 model.display()
             );
-            let (failed, text) = run.run_until(&shutdown, done);
-            restarts = text;
-            failed
+            run.run_until(&shutdown, done)
         }
     };
     if let Some(reason) = failed {

@@ -106,6 +106,9 @@ pub fn run(
     prefix: &str,
     config_path: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
+    // Only the full build's benchmarks start services from a config file of their own.
+    #[cfg(not(feature = "full"))]
+    let _ = config_path;
     match cmd {
         #[cfg(feature = "full")]
         BenchCommand::Inference(args) => crate::bench_inference::run(&args, config, config_path),

@@ -180,7 +180,7 @@ pub fn run(
         LogPlace {
             dir: &dir,
             name: &free_log_name(&dir, &format!("up-{unix}")),
-            header: &format!("bilateral up --mode {}, prefix {prefix}", plan.mode),
+            header: &format!("bilateral up --mode {}, prefix {prefix}", plan.mode.arg()),
             who: "up",
         },
     )?;
