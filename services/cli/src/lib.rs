@@ -9,14 +9,6 @@ mod args;
 pub mod assist;
 pub mod autonomous;
 pub mod bench;
-pub mod bench_episode;
-#[cfg(feature = "full")]
-pub mod bench_inference;
-pub mod bench_join;
-#[cfg(feature = "full")]
-pub mod bench_remote;
-#[cfg(feature = "full")]
-pub mod bench_view;
 pub mod console;
 pub mod doctor;
 pub mod episode;

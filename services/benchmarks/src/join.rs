@@ -142,7 +142,7 @@ fn the_loop(args: &JoinArgs, config: &shared::Config, prefix: &str) -> anyhow::R
         let ipc = Ipc::open(prefix, "bench_join_recorder")?;
         let samples = ipc.recording(DEVICE_SAMPLE)?;
         let observer = Ipc::open(prefix, "bench_join_observer")?;
-        std::thread::sleep(benchmarks::loop_timing::WARM_UP);
+        std::thread::sleep(crate::loop_timing::WARM_UP);
         while let Ok(Some(_)) = samples.receive() {}
         let mut looped = Looped {
             quiet: Phase::default(),

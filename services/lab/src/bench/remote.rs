@@ -7,8 +7,9 @@
 //! The namespace rows need root.
 
 use clap::Args;
-use lab::netlab::WireSpec;
-use lab::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
+use crate::netlab::WireSpec;
+use crate::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
+use shared::frames::ControlMode;
 use rig::supervisor::{Env, RestartPolicy, Supervisor};
 use rig::topology::{Plan, Topology};
 use shared::Config;
@@ -45,6 +46,7 @@ pub struct Row {
 fn run_one(
     config: &Config,
     model: &Path,
+    mode: ControlMode,
     seconds: f64,
     link: Option<RemoteLink>,
     name: &str,
@@ -52,7 +54,6 @@ fn run_one(
     let dir = tempfile::tempdir()?;
     let episodes = dir.path().join("episodes");
     let ticks = (seconds / config.control.period_s).round() as u64;
-    let (_, mode) = crate::autonomous::model_and_mode_of(model)?;
     let plan = Plan {
         mode,
         seed: Some(1),
@@ -75,7 +76,7 @@ fn run_one(
     let recorded = match link {
         Some(link) => {
             let rig = RemoteRig::start(&c, &plan, link, dir.path(), Some(&log))?;
-            let ok = lab::remote::wait_for(&path, wait);
+            let ok = crate::remote::wait_for(&path, wait);
             drop(rig);
             shared::ipc::remove_prefix_files(&c.runtime.prefix);
             ok
@@ -88,7 +89,7 @@ fn run_one(
                 Env::local(&c.runtime.prefix, Some(&cfg), Some(&log)),
             )?
             .with_policy(RestartPolicy::Never);
-            let ok = lab::remote::wait_for(&path, wait);
+            let ok = crate::remote::wait_for(&path, wait);
             system.stop();
             shared::ipc::remove_prefix_files(&c.runtime.prefix);
             ok
@@ -112,8 +113,8 @@ fn run_one(
     })
 }
 
-/// Runs the bench.
-pub fn run(args: &RemoteArgs, config: &Config) -> anyhow::Result<ExitCode> {
+/// Runs the bench with the policy at `args.model`, which runs in control's `mode`.
+pub fn run(args: &RemoteArgs, mode: ControlMode, config: &Config) -> anyhow::Result<ExitCode> {
     if !(args.seconds.is_finite() && args.seconds >= 2.0) {
         anyhow::bail!("--seconds must be at least 2, got {}", args.seconds);
     }
@@ -152,7 +153,7 @@ pub fn run(args: &RemoteArgs, config: &Config) -> anyhow::Result<ExitCode> {
     let mut rows = Vec::new();
     for (name, link) in cases {
         eprintln!("bench remote: {name} ...");
-        rows.push(run_one(config, &model, args.seconds, link, name)?);
+        rows.push(run_one(config, &model, mode, args.seconds, link, name)?);
     }
     println!(
         "bench remote: {} s autonomous runs of {} on the 15-degree ruler; command age at control \

@@ -13,7 +13,7 @@ use rig::model_client::ModelClient;
 use rig::process::Service;
 use rig::supervisor::{Env, RestartPolicy, Supervisor};
 use rig::topology::{Plan, Topology};
-use shared::frames::service_id;
+use shared::frames::{service_id, ControlMode};
 use shared::ipc::Ipc;
 use shared::model_frames::model_result;
 use shared::timing::{format_us, Window};
@@ -46,9 +46,10 @@ fn ms(ns: u64) -> f64 {
     ns as f64 / 1e6
 }
 
-/// Runs the bench.
+/// Runs the bench with the policy at `args.model`, which runs in control's `mode`.
 pub fn run(
     args: &InferenceArgs,
+    mode: ControlMode,
     config: &Config,
     config_path: Option<&Path>,
 ) -> anyhow::Result<ExitCode> {
@@ -62,13 +63,12 @@ pub fn run(
             anyhow::bail!("--period: {e}");
         }
         let at = scratch.path().join("at-period.onnx");
-        lab::fixtures::at_period(&model, &at, period)?;
+        crate::fixtures::at_period(&model, &at, period)?;
         model = at;
     }
     let variant = scratch.path().join("variant.onnx");
-    lab::fixtures::variant(&model, &variant)?;
+    crate::fixtures::variant(&model, &variant)?;
     let stats_file = scratch.path().join("inference-stats.json");
-    let (_, mode) = crate::autonomous::model_and_mode_of(&model)?;
     let plan = Plan {
         mode,
         seed: Some(config.device.seed),
