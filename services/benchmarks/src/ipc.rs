@@ -55,34 +55,34 @@ pub fn run(args: &IpcArgs, config: &Config, prefix: &str) -> anyhow::Result<Exit
 /// after 1000 to warm up, `pause_ms` apart; prints the step time's order statistics.
 pub fn policy(model: &Path, steps: usize, pause_ms: f64) -> anyhow::Result<ExitCode> {
     let model = model.to_path_buf();
-            let pause = Duration::from_secs_f64(pause_ms.clamp(0.0, 1000.0) / 1e3);
-            let mut policy = onnx_policy::runtime::OrtPolicy::open(&model, None)?;
-            let n_in = policy.input_len();
-            let mut w = Window::new();
-            let opened = Instant::now();
-            policy.dry_run()?;
-            for k in 0..steps + 1000 {
-                let x: Vec<f32> = (0..n_in)
-                    .map(|i| 0.5 + 0.3 * ((k * 7 + i) as f32 * 0.01).sin())
-                    .collect();
-                if !pause.is_zero() {
-                    std::thread::sleep(pause);
-                }
-                let t = Instant::now();
-                policy.step(&x)?;
-                if k >= 1000 {
-                    w.record(t.elapsed().as_nanos() as u64);
-                }
-            }
-            println!(
+    let pause = Duration::from_secs_f64(pause_ms.clamp(0.0, 1000.0) / 1e3);
+    let mut policy = onnx_policy::runtime::OrtPolicy::open(&model, None)?;
+    let n_in = policy.input_len();
+    let mut w = Window::new();
+    let opened = Instant::now();
+    policy.dry_run()?;
+    for k in 0..steps + 1000 {
+        let x: Vec<f32> = (0..n_in)
+            .map(|i| 0.5 + 0.3 * ((k * 7 + i) as f32 * 0.01).sin())
+            .collect();
+        if !pause.is_zero() {
+            std::thread::sleep(pause);
+        }
+        let t = Instant::now();
+        policy.step(&x)?;
+        if k >= 1000 {
+            w.record(t.elapsed().as_nanos() as u64);
+        }
+    }
+    println!(
                 "policy step through ONNX Runtime ({}, {} steps after 1000 warm-up, {pause_ms} ms pause between steps, {:.1} s in all): {}",
                 model.display(),
                 steps,
                 opened.elapsed().as_secs_f64(),
                 shared::timing::format_us(&w.stats())
             );
-            Ok(ExitCode::SUCCESS)
-        }
+    Ok(ExitCode::SUCCESS)
+}
 
 /// The three transports side by side, each with its witness.
 fn bench_ipc(config: &Config, prefix: &str, seconds: f64) -> anyhow::Result<ExitCode> {
@@ -137,8 +137,7 @@ fn bench_ipc(config: &Config, prefix: &str, seconds: f64) -> anyhow::Result<Exit
         "--cpu",
         &control_cpu.to_string(),
     ]);
-    let uds =
-        crate::socket_baseline::device_side(config, seconds, priority, device_cpu, control);
+    let uds = crate::socket_baseline::device_side(config, seconds, priority, device_cpu, control);
     runs.push(Measured {
         name: "unix datagram socket (ppoll wake-ups)".into(),
         timing: uds?,
@@ -255,4 +254,3 @@ fn iceoryx2_loop(prefix: &str, seconds: f64, config: &Path) -> anyhow::Result<Lo
 
 /// The device's period the benches assume (the paper's 1 kHz).
 const PERIOD_NS: u64 = 1_000_000;
-

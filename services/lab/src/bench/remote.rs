@@ -6,12 +6,12 @@
 //! p99 / max per link, at every tick and at each command's first use (the latency).
 //! The namespace rows need root.
 
-use clap::Args;
 use crate::netlab::WireSpec;
 use crate::remote::{command_ages, summary_ms, RemoteLink, RemoteRig};
-use shared::frames::ControlMode;
+use clap::Args;
 use rig::supervisor::{Env, RestartPolicy, Supervisor};
 use rig::topology::{Plan, Topology};
+use shared::frames::ControlMode;
 use shared::Config;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
