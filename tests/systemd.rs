@@ -18,8 +18,8 @@ fn repo() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
 }
 
-#[test]
-fn installed_units_pass_systemd_analyze_verify() {
+/// `deploy/install.sh` into a new staging directory (`DESTDIR`: the files only).
+fn staged_install() -> tempfile::TempDir {
     let stage = tempfile::tempdir().unwrap();
     let out = Command::new("bash")
         .arg(repo().join("deploy/install.sh"))
@@ -31,6 +31,12 @@ fn installed_units_pass_systemd_analyze_verify() {
         "install.sh failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+    stage
+}
+
+#[test]
+fn installed_units_pass_systemd_analyze_verify() {
+    let stage = staged_install();
     let units = stage.path().join("etc/systemd/system");
     let bin = stage.path().join("opt/bilateral/bin");
     assert!(bin.join("bilateral-control").is_file());
@@ -64,13 +70,6 @@ fn installed_units_pass_systemd_analyze_verify() {
     assert_eq!(c.inference.model, "/var/lib/bilateral/models/model2.onnx");
 }
 
-/// The value of `key=` in a unit's text (its first).
-fn setting<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
-    unit.lines()
-        .find_map(|l| l.trim().strip_prefix(key)?.strip_prefix('='))
-        .map(str::trim)
-}
-
 /// Every unit in `deploy/systemd/` is one node of the deployment's topology
 /// (`rig::topology::Topology::deployment`) and says what the topology and the installed
 /// configuration say: its binary, SCHED_FIFO at `runtime.realtime_priority` on its loop's CPU
@@ -79,17 +78,7 @@ fn setting<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
 #[test]
 fn every_unit_agrees_with_the_deployments_topology() {
     use rig::topology::{Scheduling, Topology};
-    let stage = tempfile::tempdir().unwrap();
-    let out = Command::new("bash")
-        .arg(repo().join("deploy/install.sh"))
-        .env("DESTDIR", stage.path())
-        .output()
-        .expect("bash runs");
-    assert!(
-        out.status.success(),
-        "install.sh failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let stage = staged_install();
     let config = shared::Config::load(&stage.path().join("etc/bilateral/bilateral.toml")).unwrap();
     let rt = &config.runtime;
     let topology = Topology::deployment();
@@ -106,7 +95,7 @@ fn every_unit_agrees_with_the_deployments_topology() {
     for node in &topology.nodes {
         let name = unit_of(node.service);
         let text = std::fs::read_to_string(repo().join("deploy/systemd").join(&name)).unwrap();
-        let get = |key: &str| setting(&text, key);
+        let get = |key: &str| support::unit_value(&text, key);
         let exec = get("ExecStart").unwrap_or_else(|| panic!("{name}: no ExecStart"));
         assert_eq!(
             exec.split_whitespace().next(),

@@ -34,9 +34,7 @@ fn unit(service: &str) -> String {
 fn unit_setting(c: &Container, service: &str, key: &str) -> Option<String> {
     let text =
         std::fs::read_to_string(c.root().join("etc/systemd/system").join(unit(service))).ok()?;
-    text.lines()
-        .find_map(|l| l.strip_prefix(&format!("{key}=")))
-        .map(|v| v.trim().to_owned())
+    support::unit_value(&text, key).map(str::to_owned)
 }
 
 /// A time setting of the installed unit in microseconds (plain seconds, as the units write them).

@@ -186,20 +186,12 @@ impl fmt::Display for Connections {
 
 /// The bridge's state in words (its health word is the number of peers it hears).
 pub fn describe_bridge(state: u32) -> String {
-    Connections {
-        count: state,
-        noun: "peer",
-    }
-    .to_string()
+    ServiceState::of(service_id::BRIDGE, state).to_string()
 }
 
 /// The viewer's state in words (its health word is the number of Foxglove clients).
 pub fn describe_view(state: u32) -> String {
-    Connections {
-        count: state,
-        noun: "client",
-    }
-    .to_string()
+    ServiceState::of(service_id::VIEW, state).to_string()
 }
 
 /// Any service's state, read from its health frame's service id and state word.

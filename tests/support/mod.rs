@@ -375,6 +375,13 @@ pub fn repo() -> PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
+/// The value of `key=` in a systemd unit's text (its first such line).
+pub fn unit_value<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
+    unit.lines()
+        .find_map(|l| l.trim().strip_prefix(key)?.strip_prefix('='))
+        .map(str::trim)
+}
+
 /// Runs the interop environment's Python (`bash deploy/setup.sh --tests` puts it at
 /// target/python) on `args` from the repository's root, at most 5 min, and fails the test
 /// with its output unless it succeeds.

@@ -284,16 +284,14 @@ impl SupervisedRun {
         if let Some(log) = &log {
             println!("{}: service logs in {}", place.who, log.display());
         }
-        let topology = rig::topology::Topology::local(plan);
-        let services: Vec<Service> = topology.launches()?.iter().map(|l| l.service).collect();
         let bench = pointing_to_log(
             Supervisor::start(
-                topology,
+                rig::topology::Topology::local(plan),
                 rig::supervisor::Env::local(prefix, config, log.as_deref()),
             ),
             log.as_deref(),
         )?;
-        let console = Console::start(output, place.who, prefix, &services)?;
+        let console = Console::start(output, place.who, prefix, &bench.services())?;
         Ok(Self {
             bench,
             console,

@@ -203,10 +203,7 @@ impl Supervisor {
             .flatten()
             .map(|&i| {
                 let node = &sup.topology.nodes[i];
-                Ready::Health {
-                    node: node.name,
-                    on: node.side,
-                }
+                Ready::health(node.name, node.side)
             })
             .collect();
         sup.wait_for(&last)?;
@@ -219,14 +216,13 @@ impl Supervisor {
         self
     }
 
-    /// The topology it runs.
-    pub fn topology(&self) -> &Topology {
-        &self.topology
-    }
-
-    /// The prefix of `side` (the lab's is the prefix of a run on one machine).
-    pub fn prefix(&self, side: Side) -> Option<&str> {
-        self.env.side(side).ok().map(|s| s.prefix.as_str())
+    /// The services of its nodes in the order they were started (the reverse of the order
+    /// they are stopped in).
+    pub fn services(&self) -> Vec<Service> {
+        self.order
+            .iter()
+            .map(|&i| self.topology.nodes[i].service)
+            .collect()
     }
 
     /// Waits until every condition holds: health in one wait per prefix, its own side's

@@ -180,6 +180,11 @@ pub enum Ready {
 }
 
 impl Ready {
+    /// The health of the node named `node`, read under `on`'s prefix.
+    pub fn health(node: &'static str, on: Side) -> Self {
+        Ready::Health { node, on }
+    }
+
     /// The node of this topology whose start this waits on (none for another machine's).
     pub fn node(&self) -> Option<&'static str> {
         match self {
@@ -396,10 +401,7 @@ impl Topology {
         }
         device.after = nodes
             .iter()
-            .map(|n| Ready::Health {
-                node: n.name,
-                on: Side::Lab,
-            })
+            .map(|n| Ready::health(n.name, Side::Lab))
             .collect();
         nodes.push(device);
         Self { nodes }
@@ -418,14 +420,8 @@ impl Topology {
             .position(|n| n.service == Service::Inference)
             .map(|i| nodes.remove(i).far());
         nodes.push(Node::new(Service::Bridge, &[]));
-        let lab = |node| Ready::Health {
-            node,
-            on: Side::Lab,
-        };
-        let far = |node| Ready::Health {
-            node,
-            on: Side::Far,
-        };
+        let lab = |node| Ready::health(node, Side::Lab);
+        let far = |node| Ready::health(node, Side::Far);
         device.after = vec![lab("control"), lab("bridge")];
         if plan.episode.is_some() {
             device.after.push(lab("logger"));
@@ -446,10 +442,7 @@ impl Topology {
                     service: Service::Inference,
                 }
             } else {
-                Ready::Health {
-                    node: "far-inference",
-                    on: Side::Lab,
-                }
+                lab("far-inference")
             });
         }
         nodes.push(device);
@@ -476,14 +469,8 @@ impl Topology {
             find(Service::Device),
         );
         let mut far_device = device.clone().far();
-        let lab = |node| Ready::Health {
-            node,
-            on: Side::Lab,
-        };
-        let far = |node| Ready::Health {
-            node,
-            on: Side::Far,
-        };
+        let lab = |node| Ready::health(node, Side::Lab);
+        let far = |node| Ready::health(node, Side::Far);
         let mut first = vec![
             lab("control"),
             lab("bridge"),
@@ -522,10 +509,7 @@ impl Topology {
     /// the policy, the bridge and the viewer after control as well. `tests/systemd.rs` holds each
     /// unit to it: its binary, scheduling, CPU, watchdog and `After=`.
     pub fn deployment() -> Self {
-        let health = |node| Ready::Health {
-            node,
-            on: Side::Lab,
-        };
+        let health = |node| Ready::health(node, Side::Lab);
         let node = |service, after: Vec<Ready>| Node {
             after,
             ..Node::new(service, &[])
@@ -553,13 +537,6 @@ impl Topology {
     /// The node named `name`, to change.
     pub fn node_mut(&mut self, name: &str) -> Option<&mut Node> {
         self.nodes.iter_mut().find(|n| n.name == name)
-    }
-
-    /// The lab-side node of `service`, if there is one.
-    pub fn lab_node(&self, service: Service) -> Option<&Node> {
-        self.nodes
-            .iter()
-            .find(|n| n.service == service && n.side == Side::Lab)
     }
 
     /// The same topology without the nodes of `service`, and nothing waiting on them.
@@ -641,21 +618,6 @@ impl Topology {
             waves.push(wave);
         }
         Ok(waves)
-    }
-
-    /// The start order, flattened: the order the nodes are started in, and the reverse of the
-    /// order they are stopped in (the device first).
-    pub fn start_order(&self) -> Result<Vec<usize>, TopologyError> {
-        Ok(self.waves()?.into_iter().flatten().collect())
-    }
-
-    /// Each node's first launch, in start order.
-    pub fn launches(&self) -> Result<Vec<Launch>, TopologyError> {
-        Ok(self
-            .start_order()?
-            .into_iter()
-            .map(|i| self.nodes[i].launch())
-            .collect())
     }
 }
 
