@@ -150,6 +150,57 @@ fn a_skipped_run_is_the_runtimes_unless_a_witness_was_late_around_it() {
     );
 }
 
+#[test]
+fn samples_unanswered_at_an_episodes_edges_are_skipped_runs_too() {
+    use shared::frames::{ControlState, DeviceSample};
+    const MS: u64 = 1_000_000;
+    let episode = |answered: std::ops::Range<u64>, ticks_requested: &str| {
+        let mut e = logger::reader::Episode {
+            device_samples: (100..140u64)
+                .map(|seq| {
+                    let mut s = DeviceSample::default();
+                    s.header.seq = seq;
+                    s.header.stamp_ns = seq * MS;
+                    s
+                })
+                .collect(),
+            control_states: answered
+                .map(|seq| ControlState {
+                    sample_seq: seq,
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        };
+        e.summary = Some([("ticks_requested".to_owned(), ticks_requested.to_owned())].into());
+        e
+    };
+    let run = |first, count, from_ms: u64, to_ms: u64| support::SkippedRun {
+        first,
+        count,
+        from_ns: from_ms * MS,
+        to_ns: to_ms * MS,
+    };
+    // Every sample answered: nothing.
+    assert_eq!(support::unanswered_runs(&episode(100..140, "40")), vec![]);
+    // The first three and the last one of a 40-tick episode unanswered: both edges.
+    assert_eq!(
+        support::unanswered_runs(&episode(103..139, "40")),
+        vec![run(100, 3, 100, 103), run(139, 1, 138, 139)]
+    );
+    // Closed on request: the last two are the close's, a third is control's.
+    assert_eq!(support::unanswered_runs(&episode(100..138, "0")), vec![]);
+    assert_eq!(
+        support::unanswered_runs(&episode(100..137, "0")),
+        vec![run(137, 3, 136, 139)]
+    );
+    // No state at all: the whole episode.
+    assert_eq!(
+        support::unanswered_runs(&episode(0..0, "40")),
+        vec![run(100, 40, 100, 139)]
+    );
+}
+
 /// Asks the inference process to load `path` and waits for its answer.
 fn load(bench: &Bench, path: &Path) -> ModelStatus {
     let client = ModelClient::open(&bench.ipc).unwrap();
@@ -899,7 +950,7 @@ fn a_300_ms_stall_of_control_fails_the_no_skip_verdict() {
                 None
             }
             Err(support::Judged::Failed(why)) => {
-                let longest = support::skipped_runs(&e.control_states, &e.device_samples)
+                let longest = support::unanswered_runs(&e)
                     .iter()
                     .map(|r| r.count)
                     .max()

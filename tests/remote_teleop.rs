@@ -375,10 +375,7 @@ fn finish(
     // Judged and excused: the host held a loop up long enough to skip samples, which the
     // verdict allows; the demonstration has a hole the pipeline's reader rightly refuses, so the
     // run cannot carry the rest of the test and is recorded again.
-    let excused: u64 = support::skipped_runs(&e.control_states, &e.device_samples)
-        .iter()
-        .map(|r| r.count)
-        .sum();
+    let excused: u64 = support::unanswered_runs(&e).iter().map(|r| r.count).sum();
     if excused > 0 {
         println!(
             "the host made a hole of {excused} samples in the demonstration (excused above); \

@@ -469,6 +469,64 @@ pub fn skipped_runs(
     runs
 }
 
+/// Unanswered samples at the end of an episode closed on request (STOP, SIGTERM) that are the
+/// close's, not control's: the logger closes such an episode at once, and the answers to the
+/// last samples it took may still be on their way (an episode of a fixed length waits for the
+/// answer to its last sample instead).
+pub const CLOSE_SLACK: u64 = 2;
+
+/// Every run of the episode's device samples control never answered: the gaps between its
+/// states ([`skipped_runs`]), the samples before its first state, and those after its last (in
+/// an episode closed on request, beyond [`CLOSE_SLACK`] of them). A run at an edge has the
+/// stamp of the episode's first or last device sample on its open side.
+pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
+    let states = &e.control_states;
+    let samples = &e.device_samples;
+    let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
+        return Vec::new();
+    };
+    let stamp_of = |seq: u64| {
+        samples
+            .iter()
+            .find(|s| s.header.seq == seq)
+            .map(|s| s.header.stamp_ns)
+            .unwrap_or_else(|| panic!("the log lacks device sample {seq}, which control answered"))
+    };
+    let (Some(first_state), Some(last_state)) = (states.first(), states.last()) else {
+        return vec![SkippedRun {
+            first: first.header.seq,
+            count: last.header.seq - first.header.seq + 1,
+            from_ns: first.header.stamp_ns,
+            to_ns: last.header.stamp_ns,
+        }];
+    };
+    let fixed_length = e
+        .summary
+        .as_ref()
+        .and_then(|s| s.get("ticks_requested"))
+        .is_some_and(|t| t != "0");
+    let mut runs = Vec::new();
+    if first_state.sample_seq > first.header.seq {
+        runs.push(SkippedRun {
+            first: first.header.seq,
+            count: first_state.sample_seq - first.header.seq,
+            from_ns: first.header.stamp_ns,
+            to_ns: stamp_of(first_state.sample_seq),
+        });
+    }
+    runs.extend(skipped_runs(states, samples));
+    let trailing = last.header.seq.saturating_sub(last_state.sample_seq);
+    if trailing > 0 && (fixed_length || trailing > CLOSE_SLACK) {
+        runs.push(SkippedRun {
+            first: last_state.sample_seq + 1,
+            count: trailing,
+            from_ns: stamp_of(last_state.sample_seq),
+            to_ns: last.header.stamp_ns,
+        });
+    }
+    runs
+}
+
 /// The verdict "every device sample is answered by a control state, in order, except where the
 /// host held a loop up" on one run: a run of samples control never answered (its backlog
 /// overflowed) is the host's only when a witness on the device's or control's CPU, one priority
@@ -481,7 +539,7 @@ pub fn control_answered_every_sample(
     control_cpu: &shared::witness::Record,
 ) -> Result<String, Judged> {
     let states = &e.control_states;
-    let runs = skipped_runs(states, &e.device_samples);
+    let runs = unanswered_runs(e);
     let skipped: u64 = runs.iter().map(|r| r.count).sum();
     let (own, all) = own_shortfalls(
         &[device_cpu, control_cpu],

@@ -38,10 +38,11 @@ pub fn run(ctx: &mut Context, mode: ControlMode) -> Result<String, Failure> {
     );
     let summary = service::run(ctx, mode, &MonotonicClock::new()).context("control loop failed")?;
     Ok(format!(
-        "{} ticks, {} device ticks missed, {} device restarts{}",
+        "{} ticks, {} device ticks missed, {} device restarts, {} ticks not published for the observers{}",
         summary.ticks,
         summary.missed_ticks,
         summary.device_restarts,
+        summary.observer_ticks_dropped,
         if side == TeleopSide::Both {
             String::new()
         } else {

@@ -22,6 +22,7 @@ pub mod communication_disturbance_observer;
 pub mod controller;
 pub mod filters;
 pub mod nominal_model;
+pub mod observer_feed;
 pub mod policy_schedule;
 pub mod service;
 pub mod split_law;

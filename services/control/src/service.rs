@@ -7,7 +7,8 @@
 //! wake-up a few, so the observers see every 1 ms sample as they assume), each with the policy
 //! command due at that sample's time ([`PolicySchedule`]: the one the evaluation would use at
 //! that tick; never waiting for one), publishing the torque command to the device
-//! (and waking it), then the same command and the full control state for the observers, and
+//! (and waking it), then the same command and the full control state for the observers
+//! (handed to their publisher thread, [`crate::observer_feed`]), and
 //! then reading the newest policy command and every new chunk for the next sample: everything a peer's start can
 //! slow (iceoryx2 connects a new peer in a port's next send or receive) comes after the
 //! device's answer. It measures its period, compute time, lateness (sample stamp to command
@@ -21,6 +22,7 @@
 
 use crate::chunk_blend::PolicyFeed;
 use crate::controller::{Controller, Output};
+use crate::observer_feed::ObserverFeed;
 use crate::split_law::{LinkState, Side, SideController};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -33,8 +35,8 @@ use shared::frames::{
     PolicyCommand, RemoteArm, TorqueCommand,
 };
 use shared::ipc::{
-    self, Ipc, IpcError, COMMAND_READY, COMMAND_TO_DEVICE, CONTROL_STATE, LOOP_BACKLOG, MASTER_ARM,
-    POLICY_CHUNK, POLICY_COMMAND, SAMPLE_READY, SAMPLE_TO_CONTROL, SLAVE_ARM, TORQUE_COMMAND,
+    self, Ipc, IpcError, COMMAND_READY, COMMAND_TO_DEVICE, LOOP_BACKLOG, MASTER_ARM, POLICY_CHUNK,
+    POLICY_COMMAND, SAMPLE_READY, SAMPLE_TO_CONTROL, SLAVE_ARM,
 };
 use shared::loop_report::{Counters, LoopReport};
 use shared::service::Context;
@@ -64,6 +66,9 @@ pub struct Summary {
     pub policy_stale_ticks: u64,
     /// Ticks of a split teleoperation's side with the link lost (safe instead).
     pub link_lost_ticks: u64,
+    /// Ticks whose state and command never reached the observers (their publisher thread got no
+    /// CPU for [`crate::observer_feed::RING_TICKS`] ticks).
+    pub observer_ticks_dropped: u64,
 }
 
 /// Control's health state while one side of a split teleoperation has lost the other (the
@@ -99,8 +104,7 @@ pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Su
         policies: ipc.newest(POLICY_COMMAND)?,
         chunks: ipc.buffered(POLICY_CHUNK, CHUNK_BACKLOG)?,
         to_device: ipc.publisher(COMMAND_TO_DEVICE)?,
-        commands: ipc.publisher(TORQUE_COMMAND)?,
-        states: ipc.publisher(CONTROL_STATE)?,
+        observers: ObserverFeed::start(ctx.prefix(), &ctx.setup)?,
         command_ready: ipc.notifier(COMMAND_READY)?,
         remote,
     };
@@ -175,6 +179,8 @@ pub fn run(ctx: &mut Context, mode: ControlMode, clock: &dyn Clock) -> Result<Su
             report.parts[4].record(clock.now() - now);
         }
     }
+    ports.observers.finish()?;
+    ticker.summary.observer_ticks_dropped = ports.observers.dropped();
     Ok(ticker.summary)
 }
 
@@ -187,9 +193,9 @@ struct Ports {
     chunks: Subscriber<Shm, PolicyChunk, ()>,
     /// The answer to the device, its only reader.
     to_device: Publisher<Shm, TorqueCommand, ()>,
-    /// The same commands for the observers (logger, viewer, bridge, recorder).
-    commands: Publisher<Shm, TorqueCommand, ()>,
-    states: Publisher<Shm, ControlState, ()>,
+    /// The same commands and the control state for the observers (inference, logger, viewer,
+    /// bridge, recorders), published from a thread.
+    observers: ObserverFeed,
     command_ready: Notifier<Shm>,
     /// The split law's exchange with the other side, when this is one side of it.
     remote: Option<RemotePorts>,
@@ -364,11 +370,12 @@ impl Ticker<'_> {
                 let _ = ports.command_ready.notify();
             }
             let woken = clock.now();
-            // Off the sample-to-command path: a logger or viewer that (re)started, or a new
-            // inference process, is connected here (iceoryx2 connects a new peer in the port's
-            // next send or receive), and the policy command read now falls due later.
-            let _ = ports.commands.send_copy(out.command);
-            let _ = ports.states.send_copy(out.state);
+            // Off the sample-to-command path: the observers' copies go to their thread (a
+            // logger or viewer that (re)started is connected there, not here), and a new
+            // inference process is connected in the receives below (iceoryx2 connects a new
+            // peer in the port's next send or receive); the policy command read now falls due
+            // later.
+            ports.observers.offer(out.state, out.command);
             if let Some(p) = ipc::take_newest(&ports.policies) {
                 self.policies.offer_command(p);
             }
