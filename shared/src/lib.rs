@@ -6,6 +6,7 @@
 //! ([`timing`]). The cores (plant, controller, policy) use none of these: they take what they
 //! need as arguments so they run in real time in the services and in virtual time in the harness.
 
+pub mod arg_range;
 pub mod bridge_frames;
 pub mod clock;
 pub mod config;

@@ -7,20 +7,39 @@
 /// its own stack later (with all memory locked, touched pages stay resident).
 pub const STACK_PREFAULT_BYTES: usize = 256 * 1024;
 
+/// Why the system refused a real-time setting.
+#[derive(Debug, thiserror::Error)]
+pub enum RealtimeError {
+    /// The CPU's index does not fit a CPU set.
+    #[error("CPU {cpu} is beyond CPU_SETSIZE")]
+    NoSuchCpu {
+        /// The CPU asked for.
+        cpu: usize,
+    },
+    /// A system call or device refused.
+    #[error("{call}: {source}")]
+    Refused {
+        /// The call, with its arguments (`mlockall`, `sched_setaffinity(CPU 3)`).
+        call: String,
+        /// What the system said.
+        source: std::io::Error,
+    },
+}
+
 /// What a real-time loop asked for and got. Hold it for as long as the loop runs: it keeps
 /// `/dev/cpu_dma_latency` open (the kernel's PM QoS request ends when the file is closed).
 #[derive(Debug)]
 pub struct Setup {
     /// SCHED_FIFO at this priority, or the reason it was refused; `None`: not asked for.
-    pub scheduling: Option<Result<i32, String>>,
+    pub scheduling: Option<Result<i32, RealtimeError>>,
     /// Memory locked, or the reason it was refused; `None`: not asked for.
-    pub memory_locked: Option<Result<(), String>>,
+    pub memory_locked: Option<Result<(), RealtimeError>>,
     /// `/dev/cpu_dma_latency` held at 0, or the reason it is not; `None`: not asked for.
-    pub dma_latency: Option<Result<std::fs::File, String>>,
+    pub dma_latency: Option<Result<std::fs::File, RealtimeError>>,
     /// The loop's stack was prefaulted.
     pub stack_prefaulted: bool,
     /// Pinned to this CPU, or the reason it is not; `None`: not asked for.
-    pub pinned: Option<Result<usize, String>>,
+    pub pinned: Option<Result<usize, RealtimeError>>,
 }
 
 impl Setup {
@@ -139,20 +158,22 @@ fn prefault_stack() {
 
 /// Opens `/dev/cpu_dma_latency` and writes 0: the CPUs stay out of idle states with an exit
 /// latency above 0 us while the file is open.
-fn hold_dma_latency() -> Result<std::fs::File, String> {
+fn hold_dma_latency() -> Result<std::fs::File, RealtimeError> {
     use std::io::Write;
-    let path = "/dev/cpu_dma_latency";
+    let refused = |source| RealtimeError::Refused {
+        call: "/dev/cpu_dma_latency".into(),
+        source,
+    };
     let mut f = std::fs::OpenOptions::new()
         .write(true)
-        .open(path)
-        .map_err(|e| format!("{path}: {e}"))?;
-    f.write_all(&0i32.to_ne_bytes())
-        .map_err(|e| format!("{path}: {e}"))?;
+        .open("/dev/cpu_dma_latency")
+        .map_err(refused)?;
+    f.write_all(&0i32.to_ne_bytes()).map_err(refused)?;
     Ok(f)
 }
 
 #[allow(unsafe_code)]
-fn set_fifo(priority: i32) -> Result<(), String> {
+fn set_fifo(priority: i32) -> Result<(), RealtimeError> {
     let param = libc::sched_param {
         sched_priority: priority,
     };
@@ -162,10 +183,10 @@ fn set_fifo(priority: i32) -> Result<(), String> {
     if rc == 0 {
         Ok(())
     } else {
-        Err(format!(
-            "sched_setscheduler(SCHED_FIFO, {priority}): {}",
-            std::io::Error::last_os_error()
-        ))
+        Err(RealtimeError::Refused {
+            call: format!("sched_setscheduler(SCHED_FIFO, {priority})"),
+            source: std::io::Error::last_os_error(),
+        })
     }
 }
 
@@ -198,9 +219,9 @@ pub fn pin_this_thread(priority: u8, cpu: Option<usize>) -> String {
 
 /// Pins the calling thread to `cpu`.
 #[allow(unsafe_code)]
-pub fn set_affinity(cpu: usize) -> Result<(), String> {
+pub fn set_affinity(cpu: usize) -> Result<(), RealtimeError> {
     if cpu >= libc::CPU_SETSIZE as usize {
-        return Err(format!("CPU {cpu} is beyond CPU_SETSIZE"));
+        return Err(RealtimeError::NoSuchCpu { cpu });
     }
     // SAFETY: `set` is a plain bit mask owned by this frame; CPU_ZERO/CPU_SET write inside it
     // (the index is checked above) and sched_setaffinity only reads it. pid 0 is the calling
@@ -214,10 +235,10 @@ pub fn set_affinity(cpu: usize) -> Result<(), String> {
     if rc == 0 {
         Ok(())
     } else {
-        Err(format!(
-            "sched_setaffinity(CPU {cpu}): {}",
-            std::io::Error::last_os_error()
-        ))
+        Err(RealtimeError::Refused {
+            call: format!("sched_setaffinity(CPU {cpu})"),
+            source: std::io::Error::last_os_error(),
+        })
     }
 }
 
@@ -227,12 +248,15 @@ pub fn set_affinity(cpu: usize) -> Result<(), String> {
 /// that tick (measured: control 7-27 ticks late whenever the logger or the inference process
 /// restarted, with `MCL_CURRENT | MCL_FUTURE`).
 #[allow(unsafe_code)]
-fn lock_memory() -> Result<(), String> {
+fn lock_memory() -> Result<(), RealtimeError> {
     // SAFETY: mlockall takes flags only and changes no memory.
     let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) };
     if rc == 0 {
         Ok(())
     } else {
-        Err(format!("mlockall: {}", std::io::Error::last_os_error()))
+        Err(RealtimeError::Refused {
+            call: "mlockall".into(),
+            source: std::io::Error::last_os_error(),
+        })
     }
 }

@@ -17,7 +17,7 @@ use std::time::Instant;
 #[derive(Debug, Clone, clap::Args)]
 pub struct EpisodeArgs {
     /// Length of the demonstration (s of virtual time).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = shared::arg_range::seconds_within(1.0, 600.0))]
     pub seconds: f64,
     /// Repetitions of each write and read; the median is reported.
     #[arg(long, default_value_t = 5)]

@@ -27,7 +27,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Args)]
 pub struct IpcArgs {
     /// Seconds to measure each transport.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = shared::arg_range::seconds_within(1.0, 86_400.0))]
     pub seconds: f64,
 }
 

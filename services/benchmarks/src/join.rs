@@ -29,10 +29,10 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Args)]
 pub struct JoinArgs {
     /// Seconds to send for.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = shared::arg_range::seconds_within(1.0, 86_400.0))]
     pub seconds: f64,
     /// An observer joins, stays this long (ms), leaves, and waits as long again.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = shared::arg_range::within(1.0, 10_000.0, "ms"))]
     pub every_ms: f64,
 }
 

@@ -35,7 +35,7 @@ pub struct AssistArgs {
     )]
     pub angles: Vec<f64>,
     /// Runs per angle; run i uses seed `seed + i`.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
     pub runs: u64,
     /// First seed.
     #[arg(long, default_value_t = CORRECTION_FIRST_SEED)]
@@ -44,7 +44,7 @@ pub struct AssistArgs {
     #[arg(long, default_value = "hard", value_parser = crate::eval::parse_conditions)]
     pub conditions: Conditions,
     /// Length of a run (s).
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = 12.0, value_parser = shared::arg_range::seconds_within(0.0, 600.0))]
     pub seconds: f64,
     /// Directory to write the correction episodes into (`assist-ANGLE-SEED.mcap`, or
     /// `PREFIX-ANGLE-SEED.mcap` with `--prefix`); none: measure only.
@@ -166,12 +166,10 @@ pub fn run(args: &AssistArgs, config: &Config) -> anyhow::Result<ExitCode> {
 }
 
 impl AssistArgs {
-    /// Refuses a missing model, no runs, a length out of range or a bad episode prefix (exit
-    /// code 2).
+    /// Refuses a missing model or a bad episode prefix (exit code 2; clap refuses no runs
+    /// and a length out of range).
     pub fn check(&self) -> Result<(), crate::error::CliError> {
         crate::args::existing("--model", &self.model)?;
-        crate::args::at_least_one("--runs", self.runs)?;
-        crate::args::seconds("--seconds", self.seconds, 0.0, 600.0)?;
         crate::args::episode_name(&self.prefix)
     }
 }

@@ -19,7 +19,7 @@ pub enum BenchCommand {
         #[arg(long)]
         model: PathBuf,
         /// Steps to time.
-        #[arg(long, default_value_t = 20_000)]
+        #[arg(long, default_value_t = 20_000, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
         steps: usize,
         /// Pause between steps (ms), e.g. 20 for the policy period: caches go cold meanwhile,
         /// as in the inference process.
@@ -119,45 +119,24 @@ pub fn run(
 }
 
 impl BenchCommand {
-    /// Refuses a missing model, lengths, counts and periods out of range (exit code 2).
+    /// Refuses a missing model (exit code 2; clap refuses lengths, counts and periods out of
+    /// range).
     pub fn check(&self) -> Result<(), crate::error::CliError> {
-        use crate::args::{at_least_one, existing, seconds, DAY};
+        use crate::args::existing;
         match self {
-            BenchCommand::Ipc(a) => seconds("--seconds", a.seconds, 1.0, DAY),
-            BenchCommand::Policy { model, steps, .. } => {
-                existing("--model", model)?;
-                at_least_one("--steps", *steps as u64)
-            }
+            BenchCommand::Ipc(_) | BenchCommand::Episode(_) | BenchCommand::Join(_) => Ok(()),
+            BenchCommand::Policy { model, .. } => existing("--model", model),
             #[cfg(feature = "full")]
-            BenchCommand::Inference(a) => {
-                existing("--model", &a.model)?;
-                seconds("--seconds", a.seconds, 2.0, DAY)?;
-                seconds("--swap-every", a.swap_every, 0.5, DAY)
-            }
+            BenchCommand::Inference(a) => existing("--model", &a.model),
             BenchCommand::UdsControl { .. } => Ok(()),
             #[cfg(not(feature = "full"))]
             BenchCommand::Missing(words) => Err(crate::error::not_in_this_build(
                 &[&["bench".to_owned()], words.as_slice()].concat(),
             )),
-            BenchCommand::Episode(a) => seconds("--seconds", a.seconds, 1.0, 600.0),
             #[cfg(feature = "full")]
-            BenchCommand::Remote(a) => {
-                existing("--model", &a.model)?;
-                seconds("--seconds", a.seconds, 2.0, DAY)
-            }
+            BenchCommand::Remote(a) => existing("--model", &a.model),
             #[cfg(feature = "full")]
-            BenchCommand::View(a) => seconds("--seconds", a.seconds, 2.0, DAY),
-            BenchCommand::Join(a) => {
-                seconds("--seconds", a.seconds, 1.0, DAY)?;
-                if a.every_ms.is_finite() && (1.0..=10_000.0).contains(&a.every_ms) {
-                    Ok(())
-                } else {
-                    Err(crate::error::CliError::bad_input(format!(
-                        "--every-ms must be within 1..=10000 ms, got {}",
-                        a.every_ms
-                    )))
-                }
-            }
+            BenchCommand::View(_) => Ok(()),
         }
     }
 }

@@ -15,7 +15,7 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 pub struct DoctorArgs {
     /// Seconds of the timing witness run (0: skip it).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = shared::arg_range::within(0.0, 600.0, "s"))]
     pub witness_seconds: f64,
     /// Root directory to read the system's facts from (tests point it at a faked one).
     #[arg(long, default_value = "/", hide = true)]
@@ -66,7 +66,7 @@ fn check(name: &'static str, level: Level, finding: String, fix: Option<String>)
 }
 
 /// What the doctor reads about the system.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Facts {
     /// `/sys/kernel/realtime` says 1 (a PREEMPT_RT kernel).
     pub realtime_flag: bool,
@@ -89,9 +89,9 @@ pub struct Facts {
     /// `/dev/cpu_dma_latency`: `None` absent, `Some(false)` present but not writable.
     pub dma_latency_writable: Option<bool>,
     /// The ONNX Runtime library found, or why not.
-    pub onnxruntime: Result<PathBuf, String>,
+    pub onnxruntime: Result<PathBuf, onnx_policy::runtime::RuntimeError>,
     /// The Touch library when the device backend is `touch`: found, or why not.
-    pub touch: Option<Result<PathBuf, String>>,
+    pub touch: Option<Result<PathBuf, TouchNotFound>>,
     /// iceoryx2 files of the configured prefix in `/dev/shm`.
     pub prefix_files: usize,
     /// Dead iceoryx2 nodes under the prefix (only on the live system).
@@ -168,8 +168,7 @@ impl Facts {
                 std::fs::metadata(&dma).is_ok_and(|m| !m.permissions().readonly())
             }
         });
-        let onnxruntime = onnx_policy::runtime::find_library(config.inference.library())
-            .map_err(|e| e.to_string());
+        let onnxruntime = onnx_policy::runtime::find_library(config.inference.library());
         let touch = (config.device.backend == DeviceBackend::Touch)
             .then(|| find_touch(root, &config.device.touch.library));
         let prefix = &config.runtime.prefix;
@@ -202,15 +201,31 @@ impl Facts {
     }
 }
 
+/// Where the Touch library was looked for in vain.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TouchNotFound {
+    /// A path given that is no file.
+    #[error("{0} does not exist")]
+    NoSuchFile(String),
+    /// A bare name in none of the linker's directories.
+    #[error("{library} is not in {}", dirs.join(", "))]
+    NotInDirs {
+        /// The name.
+        library: String,
+        /// The directories looked in.
+        dirs: Vec<String>,
+    },
+}
+
 /// The Touch library as the device would load it: a path as given, a bare name from the
 /// dynamic linker's usual directories.
-fn find_touch(root: &Path, library: &str) -> Result<PathBuf, String> {
+fn find_touch(root: &Path, library: &str) -> Result<PathBuf, TouchNotFound> {
     if library.contains('/') {
         let p = root.join(library.trim_start_matches('/'));
         return if p.is_file() {
             Ok(PathBuf::from(library))
         } else {
-            Err(format!("{library} does not exist"))
+            Err(TouchNotFound::NoSuchFile(library.to_owned()))
         };
     }
     let mut dirs: Vec<String> = std::env::var("LD_LIBRARY_PATH")
@@ -231,7 +246,10 @@ fn find_touch(root: &Path, library: &str) -> Result<PathBuf, String> {
     dirs.iter()
         .map(|d| Path::new(d).join(library))
         .find(|p| root.join(p.strip_prefix("/").unwrap_or(p)).is_file())
-        .ok_or_else(|| format!("{library} is not in {}", dirs.join(", ")))
+        .ok_or_else(|| TouchNotFound::NotInDirs {
+            library: library.to_owned(),
+            dirs: dirs.clone(),
+        })
 }
 
 /// Judges `facts` (and the witness run, if there was one) for `config`.
@@ -447,7 +465,7 @@ pub fn judge(facts: &Facts, config: &Config, witness: Option<&Record>) -> Vec<Ch
         Err(e) => check(
             "ONNX Runtime library",
             Level::Fail,
-            e.clone(),
+            e.to_string(),
             Some("bash deploy/fetch-onnxruntime.sh, or set inference.onnxruntime_library".into()),
         ),
     });
@@ -457,7 +475,7 @@ pub fn judge(facts: &Facts, config: &Config, witness: Option<&Record>) -> Vec<Ch
             Err(e) => check(
                 "Touch library",
                 Level::Fail,
-                e.clone(),
+                e.to_string(),
                 Some(
                     "install OpenHaptics (libHD.so) or set device.touch.library to its path".into(),
                 ),
@@ -566,11 +584,9 @@ pub fn report(checks: &[Check]) -> String {
 }
 
 impl DoctorArgs {
-    /// Refuses a witness length out of range or a root that does not exist (exit code 2).
+    /// Refuses a root that does not exist (exit code 2; clap refuses a witness length out of
+    /// range).
     pub fn check(&self) -> Result<(), crate::error::CliError> {
-        if self.witness_seconds != 0.0 {
-            crate::args::seconds("--witness-seconds", self.witness_seconds, 0.0, 600.0)?;
-        }
         crate::args::existing("--root", &self.root)
     }
 }

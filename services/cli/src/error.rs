@@ -48,14 +48,10 @@ impl CliError {
 /// The exit class of a command's error: the first error in its chain that has one; an error
 /// of none of these kinds ran and failed (1).
 pub fn exit_class(error: &anyhow::Error) -> ExitClass {
-    // Errors wrapped with `anyhow::Error::msg` are only reachable through the top level.
-    if let Some(e) = error.downcast_ref::<rig::process::SuperviseError>() {
-        return e.exit_class();
-    }
-    if error.downcast_ref::<shared::ipc::IpcError>().is_some() {
-        return ExitClass::Resource;
-    }
     for cause in error.chain() {
+        if let Some(e) = cause.downcast_ref::<rig::process::SuperviseError>() {
+            return e.exit_class();
+        }
         if let Some(e) = cause.downcast_ref::<CliError>() {
             return e.class();
         }

@@ -67,7 +67,7 @@ pub struct EvalArgs {
     #[arg(long, value_enum, default_value_t = EdgeArg::Ruler)]
     pub edge: EdgeArg,
     /// Trials per angle and file; trial i uses seed `seed + i` for every policy.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
     pub trials: u64,
     /// The trials: `dev`, the development set (seeds from 1000, which the committed models were
     /// tuned after), or `test`, the held-out set (seeds from 50000, never tuned on).
@@ -87,7 +87,7 @@ pub struct EvalArgs {
     #[arg(long, conflicts_with_all = ["baselines", "sweep"])]
     pub parity: bool,
     /// Length of a trial (s).
-    #[arg(long, default_value_t = TrialSettings::default().seconds)]
+    #[arg(long, default_value_t = TrialSettings::default().seconds, value_parser = shared::arg_range::seconds_within(0.0, crate::args::DAY))]
     pub seconds: f64,
     /// Directory for the tables (Markdown, JSON) and the figures.
     #[arg(long, default_value = "eval")]
@@ -105,7 +105,7 @@ pub struct EvalArgs {
 }
 
 /// `--conditions`: `paper` or `hard` (also `bilateral assist`'s).
-pub(crate) fn parse_conditions(s: &str) -> Result<Conditions, String> {
+pub(crate) fn parse_conditions(s: &str) -> Result<Conditions, eval::conditions::UnknownConditions> {
     s.parse()
 }
 
@@ -113,19 +113,31 @@ pub(crate) fn parse_conditions(s: &str) -> Result<Conditions, String> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sweep(pub Vec<f64>);
 
+/// A `--sweep` that spans no inclinations, in words.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("'{given}' {why}")]
+pub struct BadSweep {
+    given: String,
+    why: String,
+}
+
 /// `FROM:TO:STEP` as the inclinations it spans.
-fn parse_sweep(s: &str) -> Result<Sweep, String> {
+fn parse_sweep(s: &str) -> Result<Sweep, BadSweep> {
+    let bad = |why: String| BadSweep {
+        given: s.to_owned(),
+        why,
+    };
     let parts: Vec<f64> = s
         .split(':')
         .map(|p| p.trim().parse::<f64>())
         .collect::<Result<_, _>>()
-        .map_err(|e| format!("'{s}' is not FROM:TO:STEP in degrees: {e}"))?;
+        .map_err(|e| bad(format!("is not FROM:TO:STEP in degrees: {e}")))?;
     let [from, to, step] = parts[..] else {
-        return Err(format!("'{s}' is not FROM:TO:STEP (three numbers)"));
+        return Err(bad("is not FROM:TO:STEP (three numbers)".into()));
     };
     if !(step > 0.0 && to >= from && ((to - from) / step) < 1000.0) {
-        return Err(format!(
-            "'{s}': STEP must be positive and TO not below FROM (at most 1000 angles)"
+        return Err(bad(
+            "has a STEP that is not positive or a TO below FROM (or spans over 1000 angles)".into(),
         ));
     }
     let n = ((to - from) / step + 1e-9).floor() as usize;
@@ -429,12 +441,12 @@ fn print_trace(o: &TrialOutcome) {
 }
 
 impl EvalArgs {
-    /// Refuses a missing model, no trials or a length out of range (exit code 2).
+    /// Refuses a missing model (exit code 2; clap refuses no trials and a length out of
+    /// range).
     pub fn check(&self) -> Result<(), crate::error::CliError> {
         for m in &self.model {
             crate::args::existing("--model", m)?;
         }
-        crate::args::at_least_one("--trials", self.trials)?;
-        crate::args::seconds("--seconds", self.seconds, 0.0, crate::args::DAY)
+        Ok(())
     }
 }

@@ -124,8 +124,9 @@ impl TrialRunner for Processes {
         angle_deg: f64,
         seed: u64,
         settings: &TrialSettings,
-    ) -> Result<TrialOutcome, String> {
+    ) -> Result<TrialOutcome, eval::suite::TrialError> {
+        // The whole chain of causes in one message: the suite's error shows it as the reason.
         self.trial(base, model, angle_deg, seed, settings)
-            .map_err(|e| format!("{e:#}"))
+            .map_err(|e| format!("{e:#}").into())
     }
 }

@@ -92,7 +92,7 @@ pub struct SimIdentifyArgs {
     #[arg(long, default_value_t = 30.0)]
     pub angle: f64,
     /// Virtual seconds of the demonstration.
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, default_value_t = 12.0, value_parser = shared::arg_range::seconds_within(0.0, 3600.0))]
     pub seconds: f64,
     /// Also writes every figure of the study as JSON.
     #[arg(long)]

@@ -109,15 +109,15 @@ pub enum Command {
 
 impl Command {
     /// Refuses bad arguments before the command starts anything (exit code 2): input files
-    /// that do not exist, lengths and counts out of range, names the services would refuse.
-    /// What clap can check (types, choices, required options) it already has; the rest is each
-    /// command's `check`.
+    /// that do not exist, names the services would refuse, combinations of options. What clap
+    /// can check (types, choices, required options, lengths and counts out of range through
+    /// `shared::arg_range` and its ranged integers) it already has; the rest is each command's
+    /// `check`.
     pub fn check(&self) -> Result<(), CliError> {
         match self {
             Command::Sim(c) => c.check(),
             Command::Up(a) => a.check(),
-            Command::Record(a) => a.check(),
-            Command::Status(a) => a.check(),
+            Command::Record(_) | Command::Status(_) => Ok(()),
             #[cfg(feature = "full")]
             Command::Train(a) => a.check(),
             Command::Eval(a) => a.check(),

@@ -21,7 +21,7 @@ pub enum ModelCommand {
         /// The ONNX policy.
         file: PathBuf,
         /// How long to wait for the answer (s).
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, default_value_t = 10.0, value_parser = shared::arg_range::seconds_within(0.0, crate::args::DAY))]
         timeout: f64,
     },
     /// Prints the running model, since when, and the outcome of the last request.
@@ -197,10 +197,7 @@ impl ModelCommand {
     /// Refuses a model file that does not exist or a timeout out of range (exit code 2).
     pub fn check(&self) -> Result<(), crate::error::CliError> {
         match self {
-            ModelCommand::Load { file, timeout } => {
-                crate::args::existing("FILE", file)?;
-                crate::args::seconds("--timeout", *timeout, 0.0, crate::args::DAY)
-            }
+            ModelCommand::Load { file, .. } => crate::args::existing("FILE", file),
             ModelCommand::Show | ModelCommand::Check { .. } => Ok(()),
         }
     }

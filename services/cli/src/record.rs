@@ -29,7 +29,7 @@ pub struct RecordArgs {
     /// Length of each demonstration (s). 18 s: after the 5 s of synchronisation the approach
     /// and the line take 3-6 s, and the hand then holds still at the line's end, pressing, for
     /// the rest (a policy learns from it to stop there).
-    #[arg(long, default_value_t = 18.0)]
+    #[arg(long, default_value_t = 18.0, value_parser = shared::arg_range::seconds_within(0.0, 600.0))]
     pub seconds: f64,
     /// Directory for the episodes.
     #[arg(long)]
@@ -38,7 +38,7 @@ pub struct RecordArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Demonstrations per inclination.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub count: u32,
     /// Record in virtual time on the in-process harness instead of through the processes.
     #[arg(long)]
@@ -160,12 +160,4 @@ pub fn run(
     } else {
         ExitCode::from(shared::exit::EXIT_FAILURE)
     })
-}
-
-impl RecordArgs {
-    /// Refuses a length or count out of range (exit code 2).
-    pub fn check(&self) -> Result<(), crate::error::CliError> {
-        crate::args::seconds("--seconds", self.seconds, 0.0, 600.0)?;
-        crate::args::at_least_one("--count", self.count.into())
-    }
 }

@@ -54,7 +54,7 @@ pub struct DelayTableArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Virtual seconds per run.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = shared::arg_range::seconds_within(0.0, 3600.0))]
     pub seconds: f64,
     /// One-way delays (ms), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "0,5,10,20,50")]
@@ -83,7 +83,7 @@ pub struct TeleopArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Virtual seconds to simulate.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = shared::arg_range::seconds_within(0.0, 3600.0))]
     pub seconds: f64,
     /// Edge on the paper; overrides the config.
     #[arg(long, value_enum)]
@@ -110,7 +110,7 @@ pub struct TeleopArgs {
 
 impl TeleopArgs {
     /// Checks the link's values, when the run is split.
-    pub fn check_link(&self) -> Result<(), String> {
+    pub fn check_link(&self) -> Result<(), harness::remote::LinkError> {
         self.link().map_or(Ok(()), |l| l.validate())
     }
 
@@ -411,16 +411,12 @@ fn print_report(r: &Report, wall_s: f64) {
 impl SimCommand {
     /// Refuses lengths, link settings and seed lists out of range (exit code 2).
     pub fn check(&self) -> Result<(), crate::error::CliError> {
-        use crate::args::seconds;
         use crate::error::CliError;
         match self {
-            SimCommand::Teleop(a) => {
-                seconds("--seconds", a.seconds, 0.0, 3600.0)?;
-                a.check_link()
-                    .map_err(|e| CliError::bad_input(format!("--delay-ms/--jitter-ms/--loss: {e}")))
-            }
+            SimCommand::Teleop(a) => a
+                .check_link()
+                .map_err(|e| CliError::bad_input(format!("--delay-ms/--jitter-ms/--loss: {e}"))),
             SimCommand::DelayTable(a) => {
-                seconds("--seconds", a.seconds, 0.0, 3600.0)?;
                 for d in &a.delays_ms {
                     harness::remote::LinkSettings::delay(*d)
                         .validate()
@@ -432,7 +428,6 @@ impl SimCommand {
                 Ok(())
             }
             SimCommand::Identify(a) => {
-                seconds("--seconds", a.seconds, 0.0, 3600.0)?;
                 if a.seeds.is_empty() {
                     return Err(CliError::bad_input("--seeds needs at least one seed"));
                 }

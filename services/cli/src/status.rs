@@ -130,15 +130,8 @@ pub fn profile_table(profiles: &BTreeMap<u32, LoopProfile>) -> String {
 #[derive(Debug, clap::Args)]
 pub struct StatusArgs {
     /// How long to listen for health frames (s).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = shared::arg_range::seconds_within(0.0, 60.0))]
     pub wait: f64,
-}
-
-impl StatusArgs {
-    /// Refuses a listening window out of range.
-    pub fn check(&self) -> Result<(), crate::error::CliError> {
-        crate::args::seconds("--wait", self.wait, 0.0, 60.0)
-    }
 }
 
 /// Runs `bilateral status`: the newest health of every service under `prefix`, and the loops'

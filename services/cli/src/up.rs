@@ -72,7 +72,7 @@ pub struct UpArgs {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Stop after this many seconds (default: on SIGTERM or Ctrl-C).
-    #[arg(long)]
+    #[arg(long, value_parser = shared::arg_range::seconds_within(0.0, crate::args::DAY))]
     pub seconds: Option<f64>,
     /// With --autonomous, the policy on another machine through the zenoh bridge: `peer`
     /// (this PC's bridge as `[bridge]` says; the other machine runs its bridge and inference),
@@ -244,11 +244,8 @@ impl UpArgs {
     /// without an episode, a bad episode name or link, a remote teleoperation that is not
     /// `--mode teleop` on two sides here.
     pub fn check(&self) -> Result<(), crate::error::CliError> {
-        use crate::args::{episode_name, existing, seconds, DAY};
+        use crate::args::{episode_name, existing};
         use crate::error::CliError;
-        if let Some(s) = self.seconds {
-            seconds("--seconds", s, 0.0, DAY)?;
-        }
         let assist = self.mode == ModeArg::Assist;
         if let Some(m) = &self.model {
             existing("--model", m)?;

@@ -7,11 +7,14 @@ use shared::config::TeleopSide;
 use shared::frames::ControlMode;
 use shared::service::{Context, Failure};
 
+/// A name that is no control mode.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown mode {0:?}: expected teleop, model1, model2, assist or hold")]
+pub struct UnknownMode(pub String);
+
 /// Parses a mode name as used on the command line.
-pub fn parse_mode(name: &str) -> Result<ControlMode, String> {
-    ControlMode::from_arg(name).ok_or_else(|| {
-        format!("unknown mode {name:?}: expected teleop, model1, model2, assist or hold")
-    })
+pub fn parse_mode(name: &str) -> Result<ControlMode, UnknownMode> {
+    ControlMode::from_arg(name).ok_or_else(|| UnknownMode(name.to_owned()))
 }
 
 /// Control's work in the service skeleton: the loop in `mode` until SIGTERM or SIGINT. Returns

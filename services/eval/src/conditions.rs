@@ -91,14 +91,19 @@ impl Conditions {
     };
 }
 
-impl FromStr for Conditions {
-    type Err = String;
+/// A name that is no set of conditions.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown conditions '{0}': paper or hard")]
+pub struct UnknownConditions(pub String);
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl FromStr for Conditions {
+    type Err = UnknownConditions;
+
+    fn from_str(s: &str) -> Result<Self, UnknownConditions> {
         match s {
             "paper" => Ok(Self::PAPER),
             "hard" => Ok(Self::HARD),
-            other => Err(format!("unknown conditions '{other}': paper or hard")),
+            other => Err(UnknownConditions(other.to_owned())),
         }
     }
 }
@@ -248,9 +253,8 @@ mod tests {
     #[test]
     fn conditions_are_named() {
         assert_eq!("hard".parse::<Conditions>().unwrap(), Conditions::HARD);
-        assert!("easy"
-            .parse::<Conditions>()
-            .unwrap_err()
-            .contains("paper or hard"));
+        let e = "easy".parse::<Conditions>().unwrap_err();
+        assert_eq!(e, UnknownConditions("easy".into()));
+        assert!(e.to_string().contains("paper or hard"), "{e}");
     }
 }

@@ -40,8 +40,8 @@ pub enum SuiteError {
         angle: f64,
         /// The trial's seed.
         seed: u64,
-        /// Why.
-        reason: String,
+        /// Why (the runner's error, with its causes).
+        reason: TrialError,
     },
     /// A baseline (replay, hold) was asked of a runner that runs model files only.
     #[error("{0}: baselines run in virtual time only")]
@@ -60,8 +60,12 @@ pub trait TrialRunner {
         angle_deg: f64,
         seed: u64,
         settings: &TrialSettings,
-    ) -> Result<TrialOutcome, String>;
+    ) -> Result<TrialOutcome, TrialError>;
 }
+
+/// Why a [`TrialRunner`] could not run a trial: its own error, boxed (the runner lives in
+/// another crate).
+pub type TrialError = Box<dyn std::error::Error + Send + Sync>;
 
 /// What a policy under evaluation is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

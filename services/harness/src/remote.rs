@@ -49,24 +49,41 @@ impl LinkSettings {
     }
 
     /// Checks the values; the error names the bad one.
-    pub fn validate(&self) -> Result<(), String> {
-        if !(self.delay_ms.is_finite() && (0.0..=1000.0).contains(&self.delay_ms)) {
-            return Err(format!(
-                "delay must be within 0..=1000 ms, got {}",
-                self.delay_ms
-            ));
-        }
-        if !(self.jitter_ms.is_finite() && (0.0..=1000.0).contains(&self.jitter_ms)) {
-            return Err(format!(
-                "jitter must be within 0..=1000 ms, got {}",
-                self.jitter_ms
-            ));
-        }
+    pub fn validate(&self) -> Result<(), LinkError> {
+        let within = |what, value: f64, range: std::ops::RangeInclusive<f64>| {
+            if value.is_finite() && range.contains(&value) {
+                Ok(())
+            } else {
+                Err(LinkError {
+                    what,
+                    value,
+                    range: format!("0..={} ms", range.end()),
+                })
+            }
+        };
+        within("delay", self.delay_ms, 0.0..=1000.0)?;
+        within("jitter", self.jitter_ms, 0.0..=1000.0)?;
         if !(self.loss.is_finite() && (0.0..1.0).contains(&self.loss)) {
-            return Err(format!("loss must be within 0..1, got {}", self.loss));
+            return Err(LinkError {
+                what: "loss",
+                value: self.loss,
+                range: "0..1".into(),
+            });
         }
         Ok(())
     }
+}
+
+/// A link setting out of its range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{what} must be within {range}, got {value}")]
+pub struct LinkError {
+    /// The setting (`delay`, `jitter`, `loss`).
+    pub what: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// Its range, in words.
+    pub range: String,
 }
 
 /// Reports in flight in one direction, delivered when their time comes.

@@ -28,6 +28,9 @@ pub enum DecodeError {
     /// Not a protobuf message of the channel's type.
     #[error("{0}")]
     Protobuf(#[from] prost::DecodeError),
+    /// Not a JSON frame (an episode written with `encoding = "json"`).
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
     /// A field is missing or has the wrong number of values.
     #[error("field {field}: {reason}")]
     Field {

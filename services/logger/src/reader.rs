@@ -4,7 +4,7 @@
 //! encoding: protobuf (what the logger writes) or JSON (episodes of earlier versions).
 
 use crate::episode::{Channel, Encoding, SUMMARY_METADATA};
-use crate::frame_encoding::ProtoFrame;
+use crate::frame_encoding::{DecodeError, ProtoFrame};
 use mcap::read::ChunkFlattener;
 use mcap::records::Record;
 use shared::frames::{
@@ -142,7 +142,7 @@ pub fn read_episode_bytes(bytes: &[u8], label: &str) -> Result<Episode, ReadErro
                             path: label.to_owned(),
                             topic: channel.topic().to_owned(),
                             index,
-                            reason: e,
+                            reason: e.to_string(),
                         }
                     })?;
                 }
@@ -160,15 +160,15 @@ fn decode(
     channel: Channel,
     encoding: Encoding,
     data: &[u8],
-) -> Result<(), String> {
+) -> Result<(), DecodeError> {
     fn parse<T: serde::de::DeserializeOwned + ProtoFrame>(
         encoding: Encoding,
         data: &[u8],
-    ) -> Result<T, String> {
-        match encoding {
-            Encoding::Protobuf => T::decode(data).map_err(|e| e.to_string()),
-            Encoding::Json => serde_json::from_slice(data).map_err(|e| e.to_string()),
-        }
+    ) -> Result<T, DecodeError> {
+        Ok(match encoding {
+            Encoding::Protobuf => T::decode(data)?,
+            Encoding::Json => serde_json::from_slice(data)?,
+        })
     }
     match channel {
         Channel::DeviceSample => e.device_samples.push(parse(encoding, data)?),

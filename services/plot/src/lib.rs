@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 pub const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
 /// Why a figure could not be drawn.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum PlotError {
     /// No font to draw text with.
     #[error("no font for figures: {0} (install Debian's fonts-dejavu-core or set BILATERAL_FONT to a .ttf file)")]
@@ -30,16 +30,16 @@ pub enum PlotError {
 
 /// Registers the font once per process.
 pub fn ensure_font() -> Result<(), PlotError> {
-    static FONT: OnceLock<Result<(), String>> = OnceLock::new();
+    // The first attempt's outcome, for every caller (a font is registered once).
+    static FONT: OnceLock<Result<(), PlotError>> = OnceLock::new();
     FONT.get_or_init(|| {
         let path = std::env::var("BILATERAL_FONT").unwrap_or_else(|_| DEFAULT_FONT.into());
-        let bytes = std::fs::read(&path).map_err(|e| format!("{path}: {e}"))?;
+        let bytes = std::fs::read(&path).map_err(|e| PlotError::Font(format!("{path}: {e}")))?;
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
         register_font("sans-serif", FontStyle::Normal, bytes)
-            .map_err(|_| format!("{path} is not a usable font"))
+            .map_err(|_| PlotError::Font(format!("{path} is not a usable font")))
     })
     .clone()
-    .map_err(PlotError::Font)
 }
 
 /// The error of drawing the figure at `path`.

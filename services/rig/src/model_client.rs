@@ -11,6 +11,17 @@ use shared::model_frames::{ModelRequest, ModelStatus};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+/// Why a load request did not go out.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The path does not fit the request frame.
+    #[error("the model's path: {0}")]
+    Path(#[from] shared::model_frames::TextFieldError),
+    /// iceoryx2 refused the send.
+    #[error("cannot send the request: {0}")]
+    Send(String),
+}
+
 /// The inference process's model topics, seen from a client: load requests out, status in.
 pub struct ModelClient {
     statuses: Subscriber<ipc::Service, ModelStatus, ()>,
@@ -31,13 +42,13 @@ impl ModelClient {
 
     /// Asks the running inference process to load `path` (absolute) and waits up to `timeout`
     /// for its answer; `None` if none came.
-    pub fn load(&self, path: &Path, timeout: Duration) -> anyhow::Result<Option<ModelStatus>> {
+    pub fn load(&self, path: &Path, timeout: Duration) -> Result<Option<ModelStatus>, LoadError> {
         let request_id = self.clock.now().max(1);
         let request =
             ModelRequest::load(self.clock.now(), request_id, &path.display().to_string())?;
         self.requests
             .send_copy(request)
-            .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
+            .map_err(|e| LoadError::Send(format!("{e:?}")))?;
         Ok(self.wait(timeout, |s| s.request_id == request_id))
     }
 

@@ -101,14 +101,10 @@ impl BridgeConfig {
         }
         for (key, list) in [("listen", &self.listen), ("connect", &self.connect)] {
             for e in list {
-                if let Err(reason) = check_endpoint(e) {
-                    return invalid(key, format!("{e:?}: {reason}"));
-                }
+                check_endpoint(key, e)?;
             }
         }
-        if let Err(reason) = check_key_prefix(&self.key_prefix) {
-            return invalid("key_prefix", format!("{:?}: {reason}", self.key_prefix));
-        }
+        check_key_prefix(&self.key_prefix)?;
         for (key, list) in [("export", &self.export), ("import", &self.import)] {
             for (i, name) in list.iter().enumerate() {
                 match BRIDGEABLE_TOPICS.iter().find(|(n, _)| n == name) {
@@ -176,27 +172,33 @@ impl BridgeConfig {
     }
 }
 
-/// A zenoh TCP endpoint `tcp/HOST:PORT` (only the TCP transport is built in).
-fn check_endpoint(e: &str) -> Result<(), String> {
-    let rest = e
-        .strip_prefix("tcp/")
-        .ok_or("only tcp/HOST:PORT endpoints are built in")?;
-    let (host, port) = rest.rsplit_once(':').ok_or("needs a port: tcp/HOST:PORT")?;
+/// `e`, an entry of the list `key`, is a zenoh TCP endpoint `tcp/HOST:PORT` (only the TCP
+/// transport is built in).
+fn check_endpoint(key: &str, e: &str) -> Result<(), ConfigError> {
+    let refuse = |reason: &str| invalid(key, format!("{e:?}: {reason}"));
+    let Some(rest) = e.strip_prefix("tcp/") else {
+        return refuse("only tcp/HOST:PORT endpoints are built in");
+    };
+    let Some((host, port)) = rest.rsplit_once(':') else {
+        return refuse("needs a port: tcp/HOST:PORT");
+    };
     if host.is_empty() {
-        return Err("needs a host: tcp/HOST:PORT".into());
+        return refuse("needs a host: tcp/HOST:PORT");
     }
-    port.parse::<u16>()
-        .map_err(|_| format!("port {port:?} is not a number 0-65535"))?;
+    if port.parse::<u16>().is_err() {
+        return refuse(&format!("port {port:?} is not a number 0-65535"));
+    }
     Ok(())
 }
 
-/// A zenoh key without wildcards or empty chunks.
-fn check_key_prefix(k: &str) -> Result<(), String> {
+/// `bridge.key_prefix` is a zenoh key without wildcards or empty chunks.
+fn check_key_prefix(k: &str) -> Result<(), ConfigError> {
+    let refuse = |reason: &str| invalid("key_prefix", format!("{k:?}: {reason}"));
     if k.is_empty() || k.starts_with('/') || k.ends_with('/') || k.contains("//") {
-        return Err("must be chunks separated by single '/', no leading or trailing '/'".into());
+        return refuse("must be chunks separated by single '/', no leading or trailing '/'");
     }
     if let Some(c) = k.chars().find(|c| "*$#?".contains(*c) || c.is_whitespace()) {
-        return Err(format!("must not contain {c:?}"));
+        return refuse(&format!("must not contain {c:?}"));
     }
     Ok(())
 }

@@ -34,11 +34,11 @@ pub struct InferenceArgs {
     #[arg(long)]
     pub period: Option<f64>,
     /// Length of the run (s).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = shared::arg_range::seconds_within(2.0, 86_400.0))]
     pub seconds: f64,
     /// Time between swaps (s); the swaps alternate between the model and a copy of it with
     /// another identity.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, value_parser = shared::arg_range::seconds_within(0.5, 86_400.0))]
     pub swap_every: f64,
 }
 

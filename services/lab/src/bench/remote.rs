@@ -24,7 +24,7 @@ pub struct RemoteArgs {
     #[arg(long, default_value = "models/model2.onnx")]
     pub model: PathBuf,
     /// Length of each run (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = shared::arg_range::seconds_within(2.0, 86_400.0))]
     pub seconds: f64,
 }
 

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 #[derive(Debug, Args)]
 pub struct ViewBenchArgs {
     /// Seconds each run is measured.
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, default_value_t = 20.0, value_parser = shared::arg_range::seconds_within(2.0, 86_400.0))]
     pub seconds: f64,
 }
 

@@ -557,7 +557,7 @@ pub fn run(schedule: &Schedule, setup: &Setup, dir: &Path) -> anyhow::Result<Cha
         .filter(|s| !bench.is_running(*s))
         .collect();
     let dead_nodes = shared::ipc::dead_nodes(&prefix).unwrap_or(usize::MAX);
-    let seen = recorder.finish().map_err(anyhow::Error::msg);
+    let seen = recorder.finish().map_err(anyhow::Error::from);
     let events = bench.events().to_vec();
     let restarts = bench
         .restarts()

@@ -328,7 +328,7 @@ fn run_case_inner(case: &Case, setup: &Setup, index: usize) -> anyhow::Result<Ou
         })
         .map(|e| e.service.binary().to_owned())
         .collect();
-    let seen = recorder.finish().map_err(anyhow::Error::msg);
+    let seen = recorder.finish().map_err(anyhow::Error::from);
     bench.stop();
     shared::ipc::remove_prefix_files(&prefix);
     injected?;

@@ -4,7 +4,9 @@
 //! witness (`shared::witness`), so the verdict can tell the host's lateness from the runtime's.
 
 use shared::frames::{ControlState, DeviceSample, Health, LoopProfile, TorqueCommand};
-use shared::ipc::{Ipc, COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, HEALTH, LOOP_PROFILE};
+use shared::ipc::{
+    Ipc, IpcError, COMMAND_TO_DEVICE, CONTROL_STATE, DEVICE_SAMPLE, HEALTH, LOOP_PROFILE,
+};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -44,9 +46,28 @@ impl Seen {
 #[derive(Debug)]
 pub struct Recorder {
     stop: Arc<AtomicBool>,
-    thread: JoinHandle<Result<Seen, String>>,
-    witness: Option<shared::witness::Witness>,
-    control_witness: Option<shared::witness::Witness>,
+    thread: JoinHandle<Result<Seen, IpcError>>,
+    witness: std::io::Result<shared::witness::Witness>,
+    control_witness: std::io::Result<shared::witness::Witness>,
+}
+
+/// Why a recorder saw nothing usable.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// Its subscribers could not be opened.
+    #[error("the fault recorder: {0}")]
+    Ipc(#[from] IpcError),
+    /// A witness thread did not start.
+    #[error("{which} timing witness did not start: {source}")]
+    Witness {
+        /// Whose (`the device's`, `control's`).
+        which: &'static str,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The recording thread panicked.
+    #[error("the recorder thread panicked")]
+    Panicked,
 }
 
 impl Recorder {
@@ -60,16 +81,15 @@ impl Recorder {
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let prefix = prefix.to_owned();
-        let thread = std::thread::spawn(move || -> Result<Seen, String> {
-            let ipc = Ipc::open(&prefix, "fault-recorder").map_err(|e| e.to_string())?;
-            let e = |e: shared::ipc::IpcError| e.to_string();
-            let samples = ipc.recording(DEVICE_SAMPLE).map_err(e)?;
+        let thread = std::thread::spawn(move || -> Result<Seen, IpcError> {
+            let ipc = Ipc::open(&prefix, "fault-recorder")?;
+            let samples = ipc.recording(DEVICE_SAMPLE)?;
             // What the device got: the hop, not the observers' copy sent just after it (a
             // control killed between the two leaves its last command on the hop only).
-            let commands = ipc.recording(COMMAND_TO_DEVICE).map_err(e)?;
-            let states = ipc.recording(CONTROL_STATE).map_err(e)?;
-            let health = ipc.recording(HEALTH).map_err(e)?;
-            let profiles = ipc.recording(LOOP_PROFILE).map_err(e)?;
+            let commands = ipc.recording(COMMAND_TO_DEVICE)?;
+            let states = ipc.recording(CONTROL_STATE)?;
+            let health = ipc.recording(HEALTH)?;
+            let profiles = ipc.recording(LOOP_PROFILE)?;
             let mut seen = Seen::default();
             while !flag.load(Ordering::Relaxed) {
                 while let Ok(Some(s)) = samples.receive() {
@@ -94,26 +114,22 @@ impl Recorder {
         Self {
             stop,
             thread,
-            witness: shared::witness::Witness::start(witness).ok(),
-            control_witness: shared::witness::Witness::start(control_witness).ok(),
+            witness: shared::witness::Witness::start(witness),
+            control_witness: shared::witness::Witness::start(control_witness),
         }
     }
 
     /// Stops recording and returns what was seen.
-    pub fn finish(self) -> Result<Seen, String> {
+    pub fn finish(self) -> Result<Seen, RecorderError> {
         self.stop.store(true, Ordering::Relaxed);
-        let witness = self
-            .witness
-            .ok_or("the device's timing witness did not start")?
-            .finish();
-        let control_witness = self
-            .control_witness
-            .ok_or("control's timing witness did not start")?
-            .finish();
-        let mut seen = self
-            .thread
-            .join()
-            .map_err(|_| "the recorder thread panicked".to_owned())??;
+        let witness = |w: std::io::Result<shared::witness::Witness>, which| {
+            w.map(shared::witness::Witness::finish)
+                .map_err(|source| RecorderError::Witness { which, source })
+        };
+        let device_witness = witness(self.witness, "the device's");
+        let control_witness = witness(self.control_witness, "control's");
+        let mut seen = self.thread.join().map_err(|_| RecorderError::Panicked)??;
+        let (witness, control_witness) = (device_witness?, control_witness?);
         seen.witness = witness;
         seen.control_witness = control_witness;
         Ok(seen)
