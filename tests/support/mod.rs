@@ -469,15 +469,18 @@ pub fn skipped_runs(
     runs
 }
 
-/// Unanswered samples at the end of an episode closed on request (STOP, SIGTERM) that are the
-/// close's, not control's: the logger closes such an episode at once, and the answers to the
-/// last samples it took may still be on their way (an episode of a fixed length waits for the
-/// answer to its last sample instead).
+/// Unanswered samples at an episode's edge that are the edge's, not control's: at the end of
+/// an episode closed on request (STOP, SIGTERM), which the logger closes at once while the
+/// answers to the last samples it took may still be on their way (an episode of a fixed length
+/// waits for the answer to its last sample instead); and at the start of an episode that begins
+/// with the device's first sample (number 0), sent while the processes were still connecting
+/// (seen once: sample 0 of a remote-policy run unanswered, control answering from sample 1).
 pub const CLOSE_SLACK: u64 = 2;
 
 /// Every run of the episode's device samples control never answered: the gaps between its
-/// states ([`skipped_runs`]), the samples before its first state, and those after its last (in
-/// an episode closed on request, beyond [`CLOSE_SLACK`] of them). A run at an edge has the
+/// states ([`skipped_runs`]), the samples before its first state (from the device's first
+/// sample, beyond [`CLOSE_SLACK`] of them), and those after its last (in an episode closed on
+/// request, beyond [`CLOSE_SLACK`] of them). A run at an edge has the
 /// stamp of the episode's first or last device sample on its open side.
 pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
     let states = &e.control_states;
@@ -506,7 +509,8 @@ pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
         .and_then(|s| s.get("ticks_requested"))
         .is_some_and(|t| t != "0");
     let mut runs = Vec::new();
-    if first_state.sample_seq > first.header.seq {
+    let leading = first_state.sample_seq.saturating_sub(first.header.seq);
+    if leading > 0 && (first.header.seq > 0 || leading > CLOSE_SLACK) {
         runs.push(SkippedRun {
             first: first.header.seq,
             count: first_state.sample_seq - first.header.seq,
