@@ -436,18 +436,21 @@ pub struct SkippedRun {
     pub to_ns: u64,
 }
 
+/// The stamp of device sample `seq`, which control answered, from `samples` (ns).
+fn answered_stamp(samples: &[shared::frames::DeviceSample], seq: u64) -> u64 {
+    samples
+        .iter()
+        .find(|s| s.header.seq == seq)
+        .map(|s| s.header.stamp_ns)
+        .unwrap_or_else(|| panic!("the log lacks device sample {seq}, which control answered"))
+}
+
 /// The runs of samples that `states` (in order) skip, with the stamps from `samples`.
 pub fn skipped_runs(
     states: &[shared::frames::ControlState],
     samples: &[shared::frames::DeviceSample],
 ) -> Vec<SkippedRun> {
-    let stamp = |seq: u64| {
-        samples
-            .iter()
-            .find(|s| s.header.seq == seq)
-            .map(|s| s.header.stamp_ns)
-            .unwrap_or_else(|| panic!("the log lacks device sample {seq}, which control answered"))
-    };
+    let stamp = |seq| answered_stamp(samples, seq);
     let mut runs = Vec::new();
     for w in states.windows(2) {
         assert!(
@@ -475,12 +478,12 @@ pub fn skipped_runs(
 /// waits for the answer to its last sample instead); and at the start of an episode that begins
 /// with the device's first sample (number 0), sent while the processes were still connecting
 /// (seen once: sample 0 of a remote-policy run unanswered, control answering from sample 1).
-pub const CLOSE_SLACK: u64 = 2;
+pub const EDGE_SLACK: u64 = 2;
 
 /// Every run of the episode's device samples control never answered: the gaps between its
 /// states ([`skipped_runs`]), the samples before its first state (from the device's first
-/// sample, beyond [`CLOSE_SLACK`] of them), and those after its last (in an episode closed on
-/// request, beyond [`CLOSE_SLACK`] of them). A run at an edge has the
+/// sample, beyond [`EDGE_SLACK`] of them), and those after its last (in an episode closed on
+/// request, beyond [`EDGE_SLACK`] of them). A run at an edge has the
 /// stamp of the episode's first or last device sample on its open side.
 pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
     let states = &e.control_states;
@@ -488,13 +491,7 @@ pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
     let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
         return Vec::new();
     };
-    let stamp_of = |seq: u64| {
-        samples
-            .iter()
-            .find(|s| s.header.seq == seq)
-            .map(|s| s.header.stamp_ns)
-            .unwrap_or_else(|| panic!("the log lacks device sample {seq}, which control answered"))
-    };
+    let stamp_of = |seq| answered_stamp(samples, seq);
     let (Some(first_state), Some(last_state)) = (states.first(), states.last()) else {
         return vec![SkippedRun {
             first: first.header.seq,
@@ -510,7 +507,7 @@ pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
         .is_some_and(|t| t != "0");
     let mut runs = Vec::new();
     let leading = first_state.sample_seq.saturating_sub(first.header.seq);
-    if leading > 0 && (first.header.seq > 0 || leading > CLOSE_SLACK) {
+    if leading > 0 && (first.header.seq > 0 || leading > EDGE_SLACK) {
         runs.push(SkippedRun {
             first: first.header.seq,
             count: first_state.sample_seq - first.header.seq,
@@ -520,7 +517,7 @@ pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
     }
     runs.extend(skipped_runs(states, samples));
     let trailing = last.header.seq.saturating_sub(last_state.sample_seq);
-    if trailing > 0 && (fixed_length || trailing > CLOSE_SLACK) {
+    if trailing > 0 && (fixed_length || trailing > EDGE_SLACK) {
         runs.push(SkippedRun {
             first: last_state.sample_seq + 1,
             count: trailing,

@@ -60,9 +60,8 @@ impl ObserverFeed {
     /// Starts the publishing thread under `prefix`, beside a loop granted `setup`; returns once
     /// its publishers are open (or why they could not be).
     pub fn start(prefix: &str, setup: &Setup) -> Result<Self, IpcError> {
-        let (tx, mut rx) = rtrb::RingBuffer::<Pair>::new(RING_TICKS);
-        let mut ring = Some(tx);
-        prefault(ring.as_mut().expect("just made"), &mut rx);
+        let (mut tx, mut rx) = rtrb::RingBuffer::<Pair>::new(RING_TICKS);
+        prefault(&mut tx, &mut rx);
         let dropped = Arc::new(AtomicU64::new(0));
         let priority = thread_priority(setup.priority());
         let cpu = setup.cpu();
@@ -131,7 +130,7 @@ impl ObserverFeed {
             return Err(e);
         }
         Ok(Self {
-            ring,
+            ring: Some(tx),
             thread,
             join: Some(join),
             dropped,
