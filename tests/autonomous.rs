@@ -199,8 +199,8 @@ fn samples_unanswered_at_an_episodes_edges_are_skipped_runs_too() {
         support::unanswered_runs(&episode(0..0, "40")),
         vec![run(100, 40, 100, 139)]
     );
-    // An episode from the device's first sample: up to two unanswered at its start are the
-    // start-up's, a third is control's.
+    // An episode from the device's first sample: one unanswered at its start is control's
+    // (the logger keeps an answer that came before its sample).
     let from_zero = |answered: std::ops::Range<u64>| {
         let mut e = episode(answered, "40");
         for s in &mut e.device_samples {
@@ -208,10 +208,10 @@ fn samples_unanswered_at_an_episodes_edges_are_skipped_runs_too() {
         }
         e
     };
-    assert_eq!(support::unanswered_runs(&from_zero(2..40)), vec![]);
+    assert_eq!(support::unanswered_runs(&from_zero(0..40)), vec![]);
     assert_eq!(
-        support::unanswered_runs(&from_zero(3..40)),
-        vec![run(0, 3, 100, 103)]
+        support::unanswered_runs(&from_zero(1..40)),
+        vec![run(0, 1, 100, 101)]
     );
 }
 

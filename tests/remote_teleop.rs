@@ -369,6 +369,14 @@ fn finish(
     let path = split.stop_when_recorded(Duration::from_secs(90));
     let records: Vec<_> = witnesses.into_iter().map(|w| w.finish()).collect();
     let e = logger::reader::read_episode(&path).unwrap();
+    // Shown when the verdict fails: what each side's control and device said of their ticks.
+    for line in split
+        .log_text()
+        .lines()
+        .filter(|l| l.contains("control") || l.contains("device"))
+    {
+        println!("{line}");
+    }
     if !support::judged_no_skip(&e, &records) {
         return (None, records);
     }

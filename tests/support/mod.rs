@@ -472,18 +472,16 @@ pub fn skipped_runs(
     runs
 }
 
-/// Unanswered samples at an episode's edge that are the edge's, not control's: at the end of
-/// an episode closed on request (STOP, SIGTERM), which the logger closes at once while the
-/// answers to the last samples it took may still be on their way (an episode of a fixed length
-/// waits for the answer to its last sample instead); and at the start of an episode that begins
-/// with the device's first sample (number 0), sent while the processes were still connecting
-/// (seen once: sample 0 of a remote-policy run unanswered, control answering from sample 1).
-pub const EDGE_SLACK: u64 = 2;
+/// Unanswered samples at the end of an episode closed on request (STOP, SIGTERM) that are the
+/// close's, not control's: the logger closes it at once while the answers to the last samples it
+/// took may still be on their way (an episode of a fixed length waits for the answer to its last
+/// sample instead). At an episode's start there are none: the logger keeps an answer that came
+/// before its sample (its answers wait until the episode's first sample is known).
+pub const CLOSE_SLACK: u64 = 2;
 
 /// Every run of the episode's device samples control never answered: the gaps between its
-/// states ([`skipped_runs`]), the samples before its first state (from the device's first
-/// sample, beyond [`EDGE_SLACK`] of them), and those after its last (in an episode closed on
-/// request, beyond [`EDGE_SLACK`] of them). A run at an edge has the
+/// states ([`skipped_runs`]), the samples before its first state, and those after its last (in
+/// an episode closed on request, beyond [`CLOSE_SLACK`] of them). A run at an edge has the
 /// stamp of the episode's first or last device sample on its open side.
 pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
     let states = &e.control_states;
@@ -507,7 +505,7 @@ pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
         .is_some_and(|t| t != "0");
     let mut runs = Vec::new();
     let leading = first_state.sample_seq.saturating_sub(first.header.seq);
-    if leading > 0 && (first.header.seq > 0 || leading > EDGE_SLACK) {
+    if leading > 0 {
         runs.push(SkippedRun {
             first: first.header.seq,
             count: first_state.sample_seq - first.header.seq,
@@ -517,7 +515,7 @@ pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
     }
     runs.extend(skipped_runs(states, samples));
     let trailing = last.header.seq.saturating_sub(last_state.sample_seq);
-    if trailing > 0 && (fixed_length || trailing > EDGE_SLACK) {
+    if trailing > 0 && (fixed_length || trailing > CLOSE_SLACK) {
         runs.push(SkippedRun {
             first: last_state.sample_seq + 1,
             count: trailing,
@@ -569,10 +567,11 @@ pub fn control_answered_every_sample(
     if own > 0 {
         return Err(Judged::Failed(format!(
             "control skipped device samples the witnesses do not excuse: runs (first sample, \
-             count, ms) {:?}; {summary}",
+             count, ms) {:?}; {summary}; {}",
             runs.iter()
                 .map(|r| (r.first, r.count, (r.to_ns - r.from_ns) as f64 / 1e6))
-                .collect::<Vec<_>>()
+                .collect::<Vec<_>>(),
+            where_lost(e, &runs)
         )));
     }
     let n = e.device_samples.len() as i64 - skipped as i64;
@@ -584,6 +583,49 @@ pub fn control_answered_every_sample(
         )));
     }
     Ok(summary)
+}
+
+/// Where the samples of `runs` went unanswered: the logger's count of frames lost on each
+/// topic (gaps in a publisher's frame numbers: lost between the publisher and the logger), and
+/// the frame numbers of control's states on either side of each run (consecutive numbers: control
+/// never stepped on the run's samples; a gap: its states were lost on the way).
+fn where_lost(e: &logger::reader::Episode, runs: &[SkippedRun]) -> String {
+    let lost: Vec<String> = e
+        .summary
+        .iter()
+        .flatten()
+        .filter(|(k, v)| k.starts_with("lost.") && v.as_str() != "0")
+        .map(|(k, v)| format!("{k} {v}"))
+        .collect();
+    let around: Vec<String> = runs
+        .iter()
+        .map(|r| {
+            let before = e
+                .control_states
+                .iter()
+                .rev()
+                .find(|s| s.sample_seq < r.first)
+                .map(|s| s.header.seq);
+            let after = e
+                .control_states
+                .iter()
+                .find(|s| s.sample_seq >= r.first + r.count)
+                .map(|s| s.header.seq);
+            format!(
+                "run from sample {}: states {before:?} then {after:?}",
+                r.first
+            )
+        })
+        .collect();
+    format!(
+        "the logger lost {}; {}",
+        if lost.is_empty() {
+            "no frames".to_owned()
+        } else {
+            lost.join(", ")
+        },
+        around.join("; ")
+    )
 }
 
 /// Why a run was not passed.

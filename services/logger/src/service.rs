@@ -5,7 +5,8 @@
 //! An episode starts on a START request (or at start-up, from the command line) and ends on
 //! STOP, on SIGTERM/SIGINT, or by itself after `ticks` device samples: then it holds exactly the
 //! device samples (and simulator truth) numbered `first .. first + ticks`, and the torque
-//! commands and control states answering them.
+//! commands and control states answering them (also an answer that came before the sample it
+//! answers: answers are taken once the episode's first sample is known).
 
 use crate::episode::{
     summary_metadata, Channel, EpisodeError, EpisodeFile, Recordable, SummaryFacts, WriterSettings,
@@ -103,6 +104,11 @@ impl Open {
             }
             None => false,
         }
+    }
+
+    /// Whether the episode has not seen its first device sample (or simulator truth) yet.
+    fn awaits_first_sample(&self) -> bool {
+        self.first.is_none()
     }
 
     fn should_close(&self, now: u64) -> bool {
@@ -292,12 +298,19 @@ pub fn run(
             Some((f.header.seq, true))
         })?;
         logger.take(&truth, ipc::SIM_TRUTH, now, |f| Some((f.header.seq, true)))?;
-        logger.take(&commands, ipc::TORQUE_COMMAND, now, |f| {
-            Some((f.sample_seq, false))
-        })?;
-        logger.take(&states, ipc::CONTROL_STATE, now, |f| {
-            Some((f.sample_seq, false))
-        })?;
+        // Control's answers wait in their subscribers while the open episode has no device
+        // sample yet: the device publishes its sample for the observers after control answered
+        // it, so the answer to an episode's first sample may come first (it did when the device's
+        // first send was still connecting its readers), and taken now it would be dropped as
+        // out of the episode.
+        if !logger.open.as_ref().is_some_and(Open::awaits_first_sample) {
+            logger.take(&commands, ipc::TORQUE_COMMAND, now, |f| {
+                Some((f.sample_seq, false))
+            })?;
+            logger.take(&states, ipc::CONTROL_STATE, now, |f| {
+                Some((f.sample_seq, false))
+            })?;
+        }
         logger.take(&policies, ipc::POLICY_COMMAND, now, |_| None)?;
         logger.take(&chunks, ipc::POLICY_CHUNK, now, |_| None)?;
         logger.take(&healths, ipc::HEALTH, now, |_| None)?;
@@ -329,4 +342,126 @@ pub fn run(
     }
     logger.summary.lost = logger.gaps.lost;
     Ok(logger.summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::clock::MonotonicClock;
+    use shared::frames::{ControlState, DeviceSample, FrameHeader, TorqueCommand};
+    use std::time::Instant;
+
+    /// The logger's answers to an episode's first samples, published before those samples (as
+    /// control's are when the device's first send to the observers is still connecting them),
+    /// are in the episode.
+    #[test]
+    fn answers_that_come_before_their_samples_are_recorded() {
+        let prefix = format!("tlogger{}_", std::process::id());
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = shared::config::Config::default();
+        config.runtime.prefix = prefix.clone();
+        let spec = shared::service::Spec {
+            name: "logger",
+            id: shared::frames::service_id::LOGGER,
+            describe: shared::health_state::LoggerState::describe,
+            realtime_cpu: None,
+        };
+        let mut ctx = Context::detached(config, spec);
+        let shutdown = ctx.shutdown.clone();
+        let out = dir.path().to_owned();
+        let logger = std::thread::spawn(move || {
+            let plan = EpisodePlan {
+                name: "answers_first".into(),
+                ticks: 3,
+            };
+            run(&mut ctx, &out, Some(plan), &MonotonicClock::new())
+        });
+
+        let ipc = Ipc::open(&prefix, "test").unwrap();
+        // The logger's first health frame comes after its subscribers exist.
+        let health = ipc.recording(ipc::HEALTH).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while health.receive().unwrap().is_none() {
+            assert!(Instant::now() < deadline, "the logger sent no health frame");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let states = ipc.publisher(ipc::CONTROL_STATE).unwrap();
+        let commands = ipc.publisher(ipc::TORQUE_COMMAND).unwrap();
+        let samples = ipc.publisher(ipc::DEVICE_SAMPLE).unwrap();
+        for seq in 0..3 {
+            let header = FrameHeader::new(seq, 1_000_000 * (seq + 1));
+            states
+                .send_copy(ControlState {
+                    header,
+                    sample_seq: seq,
+                    ..ControlState::default()
+                })
+                .unwrap();
+            commands
+                .send_copy(TorqueCommand {
+                    header,
+                    sample_seq: seq,
+                    ..TorqueCommand::default()
+                })
+                .unwrap();
+        }
+        // Many of the logger's polls see the answers without their samples (a logger that took
+        // them now would drop them).
+        std::thread::sleep(POLL * 25);
+        // The fourth is past the episode: it tells the logger the episode has all its samples.
+        for seq in 0..4 {
+            samples
+                .send_copy(DeviceSample {
+                    header: FrameHeader::new(seq, 1_000_000 * (seq + 1)),
+                    ..DeviceSample::default()
+                })
+                .unwrap();
+        }
+        let path = dir.path().join("answers_first.mcap");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let episode = loop {
+            if logger.is_finished() {
+                panic!("the logger stopped: {:?}", logger.join());
+            }
+            // The episode closes by itself once the answer to its last sample is in.
+            if let Some(e) = std::fs::metadata(&path)
+                .ok()
+                .and_then(|_| crate::reader::read_episode(&path).ok())
+                .filter(|e| e.summary.is_some())
+            {
+                break e;
+            }
+            assert!(Instant::now() < deadline, "the episode never closed");
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        shutdown.request();
+        logger.join().unwrap().unwrap();
+        drop((states, commands, samples, health, ipc));
+        shared::ipc::remove_prefix_files(&prefix);
+        assert_eq!(
+            episode
+                .device_samples
+                .iter()
+                .map(|s| s.header.seq)
+                .collect::<Vec<_>>(),
+            vec![0, 1, 2]
+        );
+        assert_eq!(
+            episode
+                .control_states
+                .iter()
+                .map(|s| s.sample_seq)
+                .collect::<Vec<_>>(),
+            vec![0, 1, 2],
+            "the answers that came first are in the episode"
+        );
+        assert_eq!(
+            episode
+                .torque_commands
+                .iter()
+                .map(|s| s.sample_seq)
+                .collect::<Vec<_>>(),
+            vec![0, 1, 2]
+        );
+    }
 }
