@@ -57,7 +57,8 @@ fn the_corrector_takes_over_and_lets_go_and_control_marks_only_that() {
         let e = logger::reader::read_episode(&path).unwrap();
         assert!(e.truncated.is_none(), "{:?}", e.truncated);
         let (device_cpu, control_cpu) = witnesses.finish();
-        support::judged_no_skip(&e, &[device_cpu, control_cpu]).then_some(e)
+        // A host stall's hole and its aftermath are not what the marks are judged on.
+        support::judged_whole(&e, &[device_cpu, control_cpu]).then_some(e)
     });
     let states = &e.control_states;
     let truths = &e.sim_truth;

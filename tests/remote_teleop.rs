@@ -359,8 +359,9 @@ fn direction_report(
 }
 
 /// Waits for the episode, stops both sides and returns the pipeline reader's states, once
-/// control's no-skip verdict has been judged against `witnesses` (`support::judged_no_skip`;
-/// none when the host was too noisy to judge, and the test runs again): a gap the host made
+/// control's no-skip verdict has been judged against `witnesses` with no hole
+/// (`support::judged_whole`; none when the host was too noisy to judge or made a hole, and the
+/// test runs again): a gap the host made
 /// is not the runtime's, and the pipeline's reader refuses any gap.
 fn finish(
     split: &mut Rig,
@@ -377,18 +378,9 @@ fn finish(
     {
         println!("{line}");
     }
-    if !support::judged_no_skip(&e, &records) {
-        return (None, records);
-    }
-    // Judged and excused: the host held a loop up long enough to skip samples, which the
-    // verdict allows; the demonstration has a hole the pipeline's reader rightly refuses, so the
-    // run cannot carry the rest of the test and is recorded again.
-    let excused: u64 = support::unanswered_runs(&e).iter().map(|r| r.count).sum();
-    if excused > 0 {
-        println!(
-            "the host made a hole of {excused} samples in the demonstration (excused above); \
-             the pipeline's reader refuses holes, so the run is not judged"
-        );
+    // A hole the host made, which the verdict excuses, the pipeline's reader rightly refuses:
+    // such a run is recorded again.
+    if !support::judged_whole(&e, &records) {
         return (None, records);
     }
     let states = checked_states(&path).unwrap_or_else(|e| panic!("{e}\n{}", split.log_text()));

@@ -637,6 +637,26 @@ pub enum Judged {
     NotJudged(String),
 }
 
+/// [`judged_no_skip`], and the run has no hole at all: `false` also when the verdict held only
+/// because a witness excused a hole (the host held a loop up long enough to skip samples). Such
+/// a run cannot carry a test's checks of what was recorded, which assume every tick (a stalled
+/// control's aftermath is not what they judge), so the test records it again
+/// ([`until_judged`]).
+pub fn judged_whole(e: &logger::reader::Episode, records: &[shared::witness::Record]) -> bool {
+    if !judged_no_skip(e, records) {
+        return false;
+    }
+    let excused: u64 = unanswered_runs(e).iter().map(|r| r.count).sum();
+    if excused > 0 {
+        println!(
+            "the host made a hole of {excused} samples in the episode (excused above); the \
+             run cannot carry the rest of the test, so it is not judged"
+        );
+        return false;
+    }
+    true
+}
+
 /// A witness on each of the two CPUs one priority above the loops of [`BENCH_CONFIG`], for
 /// runs of up to `seconds` whose loops are not pinned.
 pub fn witnesses_on_both_cpus(seconds: f64) -> Vec<shared::witness::Witness> {
