@@ -504,8 +504,7 @@ pub fn unanswered_runs(e: &logger::reader::Episode) -> Vec<SkippedRun> {
         .and_then(|s| s.get("ticks_requested"))
         .is_some_and(|t| t != "0");
     let mut runs = Vec::new();
-    let leading = first_state.sample_seq.saturating_sub(first.header.seq);
-    if leading > 0 {
+    if first_state.sample_seq > first.header.seq {
         runs.push(SkippedRun {
             first: first.header.seq,
             count: first_state.sample_seq - first.header.seq,

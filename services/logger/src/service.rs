@@ -424,9 +424,8 @@ mod tests {
                 panic!("the logger stopped: {:?}", logger.join());
             }
             // The episode closes by itself once the answer to its last sample is in.
-            if let Some(e) = std::fs::metadata(&path)
+            if let Some(e) = crate::reader::read_episode(&path)
                 .ok()
-                .and_then(|_| crate::reader::read_episode(&path).ok())
                 .filter(|e| e.summary.is_some())
             {
                 break e;
