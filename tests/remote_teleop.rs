@@ -361,8 +361,8 @@ fn direction_report(
 /// Waits for the episode, stops both sides and returns the pipeline reader's states, once
 /// control's no-skip verdict has been judged against `witnesses` with no hole
 /// (`support::judged_whole`; none when the host was too noisy to judge or made a hole, and the
-/// test runs again): a gap the host made
-/// is not the runtime's, and the pipeline's reader refuses any gap.
+/// test runs again): a gap the host made is not the runtime's, and the pipeline's reader
+/// refuses any gap.
 fn finish(
     split: &mut Rig,
     witnesses: Vec<shared::witness::Witness>,
